@@ -1,0 +1,433 @@
+"""Temporal correction with an augmented neural ODE (paper Sec. 3.4, Eqs. 10-13).
+
+The per-frame network f_D predicts posed Jacobians J_k one frame at a time. This module
+adds a corrective Jacobian J^C_k to each of them so that the motion is coherent in time:
+
+1. The T frames are split into windows of W frames (`window_bounds`).
+2. E_P encodes the current window of posed Jacobians J_{k:k+W} (with positional time
+   encoding) into one vector per face; E_C does the same for the previous window's
+   correctives J^C_{k-W:k} (zeros for the first window).
+3. The augmented corrective state hat J^C in R^{9 + A} per face starts at zero (Eq. 11)
+   and follows d hat J^C / dt = f_C(J_0, E_P, E_C, t) (Eq. 9), integrated with Euler's
+   method by `torchdiffeq.odeint` over the window's time points (Eq. 10).
+4. A learned linear map W_p (9 + A -> 9, no bias, so a zero state gives a zero
+   corrective) projects the state back to a 3x3 corrective (Eq. 12).
+5. The final Jacobians J_k + J^C_k go to the Poisson solve (done by the caller).
+
+Choices this implementation makes where the paper is silent (all in `CorrectionConfig`):
+
+- Encoders work **per face**: each face's W Jacobians are W tokens; one multi-head
+  self-attention layer mixes them over time, then one learned query token, shared by all
+  faces, pools them into a single vector (attention pooling). The cost is
+  O(m W^2 d) per window, linear in the number of faces m. Each face also receives the
+  mean of all faces' encodings (a global "whole-body motion" summary), so f_C sees the
+  motion of the rest of the body at no extra cost.
+- In the paper's Eq. 9 f_C does not read its own state: the A augmented dimensions are
+  then only integrated and projected. ``state_feedback=True`` lets f_C read the state as
+  in Dupont et al.'s ANODE (dy/dt = f(t, y)); it is the ablation
+  ``smf_3d_state_feedback``.
+- ``carry_state=True`` (default) runs one ODE trajectory through the whole sequence: the
+  state is zero at the sequence's first frame (Eq. 11) and each later window starts from
+  the previous window's last state (one Euler step bridges the window boundary), so the
+  corrective does not jump at window borders. ``carry_state=False`` restarts every window
+  at zero.
+- Memory is bounded for any T: only the current window's states and the previous
+  window's correctives are kept. With ``detach_between_windows=True`` the carried state
+  and correctives are detached at each window boundary (truncated back-propagation
+  through time, one window deep), so training memory does not grow with T either.
+- Time inside a window is t = (k - k_start) / W in [0, 1); the previous window's
+  correctives are encoded at t - 1, in [-1, 0).
+
+Shapes: T frames, m faces, W window, A augmented dimensions, d encoder width.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+from torchdiffeq import odeint
+
+__all__ = [
+    "CorrectionConfig",
+    "CorrectionOutput",
+    "CorrectiveDynamics",
+    "TemporalCorrection",
+    "WindowEncoder",
+    "split_windows",
+    "stitch_windows",
+    "time_encoding",
+    "window_bounds",
+]
+
+
+@dataclass
+class CorrectionConfig:
+    """Sizes and switches of the temporal correction (paper Sec. 3.4)."""
+
+    window: int = 32  # W, frames per window (the paper's W = 32)
+    augment: int = 256  # A, extra state dimensions starting at zero (the paper's A = 256)
+    width: int = 32  # d, token width of the attention encoders E_P and E_C
+    heads: int = 4  # attention heads in E_P and E_C (must divide width)
+    hidden: int = 64  # width of f_C's hidden layers
+    depth: int = 2  # number of hidden layers of f_C
+    time_features: int = 8  # sinusoidal features of t (positional encoding, f_C's t input)
+    state_feedback: bool = False  # f_C reads its own state (Dupont's ANODE); False = Eq. 9
+    carry_state: bool = True  # continue the state across windows (False: restart at zero)
+    detach_between_windows: bool = True  # truncate gradients at window borders
+
+    def __post_init__(self):
+        for name in ("window", "width", "heads", "hidden", "depth", "time_features"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"CorrectionConfig.{name} must be a positive int, got {value!r}")
+        if not isinstance(self.augment, int) or isinstance(self.augment, bool) or self.augment < 0:
+            raise ValueError(f"CorrectionConfig.augment must be an int >= 0, got {self.augment!r}")
+        if self.width % self.heads != 0:
+            raise ValueError(
+                f"CorrectionConfig.heads must divide width, got width={self.width}, "
+                f"heads={self.heads}"
+            )
+        if self.time_features % 2 != 0:
+            raise ValueError(
+                f"CorrectionConfig.time_features must be even (sin and cos pairs), "
+                f"got {self.time_features}"
+            )
+
+    @property
+    def state_dim(self) -> int:
+        """9 + A, the size of the augmented corrective state per face (Eq. 11)."""
+        return 9 + self.augment
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+# ----------------------------------------------------------------------------- windows
+
+
+def window_bounds(n_frames: int, window: int) -> list[tuple[int, int]]:
+    """Split frames 0..T-1 into consecutive windows of at most W frames.
+
+    Parameters
+    ----------
+    n_frames : int
+        T >= 1, number of frames.
+    window : int
+        W >= 1, frames per window. The last window holds the T mod W leftover frames.
+
+    Returns
+    -------
+    list of (start, stop) tuples, ceil(T / W) of them, covering 0..T-1 in order.
+    """
+    for name, value in (("n_frames", n_frames), ("window", window)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return [(s, min(s + window, n_frames)) for s in range(0, n_frames, window)]
+
+
+def split_windows(x: torch.Tensor, window: int) -> list[torch.Tensor]:
+    """Split a sequence along its first (time) axis into windows (views, no copy).
+
+    Parameters
+    ----------
+    x : (T, ...) tensor
+    window : int
+        W, frames per window.
+
+    Returns
+    -------
+    list of (W_i, ...) tensors, W_i = W except maybe the last.
+    """
+    if not isinstance(x, torch.Tensor) or x.dim() < 1:
+        raise TypeError(f"x must be a tensor with a time axis, got {type(x).__name__}")
+    return [x[s:e] for s, e in window_bounds(x.shape[0], window)]
+
+
+def stitch_windows(windows: list[torch.Tensor]) -> torch.Tensor:
+    """Concatenate windows back into one sequence, the inverse of `split_windows`.
+
+    Parameters
+    ----------
+    windows : list of (W_i, ...) tensors with equal trailing shapes
+
+    Returns
+    -------
+    (sum W_i, ...) tensor
+    """
+    if not isinstance(windows, (list, tuple)) or len(windows) == 0:
+        raise ValueError("windows must be a non-empty list of tensors")
+    tail = windows[0].shape[1:]
+    for i, w in enumerate(windows):
+        if w.shape[1:] != tail:
+            raise ValueError(
+                f"windows[{i}] has trailing shape {tuple(w.shape[1:])}, expected {tuple(tail)}"
+            )
+    return torch.cat(list(windows), dim=0)
+
+
+def time_encoding(t: torch.Tensor, n_features: int) -> torch.Tensor:
+    """Sinusoidal encoding of times t in about [-1, 1] (positional encoding).
+
+    Parameters
+    ----------
+    t : (...,) tensor
+        Times (fractions of a window).
+    n_features : int
+        F, even; frequencies pi * 2^j for j = 0..F/2-1.
+
+    Returns
+    -------
+    (..., F) tensor, [sin(pi 2^j t), cos(pi 2^j t)] for all j.
+    """
+    half = n_features // 2
+    freqs = math.pi * 2.0 ** torch.arange(half, dtype=t.dtype, device=t.device)
+    angles = t[..., None] * freqs  # (..., F/2)
+    return torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1)
+
+
+# ----------------------------------------------------------------------------- encoders
+
+
+class WindowEncoder(nn.Module):
+    """Multi-head attention over one window of per-face values -> one vector per face.
+
+    Used twice: as E_P over the posed Jacobians of the current window and as E_C over the
+    correctives of the previous window (paper Eq. 13). Each face's W frames are W
+    tokens (value embedding + positional time encoding); one self-attention layer mixes
+    them; one learned query token, shared by all faces, pools them.
+
+    Parameters
+    ----------
+    in_dim : int
+        Values per face and frame (9 for flattened 3x3 Jacobians).
+    config : CorrectionConfig
+    """
+
+    def __init__(self, in_dim: int, config: CorrectionConfig):
+        super().__init__()
+        d = config.width
+        self.time_features = config.time_features
+        self.embed = nn.Linear(in_dim, d)
+        self.embed_time = nn.Linear(config.time_features, d)
+        self.mix = nn.MultiheadAttention(d, config.heads, batch_first=True)
+        self.norm = nn.LayerNorm(d)
+        self.query = nn.Parameter(torch.randn(1, 1, d) / math.sqrt(d))
+        self.pool = nn.MultiheadAttention(d, config.heads, batch_first=True)
+
+    def forward(self, values: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
+        """Encode a window.
+
+        Parameters
+        ----------
+        values : (m, w, in_dim) tensor
+            Per face, the w frames of the window.
+        times : (w,) tensor
+            Their times (fractions of a window).
+
+        Returns
+        -------
+        (m, 2 d) tensor: per-face encoding, then the mean over faces (same for all faces).
+        """
+        m, w, _ = values.shape
+        x = self.embed(values) + self.embed_time(time_encoding(times, self.time_features))  # (m, w, d)
+        mixed, _ = self.mix(x, x, x, need_weights=False)  # (m, w, d)
+        x = self.norm(x + mixed)
+        q = self.query.expand(m, 1, -1)  # (m, 1, d)
+        pooled, _ = self.pool(q, x, x, need_weights=False)  # (m, 1, d)
+        pooled = pooled[:, 0]  # (m, d)
+        return torch.cat([pooled, pooled.mean(dim=0, keepdim=True).expand(m, -1)], dim=-1)
+
+
+# ----------------------------------------------------------------------------- dynamics
+
+
+class CorrectiveDynamics(nn.Module):
+    """f_C: the rate of change of the augmented corrective state (paper Eq. 9).
+
+    d hat J^C / dt = f_C(J_0, E_P, E_C, t)               (state_feedback=False, Eq. 9)
+    d hat J^C / dt = f_C(J_0, E_P, E_C, t, hat J^C)      (state_feedback=True, ANODE)
+
+    The conditioning (J_0, E_P, E_C) is constant over a window, so its share of the first
+    layer is computed once per window (`condition`); each Euler step only adds the time
+    term (and the state term with feedback). The output layer starts at zero, so an
+    untrained correction leaves the per-frame Jacobians unchanged.
+
+    Parameters
+    ----------
+    config : CorrectionConfig
+    """
+
+    def __init__(self, config: CorrectionConfig):
+        super().__init__()
+        self.config = config
+        d, h = config.width, config.hidden
+        self.first_condition = nn.Linear(9 + 4 * d, h)  # J_0, E_P (face, global), E_C (face, global)
+        self.first_time = nn.Linear(config.time_features, h, bias=False)
+        self.first_state = (
+            nn.Linear(config.state_dim, h, bias=False) if config.state_feedback else None
+        )
+        layers = []
+        for _ in range(config.depth - 1):
+            layers += [nn.SiLU(), nn.Linear(h, h)]
+        layers += [nn.SiLU(), nn.Linear(h, config.state_dim)]
+        self.rest = nn.Sequential(*layers)
+        nn.init.zeros_(self.rest[-1].weight)
+        nn.init.zeros_(self.rest[-1].bias)
+
+    def condition(self, rest_jacobians: torch.Tensor, enc_pose: torch.Tensor,
+                  enc_correctives: torch.Tensor) -> torch.Tensor:
+        """First-layer term of the window's constant inputs.
+
+        Parameters
+        ----------
+        rest_jacobians : (m, 9) tensor, J_0 flattened
+        enc_pose : (m, 2 d) tensor, E_P of the current window
+        enc_correctives : (m, 2 d) tensor, E_C of the previous window
+
+        Returns
+        -------
+        (m, hidden) tensor
+        """
+        return self.first_condition(torch.cat([rest_jacobians, enc_pose, enc_correctives], -1))
+
+    def forward(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """Evaluate f_C.
+
+        Parameters
+        ----------
+        t : () tensor, time (fraction of a window)
+        state : (m, 9 + A) tensor, hat J^C(t); read only when state_feedback is on
+        context : (m, hidden) tensor from `condition`
+
+        Returns
+        -------
+        (m, 9 + A) tensor, d hat J^C / dt
+        """
+        h = context + self.first_time(time_encoding(t.reshape(1), self.config.time_features))
+        if self.first_state is not None:
+            h = h + self.first_state(state)
+        return self.rest(h)
+
+
+class _WindowField(nn.Module):
+    """torchdiffeq-style vector field forward(t, y) for one window's fixed context."""
+
+    def __init__(self, dynamics: CorrectiveDynamics, context: torch.Tensor):
+        super().__init__()
+        self.dynamics = dynamics
+        self.context = context
+
+    def forward(self, t, y):
+        return self.dynamics(t, y, self.context)
+
+
+# ----------------------------------------------------------------------------- module
+
+
+@dataclass
+class CorrectionOutput:
+    """What `TemporalCorrection.forward` returns.
+
+    jacobians : (T, m, 3, 3) final Jacobians J_k + J^C_k
+    correctives : (T, m, 3, 3) corrective Jacobians J^C_k (Eq. 12)
+    states : (T, m, 9 + A) augmented states hat J^C_k, or None unless requested
+    """
+
+    jacobians: torch.Tensor
+    correctives: torch.Tensor
+    states: torch.Tensor | None = None
+
+
+class TemporalCorrection(nn.Module):
+    """E_P, E_C, f_C and W_p: window-by-window corrective Jacobians (paper Sec. 3.4).
+
+    Parameters
+    ----------
+    config : CorrectionConfig, optional
+    """
+
+    def __init__(self, config: CorrectionConfig | None = None):
+        super().__init__()
+        if config is None:
+            config = CorrectionConfig()
+        if not isinstance(config, CorrectionConfig):
+            raise TypeError(f"config must be a CorrectionConfig, got {type(config).__name__}")
+        self.config = config
+        self.encode_pose = WindowEncoder(9, config)  # E_P
+        self.encode_correctives = WindowEncoder(9, config)  # E_C
+        self.dynamics = CorrectiveDynamics(config)  # f_C
+        self.project = nn.Linear(config.state_dim, 9, bias=False)  # W_p (Eq. 12)
+
+    def forward(self, posed_jacobians: torch.Tensor, rest_jacobians: torch.Tensor,
+                return_states: bool = False) -> CorrectionOutput:
+        """Correct a sequence of per-frame Jacobians, window by window.
+
+        Parameters
+        ----------
+        posed_jacobians : (T, m, 3, 3) tensor
+            J_k from the per-frame network f_D (Eq. 8).
+        rest_jacobians : (m, 3, 3) tensor
+            J_0 of the rest mesh (same frame convention as `posed_jacobians`).
+        return_states : bool
+            Also return the augmented states (T, m, 9 + A); costs T m (9 + A) floats.
+
+        Returns
+        -------
+        CorrectionOutput
+        """
+        J, J0 = posed_jacobians, rest_jacobians
+        if not isinstance(J, torch.Tensor) or J.dim() != 4 or J.shape[-2:] != (3, 3):
+            raise ValueError(
+                f"posed_jacobians must have shape (T, m, 3, 3), got "
+                f"{tuple(J.shape) if isinstance(J, torch.Tensor) else type(J).__name__}"
+            )
+        T, m = J.shape[:2]
+        if T < 1 or m < 1:
+            raise ValueError(f"posed_jacobians needs T >= 1 and m >= 1, got shape {tuple(J.shape)}")
+        if not isinstance(J0, torch.Tensor) or J0.shape != (m, 3, 3):
+            raise ValueError(
+                f"rest_jacobians must have shape ({m}, 3, 3) to match posed_jacobians, got "
+                f"{tuple(J0.shape) if isinstance(J0, torch.Tensor) else type(J0).__name__}"
+            )
+        if not torch.isfinite(J).all():
+            raise ValueError("posed_jacobians contains NaN or inf")
+
+        cfg = self.config
+        W = cfg.window
+        opts = dict(dtype=J.dtype, device=J.device)
+        J0_flat = J0.reshape(m, 9)
+        flat = J.reshape(T, m, 9)
+
+        state = torch.zeros(m, cfg.state_dim, **opts)  # hat J^C_0 = 0 (Eq. 11)
+        prev_correctives = torch.zeros(W, m, 9, **opts)  # no previous window: zeros
+        prev_times = (torch.arange(W, **opts) - W) / W  # in [-1, 0)
+        outputs, correctives_all, states_all = [], [], []
+        for index, (s, e) in enumerate(window_bounds(T, W)):
+            w = e - s
+            times = torch.arange(w, **opts) / W  # (w,), in [0, 1)
+            enc_pose = self.encode_pose(flat[s:e].transpose(0, 1), times)  # (m, 2d)
+            enc_corr = self.encode_correctives(prev_correctives.transpose(0, 1), prev_times)
+            field = _WindowField(self.dynamics, self.dynamics.condition(J0_flat, enc_pose, enc_corr))
+            if index > 0 and cfg.carry_state:
+                # one Euler step from the previous window's last frame into this window
+                grid = torch.cat([times.new_tensor([-1.0 / W]), times])
+                states = odeint(field, state, grid, method="euler")[1:]  # (w, m, 9+A)
+            else:
+                states = odeint(field, torch.zeros_like(state), times, method="euler")
+            correctives = self.project(states)  # (w, m, 9), Eq. 12
+            outputs.append(flat[s:e] + correctives)
+            correctives_all.append(correctives)
+            if return_states:
+                states_all.append(states)
+            state, prev_correctives = states[-1], correctives
+            prev_times = (torch.arange(w, **opts) - W) / W
+            if cfg.detach_between_windows:
+                state, prev_correctives = state.detach(), prev_correctives.detach()
+
+        return CorrectionOutput(
+            jacobians=stitch_windows(outputs).reshape(T, m, 3, 3),
+            correctives=stitch_windows(correctives_all).reshape(T, m, 3, 3),
+            states=stitch_windows(states_all) if return_states else None,
+        )

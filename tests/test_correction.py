@@ -1,0 +1,221 @@
+"""Tests for smf_lite.models.correction (ANODE temporal correction, paper Sec. 3.4)."""
+import pytest
+import torch
+
+from smf_lite.models.correction import (
+    CorrectionConfig,
+    TemporalCorrection,
+    split_windows,
+    stitch_windows,
+    time_encoding,
+    window_bounds,
+)
+
+TINY = dict(window=4, augment=3, width=4, heads=2, hidden=8, depth=2, time_features=4)
+
+
+def _random_last_layer(model, scale=0.3, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    last = model.dynamics.rest[-1]
+    with torch.no_grad():
+        last.weight.copy_(torch.randn(last.weight.shape, generator=g) * scale)
+        last.bias.copy_(torch.randn(last.bias.shape, generator=g) * scale)
+
+
+def _posed(T, m, dtype=torch.float32, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    J0 = torch.eye(3, dtype=dtype).expand(m, 3, 3) + 0.1 * torch.randn(m, 3, 3, generator=g, dtype=dtype)
+    J = J0 + 0.2 * torch.randn(T, m, 3, 3, generator=g, dtype=dtype)
+    return J, J0
+
+
+@pytest.mark.parametrize("T", [1, 31, 32, 33, 1000])
+def test_split_stitch_preserves_order_and_count(T):
+    x = torch.arange(T * 2).reshape(T, 2)
+    windows = split_windows(x, 32)
+    assert len(windows) == -(-T // 32)
+    assert all(w.shape[0] == 32 for w in windows[:-1])
+    assert windows[-1].shape[0] == T - 32 * (len(windows) - 1)
+    assert torch.equal(stitch_windows(windows), x)
+    bounds = window_bounds(T, 32)
+    assert bounds[0][0] == 0 and bounds[-1][1] == T
+    assert all(a[1] == b[0] for a, b in zip(bounds, bounds[1:]))
+
+
+def test_window_errors():
+    with pytest.raises(ValueError, match="window"):
+        window_bounds(10, 0)
+    with pytest.raises(ValueError, match="n_frames"):
+        window_bounds(0, 32)
+    with pytest.raises(ValueError, match="trailing shape"):
+        stitch_windows([torch.zeros(2, 3), torch.zeros(2, 4)])
+
+
+def test_time_encoding_values():
+    t = torch.tensor([0.0, 0.5])
+    enc = time_encoding(t, 4)
+    expected = torch.tensor([[0.0, 0.0, 1.0, 1.0], [1.0, 0.0, 0.0, -1.0]])
+    assert torch.allclose(enc, expected, atol=1e-6)
+
+
+@pytest.mark.parametrize("T", [1, 5, 9])
+@pytest.mark.parametrize("feedback", [False, True])
+def test_zero_dynamics_returns_per_frame_jacobians(T, feedback):
+    torch.manual_seed(0)
+    model = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback))
+    with torch.no_grad():  # a random projection W_p: only the dynamics are zero
+        model.project.weight.normal_()
+        model.dynamics.rest[-1].weight.zero_()
+        model.dynamics.rest[-1].bias.zero_()
+    J, J0 = _posed(T, 6)
+    out = model(J, J0, return_states=True)
+    assert torch.equal(out.jacobians, J)
+    assert torch.count_nonzero(out.states) == 0
+
+
+@pytest.mark.parametrize("carry", [True, False])
+def test_constant_dynamics_integrate_linearly(carry):
+    """f_C = c gives hat J^C(frame k) = c * (k - start) / W: Euler is exact on a constant."""
+    cfg = CorrectionConfig(**TINY, carry_state=carry)
+    model = TemporalCorrection(cfg)
+    c = torch.linspace(-1, 1, cfg.state_dim)
+    with torch.no_grad():
+        model.dynamics.rest[-1].weight.zero_()
+        model.dynamics.rest[-1].bias.copy_(c)
+    T, W = 10, cfg.window
+    J, J0 = _posed(T, 3)
+    out = model(J, J0, return_states=True)
+    k = torch.arange(T, dtype=torch.float32)
+    start = torch.zeros(T) if carry else (k // W) * W
+    expected = ((k - start) / W)[:, None, None] * c  # (T, 1, 9+A)
+    assert torch.allclose(out.states, expected.expand(T, 3, -1), atol=1e-5)
+    assert torch.allclose(out.correctives.reshape(T, 3, 9), model.project(out.states), atol=1e-6)
+    assert torch.allclose(out.jacobians, J + out.correctives)
+
+
+@pytest.mark.parametrize("feedback", [False, True])
+def test_state_starts_at_zero(feedback):
+    torch.manual_seed(1)
+    model = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback))
+    _random_last_layer(model)
+    J, J0 = _posed(7, 5)
+    out = model(J, J0, return_states=True)
+    assert torch.count_nonzero(out.states[0]) == 0
+    assert torch.count_nonzero(out.correctives[0]) == 0
+    assert torch.count_nonzero(out.states[1:]) > 0
+
+
+def test_euler_matches_a_hand_written_loop():
+    """odeint(method='euler') equals y_{i+1} = y_i + dt f(t_i, y_i), written out here."""
+    torch.manual_seed(2)
+    cfg = CorrectionConfig(**TINY, state_feedback=True, carry_state=False)
+    model = TemporalCorrection(cfg)
+    _random_last_layer(model)
+    J, J0 = _posed(4, 5, seed=3)  # one window
+    out = model(J, J0, return_states=True)
+    W = cfg.window
+    times = torch.arange(4.0) / W
+    enc_p = model.encode_pose(J.reshape(4, 5, 9).transpose(0, 1), times)
+    enc_c = model.encode_correctives(torch.zeros(5, W, 9), (torch.arange(W) - W) / W)
+    ctx = model.dynamics.condition(J0.reshape(5, 9), enc_p, enc_c)
+    y = torch.zeros(5, cfg.state_dim)
+    ys = [y]
+    for i in range(3):
+        y = y + (times[i + 1] - times[i]) * model.dynamics(times[i], y, ctx)
+        ys.append(y)
+    assert torch.allclose(out.states, torch.stack(ys), atol=1e-6)
+
+
+def test_state_feedback_switch():
+    """With the state weights at zero, feedback on equals feedback off; non-zero changes it."""
+    torch.manual_seed(3)
+    off = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=False))
+    _random_last_layer(off)
+    on = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=True))
+    missing = on.load_state_dict(off.state_dict(), strict=False).missing_keys
+    assert missing == ["dynamics.first_state.weight"]
+    J, J0 = _posed(9, 4)
+    with torch.no_grad():
+        on.dynamics.first_state.weight.zero_()
+        assert torch.allclose(on(J, J0).jacobians, off(J, J0).jacobians, atol=1e-6)
+        on.dynamics.first_state.weight.normal_()
+        assert not torch.allclose(on(J, J0).jacobians, off(J, J0).jacobians, atol=1e-4)
+
+
+def test_previous_window_conditions_the_next():
+    """E_C sees the previous window: changing frames of window 0 changes window 1's
+    correctives even with carry_state off (only E_C links them)."""
+    torch.manual_seed(4)
+    model = TemporalCorrection(CorrectionConfig(**TINY, carry_state=False))
+    _random_last_layer(model)
+    J, J0 = _posed(8, 4)
+    J2 = J.clone()
+    J2[1] += 3.0
+    a, b = model(J, J0), model(J2, J0)
+    assert (a.correctives[4:] - b.correctives[4:]).abs().max() > 1e-6
+    model.encode_correctives.embed.weight.data.zero_()  # cut E_C's input: no link left
+    a, b = model(J, J0), model(J2, J0)
+    assert torch.equal(a.correctives[4:], b.correctives[4:])
+
+
+@pytest.mark.parametrize("feedback", [False, True])
+def test_gradcheck_float64(feedback):
+    torch.manual_seed(5)
+    cfg = CorrectionConfig(**TINY, state_feedback=feedback, detach_between_windows=False)
+    model = TemporalCorrection(cfg).double()
+    _random_last_layer(model)
+    model.double()
+    J, J0 = _posed(6, 3, dtype=torch.float64)  # two windows of W = 4
+    J.requires_grad_(True)
+    assert torch.autograd.gradcheck(lambda x: model(x, J0).jacobians, (J,), eps=1e-6, atol=1e-5)
+    # and through the parameters of f_C's first layer and W_p, by functional_call
+    names = ["dynamics.first_condition.weight", "project.weight"]
+    params = tuple(dict(model.named_parameters())[n].detach().clone().requires_grad_(True)
+                   for n in names)
+
+    def through_params(*ps):
+        return torch.func.functional_call(model, dict(zip(names, ps)), (J.detach(), J0)).jacobians
+
+    assert torch.autograd.gradcheck(through_params, params, eps=1e-6, atol=1e-5)
+
+
+def test_gradient_reaches_all_parameters():
+    torch.manual_seed(6)
+    model = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=True))
+    _random_last_layer(model)
+    J, J0 = _posed(9, 4)
+    model(J, J0).jacobians.square().sum().backward()
+    for name, p in model.named_parameters():
+        assert p.grad is not None and torch.count_nonzero(p.grad) > 0, name
+
+
+def test_detach_bounds_the_graph():
+    """With detach_between_windows the loss of the last window does not reach frame 0."""
+    torch.manual_seed(7)
+    model = TemporalCorrection(CorrectionConfig(**TINY))
+    _random_last_layer(model)
+    J, J0 = _posed(12, 3)
+    J.requires_grad_(True)
+    model(J, J0).correctives[8:].sum().backward()
+    assert torch.count_nonzero(J.grad[:4]) == 0
+    assert torch.count_nonzero(J.grad[8:]) > 0
+
+
+def test_dtype_and_bad_inputs():
+    model = TemporalCorrection(CorrectionConfig(**TINY)).double()
+    J, J0 = _posed(3, 2, dtype=torch.float64)
+    assert model(J, J0).jacobians.dtype == torch.float64
+    with pytest.raises(ValueError, match="posed_jacobians must have shape"):
+        model(J.reshape(3, 2, 9), J0)
+    with pytest.raises(ValueError, match="rest_jacobians must have shape"):
+        model(J, J0[:1])
+    bad = J.clone()
+    bad[0, 0, 0, 0] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        model(bad, J0)
+    with pytest.raises(ValueError, match="heads must divide width"):
+        CorrectionConfig(width=6, heads=4)
+    with pytest.raises(ValueError, match="augment"):
+        CorrectionConfig(augment=-1)
+    with pytest.raises(TypeError, match="CorrectionConfig"):
+        TemporalCorrection({"window": 4})
