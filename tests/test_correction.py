@@ -1,4 +1,6 @@
 """Tests for smf_lite.models.correction (ANODE temporal correction, paper Sec. 3.4)."""
+import itertools
+
 import pytest
 import torch
 
@@ -11,7 +13,7 @@ from smf_lite.models.correction import (
     window_bounds,
 )
 
-TINY = dict(window=4, augment=3, width=4, heads=2, hidden=8, depth=2, time_features=4)
+TINY = {"window": 4, "augment": 3, "width": 4, "heads": 2, "hidden": 8, "depth": 2, "time_features": 4}
 
 
 def _random_last_layer(model, scale=0.3, seed=0):
@@ -39,7 +41,7 @@ def test_split_stitch_preserves_order_and_count(T):
     assert torch.equal(stitch_windows(windows), x)
     bounds = window_bounds(T, 32)
     assert bounds[0][0] == 0 and bounds[-1][1] == T
-    assert all(a[1] == b[0] for a, b in zip(bounds, bounds[1:]))
+    assert all(a[1] == b[0] for a, b in itertools.pairwise(bounds))
 
 
 def test_window_errors():

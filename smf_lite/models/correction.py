@@ -230,7 +230,7 @@ class WindowEncoder(nn.Module):
         -------
         (m, 2 d) tensor: per-face encoding, then the mean over faces (same for all faces).
         """
-        m, w, _ = values.shape
+        m, _w, _ = values.shape
         x = self.embed(values) + self.embed_time(time_encoding(times, self.time_features))  # (m, w, d)
         mixed, _ = self.mix(x, x, x, need_weights=False)  # (m, w, d)
         x = self.norm(x + mixed)
@@ -396,7 +396,7 @@ class TemporalCorrection(nn.Module):
 
         cfg = self.config
         W = cfg.window
-        opts = dict(dtype=J.dtype, device=J.device)
+        opts = {"dtype": J.dtype, "device": J.device}
         J0_flat = J0.reshape(m, 9)
         flat = J.reshape(T, m, 9)
 
