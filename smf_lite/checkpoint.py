@@ -1,0 +1,159 @@
+"""Saving and loading model checkpoints.
+
+A checkpoint is one ``torch.save`` file holding plain data only (it loads with
+``weights_only=True``)::
+
+    {
+      "format": "smf_lite.checkpoint/1",
+      "package_version": "0.1.0",          # smf_lite.__version__ that wrote it
+      "model": "SMF",                       # class name, informative
+      "config": {...},                      # the model config as nested dicts
+      "state_dict": {...},                  # the weights
+      "keypoints": {"names": [...] or None, "n_keypoints": K, "keypoint_dim": D},
+      "extra": {...},                       # free: training stage, wall time, history
+    }
+
+Files are written atomically (a temporary file in the same folder, then ``os.replace``),
+so an interrupted save never leaves a half-written checkpoint behind.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "check_keypoint_layout",
+           "atomic_torch_save"]
+
+FORMAT = "smf_lite.checkpoint/1"
+
+
+def _package_version() -> str:
+    from smf_lite import __version__
+
+    return __version__
+
+
+def atomic_torch_save(obj, path) -> Path:
+    """``torch.save(obj, path)`` through a temporary file and ``os.replace``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def save_checkpoint(path, model: torch.nn.Module, config: dict, *, n_keypoints: int,
+                    keypoint_dim: int, keypoint_names=None, extra: dict | None = None) -> Path:
+    """Write a model checkpoint atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination file (its folder is created).
+    model : torch.nn.Module
+        Its ``state_dict()`` is stored.
+    config : dict
+        The model config as plain nested dicts (e.g. ``dataclasses.asdict(cfg)``).
+    n_keypoints, keypoint_dim : int
+        K and D of the keypoint layout the model was trained with.
+    keypoint_names : sequence of str, optional
+        The documented keypoint order (length K).
+    extra : dict, optional
+        Anything else made of plain data (training time, command, history).
+    """
+    if keypoint_names is not None:
+        keypoint_names = [str(n) for n in keypoint_names]
+        if len(keypoint_names) != n_keypoints:
+            raise ValueError(
+                f"keypoint_names has {len(keypoint_names)} names, expected n_keypoints = "
+                f"{n_keypoints}"
+            )
+    payload = {
+        "format": FORMAT,
+        "package_version": _package_version(),
+        "model": type(model).__name__,
+        "config": dict(config),
+        "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        "keypoints": {"names": keypoint_names, "n_keypoints": int(n_keypoints),
+                      "keypoint_dim": int(keypoint_dim)},
+        "extra": dict(extra or {}),
+    }
+    return atomic_torch_save(payload, path)
+
+
+def load_checkpoint(path, *, n_keypoints: int | None = None, keypoint_dim: int | None = None,
+                    keypoint_names=None) -> dict:
+    """Read a checkpoint written by :func:`save_checkpoint` and check it.
+
+    Parameters
+    ----------
+    path : str or Path
+    n_keypoints, keypoint_dim, keypoint_names : optional
+        If given, the checkpoint's keypoint layout must match them
+        (see :func:`check_keypoint_layout`).
+
+    Returns
+    -------
+    dict with the keys listed in the module docstring.
+
+    Raises
+    ------
+    FileNotFoundError
+        No file at ``path``.
+    ValueError
+        Not an smf_lite checkpoint, a corrupted file, or a mismatched keypoint layout.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for a damaged file
+        raise ValueError(f"could not read checkpoint {path}: {exc}") from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(f"{path} is not an smf_lite checkpoint (format {FORMAT!r} expected, "
+                         f"got {got!r})")
+    for key in ("config", "state_dict", "keypoints"):
+        if key not in payload:
+            raise ValueError(f"checkpoint {path} lacks the {key!r} entry")
+    check_keypoint_layout(payload, n_keypoints=n_keypoints, keypoint_dim=keypoint_dim,
+                          keypoint_names=keypoint_names, source=str(path))
+    return payload
+
+
+def check_keypoint_layout(payload: dict, *, n_keypoints=None, keypoint_dim=None,
+                          keypoint_names=None, source: str = "checkpoint") -> None:
+    """Raise ValueError if a checkpoint's keypoint layout differs from the given one."""
+    layout = payload["keypoints"]
+    if n_keypoints is not None and int(n_keypoints) != layout["n_keypoints"]:
+        raise ValueError(
+            f"{source} was trained with K = {layout['n_keypoints']} keypoints, but the data "
+            f"has K = {n_keypoints}; use keypoints in the checkpoint's layout "
+            f"({layout['names'] or 'names not stored'})"
+        )
+    if keypoint_dim is not None and int(keypoint_dim) != layout["keypoint_dim"]:
+        raise ValueError(
+            f"{source} was trained with D = {layout['keypoint_dim']} keypoint dimensions, "
+            f"but the data has D = {keypoint_dim}"
+        )
+    if keypoint_names is not None and layout["names"] is not None:
+        names = [str(n) for n in keypoint_names]
+        if names != layout["names"]:
+            diff = [(i, a, b) for i, (a, b) in enumerate(zip(layout["names"], names)) if a != b]
+            raise ValueError(
+                f"{source} expects the keypoint order {layout['names']}, got {names} "
+                f"(first differences: {diff[:3]})"
+            )

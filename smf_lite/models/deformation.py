@@ -1,0 +1,222 @@
+"""Per-frame deformation f_D: rest mesh + per-frame motion code -> per-face Jacobians.
+
+Paper Sec. 3.3, Eq. 8:  J_k = J_0 + f_D(J_0, z_k, C).
+
+For every face f of the rest mesh X0 the network reads
+
+* J_0[f], the rest Jacobian (the tangent projector P_f = I - n_f n_f^T, i.e. the identity
+  in the face frame; see :mod:`smf_lite.geometry.frames`), flattened to 9 numbers;
+* C[f], per-face features of X0: normalised centroid, normal and Wave Kernel Signature,
+  passed through a shallow *shared per-face PointNet* (a per-face MLP, a max-pool over
+  all faces to a global feature, the global feature concatenated back to every face),
+  trained jointly with f_D;
+* z_k, the frame's kinetic code (K*D numbers; or, with ``use_kinetic_codes=False``, the
+  raw scaled keypoint displacements, the NJF-style baseline), and optionally a
+  per-sequence context (the first frame's centred keypoints, see below).
+
+The first layer of the MLP is linear in the concatenation [face part, frame part], so it
+is split into two Linear maps whose outputs are added by broadcasting:
+``W [a_f; b_k] = W_face a_f + W_frame b_k`` -> (m, H) + (T, H) -> (T, m, H). The face part
+(features, PointNet, W_face) is computed once per mesh and forward pass, not once per
+frame. The output residual R (9 per face) is added to J_0 and the result projected onto
+the rest tangent plane, ``J_k = (J_0 + R) P``, so predicted and ground-truth Jacobians
+share the convention ``J n = 0``. The last layer starts at zero: an untrained f_D returns
+the rest pose.
+
+Global position (a choice beyond the paper; the Poisson solve only fixes shape): the
+network also predicts a per-frame offset o_k (3 numbers) from the global PointNet feature
+and the motion inputs; the mesh is then placed with its area-weighted centroid at
+``anchor_k + o_k`` (see :class:`smf_lite.models.SMF`).
+
+Why a first-frame context: the codes describe gamma_k - gamma_0 only. If a clip does not
+start in the rest pose of X0, nothing else tells f_D the absolute pose of frame 0, so by
+default (``use_first_frame=True``) the centred, scaled first-frame keypoints are added to
+the per-frame input.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from smf_lite.geometry import PoissonSolver, face_features, validate_mesh
+from smf_lite.geometry.mesh import face_areas
+
+__all__ = ["DeformationConfig", "MeshContext", "prepare_mesh", "PerFacePointNet",
+           "DeformationNet", "area_weighted_centroid"]
+
+
+@dataclass
+class DeformationConfig:
+    """Hyperparameters of f_D and its per-face PointNet."""
+
+    code_size: int = 66             # K*D of the per-frame input (set by SMFConfig)
+    keypoint_dim: int = 3           # D (the offset head reads the D-dim centroid motion)
+    use_kinetic_codes: bool = True  # False: raw keypoint displacements (NJF-style baseline)
+    use_first_frame: bool = True    # add the centred first-frame keypoints to the input
+    n_wks: int = 16                 # E, Wave Kernel Signature energies in C
+    n_eigen: int = 64               # Laplacian eigenpairs behind the WKS
+    pointnet_width: int = 64        # per-face MLP width of the PointNet
+    pointnet_out: int = 32          # per-face and global feature size from the PointNet
+    hidden: int = 128               # width of f_D's MLP (per face, per frame)
+    n_layers: int = 3               # Linear layers of f_D (first split, last -> 9)
+    offset_hidden: int = 64         # width of the global-offset head
+
+    def __post_init__(self):
+        for name in ("code_size", "pointnet_width", "pointnet_out", "hidden", "offset_hidden"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"DeformationConfig.{name} must be a positive int, got {v!r}")
+        if self.n_layers < 2:
+            raise ValueError(f"DeformationConfig.n_layers must be >= 2, got {self.n_layers}")
+        if self.keypoint_dim not in (2, 3):
+            raise ValueError(
+                f"DeformationConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim}")
+        if self.n_wks < 0:
+            raise ValueError(f"DeformationConfig.n_wks must be >= 0, got {self.n_wks}")
+
+    @property
+    def feature_dim(self) -> int:
+        """Per-face feature size: centroid 3 + normal 3 + E WKS values."""
+        return 6 + self.n_wks
+
+    @property
+    def frame_dim(self) -> int:
+        """Per-frame input size: code (K*D) + first-frame context (K*D, optional)."""
+        return self.code_size * (2 if self.use_first_frame else 1)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class MeshContext:
+    """Everything about one rest mesh that does not change over time, computed once.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float32 tensor, the rest vertices X0
+    faces : (m, 3) int64 tensor
+    solver : PoissonSolver (factorised once)
+    features : (m, 6 + E) float32 tensor, C = [centroid, normal, WKS]
+    J0 : (m, 3, 3) float32 tensor, rest Jacobians (tangent projectors)
+    vertex_weights : (n,) float32 tensor, lumped area per vertex, summing to 1
+        (for a triangulation-independent centroid)
+    rest_offsets : (n, 3) float32 tensor
+        Each vertex's component mean minus the whole mesh's weighted centroid at rest: keeps
+        the relative placement of separate components (eyes, ...) after the solve.
+    """
+
+    def __init__(self, vertices, faces, n_wks: int = 16, n_eigen: int = 64):
+        V, F = validate_mesh(vertices, faces, allow_nonmanifold=True)
+        self.n_vertices, self.n_faces = V.shape[0], F.shape[0]
+        self.solver = PoissonSolver(V, F)
+        self.faces = torch.as_tensor(F, dtype=torch.int64)
+        self.vertices = torch.as_tensor(V, dtype=torch.float32)
+        self.features = torch.as_tensor(face_features(V, F, n_wks=n_wks, n_eigen=n_eigen))
+        J0 = self.solver.jacobians(torch.as_tensor(V))                 # (m, 3, 3), float64
+        self.J0 = J0.to(torch.float32)
+        a = face_areas(V, F) / 3.0
+        w = np.bincount(F.ravel(), weights=np.repeat(a, 3), minlength=V.shape[0])
+        self.vertex_weights = torch.as_tensor(w / w.sum(), dtype=torch.float32)
+        rest = self.vertices
+        comp_mean = self.solver.component_means(rest)[..., self.solver._labels(rest), :]
+        self.rest_offsets = comp_mean - area_weighted_centroid(rest, self.vertex_weights)
+        self.n_components = self.solver.n_components
+
+    def __repr__(self):
+        return (f"MeshContext(n={self.n_vertices}, m={self.n_faces}, "
+                f"components={self.n_components}, features={tuple(self.features.shape)})")
+
+
+def prepare_mesh(rest_vertices, faces, config: DeformationConfig | None = None) -> MeshContext:
+    """Validate a rest mesh and build its :class:`MeshContext` (features, J0, solver)."""
+    config = config or DeformationConfig()
+    return MeshContext(rest_vertices, faces, n_wks=config.n_wks, n_eigen=config.n_eigen)
+
+
+def area_weighted_centroid(X: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+    """(..., n, 3) vertices, (n,) weights summing to 1 -> (..., 3) centroid."""
+    return (X * weights.to(X)[:, None]).sum(-2)
+
+
+class PerFacePointNet(nn.Module):
+    """Shallow shared PointNet over faces: per-face MLP, max-pool, concatenate back.
+
+    (m, F_in) features -> (m, 2 * pointnet_out) per-face codes, (pointnet_out,) global code.
+    """
+
+    def __init__(self, in_dim: int, width: int, out_dim: int):
+        super().__init__()
+        self.local = nn.Sequential(nn.Linear(in_dim, width), nn.ReLU(),
+                                   nn.Linear(width, out_dim), nn.ReLU())
+        self.mix = nn.Sequential(nn.Linear(2 * out_dim, 2 * out_dim), nn.ReLU())
+
+    def forward(self, C: torch.Tensor):
+        h = self.local(C)                                            # (m, P)
+        g = h.max(dim=0).values                                      # (P,)
+        out = self.mix(torch.cat([h, g.expand_as(h)], dim=-1))       # (m, 2P)
+        return out, g
+
+
+class DeformationNet(nn.Module):
+    """f_D of Eq. 8 with the split first layer; see the module docstring."""
+
+    def __init__(self, config: DeformationConfig):
+        super().__init__()
+        if not isinstance(config, DeformationConfig):
+            raise TypeError(f"config must be a DeformationConfig, got {type(config).__name__}")
+        self.config = c = config
+        self.pointnet = PerFacePointNet(c.feature_dim, c.pointnet_width, c.pointnet_out)
+        face_in = 9 + 2 * c.pointnet_out
+        self.face_layer = nn.Linear(face_in, c.hidden)               # W_face (bias here)
+        self.frame_layer = nn.Linear(c.frame_dim, c.hidden, bias=False)  # W_frame
+        layers = []
+        for _ in range(c.n_layers - 2):
+            layers += [nn.Linear(c.hidden, c.hidden), nn.ReLU()]
+        self.trunk = nn.Sequential(*layers)
+        self.head = nn.Linear(c.hidden, 9)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+        self.offset = nn.Sequential(
+            nn.Linear(c.pointnet_out + c.frame_dim + c.keypoint_dim, c.offset_hidden), nn.ReLU(),
+            nn.Linear(c.offset_hidden, 3))
+        nn.init.zeros_(self.offset[-1].weight)
+        nn.init.zeros_(self.offset[-1].bias)
+
+    def face_term(self, ctx: MeshContext):
+        """The time-independent part: (m, H) first-layer face term and (P,) global feature."""
+        C = ctx.features.to(self.face_layer.weight)
+        J0 = ctx.J0.to(C)
+        per_face, g = self.pointnet(C)                               # (m, 2P), (P,)
+        a = torch.cat([J0.flatten(-2), per_face], dim=-1)            # (m, 9 + 2P)
+        return self.face_layer(a), g                                 # (m, H), (P,)
+
+    def forward(self, ctx: MeshContext, frame_inputs: torch.Tensor, centroid_motion: torch.Tensor,
+                face_term=None):
+        """Posed Jacobians and global offsets for T frames.
+
+        Parameters
+        ----------
+        ctx : MeshContext
+        frame_inputs : (T, frame_dim) tensor
+            Per-frame code (and first-frame context) from :meth:`SMF.motion_inputs`.
+        centroid_motion : (T, D) tensor
+            c_k - c_0, the keypoint centroid's motion (scaled).
+        face_term : optional tuple from :meth:`face_term` (reuse it across windows).
+
+        Returns
+        -------
+        J : (T, m, 3, 3) tensor, ``(J0 + R) @ J0`` (tangent projected)
+        offsets : (T, 3) tensor, o_k
+        """
+        T = frame_inputs.shape[0]
+        a, g = face_term if face_term is not None else self.face_term(ctx)   # (m, H), (P,)
+        b = self.frame_layer(frame_inputs)                                    # (T, H)
+        h = torch.relu(a.unsqueeze(0) + b.unsqueeze(1))                      # (T, m, H)
+        R = self.head(self.trunk(h)).unflatten(-1, (3, 3))                   # (T, m, 3, 3)
+        J0 = ctx.J0.to(R)
+        J = (J0 + R) @ J0                                                    # (T, m, 3, 3)
+        o_in = torch.cat([g.expand(T, -1), frame_inputs, centroid_motion], dim=-1)
+        return J, self.offset(o_in)                                          # (T, 3)

@@ -1,0 +1,337 @@
+"""Kinetic codes: a self-attention autoencoder over keypoint displacements (paper Sec. 3.2).
+
+A motion is given as keypoints over time, gamma_k of shape (K, D) for frames k = 0..T-1
+(D = 3 for 3D keypoints, D = 2 for image keypoints). The paper feeds the network the
+displacement of every frame from the first one (Eq. 3),
+
+    gamma_k^delta = gamma_k - gamma_0,
+
+and trains a multi-head self-attention autoencoder over the *whole sequence*
+
+    z = E(gamma^delta_1, ..., gamma^delta_T)          (Eq. 4)
+    gamma_hat^delta = D(z)                            (Eq. 5)
+    L_gamma = sum_k || gamma_hat^delta_k - gamma^delta_k ||^2     (Eq. 6)
+
+so that each per-frame code z_k (the *kinetic code*, K*D numbers like gamma_k) has seen
+the whole motion. After this stage the autoencoder is frozen and only z is used.
+
+Translation, as done here (a documented choice beyond the paper): with
+``centre_keypoints=True`` every frame's keypoints are first taken relative to their own
+centroid c_k = mean_j gamma_k[j], so the displacement is
+``(gamma_k - c_k) - (gamma_0 - c_0)``. The codes then describe articulation only and stay
+bounded on long walks; the global trajectory c_k is returned separately by
+:func:`keypoint_displacements` and used by the deformation model to place the mesh.
+Displacements are divided by a scalar ``scale`` (a buffer fitted once on the training
+data with :meth:`KineticAutoencoder.fit_scale`) so that the network sees numbers near 1.
+
+Shapes: B sequences in a batch, T frames, K keypoints, D dimensions per keypoint.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import nn
+
+__all__ = [
+    "KineticCodeConfig",
+    "KineticAutoencoder",
+    "keypoint_displacements",
+    "sinusoidal_encoding",
+    "reconstruction_loss",
+]
+
+
+@dataclass
+class KineticCodeConfig:
+    """Hyperparameters of the kinetic-code autoencoder."""
+
+    n_keypoints: int = 22          # K, keypoints per frame (must match the data)
+    keypoint_dim: int = 3          # D, 3 for 3D keypoints, 2 for image keypoints
+    d_model: int = 64              # width of the attention layers
+    n_heads: int = 4               # attention heads (d_model must be divisible by it)
+    n_layers: int = 2              # self-attention layers in the encoder and in the decoder
+    d_ff: int = 128                # hidden width of each layer's feed-forward block
+    dropout: float = 0.0           # small data: dropout hurt more than it helped here
+    centre_keypoints: bool = True  # take keypoints relative to their per-frame centroid
+    time_period: float = 10000.0   # longest period of the sinusoidal frame encoding
+
+    def __post_init__(self):
+        for name in ("n_keypoints", "d_model", "n_heads", "n_layers", "d_ff"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < 1:
+                raise ValueError(f"KineticCodeConfig.{name} must be a positive int, got {value!r}")
+        if self.keypoint_dim not in (2, 3):
+            raise ValueError(
+                f"KineticCodeConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim!r}"
+            )
+        if self.d_model % self.n_heads != 0:
+            raise ValueError(
+                f"KineticCodeConfig.d_model ({self.d_model}) must be divisible by "
+                f"n_heads ({self.n_heads})"
+            )
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"KineticCodeConfig.dropout must be in [0, 1), got {self.dropout}")
+
+    @property
+    def code_size(self) -> int:
+        """K * D, the size of one frame's code (the same as one frame of keypoints)."""
+        return self.n_keypoints * self.keypoint_dim
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _check_keypoints(keypoints: torch.Tensor, name: str = "keypoints", K=None, D=None):
+    if not isinstance(keypoints, torch.Tensor):
+        raise TypeError(f"{name} must be a torch.Tensor, got {type(keypoints).__name__}")
+    if keypoints.dim() not in (3, 4):
+        raise ValueError(
+            f"{name} should have shape (T, K, D) or (B, T, K, D), got {tuple(keypoints.shape)}"
+        )
+    if K is not None and keypoints.shape[-2] != K:
+        raise ValueError(
+            f"{name} has {keypoints.shape[-2]} keypoints per frame, expected K = {K} "
+            f"(shape {tuple(keypoints.shape)})"
+        )
+    if D is not None and keypoints.shape[-1] != D:
+        raise ValueError(
+            f"{name} has keypoint dimension D = {keypoints.shape[-1]}, expected D = {D} "
+            f"(shape {tuple(keypoints.shape)})"
+        )
+    if keypoints.shape[-3] < 1:
+        raise ValueError(f"{name} has no frames (shape {tuple(keypoints.shape)})")
+    if not torch.isfinite(keypoints).all():
+        raise ValueError(f"{name} contains NaN or inf values")
+
+
+def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True):
+    """Displacements of every frame from the first one (paper Eq. 3).
+
+    Parameters
+    ----------
+    keypoints : (T, K, D) or (B, T, K, D) tensor
+        Keypoint positions over time.
+    centre : bool
+        If True, keypoints are first taken relative to their per-frame centroid, so the
+        displacement is ``(gamma_k - c_k) - (gamma_0 - c_0)``.
+
+    Returns
+    -------
+    delta : (..., T, K, D) tensor
+        gamma_k^delta; frame 0 is all zeros.
+    centroid : (..., T, D) tensor
+        c_k, the mean keypoint of every frame (the global trajectory).
+    """
+    _check_keypoints(keypoints)
+    centroid = keypoints.mean(dim=-2)                       # (..., T, D)
+    rel = keypoints - centroid.unsqueeze(-2) if centre else keypoints
+    delta = rel - rel[..., :1, :, :]                        # (..., T, K, D)
+    return delta, centroid
+
+
+def sinusoidal_encoding(positions: torch.Tensor, dim: int, period: float = 10000.0):
+    """Transformer sinusoidal encoding of (fractional) frame positions.
+
+    Parameters
+    ----------
+    positions : (T,) or (B, T) tensor
+        Frame indices (or times).
+    dim : int
+        Encoding width (even).
+
+    Returns
+    -------
+    (..., T, dim) tensor, same dtype and device as ``positions`` (float).
+    """
+    positions = positions.to(torch.get_default_dtype()) if not positions.is_floating_point() \
+        else positions
+    half = dim // 2
+    freq = torch.exp(
+        -math.log(period) * torch.arange(half, dtype=positions.dtype, device=positions.device)
+        / max(half, 1)
+    )                                                       # (dim/2,)
+    angles = positions.unsqueeze(-1) * freq                 # (..., T, dim/2)
+    enc = torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1)
+    if dim % 2:
+        enc = torch.cat([enc, torch.zeros_like(enc[..., :1])], dim=-1)
+    return enc
+
+
+class _AttentionStack(nn.Module):
+    """Linear lift + frame encoding + self-attention layers + linear projection."""
+
+    def __init__(self, in_dim: int, out_dim: int, cfg: KineticCodeConfig):
+        super().__init__()
+        self.d_model = cfg.d_model
+        self.period = cfg.time_period
+        self.lift = nn.Linear(in_dim, cfg.d_model)
+        layer = nn.TransformerEncoderLayer(
+            d_model=cfg.d_model, nhead=cfg.n_heads, dim_feedforward=cfg.d_ff,
+            dropout=cfg.dropout, batch_first=True, norm_first=True,
+        )
+        self.layers = nn.TransformerEncoder(layer, cfg.n_layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(cfg.d_model)
+        self.project = nn.Linear(cfg.d_model, out_dim)
+
+    def forward(self, x: torch.Tensor, padding_mask: torch.Tensor | None) -> torch.Tensor:
+        B, T, _ = x.shape                                   # x: (B, T, in_dim)
+        frames = torch.arange(T, device=x.device, dtype=x.dtype)
+        h = self.lift(x) + sinusoidal_encoding(frames, self.d_model, self.period)  # (B, T, d)
+        h = self.layers(h, src_key_padding_mask=padding_mask)                       # (B, T, d)
+        return self.project(self.norm(h))                                            # (B, T, out)
+
+
+class KineticAutoencoder(nn.Module):
+    """Self-attention autoencoder whose per-frame latents are the kinetic codes.
+
+    ``encode`` maps keypoints (T, K, D) or (B, T, K, D) to codes of the same shape;
+    ``decode`` maps codes back to (scaled back) displacements gamma^delta.
+    Batches of sequences of different lengths are padded at the end and described by
+    ``lengths`` (B,) or a boolean ``padding_mask`` (B, T), True at padded frames; padded
+    frames never influence valid ones (they are masked out of every attention).
+    """
+
+    def __init__(self, config: KineticCodeConfig):
+        super().__init__()
+        if not isinstance(config, KineticCodeConfig):
+            raise TypeError(f"config must be a KineticCodeConfig, got {type(config).__name__}")
+        self.config = config
+        KD = config.code_size
+        self.encoder = _AttentionStack(KD, KD, config)
+        self.decoder = _AttentionStack(KD, KD, config)
+        # scalar displacement scale (metres for 3D data); fitted by fit_scale, saved with weights
+        self.register_buffer("scale", torch.ones(()))
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def padding_mask_from_lengths(lengths, T: int, device=None) -> torch.Tensor:
+        """(B,) lengths -> (B, T) boolean mask, True at padded frames."""
+        lengths = torch.as_tensor(lengths, device=device)
+        if lengths.dim() != 1:
+            raise ValueError(f"lengths should have shape (B,), got {tuple(lengths.shape)}")
+        if (lengths < 1).any() or (lengths > T).any():
+            raise ValueError(f"lengths must lie in [1, {T}], got {lengths.tolist()}")
+        return torch.arange(T, device=lengths.device)[None, :] >= lengths[:, None]
+
+    def _prepare(self, keypoints, lengths, padding_mask):
+        cfg = self.config
+        _check_keypoints(keypoints, K=cfg.n_keypoints, D=cfg.keypoint_dim)
+        single = keypoints.dim() == 3
+        kp = keypoints.unsqueeze(0) if single else keypoints          # (B, T, K, D)
+        B, T = kp.shape[:2]
+        if lengths is not None and padding_mask is not None:
+            raise ValueError("give either lengths or padding_mask, not both")
+        if lengths is not None:
+            padding_mask = self.padding_mask_from_lengths(lengths, T, device=kp.device)
+        if padding_mask is not None:
+            if padding_mask.shape != (B, T) or padding_mask.dtype != torch.bool:
+                raise ValueError(
+                    f"padding_mask should be a bool tensor of shape {(B, T)}, got "
+                    f"{padding_mask.dtype} {tuple(padding_mask.shape)}"
+                )
+            if padding_mask[:, 0].any():
+                raise ValueError("padding_mask marks frame 0 as padding; pad at the end")
+        return kp, single, padding_mask
+
+    @torch.no_grad()
+    def fit_scale(self, keypoint_sequences) -> float:
+        """Set ``scale`` to the RMS displacement over a list of (T, K, D) sequences."""
+        total, count = 0.0, 0
+        for kp in keypoint_sequences:
+            kp = torch.as_tensor(kp, dtype=torch.float64)
+            delta, _ = keypoint_displacements(kp, centre=self.config.centre_keypoints)
+            total += float((delta ** 2).sum())
+            count += delta.numel()
+        if count == 0:
+            raise ValueError("fit_scale needs at least one non-empty sequence")
+        rms = math.sqrt(total / count) if total > 0 else 1.0
+        self.scale.fill_(max(rms, 1e-6))
+        return float(self.scale)
+
+    # ------------------------------------------------------------------ model
+    def displacements(self, keypoints: torch.Tensor) -> torch.Tensor:
+        """gamma^delta of (B, T, K, D) keypoints, divided by ``scale``: (B, T, K*D)."""
+        delta, _ = keypoint_displacements(keypoints, centre=self.config.centre_keypoints)
+        return delta.flatten(-2) / self.scale.to(delta)
+
+    def encode(self, keypoints, lengths=None, padding_mask=None) -> torch.Tensor:
+        """Kinetic codes z (Eq. 4).
+
+        Parameters
+        ----------
+        keypoints : (T, K, D) or (B, T, K, D) tensor
+        lengths : (B,) ints, optional
+            Valid frames per sequence of a padded batch.
+        padding_mask : (B, T) bool tensor, optional
+            True at padded frames (alternative to ``lengths``).
+
+        Returns
+        -------
+        z : (T, K*D) or (B, T, K*D) tensor; rows at padded frames are meaningless.
+        """
+        kp, single, mask = self._prepare(keypoints, lengths, padding_mask)
+        z = self.encoder(self.displacements(kp), mask)                # (B, T, K*D)
+        return z[0] if single else z
+
+    def decode(self, codes: torch.Tensor, padding_mask=None) -> torch.Tensor:
+        """Decoded displacements gamma_hat^delta (Eq. 5), in keypoint units.
+
+        codes : (T, K*D) or (B, T, K*D) -> (T, K, D) or (B, T, K, D)
+        """
+        single = codes.dim() == 2
+        c = codes.unsqueeze(0) if single else codes
+        out = self.decoder(c, padding_mask) * self.scale.to(c)         # (B, T, K*D)
+        out = out.unflatten(-1, (self.config.n_keypoints, self.config.keypoint_dim))
+        return out[0] if single else out
+
+    def forward(self, keypoints, lengths=None, padding_mask=None):
+        """Encode then decode: returns (codes, reconstructed displacements)."""
+        kp, single, mask = self._prepare(keypoints, lengths, padding_mask)
+        z = self.encoder(self.displacements(kp), mask)
+        rec = self.decode(z, mask)
+        return (z[0], rec[0]) if single else (z, rec)
+
+    def loss(self, keypoints, lengths=None, padding_mask=None) -> torch.Tensor:
+        """L_gamma (Eq. 6) per valid frame, in squared scaled units (see reconstruction_loss)."""
+        kp, _, mask = self._prepare(keypoints, lengths, padding_mask)
+        _, rec = self.forward(kp, padding_mask=mask)
+        delta, _ = keypoint_displacements(kp, centre=self.config.centre_keypoints)
+        s = self.scale.to(delta)
+        return reconstruction_loss(rec / s, delta / s, mask)
+
+
+def reconstruction_loss(decoded, target, padding_mask=None) -> torch.Tensor:
+    """Mean over valid frames of sum_j ||decoded_kj - target_kj||^2 (Eq. 6 per frame).
+
+    decoded, target : (B, T, K, D) tensors; padding_mask : (B, T) bool, True = padded.
+    """
+    if decoded.shape != target.shape:
+        raise ValueError(
+            f"decoded {tuple(decoded.shape)} and target {tuple(target.shape)} differ in shape"
+        )
+    per_frame = ((decoded - target) ** 2).sum(dim=(-1, -2))           # (B, T)
+    if padding_mask is None:
+        return per_frame.mean()
+    valid = (~padding_mask).to(per_frame)
+    return (per_frame * valid).sum() / valid.sum()
+
+
+def pad_sequences(sequences):
+    """Stack (T_b, K, D) tensors into a zero-padded (B, T_max, K, D) batch and (B,) lengths.
+
+    Padded frames repeat the last valid frame (harmless: they are masked out).
+    """
+    if len(sequences) == 0:
+        raise ValueError("pad_sequences needs at least one sequence")
+    lengths = torch.tensor([s.shape[0] for s in sequences])
+    T = int(lengths.max())
+    out = []
+    for s in sequences:
+        pad = T - s.shape[0]
+        out.append(torch.cat([s, s[-1:].expand(pad, *s.shape[1:])], 0) if pad else s)
+    return torch.stack(out), lengths
+
+
+__all__.append("pad_sequences")

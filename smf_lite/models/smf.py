@@ -1,0 +1,462 @@
+"""The assembled model: keypoints over time + any rest mesh -> the animated mesh.
+
+    codes   = E(gamma - gamma_0)            kinetic codes, frozen after stage 1 (Sec. 3.2)
+    J_posed = J_0 + f_D(J_0, codes, C)      per-frame Jacobians (Sec. 3.3, Eq. 8)
+    J       = J_posed + J^C                 optional temporal correction (Sec. 3.4)
+    X       = Poisson(J), placed in space   (Sec. 3.4, last paragraph)
+
+Placement: the Poisson solve returns each connected component centred at the origin.
+We keep the components' relative placement of the rest mesh, then put the mesh's
+area-weighted centroid (a triangulation-independent point) at ``anchor_k + o_k``:
+
+* for 3D keypoints (D = 3) the anchor is the keypoint centroid c_k of frame k, in the
+  keypoints' world frame, and o_k (predicted by f_D's offset head) is the small,
+  pose-dependent gap between the body's centroid and its keypoints' centroid;
+* for 2D keypoints (D = 2) no 3D position can be read off the input: the anchor is the
+  rest mesh's centroid and o_k (predicted from the codes and the 2D centroid motion)
+  carries the whole translation, in the rest mesh's frame.
+
+Keypoints are (T, K, D) in the order the checkpoint stores (``config.keypoint_names``).
+
+Shapes: T frames, K keypoints, D = 2 or 3, n vertices, m faces.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from torch import nn
+
+from .deformation import (DeformationConfig, DeformationNet, MeshContext, area_weighted_centroid,
+                          prepare_mesh)
+from .kinetic_codes import KineticAutoencoder, KineticCodeConfig, keypoint_displacements
+
+__all__ = ["SMFConfig", "SMF", "PreparedSequence"]
+
+
+def _correction_config_class():
+    from .correction import CorrectionConfig  # lazy: the correction lives in its own module
+
+    return CorrectionConfig
+
+
+@dataclass
+class SMFConfig:
+    """The whole model. ``n_keypoints``, ``keypoint_dim`` and the two switches win over the
+    same fields of the sub-configs (they are copied into them in ``__post_init__``)."""
+
+    n_keypoints: int = 22                 # K, keypoints per frame
+    keypoint_dim: int = 3                 # D, 3 (3D keypoints) or 2 (image keypoints)
+    keypoint_names: list | None = None    # the documented keypoint order (length K)
+    use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)
+    use_correction: bool = False          # add the ANODE temporal correction (Sec. 3.4)
+    kinetic: KineticCodeConfig = field(default_factory=KineticCodeConfig)
+    deformation: DeformationConfig = field(default_factory=DeformationConfig)
+    correction: object | None = None      # CorrectionConfig when use_correction
+    chunk_frames: int = 32                # frames per f_D call at inference (bounds memory)
+
+    def __post_init__(self):
+        if not isinstance(self.n_keypoints, int) or self.n_keypoints < 1:
+            raise ValueError(f"SMFConfig.n_keypoints must be a positive int, got "
+                             f"{self.n_keypoints!r}")
+        if self.keypoint_dim not in (2, 3):
+            raise ValueError(f"SMFConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim!r}")
+        if self.keypoint_names is not None:
+            self.keypoint_names = [str(n) for n in self.keypoint_names]
+            if len(self.keypoint_names) != self.n_keypoints:
+                raise ValueError(f"SMFConfig.keypoint_names has {len(self.keypoint_names)} "
+                                 f"names, expected n_keypoints = {self.n_keypoints}")
+        if isinstance(self.kinetic, dict):
+            self.kinetic = KineticCodeConfig(**self.kinetic)
+        if isinstance(self.deformation, dict):
+            self.deformation = DeformationConfig(**self.deformation)
+        self.kinetic = dataclasses.replace(self.kinetic, n_keypoints=self.n_keypoints,
+                                           keypoint_dim=self.keypoint_dim)
+        self.deformation = dataclasses.replace(
+            self.deformation, code_size=self.n_keypoints * self.keypoint_dim,
+            keypoint_dim=self.keypoint_dim, use_kinetic_codes=self.use_kinetic_codes)
+        if self.use_correction:
+            cls = _correction_config_class()
+            if self.correction is None:
+                self.correction = cls()
+            elif isinstance(self.correction, dict):
+                self.correction = cls(**self.correction)
+            elif not isinstance(self.correction, cls):
+                raise TypeError(f"SMFConfig.correction must be a CorrectionConfig, got "
+                                f"{type(self.correction).__name__}")
+        elif isinstance(self.correction, dict):
+            self.correction = _correction_config_class()(**self.correction)
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        d["kinetic"] = dataclasses.asdict(self.kinetic)
+        d["deformation"] = dataclasses.asdict(self.deformation)
+        d["correction"] = (dataclasses.asdict(self.correction)
+                           if self.correction is not None else None)
+        d["keypoint_names"] = list(self.keypoint_names) if self.keypoint_names else None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SMFConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f"unknown SMFConfig fields {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**d)
+
+
+def _flatten(d: dict, prefix="") -> dict:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+@dataclass
+class PreparedSequence:
+    """One training sequence with everything time-independent precomputed (stage 2/3)."""
+
+    ctx: MeshContext
+    keypoints: torch.Tensor       # (T, K, D)
+    frame_inputs: torch.Tensor    # (T, frame_dim), codes (+ context); frozen encoder
+    centroid_motion: torch.Tensor  # (T, D), scaled c_k - c_0
+    anchor: torch.Tensor          # (T, 3)
+    vertices: torch.Tensor        # (T, n, 3) ground truth
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.keypoints.shape[0])
+
+
+class SMF(nn.Module):
+    """Self-supervised Motion Fields (the per-frame part, with a slot for the correction).
+
+    Parameters
+    ----------
+    config : SMFConfig
+    """
+
+    def __init__(self, config: SMFConfig | None = None):
+        super().__init__()
+        config = config or SMFConfig()
+        if not isinstance(config, SMFConfig):
+            raise TypeError(f"config must be an SMFConfig, got {type(config).__name__}")
+        self.config = config
+        self.kinetic = KineticAutoencoder(config.kinetic)
+        self.deformation = DeformationNet(config.deformation)
+        if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
+            from .correction import TemporalCorrection
+
+            self.correction = TemporalCorrection(config.correction)
+        else:
+            self.correction = None
+
+    # ------------------------------------------------------------------ inputs
+    def prepare(self, rest_vertices, faces) -> MeshContext:
+        """Validate a rest mesh and compute its time-independent context once."""
+        if faces is None or (hasattr(faces, "__len__") and len(faces) == 0):
+            raise ValueError("faces: the rest mesh has no faces; SMF needs a triangle mesh "
+                             "(faces of shape (m, 3), m >= 1)")
+        return prepare_mesh(rest_vertices, faces, self.config.deformation)
+
+    def check_keypoints(self, keypoints, name: str = "keypoints") -> torch.Tensor:
+        """(T, K, D) array/tensor -> float32 tensor, or a ValueError saying what is wrong."""
+        if isinstance(keypoints, np.ndarray):
+            keypoints = torch.from_numpy(np.ascontiguousarray(keypoints))
+        if not isinstance(keypoints, torch.Tensor):
+            raise TypeError(f"{name} must be a numpy array or torch tensor, got "
+                            f"{type(keypoints).__name__}")
+        K, D = self.config.n_keypoints, self.config.keypoint_dim
+        if keypoints.dim() != 3:
+            raise ValueError(f"{name} should have shape (T, K, D) = (T, {K}, {D}), got "
+                             f"{tuple(keypoints.shape)}")
+        T, k, d = keypoints.shape
+        if k != K:
+            raise ValueError(f"{name} has K = {k} keypoints per frame, but this model was "
+                             f"trained with K = {K} (order: {self.config.keypoint_names})")
+        if d != D:
+            raise ValueError(f"{name} has D = {d} values per keypoint, but this model was "
+                             f"trained with D = {D}")
+        if T < 1:
+            raise ValueError(f"{name} has no frames (shape {tuple(keypoints.shape)})")
+        if not keypoints.is_floating_point():
+            raise TypeError(f"{name} must be floating point, got {keypoints.dtype}")
+        if not torch.isfinite(keypoints).all():
+            bad = (~torch.isfinite(keypoints)).nonzero()[0].tolist()
+            raise ValueError(f"{name} contains NaN or inf (first at frame {bad[0]}, "
+                             f"keypoint {bad[1]})")
+        return keypoints.to(torch.float32)
+
+    def motion_inputs(self, keypoints: torch.Tensor):
+        """Per-frame inputs of f_D from (T, K, D) keypoints.
+
+        Returns
+        -------
+        frame_inputs : (T, frame_dim) tensor
+            kinetic codes z_k (or scaled raw displacements), then the first-frame context.
+        centroid_motion : (T, D) tensor, (c_k - c_0) / scale
+        """
+        cfg = self.config
+        scale = self.kinetic.scale.to(keypoints)
+        if cfg.use_kinetic_codes:
+            per_frame = self.kinetic.encode(keypoints)                          # (T, K*D)
+        else:
+            per_frame = self.kinetic.displacements(keypoints[None])[0]           # (T, K*D)
+        _, centroid = keypoint_displacements(keypoints, centre=True)            # (T, D)
+        parts = [per_frame]
+        if cfg.deformation.use_first_frame:
+            first = (keypoints[0] - centroid[0]).flatten() / scale              # (K*D,)
+            parts.append(first.expand(keypoints.shape[0], -1))
+        return torch.cat(parts, -1), (centroid - centroid[:1]) / scale
+
+    def anchor(self, ctx: MeshContext, keypoints: torch.Tensor) -> torch.Tensor:
+        """(T, 3) point where the mesh's area-weighted centroid goes, before the offset."""
+        T = keypoints.shape[0]
+        if self.config.keypoint_dim == 3:
+            return keypoints.mean(dim=1)                                        # (T, 3)
+        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights)
+        return rest.to(keypoints).expand(T, 3)
+
+    # ------------------------------------------------------------------ the model
+    def posed_jacobians(self, ctx: MeshContext, keypoints, frame_inputs=None,
+                        centroid_motion=None, chunk: int | None = None):
+        """Per-frame posed Jacobians J_k (Eq. 8) for a whole sequence, and offsets o_k.
+
+        Parameters
+        ----------
+        ctx : MeshContext from :meth:`prepare`
+        keypoints : (T, K, D) tensor
+        frame_inputs, centroid_motion : optional precomputed :meth:`motion_inputs`
+        chunk : frames per f_D call (default ``config.chunk_frames``; the face term of the
+            first layer is computed once for all chunks)
+
+        Returns
+        -------
+        J_posed : (T, m, 3, 3) tensor; offsets : (T, 3) tensor
+        """
+        if frame_inputs is None:
+            frame_inputs, centroid_motion = self.motion_inputs(keypoints)
+        chunk = chunk or self.config.chunk_frames
+        face_term = self.deformation.face_term(ctx)
+        Js, offs = [], []
+        for s in range(0, frame_inputs.shape[0], chunk):
+            J, o = self.deformation(ctx, frame_inputs[s:s + chunk],
+                                    centroid_motion[s:s + chunk], face_term=face_term)
+            Js.append(J)
+            offs.append(o)
+        return torch.cat(Js), torch.cat(offs)
+
+    def correct(self, ctx: MeshContext, J_posed: torch.Tensor) -> torch.Tensor:
+        """Temporal correction of (T, m, 3, 3) posed Jacobians (identity when switched off)."""
+        if self.correction is None:
+            return J_posed
+        return self.correction(J_posed, ctx.J0.to(J_posed)).jacobians
+
+    def solve(self, ctx: MeshContext, J: torch.Tensor, anchor: torch.Tensor,
+              offsets: torch.Tensor) -> torch.Tensor:
+        """(T, m, 3, 3) Jacobians -> (T, n, 3) vertices, placed (see module docstring)."""
+        X = ctx.solver.solve(J)                                                  # (T, n, 3)
+        X = X + ctx.rest_offsets.to(X)                                           # components
+        X = X - area_weighted_centroid(X, ctx.vertex_weights)[:, None, :]
+        return X + (anchor + offsets)[:, None, :]
+
+    def forward(self, ctx: MeshContext, keypoints: torch.Tensor):
+        """codes -> J_posed -> [correction] -> Poisson -> X.
+
+        Returns X (T, n, 3) and the final Jacobians J (T, m, 3, 3).
+        """
+        keypoints = self.check_keypoints(keypoints)
+        J_posed, offsets = self.posed_jacobians(ctx, keypoints)
+        J = self.correct(ctx, J_posed)
+        return self.solve(ctx, J, self.anchor(ctx, keypoints), offsets), J
+
+    # ------------------------------------------------------------------ public API
+    @torch.no_grad()
+    def animate(self, rest_vertices, faces, keypoints, *, fine_vertices=None, fine_faces=None,
+                face_parent=None, context: MeshContext | None = None):
+        """Animate a rest mesh of any triangulation with a keypoint sequence.
+
+        Parameters
+        ----------
+        rest_vertices : (n, 3) array or tensor, the character in its rest pose (metres)
+        faces : (m, 3) int array or tensor
+        keypoints : (T, K, D) array or tensor, in ``config.keypoint_names`` order
+        fine_vertices, fine_faces, face_parent : optional
+            Full-resolution trick (DESIGN.md "Speed on a CPU"): predict Jacobians on the
+            given (coarse) mesh, give each fine face f the Jacobian of its coarse face
+            ``face_parent[f]`` and solve Poisson on the fine mesh (n_fine, 3)/(m_fine, 3).
+        context : optional MeshContext of (rest_vertices, faces) to skip :meth:`prepare`
+
+        Returns
+        -------
+        X : (T, n, 3) float32, or (T, n_fine, 3) with the fine mesh; numpy if ``keypoints``
+            is numpy, else a torch tensor.
+        """
+        as_numpy = not isinstance(keypoints, torch.Tensor)
+        kp = self.check_keypoints(keypoints if not isinstance(keypoints, (list, tuple))
+                                  else np.asarray(keypoints, dtype=np.float32))
+        ctx = context if context is not None else self.prepare(rest_vertices, faces)
+        was_training = self.training
+        self.eval()
+        try:
+            J_posed, offsets = self.posed_jacobians(ctx, kp)
+            J = self.correct(ctx, J_posed)
+            anchor = self.anchor(ctx, kp)
+            if fine_vertices is None and fine_faces is None and face_parent is None:
+                X = self.solve(ctx, J, anchor, offsets)
+            else:
+                X = self._solve_fine(ctx, J, anchor, offsets, fine_vertices, fine_faces,
+                                     face_parent)
+        finally:
+            self.train(was_training)
+        return X.numpy() if as_numpy else X
+
+    def fine_context(self, fine_vertices, fine_faces, face_parent, ctx: MeshContext):
+        """Cache for the full-resolution trick: fine solver, projectors, offsets."""
+        from smf_lite.geometry import PoissonSolver, face_frames, validate_mesh
+        from smf_lite.geometry.mesh import face_areas
+
+        if fine_vertices is None or fine_faces is None or face_parent is None:
+            raise ValueError("the full-resolution trick needs fine_vertices, fine_faces and "
+                             "face_parent together")
+        Vf, Ff = validate_mesh(fine_vertices, fine_faces, allow_nonmanifold=True)
+        parent = np.asarray(face_parent, dtype=np.int64)
+        if parent.shape != (Ff.shape[0],):
+            raise ValueError(f"face_parent should have shape ({Ff.shape[0]},), got {parent.shape}")
+        if parent.min() < 0 or parent.max() >= ctx.n_faces:
+            raise ValueError(f"face_parent values must index the {ctx.n_faces} coarse faces, "
+                             f"got range [{parent.min()}, {parent.max()}]")
+        solver = PoissonSolver(Vf, Ff)
+        Vt = torch.as_tensor(Vf)
+        P = solver.jacobians(Vt).to(torch.float32)                            # (mf, 3, 3)
+        fine_c = torch.as_tensor(Vf[Ff].mean(1), dtype=torch.float32)        # (mf, 3)
+        coarse_c = ctx.vertices[ctx.faces].mean(1)                             # (m, 3)
+        area = torch.as_tensor(face_areas(Vf, Ff), dtype=torch.float32)
+        return {"solver": solver, "P": P, "parent": torch.as_tensor(parent),
+                "lever": fine_c - coarse_c[parent], "area": area,
+                "faces": torch.as_tensor(Ff, dtype=torch.int64),
+                "coarse_frames": torch.as_tensor(
+                    face_frames(ctx.vertices.numpy(), ctx.faces.numpy()), dtype=torch.float32)}
+
+    def _solve_fine(self, ctx, J, anchor, offsets, fine_vertices, fine_faces, face_parent,
+                    fine=None):
+        fine = fine or self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
+        Xc = self.solve(ctx, J, anchor, offsets)                               # (T, n, 3)
+        # extend each coarse J to 3D: send the rest normal to the deformed unit normal
+        frames = fine["coarse_frames"]                                         # (m, 3, 3)
+        t1, t2, n0 = frames[..., 0], frames[..., 1], frames[..., 2]           # (m, 3) each
+        a1, a2 = J @ t1[..., None], J @ t2[..., None]                         # (T, m, 3, 1)
+        nd = torch.linalg.cross(a1[..., 0], a2[..., 0])                       # (T, m, 3)
+        s = nd.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        nd = nd / s * s.sqrt()                                                # length ~ stretch
+        J_ext = J + nd[..., :, None] * n0[None, :, None, :]                   # (T, m, 3, 3)
+        Jf = J_ext[:, fine["parent"]] @ fine["P"]                             # (T, mf, 3, 3)
+        Xf = fine["solver"].solve(Jf)                                          # (T, nf, 3)
+        # place every fine component: its faces' centroids should sit where the coarse
+        # parent face, moved by J_ext, puts them (first order)
+        Fc = ctx.faces
+        cc = Xc[:, Fc].mean(2)                                                 # (T, m, 3)
+        target = cc[:, fine["parent"]] + (J_ext[:, fine["parent"]]
+                                          @ fine["lever"][None, :, :, None])[..., 0]
+        got = Xf[:, fine["faces"]].mean(2)                                     # (T, mf, 3)
+        labels = torch.as_tensor(fine["solver"].component_labels)
+        face_label = labels[fine["faces"][:, 0]]                               # (mf,)
+        C = fine["solver"].n_components
+        w = fine["area"]
+        diff = (target - got) * w[None, :, None]
+        shift = torch.zeros(J.shape[0], C, 3).index_add_(1, face_label, diff)
+        wsum = torch.zeros(C).index_add_(0, face_label, w)
+        shift = shift / wsum[None, :, None]
+        return Xf + shift[:, labels]
+
+    # ------------------------------------------------------------------ training support
+    def freeze_kinetic_codes(self) -> None:
+        """Stage 2 and later: the autoencoder is fixed (paper Sec. 3.2, last sentence)."""
+        for p in self.kinetic.parameters():
+            p.requires_grad_(False)
+        self.kinetic.eval()
+
+    def train(self, mode: bool = True):
+        super().train(mode)
+        if mode and not any(p.requires_grad for p in self.kinetic.parameters()):
+            self.kinetic.eval()  # a frozen encoder stays in eval mode
+        return self
+
+    @torch.no_grad()
+    def prepare_training_sequences(self, sequences, contexts: dict | None = None):
+        """Precompute mesh contexts (shared per rest mesh) and frozen codes per sequence."""
+        contexts = {} if contexts is None else contexts
+        out = []
+        for seq in sequences:
+            rest = np.asarray(seq.rest_vertices, dtype=np.float64)
+            faces = np.asarray(seq.faces, dtype=np.int64)
+            key = (getattr(seq, "body", None), rest.shape, faces.shape,
+                   hash(rest.tobytes()), hash(faces.tobytes()))
+            if key not in contexts:
+                contexts[key] = self.prepare(rest, faces)
+            ctx = contexts[key]
+            kp = self.check_keypoints(np.asarray(seq.keypoints if self.config.keypoint_dim == 3
+                                                 else seq.keypoints_2d, dtype=np.float32))
+            frame_inputs, centroid_motion = self.motion_inputs(kp)
+            X = torch.as_tensor(np.asarray(seq.vertices, dtype=np.float32))
+            if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != kp.shape[0]:
+                raise ValueError(f"sequence vertices {tuple(X.shape)} do not match "
+                                 f"{kp.shape[0]} frames of a {ctx.n_vertices}-vertex mesh")
+            out.append(PreparedSequence(ctx, kp, frame_inputs, centroid_motion,
+                                        self.anchor(ctx, kp), X))
+        return out
+
+    def forward_prepared(self, p: PreparedSequence, start: int, stop: int,
+                         with_correction: bool = True):
+        """Frames [start, stop) of a prepared sequence -> (X (w, n, 3), J (w, m, 3, 3))."""
+        J_posed, offsets = self.deformation(p.ctx, p.frame_inputs[start:stop],
+                                            p.centroid_motion[start:stop])
+        J = self.correct(p.ctx, J_posed) if with_correction else J_posed
+        return self.solve(p.ctx, J, p.anchor[start:stop], offsets), J
+
+    # ------------------------------------------------------------------ checkpoints
+    def save(self, path, extra: dict | None = None):
+        """Write config, weights and keypoint layout (see :mod:`smf_lite.checkpoint`)."""
+        from smf_lite.checkpoint import save_checkpoint
+
+        c = self.config
+        return save_checkpoint(path, self, c.to_dict(), n_keypoints=c.n_keypoints,
+                               keypoint_dim=c.keypoint_dim, keypoint_names=c.keypoint_names,
+                               extra=extra)
+
+    @classmethod
+    def load(cls, path, *, n_keypoints=None, keypoint_dim=None, keypoint_names=None,
+             return_extra: bool = False):
+        """Build the model a checkpoint describes and load its weights.
+
+        ``n_keypoints`` / ``keypoint_dim`` / ``keypoint_names``, if given, must match the
+        checkpoint's keypoint layout (else ValueError naming both).
+        """
+        from smf_lite.checkpoint import load_checkpoint
+
+        payload = load_checkpoint(path, n_keypoints=n_keypoints, keypoint_dim=keypoint_dim,
+                                  keypoint_names=keypoint_names)
+        model = cls(SMFConfig.from_dict(payload["config"]))
+        model.load_weights(payload, source=str(path))
+        model.eval()
+        return (model, payload["extra"]) if return_extra else model
+
+    def load_weights(self, payload, source: str = "checkpoint") -> None:
+        """Load a checkpoint's weights into this model; a config mismatch is named."""
+        from smf_lite.checkpoint import load_checkpoint
+
+        if not isinstance(payload, dict):
+            payload = load_checkpoint(payload)
+        mine, theirs = _flatten(self.config.to_dict()), _flatten(payload["config"])
+        diff = [f"{k}: checkpoint {theirs.get(k)!r}, model {mine.get(k)!r}"
+                for k in sorted(set(mine) | set(theirs))
+                if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
+        if diff:
+            raise ValueError(f"{source} was written for a different SMFConfig: " + "; ".join(diff))
+        self.load_state_dict(payload["state_dict"])
+

@@ -1,0 +1,392 @@
+"""A small, model-agnostic training loop, and the stages that use it.
+
+:class:`Trainer` knows nothing about the model: it receives a ``step_fn(model, batch)``
+that returns the loss (or ``(loss, logs)``), and an iterable of batches that it walks
+once per epoch. It keeps a loss history (``trainer.history``, a list of dicts ready for
+matplotlib: :func:`plot_history`), shows a ``tqdm.auto`` progress bar, calls callbacks
+after every step and epoch, writes a checkpoint every ``checkpoint_every`` steps and on
+an interruption (Ctrl-C), and resumes from the last checkpoint when started again with
+the same ``out_dir``.
+
+The stages of SMF (paper Sec. 3):
+
+* stage 1, :func:`kinetic_code_stage`: the kinetic-code autoencoder alone (Eq. 6);
+* stage 2, :func:`deformation_stage`: the per-frame deformation f_D with the encoder
+  frozen, loss = vertex + ``JACOBIAN_WEIGHT`` * Jacobian (Eq. 11, alpha = 0.05);
+* stage 3 (end to end with the temporal correction) reuses :class:`Trainer` with its own
+  step function (see ``smf_lite.models.correction``).
+
+The stage helpers take *sequences* duck-typed: any object with ``keypoints`` (T, K, D)
+(and, for stage 2, ``vertices`` (T, n, 3), ``rest_vertices`` (n, 3), ``faces`` (m, 3)).
+``data_tools`` sequences fit, but this module never imports ``data_tools``.
+"""
+from __future__ import annotations
+
+import math
+import random
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from smf_lite.checkpoint import atomic_torch_save
+
+__all__ = [
+    "TrainerConfig", "Trainer", "Callback", "LambdaCallback", "plot_history",
+    "JACOBIAN_WEIGHT", "vertex_jacobian_loss", "kinetic_code_stage", "deformation_stage",
+    "KeypointBatches", "FrameWindows",
+]
+
+JACOBIAN_WEIGHT = 0.05  # alpha of the paper's loss: L = L_vertex + alpha * L_Jacobian (Eq. 11)
+
+
+@dataclass
+class TrainerConfig:
+    """Settings of one training run."""
+
+    max_steps: int = 1000           # optimiser steps in total (over all epochs)
+    lr: float = 1e-3                # Adam learning rate
+    weight_decay: float = 0.0       # Adam weight decay
+    cosine_decay: bool = True       # anneal the learning rate to lr_min with a cosine
+    lr_min: float = 1e-5            # final learning rate when cosine_decay
+    grad_clip: float | None = 1.0   # clip the gradient norm (None: off)
+    checkpoint_every: int = 200     # steps between checkpoints (needs out_dir)
+    out_dir: str | None = None      # where <name>_last.pt lives; None: no checkpoints
+    name: str = "train"             # file prefix and progress-bar label
+    resume: bool = True             # continue from out_dir/<name>_last.pt if present
+    seed: int = 0                   # seeds python, numpy and torch at the start of fit()
+    progress: bool = True           # show a tqdm.auto bar
+
+    def __post_init__(self):
+        if self.max_steps < 0:
+            raise ValueError(f"TrainerConfig.max_steps must be >= 0, got {self.max_steps}")
+        if self.lr <= 0:
+            raise ValueError(f"TrainerConfig.lr must be > 0, got {self.lr}")
+        if self.checkpoint_every < 1:
+            raise ValueError(
+                f"TrainerConfig.checkpoint_every must be >= 1, got {self.checkpoint_every}")
+
+
+class Callback:
+    """Hooks called by :class:`Trainer`; override the ones you need."""
+
+    def on_step_end(self, trainer: "Trainer", step: int, logs: dict) -> None:
+        pass
+
+    def on_epoch_end(self, trainer: "Trainer", epoch: int, logs: dict) -> None:
+        pass
+
+
+class LambdaCallback(Callback):
+    """A callback from plain functions: ``LambdaCallback(on_step_end=fn)``."""
+
+    def __init__(self, on_step_end=None, on_epoch_end=None):
+        self._step, self._epoch = on_step_end, on_epoch_end
+
+    def on_step_end(self, trainer, step, logs):
+        if self._step is not None:
+            self._step(trainer, step, logs)
+
+    def on_epoch_end(self, trainer, epoch, logs):
+        if self._epoch is not None:
+            self._epoch(trainer, epoch, logs)
+
+
+class Trainer:
+    """Generic loop: ``Trainer(config, model, step_fn, data).fit()``.
+
+    Parameters
+    ----------
+    config : TrainerConfig
+    model : torch.nn.Module
+    step_fn : callable
+        ``step_fn(model, batch) -> loss`` or ``-> (loss, logs)`` with ``logs`` a dict of
+        floats; ``loss`` is a scalar tensor to minimise.
+    data : iterable
+        Walked once per epoch (``iter(data)`` is called again for every epoch).
+    parameters : iterable of tensors, optional
+        What to optimise (default: the model's parameters that require grad).
+    callbacks : list of Callback
+    """
+
+    def __init__(self, config: TrainerConfig, model: torch.nn.Module, step_fn, data,
+                 parameters=None, callbacks=()):
+        if not isinstance(config, TrainerConfig):
+            raise TypeError(f"config must be a TrainerConfig, got {type(config).__name__}")
+        if not callable(step_fn):
+            raise TypeError(f"step_fn must be callable, got {type(step_fn).__name__}")
+        self.config, self.model, self.step_fn, self.data = config, model, step_fn, data
+        params = [p for p in (parameters if parameters is not None else model.parameters())
+                  if p.requires_grad]
+        if not params:
+            raise ValueError("Trainer got no parameters that require grad")
+        self.parameters = params
+        self.optimizer = torch.optim.Adam(params, lr=config.lr,
+                                          weight_decay=config.weight_decay)
+        self.callbacks = list(callbacks)
+        self.history: list[dict] = []
+        self.step = 0
+        self.epoch = 0
+        self.elapsed = 0.0  # seconds of training, accumulated over resumes
+
+    # ------------------------------------------------------------- checkpoints
+    @property
+    def checkpoint_path(self) -> Path | None:
+        if self.config.out_dir is None:
+            return None
+        return Path(self.config.out_dir) / f"{self.config.name}_last.pt"
+
+    def save(self, path=None) -> Path:
+        """Write model, optimiser, step, history and RNG states (atomically)."""
+        path = Path(path) if path is not None else self.checkpoint_path
+        if path is None:
+            raise ValueError("no path given and TrainerConfig.out_dir is None")
+        state = {
+            "trainer_config": asdict(self.config),
+            "model": self.model.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "step": self.step, "epoch": self.epoch, "elapsed": self.elapsed,
+            "history": self.history,
+            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                    "python": random.getstate()},
+        }
+        return atomic_torch_save(state, path)
+
+    def load(self, path) -> None:
+        """Restore a state written by :meth:`save`."""
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.step, self.epoch = state["step"], state["epoch"]
+        self.elapsed = state.get("elapsed", 0.0)
+        self.history = list(state["history"])
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        random.setstate(state["rng"]["python"])
+
+    # ------------------------------------------------------------- the loop
+    def _lr(self) -> float:
+        c = self.config
+        if not c.cosine_decay or c.max_steps <= 1:
+            return c.lr
+        frac = min(self.step / (c.max_steps - 1), 1.0)
+        return c.lr_min + 0.5 * (c.lr - c.lr_min) * (1 + math.cos(math.pi * frac))
+
+    def fit(self) -> list[dict]:
+        """Train until ``max_steps``; returns the history (one dict per step)."""
+        c = self.config
+        random.seed(c.seed)
+        np.random.seed(c.seed)
+        torch.manual_seed(c.seed)
+        path = self.checkpoint_path
+        if c.resume and path is not None and path.is_file() and self.step == 0:
+            self.load(path)
+        if self.step >= c.max_steps:
+            return self.history
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=c.max_steps, initial=self.step, desc=c.name, disable=not c.progress,
+                   leave=True)
+        self.model.train()
+        try:
+            while self.step < c.max_steps:
+                epoch_losses = []
+                n_batches = 0
+                for batch in self.data:
+                    if self.step >= c.max_steps:
+                        break
+                    logs = self._one_step(batch)
+                    n_batches += 1
+                    epoch_losses.append(logs["loss"])
+                    bar.update(1)
+                    bar.set_postfix(loss=f"{logs['loss']:.4g}")
+                    for cb in self.callbacks:
+                        cb.on_step_end(self, self.step, logs)
+                    if path is not None and self.step % c.checkpoint_every == 0:
+                        self.save()
+                if n_batches == 0:
+                    raise ValueError("data yielded no batches")
+                self.epoch += 1
+                epoch_logs = {"epoch": self.epoch, "loss": float(np.mean(epoch_losses))}
+                for cb in self.callbacks:
+                    cb.on_epoch_end(self, self.epoch, epoch_logs)
+        except KeyboardInterrupt:
+            if path is not None:
+                self.save()
+            raise
+        finally:
+            bar.close()
+        if path is not None:
+            self.save()
+        self.model.eval()
+        return self.history
+
+    def _one_step(self, batch) -> dict:
+        t0 = time.perf_counter()
+        for group in self.optimizer.param_groups:
+            group["lr"] = self._lr()
+        out = self.step_fn(self.model, batch)
+        loss, extra = (out if isinstance(out, tuple) else (out, {}))
+        if not torch.isfinite(loss):
+            raise FloatingPointError(f"loss became {loss.item()} at step {self.step}")
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.config.grad_clip is not None:
+            torch.nn.utils.clip_grad_norm_(self.parameters, self.config.grad_clip)
+        self.optimizer.step()
+        self.step += 1
+        self.elapsed += time.perf_counter() - t0
+        logs = {"step": self.step, "epoch": self.epoch, "loss": float(loss.detach()),
+                "lr": self.optimizer.param_groups[0]["lr"]}
+        logs.update({k: float(v) for k, v in extra.items()})
+        self.history.append(logs)
+        return logs
+
+
+def plot_history(history, keys=("loss",), ax=None, log=True, smooth: int = 1):
+    """Plot logged values against the step with matplotlib; returns the axes."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6, 3.5))
+    steps = np.array([h["step"] for h in history])
+    for key in keys:
+        y = np.array([h.get(key, np.nan) for h in history], dtype=float)
+        if smooth > 1 and len(y) >= smooth:
+            y = np.convolve(y, np.ones(smooth) / smooth, mode="valid")
+            ax.plot(steps[smooth - 1:], y, label=key)
+        else:
+            ax.plot(steps, y, label=key)
+    if log:
+        ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.legend()
+    return ax
+
+
+# ====================================================================== data
+class KeypointBatches:
+    """Random padded batches of keypoint crops, for stage 1 (one epoch = ``batches``).
+
+    Parameters
+    ----------
+    keypoint_sequences : list of (T_i, K, D) arrays or tensors
+    batch_size : int
+    max_len : int
+        Longest crop; shorter sequences are used whole and padded.
+    batches : int
+        Batches per epoch.
+    min_len : int
+        Shortest crop (variable lengths teach the masks).
+    """
+
+    def __init__(self, keypoint_sequences, batch_size=8, max_len=128, batches=50, min_len=16,
+                 seed=0):
+        if len(keypoint_sequences) == 0:
+            raise ValueError("KeypointBatches needs at least one sequence")
+        self.seqs = [torch.as_tensor(np.asarray(s), dtype=torch.float32)
+                     for s in keypoint_sequences]
+        self.batch_size, self.max_len, self.batches = batch_size, max_len, batches
+        self.min_len = min_len
+        self.rng = np.random.default_rng(seed)
+
+    def __iter__(self):
+        from smf_lite.models.kinetic_codes import pad_sequences
+
+        for _ in range(self.batches):
+            crops = []
+            for i in self.rng.integers(0, len(self.seqs), self.batch_size):
+                s = self.seqs[i]
+                T = s.shape[0]
+                L = int(self.rng.integers(min(self.min_len, T), min(self.max_len, T) + 1))
+                start = int(self.rng.integers(0, T - L + 1))
+                crops.append(s[start:start + L])
+            yield pad_sequences(crops)
+
+
+def kinetic_code_stage(autoencoder, keypoint_sequences, config: TrainerConfig,
+                       batch_size=8, max_len=128, callbacks=()):
+    """Stage 1: fit the displacement scale, then train the autoencoder on Eq. 6.
+
+    Returns the :class:`Trainer` (its ``history`` holds the losses).
+    """
+    if not any(True for _ in autoencoder.parameters()):
+        raise ValueError("autoencoder has no parameters")
+    if config.resume is False or config.out_dir is None or not (
+            Path(config.out_dir) / f"{config.name}_last.pt").is_file():
+        autoencoder.fit_scale(keypoint_sequences)
+    data = KeypointBatches(keypoint_sequences, batch_size=batch_size, max_len=max_len,
+                           batches=max(1, min(100, config.max_steps)), seed=config.seed)
+
+    def step_fn(model, batch):
+        kp, lengths = batch
+        return model.loss(kp, lengths=lengths)
+
+    trainer = Trainer(config, autoencoder, step_fn, data, callbacks=callbacks)
+    trainer.fit()
+    return trainer
+
+
+def vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight: float = JACOBIAN_WEIGHT):
+    """The paper's loss (Eq. 11): mean over frames of sum_i ||X_i - X_i^GT||^2 / n
+    plus ``jacobian_weight`` times the same over faces for the 3x3 Jacobians.
+
+    X, X_gt : (..., n, 3); J, J_gt : (..., m, 3, 3). Returns (loss, logs).
+    """
+    l_vertex = ((X - X_gt) ** 2).sum(-1).mean()
+    l_jac = ((J - J_gt) ** 2).sum((-1, -2)).mean()
+    loss = l_vertex + jacobian_weight * l_jac
+    return loss, {"vertex": float(l_vertex.detach()), "jacobian": float(l_jac.detach())}
+
+
+class FrameWindows:
+    """Random windows of frames from mesh sequences, for stage 2 and 3.
+
+    Each batch is ``(sequence_index, start, stop)``: one sequence, ``window`` consecutive
+    frames (the whole sequence if shorter). One epoch = ``batches`` windows.
+    """
+
+    def __init__(self, lengths, window=16, batches=50, seed=0):
+        if len(lengths) == 0:
+            raise ValueError("FrameWindows needs at least one sequence")
+        self.lengths = [int(t) for t in lengths]
+        self.window, self.batches = window, batches
+        self.rng = np.random.default_rng(seed)
+
+    def __iter__(self):
+        for _ in range(self.batches):
+            i = int(self.rng.integers(0, len(self.lengths)))
+            T = self.lengths[i]
+            W = min(self.window, T)
+            start = int(self.rng.integers(0, T - W + 1))
+            yield i, start, start + W
+
+
+def deformation_stage(model, sequences, config: TrainerConfig, window=16,
+                      jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=()):
+    """Stage 2: train f_D (and the per-face PointNet) with the encoder frozen.
+
+    ``model`` is an :class:`smf_lite.models.SMF`; ``sequences`` duck-typed as in the module
+    docstring. Per mesh the context (features, factorisation, GT Jacobians) and per
+    sequence the frozen kinetic codes are computed once, before the loop.
+    Returns the :class:`Trainer`.
+    """
+    model.freeze_kinetic_codes()
+    prepared = model.prepare_training_sequences(sequences)
+    data = FrameWindows([p.n_frames for p in prepared], window=window,
+                        batches=max(1, min(100, config.max_steps)), seed=config.seed)
+
+    def step_fn(m, batch):
+        i, start, stop = batch
+        p = prepared[i]
+        X, J = m.forward_prepared(p, start, stop)
+        X_gt = p.vertices[start:stop]
+        J_gt = p.ctx.solver.jacobians(X_gt)           # (w, m, 3, 3), cheap: a gather + matmul
+        return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight)
+
+    params = [p for n, p in model.named_parameters() if not n.startswith("kinetic.")]
+    trainer = Trainer(config, model, step_fn, data, parameters=params, callbacks=callbacks)
+    trainer.fit()
+    return trainer
