@@ -24,8 +24,13 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["FORMAT", "save_checkpoint", "load_checkpoint", "check_keypoint_layout",
-           "atomic_torch_save"]
+__all__ = [
+    "FORMAT",
+    "atomic_torch_save",
+    "check_keypoint_layout",
+    "load_checkpoint",
+    "save_checkpoint",
+]
 
 FORMAT = "smf_lite.checkpoint/1"
 

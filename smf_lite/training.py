@@ -34,9 +34,17 @@ import torch
 from smf_lite.checkpoint import atomic_torch_save
 
 __all__ = [
-    "TrainerConfig", "Trainer", "Callback", "LambdaCallback", "plot_history",
-    "JACOBIAN_WEIGHT", "vertex_jacobian_loss", "kinetic_code_stage", "deformation_stage",
-    "KeypointBatches", "FrameWindows",
+    "JACOBIAN_WEIGHT",
+    "Callback",
+    "FrameWindows",
+    "KeypointBatches",
+    "LambdaCallback",
+    "Trainer",
+    "TrainerConfig",
+    "deformation_stage",
+    "kinetic_code_stage",
+    "plot_history",
+    "vertex_jacobian_loss",
 ]
 
 JACOBIAN_WEIGHT = 0.05  # alpha of the paper's loss: L = L_vertex + alpha * L_Jacobian (Eq. 11)
@@ -72,10 +80,10 @@ class TrainerConfig:
 class Callback:
     """Hooks called by :class:`Trainer`; override the ones you need."""
 
-    def on_step_end(self, trainer: "Trainer", step: int, logs: dict) -> None:
+    def on_step_end(self, trainer: Trainer, step: int, logs: dict) -> None:
         pass
 
-    def on_epoch_end(self, trainer: "Trainer", epoch: int, logs: dict) -> None:
+    def on_epoch_end(self, trainer: Trainer, epoch: int, logs: dict) -> None:
         pass
 
 

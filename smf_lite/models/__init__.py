@@ -7,7 +7,13 @@ from .kinetic_codes import KineticAutoencoder, KineticCodeConfig, keypoint_displ
 from .smf import SMF, SMFConfig
 
 __all__ = [
-    "KineticCodeConfig", "KineticAutoencoder", "keypoint_displacements",
-    "DeformationConfig", "DeformationNet", "MeshContext", "prepare_mesh",
-    "SMFConfig", "SMF",
+    "SMF",
+    "DeformationConfig",
+    "DeformationNet",
+    "KineticAutoencoder",
+    "KineticCodeConfig",
+    "MeshContext",
+    "SMFConfig",
+    "keypoint_displacements",
+    "prepare_mesh",
 ]

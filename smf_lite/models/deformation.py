@@ -44,8 +44,14 @@ from torch import nn
 from smf_lite.geometry import PoissonSolver, face_features, validate_mesh
 from smf_lite.geometry.mesh import face_areas
 
-__all__ = ["DeformationConfig", "MeshContext", "prepare_mesh", "PerFacePointNet",
-           "DeformationNet", "area_weighted_centroid"]
+__all__ = [
+    "DeformationConfig",
+    "DeformationNet",
+    "MeshContext",
+    "PerFacePointNet",
+    "area_weighted_centroid",
+    "prepare_mesh",
+]
 
 
 @dataclass

@@ -35,11 +35,11 @@ import torch
 from torch import nn
 
 __all__ = [
-    "KineticCodeConfig",
     "KineticAutoencoder",
+    "KineticCodeConfig",
     "keypoint_displacements",
-    "sinusoidal_encoding",
     "reconstruction_loss",
+    "sinusoidal_encoding",
 ]
 
 
@@ -176,7 +176,7 @@ class _AttentionStack(nn.Module):
         self.project = nn.Linear(cfg.d_model, out_dim)
 
     def forward(self, x: torch.Tensor, padding_mask: torch.Tensor | None) -> torch.Tensor:
-        B, T, _ = x.shape                                   # x: (B, T, in_dim)
+        T = x.shape[1]                                      # x: (B, T, in_dim)
         frames = torch.arange(T, device=x.device, dtype=x.dtype)
         h = self.lift(x) + sinusoidal_encoding(frames, self.d_model, self.period)  # (B, T, d)
         h = self.layers(h, src_key_padding_mask=padding_mask)                       # (B, T, d)

@@ -29,11 +29,16 @@ import numpy as np
 import torch
 from torch import nn
 
-from .deformation import (DeformationConfig, DeformationNet, MeshContext, area_weighted_centroid,
-                          prepare_mesh)
+from .deformation import (
+    DeformationConfig,
+    DeformationNet,
+    MeshContext,
+    area_weighted_centroid,
+    prepare_mesh,
+)
 from .kinetic_codes import KineticAutoencoder, KineticCodeConfig, keypoint_displacements
 
-__all__ = ["SMFConfig", "SMF", "PreparedSequence"]
+__all__ = ["SMF", "PreparedSequence", "SMFConfig"]
 
 
 def _correction_config_class():
@@ -99,7 +104,7 @@ class SMFConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "SMFConfig":
+    def from_dict(cls, d: dict) -> SMFConfig:
         known = {f.name for f in dataclasses.fields(cls)}
         unknown = set(d) - known
         if unknown:
