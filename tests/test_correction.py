@@ -91,7 +91,8 @@ def test_constant_dynamics_integrate_linearly(carry):
     start = torch.zeros(T) if carry else (k // W) * W
     expected = ((k - start) / W)[:, None, None] * c  # (T, 1, 9+A)
     assert torch.allclose(out.states, expected.expand(T, 3, -1), atol=1e-5)
-    assert torch.allclose(out.correctives.reshape(T, 3, 9), model.project(out.states), atol=1e-6)
+    Wp = model.project(out.states).reshape(T, 3, 3, 3)
+    assert torch.allclose(out.correctives, Wp @ J0, atol=1e-6)
     assert torch.allclose(out.jacobians, J + out.correctives)
 
 
@@ -221,3 +222,16 @@ def test_dtype_and_bad_inputs():
         CorrectionConfig(augment=-1)
     with pytest.raises(TypeError, match="CorrectionConfig"):
         TemporalCorrection({"window": 4})
+
+
+def test_correctives_stay_tangent_when_J0_is_a_projector():
+    """With J_0 = I - n n^T (smf_lite's rest Jacobians) the corrective satisfies J^C n = 0."""
+    torch.manual_seed(8)
+    model = TemporalCorrection(CorrectionConfig(**TINY))
+    _random_last_layer(model)
+    n = torch.nn.functional.normalize(torch.randn(5, 3), dim=-1)
+    P = torch.eye(3) - n[:, :, None] * n[:, None, :]
+    J = P + 0.2 * torch.randn(6, 5, 3, 3)
+    out = model(J, P)
+    assert out.correctives.abs().max() > 1e-4
+    assert (out.correctives @ n[None, :, :, None]).abs().max() < 1e-6

@@ -11,7 +11,10 @@ adds a corrective Jacobian J^C_k to each of them so that the motion is coherent 
    and follows d hat J^C / dt = f_C(J_0, E_P, E_C, t) (Eq. 9), integrated with Euler's
    method by `torchdiffeq.odeint` over the window's time points (Eq. 10).
 4. A learned linear map W_p (9 + A -> 9, no bias, so a zero state gives a zero
-   corrective) projects the state back to a 3x3 corrective (Eq. 12).
+   corrective) projects the state back to a 3x3 corrective (Eq. 12). It is applied in the
+   rest frame, J^C_k = (W_p hat J^C_k) J_0: with smf_lite's convention (J_0 = the rest
+   tangent projector P, ``J n = 0``) the corrective has no normal component, like the
+   ground truth; with J_0 = I (face-frame convention) this is W_p alone.
 5. The final Jacobians J_k + J^C_k go to the Poisson solve (done by the caller).
 
 Choices this implementation makes where the paper is silent (all in `CorrectionConfig`):
@@ -416,7 +419,9 @@ class TemporalCorrection(nn.Module):
                 states = odeint(field, state, grid, method="euler")[1:]  # (w, m, 9+A)
             else:
                 states = odeint(field, torch.zeros_like(state), times, method="euler")
-            correctives = self.project(states)  # (w, m, 9), Eq. 12
+            # Eq. 12, expressed in the rest frame: J^C_k = (W_p hat J^C_k) J_0 (with J_0 the
+            # tangent projector this keeps J n = 0, the ground truth's convention)
+            correctives = (self.project(states).reshape(w, m, 3, 3) @ J0).reshape(w, m, 9)
             outputs.append(flat[s:e] + correctives)
             correctives_all.append(correctives)
             if return_states:
