@@ -1,0 +1,55 @@
+"""Geometry core: meshes, the gradient operator, Jacobians, the Poisson solve, features.
+
+Public API::
+
+    validate_mesh, connected_components, face_areas, face_normals, face_centroids
+    gradient_operator, mass_matrix, laplacian
+    face_frames, rest_jacobians, restrict_jacobians, lift_jacobians, stretch_and_rotation
+    PoissonSolver, PoissonSolve, pinned_laplacian
+    wave_kernel_signature, laplacian_eigenpairs, face_features, WKSConfig
+
+Jacobian convention: ``J[f, i, j] = dX_i/dx_j`` (m,3,3), zero along the rest normal;
+see :mod:`smf_lite.geometry.frames`.
+"""
+from .features import WKSConfig, face_features, laplacian_eigenpairs, wave_kernel_signature
+from .frames import (
+    face_frames,
+    lift_jacobians,
+    restrict_jacobians,
+    rest_jacobians,
+    stretch_and_rotation,
+)
+from .grad import gradient_operator, laplacian, mass_matrix
+from .mesh import (
+    connected_components,
+    edge_face_counts,
+    face_areas,
+    face_centroids,
+    face_normals,
+    validate_mesh,
+)
+from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
+
+__all__ = [
+    "validate_mesh",
+    "connected_components",
+    "edge_face_counts",
+    "face_areas",
+    "face_normals",
+    "face_centroids",
+    "gradient_operator",
+    "mass_matrix",
+    "laplacian",
+    "face_frames",
+    "rest_jacobians",
+    "restrict_jacobians",
+    "lift_jacobians",
+    "stretch_and_rotation",
+    "PoissonSolver",
+    "PoissonSolve",
+    "pinned_laplacian",
+    "wave_kernel_signature",
+    "laplacian_eigenpairs",
+    "face_features",
+    "WKSConfig",
+]

@@ -1,0 +1,158 @@
+"""Per-face local frames, rest Jacobians, and reading a Jacobian as stretch + rotation.
+
+Jacobian convention used everywhere in smf_lite
+-----------------------------------------------
+For a rest mesh (V, F) and a deformed mesh X with the same faces, the Jacobian of face
+f is the 3x3 matrix ``J[f]`` with ``J[f, i, j] = dX_i / dx_j``: the gradient of the
+deformed coordinates with respect to the rest coordinates, in the ambient 3D frame.
+For every rest edge e of face f, ``J[f] @ e`` is the matching deformed edge.
+
+A triangle only spans a plane, so the derivative along the rest normal n_f is not
+determined by the vertices. Like NJF and ``igl.grad`` we set it to zero:
+``J[f] @ n_f = 0``. Consequently the Jacobian of the rest mesh itself is not the
+identity but the projector onto the tangent plane, ``P_f = I - n_f n_f^T``. In the
+face's own frame (t1, t2, n) this is ``diag(1, 1, 0)``, i.e. the identity on the
+plane: that is what "the rest Jacobian is the identity in the face frame" means.
+
+The 3x2 *restricted* view ``J[f] @ [t1 t2]`` drops the zero normal column: its two
+columns are where the deformation sends the face's two tangent axes.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .mesh import as_numpy_mesh, face_normals
+
+__all__ = [
+    "face_frames",
+    "rest_jacobians",
+    "restrict_jacobians",
+    "lift_jacobians",
+    "stretch_and_rotation",
+]
+
+
+def face_frames(V, F) -> np.ndarray:
+    """Orthonormal right-handed frame (t1, t2, n) of every face.
+
+    t1 points along the first edge (v1 - v0), n is the unit normal (right-hand rule on
+    v0, v1, v2) and t2 = n x t1.
+
+    Parameters
+    ----------
+    V : (n,3) array or tensor
+    F : (m,3) int array or tensor
+
+    Returns
+    -------
+    frames : (m,3,3) float64 ndarray
+        ``frames[f, :, 0] = t1``, ``frames[f, :, 1] = t2``, ``frames[f, :, 2] = n``
+        (the axes are the columns, so ``frames[f]`` is a rotation matrix that maps
+        face-local coordinates to world coordinates).
+    """
+    V, F = as_numpy_mesh(V, F)
+    e1 = V[F[:, 1]] - V[F[:, 0]]  # (m,3)
+    t1 = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
+    n = face_normals(V, F)
+    t2 = np.cross(n, t1)
+    return np.stack([t1, t2, n], axis=2)  # (m,3,3), columns t1 t2 n
+
+
+def rest_jacobians(V, F) -> np.ndarray:
+    """Jacobians of the rest mesh with respect to itself: tangent-plane projectors.
+
+    Parameters
+    ----------
+    V : (n,3) array
+    F : (m,3) int array
+
+    Returns
+    -------
+    J0 : (m,3,3) float64 ndarray
+        ``J0[f] = I - n_f n_f^T`` (equal to ``PoissonSolver(V, F).jacobians(V)``).
+    """
+    n = face_normals(*as_numpy_mesh(V, F))
+    return np.eye(3)[None] - n[:, :, None] * n[:, None, :]
+
+
+def _frames_like(frames, J: torch.Tensor) -> torch.Tensor:
+    return torch.as_tensor(frames).to(dtype=J.dtype, device=J.device)
+
+
+def restrict_jacobians(J, frames) -> torch.Tensor:
+    """3x3 Jacobians -> the 3x2 view ``J @ [t1 t2]`` in each face's tangent frame.
+
+    Parameters
+    ----------
+    J : (..., m, 3, 3) tensor or array
+        Jacobians in the module's convention.
+    frames : (m,3,3) array or tensor
+        From :func:`face_frames` of the rest mesh.
+
+    Returns
+    -------
+    J32 : (..., m, 3, 2) tensor, dtype/device of J (float64 if J was numpy)
+    """
+    J = torch.as_tensor(J)
+    if J.shape[-2:] != (3, 3):
+        raise ValueError(f"`J` should have shape (..., m, 3, 3), got {tuple(J.shape)}")
+    R = _frames_like(frames, J)
+    if R.shape != (J.shape[-3], 3, 3):
+        raise ValueError(f"`frames` should have shape ({J.shape[-3]}, 3, 3), got {tuple(R.shape)}")
+    return J @ R[..., :2]
+
+
+def lift_jacobians(J32, frames) -> torch.Tensor:
+    """Inverse of :func:`restrict_jacobians`: ``J = J32 @ [t1 t2]^T`` (zero on the normal).
+
+    Parameters
+    ----------
+    J32 : (..., m, 3, 2) tensor or array
+    frames : (m,3,3) array or tensor
+
+    Returns
+    -------
+    J : (..., m, 3, 3) tensor, dtype/device of J32
+    """
+    J32 = torch.as_tensor(J32)
+    if J32.shape[-2:] != (3, 2):
+        raise ValueError(f"`J32` should have shape (..., m, 3, 2), got {tuple(J32.shape)}")
+    R = _frames_like(frames, J32)
+    if R.shape != (J32.shape[-3], 3, 3):
+        raise ValueError(
+            f"`frames` should have shape ({J32.shape[-3]}, 3, 3), got {tuple(R.shape)}"
+        )
+    return J32 @ R[..., :2].transpose(-1, -2)
+
+
+def stretch_and_rotation(J, frames) -> tuple[torch.Tensor, torch.Tensor]:
+    """Split each Jacobian into its in-plane stretches and its rotation angle.
+
+    With the thin SVD of the restricted view, ``J @ [t1 t2] = U S W^T`` (U: 3x2), the
+    singular values S are the stretch factors of the face along its principal directions
+    (1 = no stretch). The closest rotation (polar decomposition) sends the rest frame
+    (t1, t2, n) to (u1, u2, u1 x u2) with ``[u1 u2] = U W^T``; its angle is reported.
+
+    Parameters
+    ----------
+    J : (..., m, 3, 3) tensor or array
+    frames : (m,3,3) array or tensor
+        Rest frames from :func:`face_frames`.
+
+    Returns
+    -------
+    stretch : (..., m, 2) tensor
+        Singular values, largest first (dimensionless).
+    angle : (..., m) tensor
+        Rotation angle in degrees, in [0, 180].
+    """
+    A = restrict_jacobians(J, frames)  # (..., m, 3, 2)
+    U, S, Wh = torch.linalg.svd(A, full_matrices=False)  # U (...,m,3,2), S (...,m,2)
+    Q = U @ Wh  # (..., m, 3, 2) orthonormal columns
+    q3 = torch.linalg.cross(Q[..., 0], Q[..., 1], dim=-1)  # (..., m, 3)
+    Rnew = torch.stack([Q[..., 0], Q[..., 1], q3], dim=-1)  # (..., m, 3, 3)
+    R0 = _frames_like(frames, A)
+    Rot = Rnew @ R0.transpose(-1, -2)  # world rotation, (..., m, 3, 3)
+    cos = ((Rot.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
+    return S, torch.rad2deg(torch.arccos(cos))
