@@ -1,0 +1,342 @@
+"""Motions on the Anny rig: the ``Motion`` record, a registry, looping and blending.
+
+Every motion -- retargeted DeepMimic mocap (:mod:`data_tools.retarget`), procedural
+(:mod:`data_tools.procedural`) or a blend of both -- is a :class:`Motion`: per-frame world
+rotations of Anny's 104 bones relative to their rest orientations plus the pelvis
+displacement, in the convention of :mod:`data_tools.rig` (Anny's frame: metres, z up,
+facing -y, left on +x). Motions are body independent; :func:`data_tools.posing.pose_body`
+turns one into vertices of any Anny body.
+
+Registry names
+--------------
+``list_motions()`` gives ``"mocap_<clip>"`` for the 15 DeepMimic clips (``mocap_walk``,
+``mocap_run``, ..., needs the ``[mocap]`` extra) and ``"proc_<category>"`` for the
+procedural categories (``proc_walk``, ``proc_jumping_jacks``, ...). A motion's
+``category`` is the bare name (``"walk"`` for both ``mocap_walk`` and ``proc_walk``), the
+unit to hold out for an unseen-motion split. All motions are at ``DEFAULT_FPS`` = 30 fps
+unless asked otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+
+import numpy as np
+
+from data_tools.rig import AnnyRig, slerp_matrices
+
+DEFAULT_FPS = 30.0
+SOURCES = ("mocap", "procedural", "blend")
+
+
+@dataclass
+class Motion:
+    """A motion of the Anny rig (convention of :mod:`data_tools.rig`).
+
+    Attributes
+    ----------
+    name : str
+        Registry name, e.g. ``"mocap_walk"``.
+    category : str
+        Motion category, e.g. ``"walk"`` (unseen-motion splits hold out categories).
+    source : str
+        ``"mocap"``, ``"procedural"`` or ``"blend"``.
+    fps : float
+        Frames per second.
+    rotations : (T, nb, 3, 3) float32 array
+        World rotation of each bone relative to its rest orientation (Delta_c).
+    root_translation : (T, 3) float32 array
+        Displacement of the root (pelvis) head from its rest position, metres, for a body
+        of leg length ``leg_length``; :func:`data_tools.posing.pose_body` scales it by the
+        posed body's leg length over this one.
+    leg_length : float
+        Leg length (metres, :attr:`data_tools.rig.AnnyRig.leg_length`) of the body the
+        root motion was made for.
+    segments : list of (str, int, int)
+        For blends and loops: (motion name, first frame, end frame) of each piece.
+    """
+
+    name: str
+    category: str
+    source: str
+    fps: float
+    rotations: np.ndarray
+    root_translation: np.ndarray
+    leg_length: float
+    segments: list = field(default_factory=list)
+
+    def __post_init__(self):
+        if self.source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}; got {self.source!r}")
+        if not self.fps > 0:
+            raise ValueError(f"fps must be > 0; got {self.fps}")
+        R, t = np.asarray(self.rotations), np.asarray(self.root_translation)
+        if R.ndim != 4 or R.shape[-2:] != (3, 3):
+            raise ValueError(f"rotations must have shape (T, nb, 3, 3); got {R.shape}")
+        if t.shape != (R.shape[0], 3):
+            raise ValueError(f"root_translation must have shape ({R.shape[0]}, 3); got {t.shape}")
+        self.rotations = R.astype(np.float32, copy=False)
+        self.root_translation = t.astype(np.float32, copy=False)
+        if not self.segments:
+            self.segments = [(self.name, 0, R.shape[0])]
+
+    @property
+    def n_frames(self) -> int:
+        return self.rotations.shape[0]
+
+    @property
+    def duration(self) -> float:
+        """Seconds."""
+        return self.n_frames / self.fps
+
+    def frames(self, start: int, stop: int) -> "Motion":
+        """The frames [start, stop) as a new Motion."""
+        if not 0 <= start < stop <= self.n_frames:
+            raise ValueError(
+                f"need 0 <= start < stop <= {self.n_frames}; got start={start}, stop={stop}"
+            )
+        return replace(
+            self,
+            rotations=self.rotations[start:stop],
+            root_translation=self.root_translation[start:stop],
+            segments=[],
+        )
+
+
+# --------------------------------------------------------------------------- reference rig
+
+_RIG_CACHE: dict = {}
+
+
+def reference_rig(model=None) -> AnnyRig:
+    """Rest rig of Anny's default phenotype (every phenotype value 0.5), the body motions
+    are made for. Builds ``anny.Anny()`` on first use unless ``model`` is given; cached."""
+    if "rig" not in _RIG_CACHE:
+        from data_tools.rig import anny_rig
+
+        if model is None:
+            import anny
+
+            model = anny.Anny()
+        _RIG_CACHE["rig"] = anny_rig(model, {})
+    return _RIG_CACHE["rig"]
+
+
+# --------------------------------------------------------------------------- registry
+
+
+def list_motions(source: str | None = None) -> list[str]:
+    """Registry names, optionally only those of one source (``"mocap"`` or ``"procedural"``).
+
+    Listing needs neither pybullet nor Anny.
+    """
+    from data_tools.deepmimic import CLIP_NAMES
+    from data_tools.procedural import CATEGORIES
+
+    if source not in (None, "mocap", "procedural"):
+        raise ValueError(f"source must be None, 'mocap' or 'procedural'; got {source!r}")
+    names = []
+    if source in (None, "mocap"):
+        names += [f"mocap_{c}" for c in CLIP_NAMES]
+    if source in (None, "procedural"):
+        names += [f"proc_{c}" for c in CATEGORIES]
+    return names
+
+
+@lru_cache(maxsize=64)
+def _mocap(clip: str, fps: float) -> Motion:
+    from data_tools import deepmimic
+    from data_tools.retarget import retarget_clip
+
+    motion = retarget_clip(deepmimic.load_clip(clip, fps=fps), reference_rig())
+    return replace(motion, name=f"mocap_{clip}")
+
+
+def get_motion(
+    name: str, seed: int = 0, n_frames: int | None = None, fps: float = DEFAULT_FPS, model=None
+) -> Motion:
+    """One motion from the registry.
+
+    Parameters
+    ----------
+    name : str
+        A name from :func:`list_motions`.
+    seed : int
+        Seeds the random amplitude, tempo and phase of procedural motions (mocap clips
+        are deterministic and ignore it).
+    n_frames : int, optional
+        Length. Mocap: default the clip's own length; shorter crops, longer loops the
+        clip (root motion continued, crossfaded seams). Procedural: default 120.
+    fps : float
+        Frame rate (mocap clips are resampled to it).
+    model : anny.Anny, optional
+        Used to get the reference rig the first time (else ``anny.Anny()`` is built).
+
+    Returns
+    -------
+    Motion
+    """
+    if not isinstance(name, str) or name not in list_motions():
+        raise ValueError(f"name must be one of {', '.join(list_motions())}; got {name!r}")
+    if n_frames is not None and (not isinstance(n_frames, (int, np.integer)) or n_frames < 1):
+        raise ValueError(f"n_frames must be a positive int or None; got {n_frames!r}")
+    rig = reference_rig(model)
+    if name.startswith("mocap_"):
+        motion = _mocap(name[len("mocap_"):], float(fps))
+        if n_frames is None or n_frames == motion.n_frames:
+            return motion
+        if n_frames < motion.n_frames:
+            return motion.frames(0, n_frames)
+        return concatenate([motion], n_frames, order=None, name=name, source="mocap")
+    from data_tools.procedural import generate
+
+    return generate(name[len("proc_"):], rig, n_frames or 120, fps=fps, seed=seed)
+
+
+# --------------------------------------------------------------------------- blending
+
+
+def heading(rotations_root: np.ndarray) -> np.ndarray:
+    """Heading angle (radians about +z) of the root, from its rotation (T, 3, 3).
+
+    0 when facing -y (Anny's rest). Read from the left axis (stays horizontal in flips and
+    lying poses) or, where that is near vertical (cartwheels), from the forward axis.
+    """
+    left = rotations_root[:, :, 0]  # Delta applied to +x
+    forward = -rotations_root[:, :, 1]  # Delta applied to -y
+    psi_left = np.arctan2(left[:, 1], left[:, 0])
+    psi_fwd = np.arctan2(forward[:, 1], forward[:, 0]) + np.pi / 2
+    use_left = np.linalg.norm(left[:, :2], axis=1) >= np.linalg.norm(forward[:, :2], axis=1)
+    return np.where(use_left, psi_left, psi_fwd)
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _aligned(piece: Motion, rotations_end: np.ndarray, root_end: np.ndarray):
+    """Turn and move ``piece`` about +z so its first frame has the heading and horizontal
+    position of the given end frame. Returns (rotations, root_translation) float64."""
+    yaw = heading(rotations_end[None, 0])[0] - heading(piece.rotations[:1, 0].astype(float))[0]
+    Rz = _rot_z(yaw)
+    rotations = Rz @ piece.rotations.astype(np.float64)  # every bone's world rotation
+    root = piece.root_translation.astype(np.float64)
+    moved = (root - root[0]) @ Rz.T
+    moved[:, :2] += root_end[:2]
+    moved[:, 2] = root[:, 2]
+    return rotations, moved
+
+
+def concatenate(
+    motions: list[Motion],
+    n_frames: int,
+    order=None,
+    crossfade: int = 12,
+    name: str = "blend",
+    source: str = "blend",
+    category: str | None = None,
+) -> Motion:
+    """Play motions one after another until ``n_frames``, crossfading each seam.
+
+    Each next piece is turned and moved about the vertical axis so it starts where and
+    facing as the sequence is at the start of the seam; over ``crossfade`` frames the
+    rotations are slerped and the root translation lerped with smoothstep weights.
+
+    Parameters
+    ----------
+    motions : list of Motion, same fps and leg_length
+    n_frames : int
+    order : sequence of int, optional
+        Indices into ``motions`` giving the play order, repeated as needed; default
+        cycles through them.
+    crossfade : int
+        Seam length in frames (>= 1).
+
+    Returns
+    -------
+    Motion
+        Exactly ``n_frames`` frames; ``segments`` lists (name, start, stop) of each piece.
+    """
+    if not motions:
+        raise ValueError("motions must be a non-empty list of Motion")
+    fps, leg = motions[0].fps, motions[0].leg_length
+    for m in motions:
+        if m.fps != fps or abs(m.leg_length - leg) > 1e-6:
+            raise ValueError(
+                f"motions must share fps and leg_length; got {m.name!r} at {m.fps} fps, "
+                f"leg {m.leg_length:.4f} vs {fps} fps, leg {leg:.4f}"
+            )
+    if crossfade < 1:
+        raise ValueError(f"crossfade must be >= 1; got {crossfade}")
+    order = list(order) if order is not None else list(range(len(motions)))
+    rotations = motions[order[0]].rotations.astype(np.float64)
+    root = motions[order[0]].root_translation.astype(np.float64)
+    segments = [(motions[order[0]].name, 0, len(root))]
+    k = 1
+    while len(root) < n_frames:
+        piece = motions[order[k % len(order)]]
+        k += 1
+        fade = min(crossfade, piece.n_frames - 1, len(root) - 1)
+        start = len(root) - fade
+        R_new, t_new = _aligned(piece, rotations[start], root[start])
+        w = (np.arange(1, fade + 1) / (fade + 1))
+        w = w * w * (3 - 2 * w)  # smoothstep
+        R_seam = slerp_matrices(rotations[start:], R_new[:fade], w[:, None])
+        t_seam = root[start:] + w[:, None] * (t_new[:fade] - root[start:])
+        rotations = np.concatenate([rotations[:start], R_seam, R_new[fade:]])
+        root = np.concatenate([root[:start], t_seam, t_new[fade:]])
+        segments.append((piece.name, start, len(root)))
+    return Motion(
+        name=name,
+        category=category or (motions[0].category if len(motions) == 1 else "blend"),
+        source=source,
+        fps=fps,
+        rotations=rotations[:n_frames],
+        root_translation=root[:n_frames],
+        leg_length=leg,
+        segments=[(n, a, min(b, n_frames)) for n, a, b in segments if a < n_frames],
+    )
+
+
+def long_sequence(
+    names: list[str], n_frames: int = 4000, seed: int = 0, crossfade: int = 12, model=None
+) -> Motion:
+    """A long sequence (e.g. 4,000+ frames) looping and blending registry motions.
+
+    The play order is drawn with ``numpy.random.default_rng(seed)`` (no motion twice in a
+    row when there are several); procedural pieces get their own seeds from it too.
+
+    Parameters
+    ----------
+    names : list of str
+        Registry names (:func:`list_motions`).
+    n_frames : int
+    seed : int
+    crossfade : int
+        Frames per seam.
+
+    Returns
+    -------
+    Motion
+        ``source="blend"``, ``name=f"long_{seed}"``; ``segments`` tells which piece plays
+        where.
+    """
+    if not names:
+        raise ValueError("names must be a non-empty list of registry names")
+    if not isinstance(n_frames, (int, np.integer)) or n_frames < 1:
+        raise ValueError(f"n_frames must be a positive int; got {n_frames!r}")
+    rng = np.random.default_rng(seed)
+    pieces, order, total, last = [], [], 0, None
+    while total < n_frames:
+        choices = [i for i in range(len(names)) if i != last] if len(names) > 1 else [0]
+        i = int(rng.choice(choices))
+        name = names[i]
+        n = None if name.startswith("mocap_") else int(rng.integers(90, 180))
+        piece = get_motion(name, seed=int(rng.integers(2**31)), n_frames=n, model=model)
+        pieces.append(piece)
+        order.append(len(pieces) - 1)
+        total += piece.n_frames - crossfade
+        last = i
+    return concatenate(pieces, n_frames, order=order, crossfade=crossfade, name=f"long_{seed}")
