@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-__all__ = ["l2_v", "l2_dv", "l2_j", "l2_n"]
+__all__ = ["l2_dv", "l2_j", "l2_n", "l2_v"]
 
 
 def _as_float64(x, name: str) -> torch.Tensor:
@@ -33,7 +33,9 @@ def _as_float64(x, name: str) -> torch.Tensor:
     try:
         return torch.as_tensor(np.asarray(x, dtype=np.float64))
     except (TypeError, ValueError) as exc:
-        raise TypeError(f"`{name}` should be a tensor or array of numbers, got {type(x).__name__}") from exc
+        raise TypeError(
+            f"`{name}` should be a tensor or array of numbers, got {type(x).__name__}"
+        ) from exc
 
 
 def _pair(pred, gt, tail: tuple, what: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -43,9 +45,14 @@ def _pair(pred, gt, tail: tuple, what: str) -> tuple[torch.Tensor, torch.Tensor]
     for name, x in (("pred", p), ("gt", g)):
         if x.ndim not in (k, k + 1) or tuple(x.shape[-len(tail):]) != tail:
             shape = "(" + ", ".join(["T", what] + [str(t) for t in tail]) + ")"
-            raise ValueError(f"`{name}` should have shape {shape} or without T; got {tuple(x.shape)}")
+            raise ValueError(
+                f"`{name}` should have shape {shape} or without T; got {tuple(x.shape)}"
+            )
     if p.shape != g.shape:
-        raise ValueError(f"`pred` and `gt` should have the same shape; got {tuple(p.shape)} and {tuple(g.shape)}")
+        raise ValueError(
+            f"`pred` and `gt` should have the same shape; got {tuple(p.shape)} and "
+            f"{tuple(g.shape)}"
+        )
     if p.ndim == k:
         p, g = p[None], g[None]
     return p, g.to(p.device)
@@ -88,7 +95,9 @@ def l2_dv(pred, gt, scale: float = 1.0) -> float:
     """
     p, g = _pair(pred, gt, (3,), "n")
     if p.shape[0] < 2:
-        raise ValueError(f"`pred` and `gt` should hold T >= 2 frames for velocities; got T={p.shape[0]}")
+        raise ValueError(
+            f"`pred` and `gt` should hold T >= 2 frames for velocities; got T={p.shape[0]}"
+        )
     dp, dg = p[1:] - p[:-1], g[1:] - g[:-1]  # (T-1, n, 3)
     return float((dp - dg).norm(dim=-1).mean()) * scale
 
@@ -133,12 +142,19 @@ def l2_n(pred, gt, faces) -> float:
         as 90 degrees (its normal is the zero vector).
     """
     p, g = _pair(pred, gt, (3,), "n")
-    F = torch.as_tensor(np.asarray(faces.detach().cpu() if isinstance(faces, torch.Tensor) else faces))
+    if isinstance(faces, torch.Tensor):
+        faces = faces.detach().cpu()
+    F = torch.as_tensor(np.asarray(faces))
     if F.ndim != 2 or F.shape[1] != 3 or F.is_floating_point():
-        raise ValueError(f"`faces` should be an (m,3) integer array; got shape {tuple(F.shape)}, dtype {F.dtype}")
+        raise ValueError(
+            f"`faces` should be an (m,3) integer array; got shape {tuple(F.shape)}, "
+            f"dtype {F.dtype}"
+        )
     n = p.shape[-2]
     if int(F.min()) < 0 or int(F.max()) >= n:
-        raise ValueError(f"`faces` indices should lie in [0, {n}); got [{int(F.min())}, {int(F.max())}]")
+        raise ValueError(
+            f"`faces` indices should lie in [0, {n}); got [{int(F.min())}, {int(F.max())}]"
+        )
     F = F.to(device=p.device, dtype=torch.int64)
     cos = (_normals(p, F) * _normals(g, F)).sum(-1).clamp(-1.0, 1.0)  # (T, m)
     return float(torch.rad2deg(torch.arccos(cos)).mean())

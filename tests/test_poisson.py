@@ -120,7 +120,8 @@ def test_solve_is_the_weighted_least_squares_minimiser():
 
 def test_scipy_backend_agrees_with_cholespy():
     V, F = _sphere(2)
-    J = torch.randn((2, len(F), 3, 3), dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    g = torch.Generator().manual_seed(3)
+    J = torch.randn((2, len(F), 3, 3), dtype=torch.float64, generator=g)
     a = PoissonSolver(V, F, backend="cholespy").solve(J)
     b = PoissonSolver(V, F, backend="scipy").solve(J)
     c = PoissonSolver(V, F, block_columns=None).solve(J)

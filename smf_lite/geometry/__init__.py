@@ -15,8 +15,8 @@ from .features import WKSConfig, face_features, laplacian_eigenpairs, wave_kerne
 from .frames import (
     face_frames,
     lift_jacobians,
-    restrict_jacobians,
     rest_jacobians,
+    restrict_jacobians,
     stretch_and_rotation,
 )
 from .grad import gradient_operator, laplacian, mass_matrix
@@ -31,25 +31,25 @@ from .mesh import (
 from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
 
 __all__ = [
-    "validate_mesh",
+    "PoissonSolve",
+    "PoissonSolver",
+    "WKSConfig",
     "connected_components",
     "edge_face_counts",
     "face_areas",
-    "face_normals",
     "face_centroids",
-    "gradient_operator",
-    "mass_matrix",
-    "laplacian",
+    "face_features",
     "face_frames",
+    "face_normals",
+    "gradient_operator",
+    "laplacian",
+    "laplacian_eigenpairs",
+    "lift_jacobians",
+    "mass_matrix",
+    "pinned_laplacian",
     "rest_jacobians",
     "restrict_jacobians",
-    "lift_jacobians",
     "stretch_and_rotation",
-    "PoissonSolver",
-    "PoissonSolve",
-    "pinned_laplacian",
+    "validate_mesh",
     "wave_kernel_signature",
-    "laplacian_eigenpairs",
-    "face_features",
-    "WKSConfig",
 ]

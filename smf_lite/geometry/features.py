@@ -34,7 +34,7 @@ import scipy.sparse.linalg as spla
 from .grad import laplacian
 from .mesh import face_areas, face_centroids, face_normals, validate_mesh
 
-__all__ = ["WKSConfig", "laplacian_eigenpairs", "wave_kernel_signature", "face_features"]
+__all__ = ["WKSConfig", "face_features", "laplacian_eigenpairs", "wave_kernel_signature"]
 
 
 @dataclass

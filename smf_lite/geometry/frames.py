@@ -26,9 +26,9 @@ from .mesh import as_numpy_mesh, face_normals
 
 __all__ = [
     "face_frames",
+    "lift_jacobians",
     "rest_jacobians",
     "restrict_jacobians",
-    "lift_jacobians",
     "stretch_and_rotation",
 ]
 

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from .mesh import as_numpy_mesh, face_areas
 
-__all__ = ["gradient_operator", "mass_matrix", "laplacian"]
+__all__ = ["gradient_operator", "laplacian", "mass_matrix"]
 
 
 def gradient_operator(V, F) -> sp.csr_matrix:

@@ -9,16 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
+from scipy.sparse import csgraph
 
 __all__ = [
     "as_numpy_mesh",
-    "validate_mesh",
     "connected_components",
-    "face_areas",
-    "face_normals",
-    "face_centroids",
     "edge_face_counts",
+    "face_areas",
+    "face_centroids",
+    "face_normals",
+    "validate_mesh",
 ]
 
 # A face whose area is below this fraction of (bounding-box diagonal)^2 counts as degenerate.

@@ -40,7 +40,7 @@ try:  # pragma: no cover - exercised implicitly
 except ImportError:  # pragma: no cover
     cholespy = None
 
-__all__ = ["PoissonSolver", "PoissonSolve", "pinned_laplacian"]
+__all__ = ["PoissonSolve", "PoissonSolver", "pinned_laplacian"]
 
 
 def pinned_laplacian(L: sp.spmatrix, pins, weight: float = 1.0) -> sp.coo_matrix:
@@ -115,7 +115,9 @@ class PoissonSolver:
                 f"`backend` should be one of 'auto', 'cholespy', 'scipy'; got {backend!r}"
             )
         if block_columns is not None and (not isinstance(block_columns, int) or block_columns < 1):
-            raise ValueError(f"`block_columns` should be a positive int or None, got {block_columns!r}")
+            raise ValueError(
+                f"`block_columns` should be a positive int or None, got {block_columns!r}"
+            )
         self.block_columns = block_columns
         if backend == "cholespy" and cholespy is None:
             raise ValueError("`backend`='cholespy' but the cholespy package is not installed")
