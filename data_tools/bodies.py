@@ -17,6 +17,7 @@ on the coarse mesh can be viewed (``LearningMesh.lift_vertices``) or carried to 
 resolution (``LearningMesh.lift_face_values``, e.g. per-face Jacobians).
 
 Age in Anny: 0 = baby, 1/3 = child, 2/3 = young adult, 1 = elder (anny's anchors).
+Gender in Anny: 0 = male, 1 = female.
 """
 from __future__ import annotations
 
@@ -89,40 +90,45 @@ class Body:
         return {k: float(self.phenotype.get(k, 0.5)) for k in PHENOTYPE_LABELS}
 
 
+MALE, FEMALE = 0.0, 1.0
+"""Anny's ``gender`` phenotype: 0 is male, 1 is female (checked by rendering)."""
+
+
 def _adult(gender, **kw):
-    return dict(gender=gender, age=2 / 3, **kw)
+    return {"gender": gender, "age": 2 / 3, **kw}
 
 
 TRAIN_BODIES = (
-    Body("f_average", _adult(0.0), description="adult woman, average build"),
-    Body("m_average", _adult(1.0), description="adult man, average build"),
-    Body("f_slim_tall", _adult(0.1, weight=0.25, height=0.75), description="slim, tallish woman"),
-    Body("m_muscular", _adult(0.9, muscle=0.9, weight=0.6), description="muscular man"),
-    Body("f_curvy", _adult(0.2, weight=0.75, proportions=0.8), description="curvy woman"),
-    Body("m_lean_short", _adult(0.8, muscle=0.3, weight=0.3, height=0.3),
+    Body("f_average", _adult(FEMALE), description="adult woman, average build"),
+    Body("m_average", _adult(MALE), description="adult man, average build"),
+    Body("f_slim_tall", _adult(0.9, weight=0.25, height=0.75), description="slim, tallish woman"),
+    Body("m_muscular", _adult(0.1, muscle=0.9, weight=0.6), description="muscular man"),
+    Body("f_curvy", _adult(0.8, weight=0.75, proportions=0.8), description="curvy woman"),
+    Body("m_lean_short", _adult(0.2, muscle=0.3, weight=0.3, height=0.3),
          description="lean, shortish man"),
     Body("n_teen", {"gender": 0.5, "age": 0.5}, description="androgynous teenager"),
-    Body("m_older_heavy", {"gender": 1.0, "age": 0.85, "weight": 0.7, "muscle": 0.4},
+    Body("m_older_heavy", {"gender": MALE, "age": 0.85, "weight": 0.7, "muscle": 0.4},
          description="older, heavier man"),
-    Body("f_athletic", _adult(0.3, muscle=0.75, weight=0.45, proportions=0.3),
+    Body("f_athletic", _adult(0.7, muscle=0.75, weight=0.45, proportions=0.3),
          description="athletic woman"),
-    Body("m_tallish_slim", _adult(0.7, weight=0.2, height=0.65, proportions=0.6),
+    Body("m_tallish_slim", _adult(0.3, weight=0.2, height=0.65, proportions=0.6),
          description="slim, tallish man"),
 )
 """Training bodies: a spread over gender, age, muscle, weight, height and proportions."""
 
 UNSEEN_BODIES = (
     Body("child", {"gender": 0.5, "age": 0.3}, "unseen_shape", description="child (extreme age)"),
-    Body("elder", {"gender": 0.0, "age": 1.0, "muscle": 0.2}, "unseen_shape",
+    Body("elder", {"gender": FEMALE, "age": 1.0, "muscle": 0.2}, "unseen_shape",
          description="elderly woman"),
-    Body("heavy", _adult(0.6, weight=1.0, muscle=0.2), "unseen_shape",
+    Body("heavy", _adult(0.4, weight=1.0, muscle=0.2), "unseen_shape",
          description="very heavy body"),
-    Body("very_tall", _adult(1.0, height=1.0, weight=0.4), "unseen_shape",
+    Body("very_tall", _adult(MALE, height=1.0, weight=0.4), "unseen_shape",
          description="very tall man"),
-    Body("very_short", _adult(0.0, height=0.0), "unseen_shape", description="very short woman"),
-    Body("m_average_coarse", _adult(1.0, muscle=0.6), "unseen_shape", topology="collapse5pc",
+    Body("very_short", _adult(FEMALE, height=0.0), "unseen_shape",
+         description="very short woman"),
+    Body("m_average_coarse", _adult(MALE, muscle=0.6), "unseen_shape", topology="collapse5pc",
          description="adult man on another triangulation (1,226 faces)"),
-    Body("heavy_coarse", _adult(0.4, weight=0.9), "unseen_shape", topology="collapse5pc",
+    Body("heavy_coarse", _adult(0.6, weight=0.9), "unseen_shape", topology="collapse5pc",
          description="heavy woman on another triangulation (1,226 faces)"),
 )
 """Held-out bodies (unseen shapes): extremes, and bodies on another triangulation."""

@@ -253,13 +253,17 @@ _MOCAP_ALL = tuple(f"mocap_{c}" for c in (
     "walk", "run", "jump", "kick", "punch", "spin", "spinkick", "backflip", "cartwheel",
     "crawl", "roll", "dance_a", "dance_b", "getup_faceup", "getup_facedown",
 ))
+_PROC_ALL = tuple(f"proc_{c}" for c in (
+    "walk", "running", "jumping_jacks", "punching", "one_leg_jump", "chicken_wings",
+    "shake_shoulders", "knees", "shake_arms", "shake_hips", "jiggle_on_toes",
+))
 
 tiny = Preset(
     name="tiny",
     train_bodies=("f_average", "m_muscular", "n_teen"),
     unseen_bodies=("child", "heavy_coarse"),
     motions=("mocap_walk", "mocap_run", "mocap_punch", "mocap_kick", "proc_jumping_jacks",
-             "proc_shake_arms"),
+             "proc_shake_hips", "proc_shake_arms"),
     held_out_categories=("kick", "shake_arms"),
     n_frames=90,
     unseen_shape_motions=2,
@@ -271,8 +275,8 @@ small = Preset(
     train_bodies=("f_average", "m_average", "f_slim_tall", "m_muscular", "f_curvy",
                   "m_lean_short", "n_teen", "m_older_heavy"),
     unseen_bodies=("child", "elder", "heavy", "very_tall", "very_short", "heavy_coarse"),
-    motions=_MOCAP_ALL,
-    held_out_categories=("kick", "dance_b", "getup_facedown"),
+    motions=_MOCAP_ALL + _PROC_ALL,
+    held_out_categories=("kick", "dance_b", "one_leg_jump", "shake_shoulders"),
     n_frames=120,
     unseen_shape_motions=4,
     long_sequences=1,
@@ -287,8 +291,8 @@ full = Preset(
         "n_teen", "m_older_heavy", "f_athletic", "m_tallish_slim")),
     unseen_bodies=("child", "elder", "heavy", "very_tall", "very_short", "m_average_coarse",
                    "heavy_coarse"),
-    motions=_MOCAP_ALL,
-    held_out_categories=("kick", "dance_b", "getup_facedown"),
+    motions=_MOCAP_ALL + _PROC_ALL,
+    held_out_categories=("kick", "dance_b", "one_leg_jump", "shake_shoulders"),
     n_frames=240,
     variations=2,
     long_sequences=4,

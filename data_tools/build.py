@@ -1,0 +1,335 @@
+"""Build a dataset from a preset: ``python -m data_tools build --preset tiny [--out DIR]``.
+
+For every planned sequence (`data_tools.presets.plan_sequences`): make the motion
+(`data_tools.motions`), pose the body at full resolution with Anny's own skinning
+(`data_tools.posing.pose_body`, the ground truth), take the learning-resolution vertices
+through the exact correspondence (`data_tools.bodies.LearningMesh.from_full`), compute the
+keypoints (centroids of annotated faces) and their 2D projection, and write one ``.npz``.
+
+Folder layout (``DIR``, default ``$SMF_DATA_DIR/<preset>``, ``SMF_DATA_DIR`` defaulting to
+``~/.cache/smf_lite/data``)::
+
+    manifest.json              format version, preset, bodies, meshes, every sequence
+    meshes/<topology>.npz      learning mesh, correspondence to full resolution, keypoint faces
+    bodies/<body>.npz          rest vertices (learning and full resolution)
+    sequences/<id>.npz         one sequence (keys: see `SEQUENCE_KEYS`)
+
+Every file is written to a temporary file in the same folder and renamed into place
+(``os.replace``), so a file either exists complete or not at all. A rebuild skips every
+file that exists and opens; an interrupted build therefore loses nothing already written
+and the next build does only what is missing.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tempfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from data_tools.bodies import Body, full_faces, learning_mesh, rest_full
+from data_tools.keypoints import (
+    KEYPOINT_NAMES,
+    default_camera,
+    keypoints_from_faces,
+    learning_annotation,
+    project,
+)
+from data_tools.presets import FORMAT_VERSION, Preset, SequenceSpec, get_preset, plan_sequences
+
+SEQUENCE_KEYS = (
+    "vertices",          # (T, n, 3) float32, learning-resolution ground truth, metres, z up
+    "faces",             # (m, 3) int32
+    "rest_vertices",     # (n, 3) float32, the body's rest (A-pose) mesh
+    "keypoints",         # (T, K, 3) float32, centroids of the annotated faces
+    "keypoints_2d",      # (T, K, 2) float32, pixels of `camera`
+    "camera",            # (12,) float64, see data_tools.keypoints.Camera.to_array
+    "root_translation",  # (T, 3) float32, pelvis keypoint minus its rest position
+    "keypoint_faces",    # (K, L) int64 face indices per keypoint, padded with -1
+    "fps",               # () float64
+)
+"""Keys of a sequence file."""
+
+MANIFEST = "manifest.json"
+CAMERA_DOC = (
+    "pinhole, square pixels, no distortion; looks at the centre of the sequence's keypoint "
+    "bounding box from the body's front (-y) turned 20 deg towards +x and raised 5 deg, at "
+    ">= 4.5 m so the box fits; focal 800 px, 512 x 512 image, principal point at the centre; "
+    "u right, v down (data_tools.keypoints.default_camera)"
+)
+
+
+def data_root() -> Path:
+    """Root of the dataset cache: ``$SMF_DATA_DIR`` or ``~/.cache/smf_lite/data``."""
+    root = os.environ.get("SMF_DATA_DIR")
+    return Path(root).expanduser() if root else Path.home() / ".cache" / "smf_lite" / "data"
+
+
+def default_data_dir(preset) -> Path:
+    """Folder of a preset's dataset: ``data_root() / <preset name>``."""
+    return data_root() / get_preset(preset).name
+
+
+# ----------------------------------------------------------------------------- atomic files
+
+
+def _atomic(path: Path, write) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def write_npz_atomic(path, arrays: dict) -> None:
+    """``np.savez`` to a temporary file next to ``path``, then rename it into place."""
+    _atomic(Path(path), lambda fh: np.savez(fh, **arrays))
+
+
+def write_json_atomic(path, obj) -> None:
+    """JSON to a temporary file next to ``path``, then rename it into place."""
+    _atomic(Path(path), lambda fh: fh.write(json.dumps(obj, indent=1).encode()))
+
+
+def npz_is_complete(path, keys) -> bool:
+    """True if ``path`` opens as a .npz with all ``keys`` (checks the zip directory only)."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            names = {n[:-4] for n in z.namelist() if n.endswith(".npy")}
+        return set(keys) <= names
+    except (OSError, zipfile.BadZipFile):
+        return False
+
+
+# ----------------------------------------------------------------------------- one sequence
+
+
+def make_motion(spec: SequenceSpec, model=None):
+    """The `data_tools.motions.Motion` of a planned sequence."""
+    from data_tools import motions
+
+    if spec.source == "blend":
+        return motions.long_sequence(list(spec.parts), n_frames=spec.n_frames, seed=spec.seed,
+                                     model=model)
+    return motions.get_motion(spec.motion, seed=spec.seed, n_frames=spec.n_frames, fps=spec.fps,
+                              model=model)
+
+
+def pose_learning(body: Body, motion, model=None, chunk: int = 120) -> np.ndarray:
+    """Pose a body with a motion at full resolution, return learning-resolution vertices.
+
+    Poses ``chunk`` frames at a time (a 4,000-frame sequence at full resolution would not
+    fit in memory).
+
+    Returns
+    -------
+    (T, n, 3) float32 array
+    """
+    from data_tools.bodies import anny_model
+    from data_tools.posing import pose_body
+
+    model = anny_model() if model is None else model
+    mesh = learning_mesh(body.topology)
+    phenotype = body.full_phenotype()
+    out = []
+    for start in range(0, motion.n_frames, chunk):
+        piece = motion.frames(start, min(start + chunk, motion.n_frames))
+        full = pose_body(model, phenotype, piece)  # (t, n_full, 3)
+        out.append(mesh.from_full(np.asarray(full, dtype=np.float64)).astype(np.float32))
+    return np.concatenate(out, axis=0)
+
+
+def compute_sequence(spec: SequenceSpec, model=None) -> dict:
+    """All arrays of one sequence file (keys `SEQUENCE_KEYS`)."""
+    mesh = learning_mesh(spec.body.topology)
+    annotation = learning_annotation(mesh)
+    motion = make_motion(spec, model)
+    if abs(motion.fps - spec.fps) > 1e-6:
+        raise RuntimeError(f"{spec.id}: motion has {motion.fps} fps, expected {spec.fps}")
+    vertices = pose_learning(spec.body, motion, model)  # (T, n, 3)
+    rest = mesh.from_full(rest_full(spec.body.full_phenotype(), model)).astype(np.float32)
+    keypoints = keypoints_from_faces(vertices, mesh.faces, annotation).astype(np.float32)
+    rest_kp = keypoints_from_faces(rest, mesh.faces, annotation)
+    camera = default_camera(keypoints)
+    return {
+        "vertices": vertices,
+        "faces": mesh.faces.astype(np.int32),
+        "rest_vertices": rest,
+        "keypoints": keypoints,
+        "keypoints_2d": project(keypoints, camera).astype(np.float32),
+        "camera": camera.to_array(),
+        "root_translation": (keypoints[:, 0] - rest_kp[0]).astype(np.float32),
+        "keypoint_faces": annotation.padded(),
+        "fps": np.float64(spec.fps),
+    }
+
+
+# ----------------------------------------------------------------------------- the build
+
+
+@dataclasses.dataclass
+class BuildReport:
+    """What a `build` call did.
+
+    Attributes
+    ----------
+    out : Path
+        Dataset folder.
+    built : list of str
+        Ids of the sequences written by this call.
+    skipped : list of str
+        Ids already present (not recomputed).
+    remaining : int
+        Sequences still missing (non-zero only when stopped early).
+    seconds : float
+        Wall time of this call.
+    """
+
+    out: Path
+    built: list
+    skipped: list
+    remaining: int
+    seconds: float
+
+    @property
+    def complete(self) -> bool:
+        return self.remaining == 0
+
+
+def sequence_entry(spec: SequenceSpec) -> dict:
+    """The manifest record of one sequence."""
+    return {
+        "id": spec.id, "body": spec.body.name, "motion": spec.motion, "category": spec.category,
+        "source": spec.source, "split": spec.split, "frames": spec.n_frames, "fps": spec.fps,
+        "seed": spec.seed, "topology": spec.body.topology, "parts": list(spec.parts),
+        "file": spec.file,
+    }
+
+
+def _manifest(preset: Preset, specs, status: str, seconds: float | None) -> dict:
+    bodies = {}
+    for spec in specs:
+        b = spec.body
+        bodies[b.name] = {"phenotype": b.full_phenotype(), "split": b.split,
+                          "topology": b.topology, "description": b.description,
+                          "file": f"bodies/{b.name}.npz"}
+    topologies = sorted({s.body.topology for s in specs})
+    return {
+        "format": "smf_lite.dataset",
+        "version": FORMAT_VERSION,
+        "status": status,
+        "build_seconds": seconds,
+        "preset": preset.to_dict(),
+        "keypoint_names": list(KEYPOINT_NAMES),
+        "camera": CAMERA_DOC,
+        "units": "metres, z up, bodies face -y at rest, left side on +x",
+        "meshes": {t: {"file": f"meshes/{t}.npz", "faces": learning_mesh(t).n_faces,
+                       "vertices": learning_mesh(t).n_vertices} for t in topologies},
+        "bodies": bodies,
+        "sequences": [sequence_entry(s) for s in specs],
+    }
+
+
+MESH_KEYS = ("faces", "vertex_source", "vertex_weights", "full_faces", "face_parent",
+             "lift_source", "lift_weights", "keypoint_faces")
+BODY_KEYS = ("rest_vertices", "rest_vertices_full", "faces", "full_faces")
+
+
+def _write_static(out: Path, specs, model) -> None:
+    """Mesh and body files (small; skipped when present)."""
+    for topology in sorted({s.body.topology for s in specs}):
+        path = out / "meshes" / f"{topology}.npz"
+        if not npz_is_complete(path, MESH_KEYS):
+            mesh = learning_mesh(topology)
+            write_npz_atomic(path, {**mesh.to_arrays(),
+                                    "keypoint_faces": learning_annotation(mesh).padded()})
+    seen = set()
+    for spec in specs:
+        body = spec.body
+        path = out / "bodies" / f"{body.name}.npz"
+        if body.name in seen or npz_is_complete(path, BODY_KEYS):
+            continue
+        seen.add(body.name)
+        mesh = learning_mesh(body.topology)
+        full = rest_full(body.full_phenotype(), model)
+        write_npz_atomic(path, {
+            "rest_vertices": mesh.from_full(full).astype(np.float32),
+            "rest_vertices_full": full.astype(np.float32),
+            "faces": mesh.faces.astype(np.int32),
+            "full_faces": full_faces(model).astype(np.int32),
+        })
+
+
+def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool = True,
+          model=None) -> BuildReport:
+    """Build (or finish building) a preset's dataset.
+
+    Parameters
+    ----------
+    preset : str or Preset
+        ``"tiny"``, ``"small"``, ``"full"`` or a `Preset`.
+    out : str or Path, optional
+        Folder; default `default_data_dir`.
+    stop_after : int, optional
+        Stop after writing this many new sequences (simulates an interrupted build).
+    progress : bool
+        Show tqdm progress bars.
+    model : anny.Anny, optional
+        Defaults to `data_tools.bodies.anny_model()`.
+
+    Returns
+    -------
+    BuildReport
+    """
+    from tqdm.auto import tqdm
+
+    from data_tools.bodies import anny_model
+
+    preset = get_preset(preset)
+    if stop_after is not None and (not isinstance(stop_after, int) or stop_after < 0):
+        raise ValueError(f"stop_after must be None or an int >= 0, got {stop_after!r}")
+    out = Path(out).expanduser() if out is not None else default_data_dir(preset)
+    t0 = time.perf_counter()
+    specs = plan_sequences(preset)
+    out.mkdir(parents=True, exist_ok=True)
+    todo = [s for s in specs if not npz_is_complete(out / s.file, SEQUENCE_KEYS)]
+    skipped = [s.id for s in specs if s not in todo]
+    if todo or not (out / MANIFEST).exists():
+        model = anny_model() if model is None else model
+        _write_static(out, specs, model)
+        write_json_atomic(out / MANIFEST, _manifest(preset, specs, "building", None))
+    built = []
+    bar = tqdm(todo, desc=f"building {preset.name}", unit="seq", disable=not progress)
+    for spec in bar:
+        if stop_after is not None and len(built) >= stop_after:
+            break
+        bar.set_postfix_str(spec.id[:40])
+        write_npz_atomic(out / spec.file, compute_sequence(spec, model))
+        built.append(spec.id)
+    bar.close()
+    remaining = len(todo) - len(built)
+    seconds = time.perf_counter() - t0
+    status = "complete" if remaining == 0 else "building"
+    manifest_path = out / MANIFEST
+    previous = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    if built or previous.get("status") != status:
+        write_json_atomic(manifest_path, _manifest(preset, specs, status, seconds))
+    return BuildReport(out=out, built=built, skipped=skipped, remaining=remaining,
+                       seconds=seconds)
+
+
+def disk_size(out) -> int:
+    """Bytes used by the files of a dataset folder."""
+    return sum(p.stat().st_size for p in Path(out).rglob("*") if p.is_file())
