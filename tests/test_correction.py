@@ -235,3 +235,21 @@ def test_correctives_stay_tangent_when_J0_is_a_projector():
     out = model(J, P)
     assert out.correctives.abs().max() > 1e-4
     assert (out.correctives @ n[None, :, :, None]).abs().max() < 1e-6
+
+
+@pytest.mark.parametrize("feedback", [False, True])
+def test_unrolled_integrator_equals_odeint(feedback):
+    torch.manual_seed(9)
+    a = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback, integrator="odeint"))
+    _random_last_layer(a)
+    b = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback, integrator="unrolled"))
+    b.load_state_dict(a.state_dict())
+    J, J0 = _posed(11, 4)
+    J.requires_grad_(True)
+    out_a, out_b = a(J, J0, return_states=True), b(J, J0, return_states=True)
+    assert torch.allclose(out_a.states, out_b.states, atol=1e-6)
+    ga = torch.autograd.grad(out_a.jacobians.square().sum(), J)[0]
+    gb = torch.autograd.grad(out_b.jacobians.square().sum(), J)[0]
+    assert torch.allclose(ga, gb, atol=1e-5)
+    with pytest.raises(ValueError, match="integrator"):
+        CorrectionConfig(integrator="rk4")

@@ -58,11 +58,15 @@ __all__ = [
     "CorrectiveDynamics",
     "TemporalCorrection",
     "WindowEncoder",
+    "euler_unrolled",
     "split_windows",
     "stitch_windows",
     "time_encoding",
     "window_bounds",
 ]
+
+
+INTEGRATORS = ("odeint", "unrolled")
 
 
 @dataclass
@@ -79,6 +83,9 @@ class CorrectionConfig:
     state_feedback: bool = False  # f_C reads its own state (Dupont's ANODE); False = Eq. 9
     carry_state: bool = True  # continue the state across windows (False: restart at zero)
     detach_between_windows: bool = True  # truncate gradients at window borders
+    integrator: str = "odeint"  # "odeint": torchdiffeq.odeint(method="euler"); "unrolled":
+    # the same Euler steps written out, equal to float precision and about 2x faster to
+    # train (torchdiffeq's solution buffer costs O(W^2) copies in the backward pass)
 
     def __post_init__(self):
         for name in ("window", "width", "heads", "hidden", "depth", "time_features"):
@@ -91,6 +98,10 @@ class CorrectionConfig:
             raise ValueError(
                 f"CorrectionConfig.heads must divide width, got width={self.width}, "
                 f"heads={self.heads}"
+            )
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(
+                f"CorrectionConfig.integrator must be one of {INTEGRATORS}, got {self.integrator!r}"
             )
         if self.time_features % 2 != 0:
             raise ValueError(
@@ -314,6 +325,27 @@ class CorrectiveDynamics(nn.Module):
         return self.rest(h)
 
 
+def euler_unrolled(field, y0: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
+    """Euler's method written out: y_{i+1} = y_i + (t_{i+1} - t_i) f(t_i, y_i).
+
+    The same steps as ``torchdiffeq.odeint(field, y0, times, method="euler")``.
+
+    Parameters
+    ----------
+    field : callable f(t, y)
+    y0 : (...) tensor, the state at ``times[0]``
+    times : (N,) tensor, increasing
+
+    Returns
+    -------
+    (N, ...) tensor, the state at every time.
+    """
+    states = [y0]
+    for i in range(times.shape[0] - 1):
+        states.append(states[-1] + (times[i + 1] - times[i]) * field(times[i], states[-1]))
+    return torch.stack(states)
+
+
 class _WindowField(nn.Module):
     """torchdiffeq-style vector field forward(t, y) for one window's fixed context."""
 
@@ -362,6 +394,11 @@ class TemporalCorrection(nn.Module):
         self.encode_correctives = WindowEncoder(9, config)  # E_C
         self.dynamics = CorrectiveDynamics(config)  # f_C
         self.project = nn.Linear(config.state_dim, 9, bias=False)  # W_p (Eq. 12)
+
+    def _integrate(self, field, y0, times):
+        if self.config.integrator == "odeint":
+            return odeint(field, y0, times, method="euler")
+        return euler_unrolled(field, y0, times)
 
     def forward(self, posed_jacobians: torch.Tensor, rest_jacobians: torch.Tensor,
                 return_states: bool = False) -> CorrectionOutput:
@@ -416,9 +453,9 @@ class TemporalCorrection(nn.Module):
             if index > 0 and cfg.carry_state:
                 # one Euler step from the previous window's last frame into this window
                 grid = torch.cat([times.new_tensor([-1.0 / W]), times])
-                states = odeint(field, state, grid, method="euler")[1:]  # (w, m, 9+A)
+                states = self._integrate(field, state, grid)[1:]  # (w, m, 9+A)
             else:
-                states = odeint(field, torch.zeros_like(state), times, method="euler")
+                states = self._integrate(field, torch.zeros_like(state), times)
             # Eq. 12, expressed in the rest frame: J^C_k = (W_p hat J^C_k) J_0 (with J_0 the
             # tangent projector this keeps J n = 0, the ground truth's convention)
             correctives = (self.project(states).reshape(w, m, 3, 3) @ J0).reshape(w, m, 9)

@@ -1,0 +1,589 @@
+"""Evaluation: the paper's metrics per motion and method, tables, and long-sequence drift.
+
+The paper (Sec. 4.2, Tables 1-2) reports, per unseen motion and per method,
+
+- L2-V   vertex error,
+- L2-dV  vertex-velocity error (temporal coherence),
+- L2-J   Jacobian error (local deformation),
+- L2-N   angle between predicted and ground-truth face normals, in degrees,
+
+all computed here by :mod:`smf_lite.metrics` (see there for the exact definitions and
+units). :func:`evaluate_methods` runs any number of trained models ("methods") over a list
+of sequences and averages per motion category (over bodies and clips);
+:func:`markdown_table` prints it like the paper's tables; :func:`save_results` writes a
+JSON file whose layout :func:`validate_results` checks. :func:`drift_statistics` fits a
+least-squares line to per-frame L2-V over a long sequence (the paper's Fig. 8) and
+:func:`plot_drift` draws it.
+
+Sequences are duck-typed (``vertices`` (T, n, 3), ``faces`` (m, 3), ``rest_vertices``
+(n, 3), ``keypoints`` (T, K, 3), ``keypoints_2d`` (T, K, 2), ``motion``, ``body``); this
+module never imports ``data_tools``. Only :func:`run_evaluate` (the command line) loads a
+dataset, through ``data_tools``, at call time.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from smf_lite import metrics
+from smf_lite.geometry import PoissonSolver
+
+__all__ = [
+    "METRICS",
+    "SCHEMA",
+    "add_evaluate_arguments",
+    "drift_statistics",
+    "evaluate_methods",
+    "load_results",
+    "long_sequence_errors",
+    "markdown_table",
+    "plot_drift",
+    "run_evaluate",
+    "save_results",
+    "sequence_metrics",
+    "validate_results",
+]
+
+METRICS = ("L2-V", "L2-dV", "L2-J", "L2-N")
+SCHEMA = "smf_lite.evaluation/1"
+SCALE = 100.0  # the data are in metres: L2-V and L2-dV are reported in centimetres
+UNITS = {"L2-V": "cm", "L2-dV": "cm/frame", "L2-J": "Frobenius, dimensionless",
+         "L2-N": "degrees"}
+
+
+# ----------------------------------------------------------------------------- metrics
+
+
+def _as_tensor(x, name, dtype=torch.float64):
+    if isinstance(x, torch.Tensor):
+        return x.detach().to(dtype=dtype, device="cpu")
+    try:
+        return torch.as_tensor(np.asarray(x), dtype=dtype)
+    except Exception as exc:  # pragma: no cover - message only
+        raise TypeError(f"{name} must be an array or tensor, got {type(x).__name__}") from exc
+
+
+def sequence_metrics(predicted, ground_truth, faces, rest_vertices, fps: float | None = None,
+                     per_frame: bool = False) -> dict:
+    """The four metrics of one predicted sequence against its ground truth.
+
+    Parameters
+    ----------
+    predicted, ground_truth : (T, n, 3) arrays or tensors
+        Vertex positions per frame.
+    faces : (m, 3) int array
+    rest_vertices : (n, 3) array
+        The rest mesh (its Jacobians define the frames the Jacobian error is measured in).
+    fps : float, optional
+        Frame rate; passed to the velocity metric where it uses one.
+    per_frame : bool
+        Also return ``"L2-V per frame"``, a (T,) list of floats.
+
+    Returns
+    -------
+    dict with float values for the keys of :data:`METRICS` (units: see
+    :mod:`smf_lite.metrics`), and ``"frames"``.
+    """
+    X = _as_tensor(predicted, "predicted")
+    X_gt = _as_tensor(ground_truth, "ground_truth")
+    if X.dim() != 3 or X.shape[-1] != 3:
+        raise ValueError(f"predicted must have shape (T, n, 3), got {tuple(X.shape)}")
+    if X.shape != X_gt.shape:
+        raise ValueError(
+            f"ground_truth must have the shape of predicted {tuple(X.shape)}, got {tuple(X_gt.shape)}"
+        )
+    F = np.asarray(faces)
+    V0 = np.asarray(rest_vertices, dtype=np.float64)
+    solver = PoissonSolver(V0, F)  # only its gradient operator is used: J = G X
+    J, J_gt = solver.jacobians(X), solver.jacobians(X_gt)
+    out = {
+        "L2-V": metrics.l2_v(X, X_gt, scale=SCALE),
+        "L2-dV": metrics.l2_dv(X, X_gt, scale=SCALE) if X.shape[0] > 1 else float("nan"),
+        "L2-J": metrics.l2_j(J, J_gt),
+        "L2-N": metrics.l2_n(X, X_gt, F),
+        "frames": int(X.shape[0]),
+    }
+    if per_frame:
+        out["L2-V per frame"] = [metrics.l2_v(X[k], X_gt[k], scale=SCALE) for k in range(len(X))]
+    return out
+
+
+def _keypoints_for(sequence, keypoint_dim: int):
+    if keypoint_dim == 2:
+        return np.asarray(sequence.keypoints_2d)
+    return np.asarray(sequence.keypoints)
+
+
+def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
+                     long_sequences=()) -> dict:
+    """Run every method on every sequence and average the metrics per motion category.
+
+    Parameters
+    ----------
+    methods : mapping name -> model
+        Each model has ``animate(rest_vertices, faces, keypoints) -> (T, n, 3)`` and a
+        ``config.keypoint_dim`` (2 or 3) saying which keypoints it reads.
+    sequences : list of sequences (duck-typed, see the module docstring)
+    progress : bool
+        Show a ``tqdm.auto`` bar.
+
+    Returns
+    -------
+    dict, the results layout checked by :func:`validate_results`, without ``split``.
+    """
+    from tqdm.auto import tqdm
+
+    if not isinstance(methods, Mapping) or len(methods) == 0:
+        raise ValueError("methods must be a non-empty mapping name -> model")
+    sequences = list(sequences)
+    if not sequences:
+        raise ValueError("sequences is empty: nothing to evaluate")
+    results = {"schema": SCHEMA, "metrics": list(METRICS), "units": _units(),
+               "methods": {}}
+    bar = tqdm(total=len(methods) * len(sequences), desc="evaluate", disable=not progress)
+    for name, model in methods.items():
+        per_sequence = []
+        t0 = time.perf_counter()
+        frames = 0
+        for seq in sequences:
+            kp = _keypoints_for(seq, _keypoint_dim(model))
+            with torch.no_grad():
+                pred = model.animate(seq.rest_vertices, seq.faces, kp)
+            m = sequence_metrics(pred, seq.vertices, seq.faces, seq.rest_vertices)
+            per_sequence.append({"motion": str(seq.motion), "body": str(seq.body), **m})
+            frames += m["frames"]
+            bar.update(1)
+        seconds = time.perf_counter() - t0
+        results["methods"][name] = {
+            "per_sequence": per_sequence,
+            "per_motion": _average_by(per_sequence, "motion"),
+            "mean": _average(per_sequence),
+            "frames_per_second": frames / max(seconds, 1e-9),
+        }
+    bar.close()
+    return results
+
+
+def _keypoint_dim(model) -> int:
+    cfg = getattr(model, "config", None)
+    return int(getattr(cfg, "keypoint_dim", 3))
+
+
+def _units() -> dict:
+    return dict(UNITS)
+
+
+def _average(rows) -> dict:
+    """Frame-weighted mean of each metric over rows (NaN values are skipped)."""
+    out = {}
+    for key in METRICS:
+        vals = np.array([r[key] for r in rows], dtype=float)
+        w = np.array([r["frames"] for r in rows], dtype=float)
+        ok = np.isfinite(vals)
+        out[key] = float(np.sum(vals[ok] * w[ok]) / np.sum(w[ok])) if ok.any() else float("nan")
+    return out
+
+
+def _average_by(rows, key) -> dict:
+    groups: dict[str, list] = {}
+    for r in rows:
+        groups.setdefault(r[key], []).append(r)
+    return {g: _average(groups[g]) for g in sorted(groups)}
+
+
+# ----------------------------------------------------------------------------- tables
+
+
+def markdown_table(results: dict, metrics=METRICS, digits: int = 3, motions=None) -> str:
+    """The results as a markdown table like the paper's Tables 1-2.
+
+    One row per method; for each motion (and a final ``mean`` group) one column per
+    metric. The best (lowest) value of each column is in bold.
+
+    Parameters
+    ----------
+    results : dict from :func:`evaluate_methods` / :func:`load_results`
+    metrics : sequence of metric names
+    digits : int
+        Decimals printed.
+    motions : list of str, optional
+        Column groups to show (default: all motions in the results, sorted).
+
+    Returns
+    -------
+    str
+    """
+    validate_results(results)
+    methods = results["methods"]
+    if motions is None:
+        motions = sorted({mo for m in methods.values() for mo in m["per_motion"]})
+    groups = [*motions, "mean"]
+    units = results.get("units", {})
+    header = ["method"] + [f"{g} {k}" for g in groups for k in metrics]
+    rows = []
+    for name, m in methods.items():
+        cells = []
+        for g in groups:
+            vals = m["mean"] if g == "mean" else m["per_motion"].get(g, {})
+            cells += [vals.get(k, float("nan")) for k in metrics]
+        rows.append((name, cells))
+    best = [np.nanmin([r[1][i] for r in rows]) if any(np.isfinite(r[1][i]) for r in rows)
+            else float("nan") for i in range(len(header) - 1)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name, cells in rows:
+        text = []
+        for i, v in enumerate(cells):
+            s = "n/a" if not np.isfinite(v) else f"{v:.{digits}f}"
+            if np.isfinite(v) and len(rows) > 1 and v == best[i]:
+                s = f"**{s}**"
+            text.append(s)
+        lines.append("| " + " | ".join([name, *text]) + " |")
+    unit_note = ", ".join(f"{k} in {units[k]}" for k in metrics if units.get(k))
+    if unit_note:
+        lines.append("")
+        lines.append(f"Units: {unit_note}. Lower is better; best per column in bold.")
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- JSON
+
+
+def _atomic_write_text(path, text: str) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _clean(obj):
+    """NaN/inf -> None so that the file is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return _clean(obj.item())
+    return obj
+
+
+def save_results(results: dict, path) -> Path:
+    """Write results as strict JSON (NaN as null), atomically. Returns the path."""
+    validate_results(results)
+    return _atomic_write_text(path, json.dumps(_clean(results), indent=1, allow_nan=False))
+
+
+def load_results(path) -> dict:
+    """Read a file written by :func:`save_results` and check its layout."""
+    with open(path) as fh:
+        obj = json.load(fh)
+    validate_results(obj, allow_null=True)
+    return _unclean_results(obj)
+
+
+def _unclean_results(obj):
+    out = dict(obj)
+    out["methods"] = {
+        name: {
+            **m,
+            "per_motion": {mo: {k: (float("nan") if v is None else v) for k, v in d.items()}
+                           for mo, d in m["per_motion"].items()},
+            "mean": {k: (float("nan") if v is None else v) for k, v in m["mean"].items()},
+        }
+        for name, m in obj["methods"].items()
+    }
+    return out
+
+
+def validate_results(results, allow_null: bool = False) -> None:
+    """Check the results layout; raise ValueError naming the first thing that is wrong.
+
+    Layout::
+
+        {"schema": "smf_lite.evaluation/1", "metrics": ["L2-V", ...], "units": {...},
+         "split": str (optional), "long_sequence": {...} (optional),
+         "methods": {name: {"per_motion": {motion: {metric: float}},
+                            "mean": {metric: float},
+                            "per_sequence": [{"motion", "body", "frames", metric...}],
+                            "frames_per_second": float}}}
+    """
+    def number(v, where):
+        if v is None and allow_null:
+            return
+        if not isinstance(v, (int, float)) or isinstance(v, bool):
+            raise TypeError(f"{where} must be a number, got {v!r}")
+
+    if not isinstance(results, dict):
+        raise TypeError(f"results must be a dict, got {type(results).__name__}")
+    if results.get("schema") != SCHEMA:
+        raise ValueError(f"results['schema'] must be {SCHEMA!r}, got {results.get('schema')!r}")
+    if list(results.get("metrics", [])) != list(METRICS):
+        raise ValueError(f"results['metrics'] must be {list(METRICS)}, got {results.get('metrics')!r}")
+    methods = results.get("methods")
+    if not isinstance(methods, dict) or (not methods and "long_sequence" not in results):
+        raise ValueError("results['methods'] must be a non-empty dict")
+    for name, m in methods.items():
+        for key in ("per_motion", "mean", "per_sequence"):
+            if key not in m:
+                raise ValueError(f"results['methods'][{name!r}] lacks {key!r}")
+        for motion, vals in m["per_motion"].items():
+            for k in METRICS:
+                if k not in vals:
+                    raise ValueError(f"results['methods'][{name!r}]['per_motion'][{motion!r}] lacks {k!r}")
+                number(vals[k], f"results['methods'][{name!r}]['per_motion'][{motion!r}][{k!r}]")
+        for k in METRICS:
+            if k not in m["mean"]:
+                raise ValueError(f"results['methods'][{name!r}]['mean'] lacks {k!r}")
+            number(m["mean"][k], f"results['methods'][{name!r}]['mean'][{k!r}]")
+        for i, row in enumerate(m["per_sequence"]):
+            for k in ("motion", "body", "frames", *METRICS):
+                if k not in row:
+                    raise ValueError(f"results['methods'][{name!r}]['per_sequence'][{i}] lacks {k!r}")
+
+
+# ----------------------------------------------------------------------------- drift
+
+
+def long_sequence_errors(model, sequence, keypoint_dim: int | None = None) -> np.ndarray:
+    """Per-frame L2-V (cm) of one model on one (long) sequence.
+
+    Parameters
+    ----------
+    model : object with ``animate(rest_vertices, faces, keypoints) -> (T, n, 3)``
+    sequence : duck-typed sequence (see the module docstring)
+    keypoint_dim : int, optional
+        2 or 3; default ``model.config.keypoint_dim``.
+
+    Returns
+    -------
+    (T,) float64 array, L2-V of every frame in centimetres.
+    """
+    D = keypoint_dim if keypoint_dim is not None else _keypoint_dim(model)
+    with torch.no_grad():
+        pred = model.animate(sequence.rest_vertices, sequence.faces, _keypoints_for(sequence, D))
+    X = _as_tensor(pred, "predicted")
+    X_gt = _as_tensor(sequence.vertices, "sequence.vertices")
+    if X.shape != X_gt.shape:
+        raise ValueError(f"model returned shape {tuple(X.shape)}, ground truth is {tuple(X_gt.shape)}")
+    return np.array([metrics.l2_v(X[k], X_gt[k], scale=SCALE) for k in range(X.shape[0])])
+
+
+def drift_statistics(errors, per_frames: int = 1000) -> dict:
+    """Least-squares line through per-frame errors: is there an upward trend?
+
+    Parameters
+    ----------
+    errors : (T,) array
+        Per-frame error (e.g. L2-V), T >= 2.
+    per_frames : int
+        The slope is reported per this many frames.
+
+    Returns
+    -------
+    dict with ``frames`` T, ``mean`` error, ``slope`` (error change per ``per_frames``
+    frames), ``intercept`` (the fitted error at frame 0), ``relative_slope`` (slope / mean;
+    the acceptance test of the long run asks for < 0.10), ``per_frames``.
+    """
+    e = np.asarray(errors, dtype=np.float64)
+    if e.ndim != 1 or e.shape[0] < 2:
+        raise ValueError(f"errors must be a (T,) array with T >= 2, got shape {e.shape}")
+    if not np.isfinite(e).all():
+        raise ValueError("errors contains NaN or inf")
+    k = np.arange(e.shape[0], dtype=np.float64)
+    slope, intercept = np.polyfit(k, e, 1)
+    mean = float(e.mean())
+    return {"frames": int(e.shape[0]), "mean": mean, "slope": float(slope * per_frames),
+            "intercept": float(intercept),
+            "relative_slope": float(slope * per_frames / mean) if mean > 0 else float("nan"),
+            "per_frames": int(per_frames)}
+
+
+def plot_drift(errors: Mapping, ax=None, fps: float | None = None, smooth: int = 1):
+    """Per-frame error curves with their least-squares lines (the paper's Fig. 8).
+
+    Parameters
+    ----------
+    errors : mapping name -> (T,) array of per-frame L2-V (cm)
+    ax : matplotlib axes, optional
+    fps : float, optional
+        Label the x axis in seconds instead of frames.
+    smooth : int
+        Moving-average width for the drawn curve (the fit uses the raw errors).
+
+    Returns
+    -------
+    matplotlib axes
+    """
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(8, 3.5))
+    for name, e in errors.items():
+        e = np.asarray(e, dtype=float)
+        stats = drift_statistics(e)
+        x = np.arange(len(e), dtype=float)
+        xs = x / fps if fps else x
+        curve = np.convolve(e, np.ones(smooth) / smooth, mode="same") if smooth > 1 else e
+        (line,) = ax.plot(xs, curve, lw=0.8,
+                          label=f"{name} (mean {stats['mean']:.2f} cm, slope "
+                                f"{100 * stats['relative_slope']:+.1f}% of mean / 1000 frames)")
+        fit = stats["intercept"] + stats["slope"] / stats["per_frames"] * x
+        ax.plot(xs, fit, color=line.get_color(), ls="--", lw=1.5)
+    ax.set_xlabel("time (s)" if fps else "frame")
+    ax.set_ylabel("L2-V (cm)")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8)
+    return ax
+
+
+# ----------------------------------------------------------------------------- command line
+
+
+def add_evaluate_arguments(parser) -> None:
+    """Arguments of ``python -m smf_lite evaluate`` (added to an argparse parser)."""
+    parser.add_argument("--checkpoint", action="append", required=True, metavar="[NAME=]CKPT",
+                        help="a trained model; repeat for several methods. NAME defaults "
+                             "to the method stored in the checkpoint, else the file name")
+    parser.add_argument("--split", default="unseen-motion",
+                        choices=["unseen-motion", "unseen-shape", "train", "long"],
+                        help="which sequences of the dataset to evaluate on")
+    parser.add_argument("--data", default=None, metavar="DIR",
+                        help="dataset folder (python -m data_tools build --out DIR); default: "
+                             "the cache folder of --preset")
+    parser.add_argument("--preset", default="small", help="dataset preset when --data is not given")
+    parser.add_argument("--json", default=None, metavar="OUT", help="write the results here")
+    parser.add_argument("--markdown", default=None, metavar="OUT.md",
+                        help="also write the markdown table here")
+    parser.add_argument("--max-sequences", type=int, default=None,
+                        help="evaluate only the first N sequences of the split")
+    parser.add_argument("--long", action="store_true",
+                        help="also run the long-sequence drift test on the dataset's 'long' "
+                             "split (or a --long-frames sequence made on the fly)")
+    parser.add_argument("--long-frames", type=int, default=4000,
+                        help="frames of the long sequence made when the dataset has none")
+    parser.add_argument("--drift-plot", default=None, metavar="OUT.png",
+                        help="write the drift plot here (with --long)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads (shared CPUs)")
+
+
+def _load_methods(specs) -> dict:
+    from smf_lite.models import SMF
+
+    methods = {}
+    for spec in specs:
+        name, _, path = spec.rpartition("=") if "=" in spec else ("", "", spec)
+        if not Path(path).is_file():
+            raise ValueError(f"--checkpoint {path!r}: no such file")
+        model, extra = SMF.load(path, return_extra=True)
+        name = name or (extra or {}).get("method") or Path(path).stem
+        if name in methods:
+            raise ValueError(f"--checkpoint: method name {name!r} given twice; use NAME=CKPT")
+        methods[name] = model
+    return methods
+
+
+def _load_split(args, split: str):
+    import data_tools  # the command line is the one place that reads a dataset
+
+    if args.data is None:
+        dataset = data_tools.load_dataset(data_tools.default_dataset_dir(args.preset))
+    else:
+        dataset = data_tools.load_dataset(args.data)
+    for name in (split, split.replace("-", "_")):
+        try:
+            seqs = list(dataset.split(name))
+        except (KeyError, ValueError):
+            continue
+        if seqs:
+            return seqs
+    return []
+
+
+def run_evaluate(args) -> dict:
+    """``python -m smf_lite evaluate``: print (and write) the table; returns the results."""
+    torch.set_num_threads(max(1, int(args.threads)))
+    methods = _load_methods(args.checkpoint)
+    t0 = time.perf_counter()
+    results = {"schema": SCHEMA, "metrics": list(METRICS), "units": _units(), "methods": {}}
+    if args.split != "long":
+        sequences = _load_split(args, args.split)
+        if args.max_sequences is not None:
+            sequences = sequences[: args.max_sequences]
+        if not sequences:
+            raise ValueError(f"--split {args.split}: the dataset has no such sequences")
+        results = evaluate_methods(methods, sequences)
+        results["split"] = args.split
+        print(f"\n{args.split}: {len(sequences)} sequences, "
+              f"{sum(len(s.vertices) for s in sequences)} frames\n")
+        print(markdown_table(results))
+    if args.long or args.split == "long":
+        long_seqs = _load_split(args, "long")[:1] or [_make_long_sequence(args)]
+        seq = long_seqs[0]
+        drift, errors = {}, {}
+        for name, model in methods.items():
+            e = long_sequence_errors(model, seq)
+            errors[name] = e
+            drift[name] = {**drift_statistics(e), "per_frame_l2_v": [float(v) for v in e]}
+            print(f"long sequence ({len(e)} frames) {name}: mean L2-V {drift[name]['mean']:.3f} cm, "
+                  f"slope {drift[name]['slope']:+.3f} cm / 1000 frames "
+                  f"({100 * drift[name]['relative_slope']:+.1f}% of the mean)")
+        results["long_sequence"] = {"motion": str(getattr(seq, "motion", "long")),
+                                    "body": str(getattr(seq, "body", "")), "methods": drift}
+        if args.drift_plot:
+            import matplotlib
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+
+            fig, ax = plt.subplots(figsize=(9, 3.5))
+            plot_drift(errors, ax=ax, smooth=15)
+            ax.set_title(f"per-frame L2-V over a {len(seq.vertices)}-frame sequence")
+            fig.tight_layout()
+            _atomic_savefig(fig, args.drift_plot)
+            plt.close(fig)
+            print(f"wrote {args.drift_plot}")
+    results["seconds"] = time.perf_counter() - t0
+    if args.json:
+        save_results(results, args.json)
+        print(f"wrote {args.json}")
+    if args.markdown and results["methods"]:
+        _atomic_write_text(args.markdown, markdown_table(results) + "\n")
+        print(f"wrote {args.markdown}")
+    return results
+
+
+def _atomic_savefig(fig, path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _make_long_sequence(args):
+    raise ValueError("the dataset has no 'long' split; build one with a preset that has "
+                     "long sequences (python -m data_tools build --preset small)")
