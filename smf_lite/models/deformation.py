@@ -58,7 +58,7 @@ __all__ = [
 class DeformationConfig:
     """Hyperparameters of f_D and its per-face PointNet."""
 
-    code_size: int = 66             # K*D of the per-frame input (set by SMFConfig)
+    code_size: int = 69             # K*D of the per-frame input (set by SMFConfig)
     keypoint_dim: int = 3           # D (the offset head reads the D-dim centroid motion)
     use_kinetic_codes: bool = True  # False: raw keypoint displacements (NJF-style baseline)
     use_first_frame: bool = True    # add the centred first-frame keypoints to the input

@@ -47,7 +47,7 @@ __all__ = [
 class KineticCodeConfig:
     """Hyperparameters of the kinetic-code autoencoder."""
 
-    n_keypoints: int = 22          # K, keypoints per frame (must match the data)
+    n_keypoints: int = 23          # K, keypoints per frame (must match the data)
     keypoint_dim: int = 3          # D, 3 for 3D keypoints, 2 for image keypoints
     d_model: int = 64              # width of the attention layers
     n_heads: int = 4               # attention heads (d_model must be divisible by it)

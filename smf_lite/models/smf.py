@@ -52,7 +52,7 @@ class SMFConfig:
     """The whole model. ``n_keypoints``, ``keypoint_dim`` and the two switches win over the
     same fields of the sub-configs (they are copied into them in ``__post_init__``)."""
 
-    n_keypoints: int = 22                 # K, keypoints per frame
+    n_keypoints: int = 23                 # K, keypoints per frame (data_tools annotates 23)
     keypoint_dim: int = 3                 # D, 3 (3D keypoints) or 2 (image keypoints)
     keypoint_names: list | None = None    # the documented keypoint order (length K)
     use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)

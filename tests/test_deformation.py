@@ -1,0 +1,102 @@
+"""Per-frame deformation f_D: split first layer, rest pose at init, tangent Jacobians."""
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from smf_lite.models.deformation import DeformationConfig, DeformationNet, prepare_mesh
+
+
+@pytest.fixture(scope="module")
+def ctx():
+    m = trimesh.creation.icosphere(subdivisions=2)
+    V = np.asarray(m.vertices) * np.array([0.2, 0.3, 0.9])
+    return prepare_mesh(V, np.asarray(m.faces), DeformationConfig(n_wks=8, n_eigen=24))
+
+
+def _net(randomise=False, **kw):
+    torch.manual_seed(0)
+    net = DeformationNet(DeformationConfig(code_size=12, n_wks=8, n_eigen=24, hidden=32, **kw))
+    if randomise:  # the head starts at zero; give it weights so the residual is not zero
+        torch.nn.init.normal_(net.head.weight, std=0.1)
+        torch.nn.init.normal_(net.offset[-1].weight, std=0.1)
+    return net
+
+
+def test_context_holds_features_rest_jacobians_and_weights(ctx):
+    m = ctx.n_faces
+    assert ctx.features.shape == (m, 6 + 8)
+    assert ctx.J0.shape == (m, 3, 3)
+    # J0 is the tangent projector I - n n^T: symmetric, idempotent, kills the normal
+    n = ctx.features[:, 3:6]
+    torch.testing.assert_close(ctx.J0, torch.eye(3) - n[:, :, None] * n[:, None, :],
+                               atol=1e-5, rtol=0)
+    assert float(ctx.vertex_weights.sum()) == pytest.approx(1.0, abs=1e-6)
+
+
+def test_untrained_network_returns_the_rest_jacobians(ctx):
+    net = _net()
+    J, off = net(ctx, torch.randn(5, 24), torch.randn(5, 3))
+    assert J.shape == (5, ctx.n_faces, 3, 3) and off.shape == (5, 3)
+    torch.testing.assert_close(J, ctx.J0.expand_as(J))
+    assert torch.all(off == 0)
+
+
+def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
+    """W_face a_f + W_frame b_k == W [a_f; b_k]: compare with a naive per-(frame, face) loop."""
+    net = _net(randomise=True)
+    T = 3
+    frame_inputs = torch.randn(T, net.config.frame_dim)
+    with torch.no_grad():
+        J, _ = net(ctx, frame_inputs, torch.zeros(T, 3))
+        per_face, _ = net.pointnet(ctx.features)
+        a = torch.cat([ctx.J0.flatten(-2), per_face], -1)             # (m, 9 + 2P)
+        W = torch.cat([net.face_layer.weight, net.frame_layer.weight], 1)
+        for k in range(T):
+            for f in (0, 7, ctx.n_faces - 1):
+                x = torch.cat([a[f], frame_inputs[k]])
+                h = torch.relu(W @ x + net.face_layer.bias)
+                R = net.head(net.trunk(h)).view(3, 3)
+                torch.testing.assert_close(J[k, f], (ctx.J0[f] + R) @ ctx.J0[f],
+                                           atol=1e-5, rtol=0)
+
+
+def test_predicted_jacobians_are_tangent(ctx):
+    net = _net(randomise=True)
+    with torch.no_grad():
+        J, _ = net(ctx, torch.randn(4, net.config.frame_dim), torch.zeros(4, 3))
+    n = ctx.features[:, 3:6]
+    assert (J @ n[None, :, :, None]).abs().max() < 1e-5
+
+
+def test_pointnet_global_feature_is_order_invariant(ctx):
+    net = _net(randomise=True)
+    perm = torch.randperm(ctx.n_faces)
+    with torch.no_grad():
+        out, g = net.pointnet(ctx.features)
+        out_p, g_p = net.pointnet(ctx.features[perm])
+    torch.testing.assert_close(g, g_p)
+    torch.testing.assert_close(out[perm], out_p)
+
+
+def test_face_term_is_computed_once_for_all_chunks(ctx):
+    from smf_lite.models import SMF, SMFConfig
+
+    model = SMF(SMFConfig(n_keypoints=4, deformation=DeformationConfig(n_wks=8, n_eigen=24),
+                          chunk_frames=4))
+    calls = []
+    model.deformation.pointnet.register_forward_hook(lambda *a: calls.append(1))
+    kp = torch.randn(10, 4, 3)
+    c = model.prepare(ctx.vertices.numpy(), ctx.faces.numpy())
+    J, off = model.posed_jacobians(c, kp)
+    assert J.shape == (10, c.n_faces, 3, 3) and off.shape == (10, 3)
+    assert len(calls) == 1
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="n_layers"):
+        DeformationConfig(n_layers=1)
+    with pytest.raises(ValueError, match="hidden"):
+        DeformationConfig(hidden=0)
+    with pytest.raises(TypeError, match="DeformationConfig"):
+        DeformationNet({"hidden": 3})

@@ -1,0 +1,123 @@
+"""Kinetic-code autoencoder: displacements, masking, training, D = 2 and 3, bad input."""
+import numpy as np
+import pytest
+import torch
+
+from smf_lite.models.kinetic_codes import (
+    KineticAutoencoder,
+    KineticCodeConfig,
+    keypoint_displacements,
+    pad_sequences,
+    reconstruction_loss,
+)
+from smf_lite.training import TrainerConfig, kinetic_code_stage
+
+
+def _motion(T, K=5, D=3, seed=0, freq=1.0):
+    """A smooth synthetic keypoint motion (T, K, D) with a drifting root."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(T)[:, None, None] / 30.0
+    base = rng.normal(size=(1, K, D))
+    amp = rng.uniform(0.05, 0.2, size=(1, K, D))
+    phase = rng.uniform(0, 2 * np.pi, size=(1, K, D))
+    root = np.zeros((T, 1, D))
+    root[:, 0, 0] = 0.5 * t[:, 0, 0]
+    return torch.tensor(base + amp * np.sin(2 * np.pi * freq * t + phase) + root,
+                        dtype=torch.float32)
+
+
+def test_displacements_start_at_zero_and_ignore_translation():
+    kp = _motion(20)
+    delta, centroid = keypoint_displacements(kp, centre=True)
+    assert torch.all(delta[0] == 0)
+    assert centroid.shape == (20, 3)
+    shifted = kp + torch.linspace(0, 3, 20)[:, None, None]  # any per-frame translation
+    d2, _ = keypoint_displacements(shifted, centre=True)
+    torch.testing.assert_close(d2, delta, atol=1e-5, rtol=0)
+    raw, _ = keypoint_displacements(kp, centre=False)
+    torch.testing.assert_close(raw, kp - kp[:1])
+
+
+@pytest.mark.parametrize("D", [2, 3])
+def test_padding_does_not_change_codes(D):
+    torch.manual_seed(0)
+    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, keypoint_dim=D)).eval()
+    seqs = [_motion(T, D=D, seed=T) for T in (23, 9, 16)]
+    batch, lengths = pad_sequences(seqs)
+    # garbage in the padded frames must not leak into valid ones
+    for b, T in enumerate(lengths.tolist()):
+        batch[b, T:] = 100.0
+    with torch.no_grad():
+        z, rec = model(batch, lengths=lengths)
+        for b, s in enumerate(seqs):
+            z1, rec1 = model(s)
+            T = s.shape[0]
+            assert z1.shape == (T, 5 * D)  # the code has the size of gamma_k
+            torch.testing.assert_close(z[b, :T], z1, atol=1e-5, rtol=0)
+            torch.testing.assert_close(rec[b, :T], rec1, atol=1e-5, rtol=0)
+
+
+def test_attention_sees_the_whole_sequence():
+    """A change in the last frame changes the code of the first frames (full context)."""
+    torch.manual_seed(0)
+    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5)).eval()
+    kp = _motion(12)
+    kp2 = kp.clone()
+    kp2[-1, 2] += 0.3  # one keypoint (a uniform shift would be centred away)
+    with torch.no_grad():
+        assert (model.encode(kp)[1] - model.encode(kp2)[1]).abs().max() > 1e-4
+
+
+def test_reconstruction_error_falls_during_training():
+    torch.manual_seed(0)
+    seqs = [_motion(40, seed=s, freq=f) for s, f in [(0, 0.7), (1, 1.0), (2, 1.4)]]
+    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5))
+    model.fit_scale(seqs)
+    with torch.no_grad():
+        before = float(np.mean([model.loss(s) for s in seqs]))
+    trainer = kinetic_code_stage(model, seqs, TrainerConfig(max_steps=120, lr=2e-3,
+                                                            progress=False),
+                                 batch_size=4, max_len=40)
+    model.eval()
+    with torch.no_grad():
+        after = float(np.mean([model.loss(s) for s in seqs]))
+    assert len(trainer.history) == 120
+    assert after < 0.2 * before, (before, after)
+
+
+def test_scale_is_rms_displacement():
+    seqs = [_motion(30, seed=1)]
+    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5))
+    s = model.fit_scale(seqs)
+    delta, _ = keypoint_displacements(seqs[0].double())
+    assert s == pytest.approx(float(delta.pow(2).mean().sqrt()), rel=1e-5)
+
+
+def test_reconstruction_loss_is_eq6_per_frame():
+    a, b = torch.zeros(1, 2, 3, 2), torch.ones(1, 2, 3, 2)
+    assert float(reconstruction_loss(a, b)) == pytest.approx(6.0)
+    mask = torch.tensor([[False, True]])
+    b[0, 1] = 5.0  # padded frame: ignored
+    assert float(reconstruction_loss(a, b, mask)) == pytest.approx(6.0)
+
+
+def test_bad_inputs_give_clear_errors():
+    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, keypoint_dim=3))
+    with pytest.raises(ValueError, match="expected K = 5"):
+        model.encode(torch.zeros(10, 4, 3))
+    with pytest.raises(ValueError, match="expected D = 3"):
+        model.encode(torch.zeros(10, 5, 2))
+    bad = torch.zeros(10, 5, 3)
+    bad[3, 1, 0] = float("nan")
+    with pytest.raises(ValueError, match="NaN"):
+        model.encode(bad)
+    with pytest.raises(ValueError, match=r"\(T, K, D\)"):
+        model.encode(torch.zeros(5, 3))
+    with pytest.raises(TypeError, match="torch.Tensor"):
+        model.encode(np.zeros((10, 5, 3)))
+    with pytest.raises(ValueError, match="lengths"):
+        model.encode(torch.zeros(2, 10, 5, 3), lengths=[10, 11])
+    with pytest.raises(ValueError, match="divisible"):
+        KineticCodeConfig(d_model=30, n_heads=4)
+    with pytest.raises(ValueError, match="keypoint_dim"):
+        KineticCodeConfig(keypoint_dim=4)

@@ -1,0 +1,160 @@
+"""The assembled SMF model: animate(), placement, full-resolution trick, bad input."""
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.deformation import DeformationConfig
+
+K = 4
+
+
+@pytest.fixture(scope="module")
+def mesh():
+    m = trimesh.creation.icosphere(subdivisions=2)
+    return np.asarray(m.vertices) * np.array([0.2, 0.3, 0.9]), np.asarray(m.faces)
+
+
+def _model(D=3, randomise=False, **kw):
+    torch.manual_seed(0)
+    model = SMF(SMFConfig(n_keypoints=K, keypoint_dim=D,
+                          deformation=DeformationConfig(n_wks=8, n_eigen=24, hidden=32), **kw))
+    if randomise:
+        torch.nn.init.normal_(model.deformation.head.weight, std=0.05)
+    return model.eval()
+
+
+def _keypoints(T=6, D=3, seed=0):
+    rng = np.random.default_rng(seed)
+    kp = rng.normal(size=(1, K, D)) * 0.3 + np.linspace(0, 1, T)[:, None, None]
+    return (kp + 0.02 * rng.normal(size=(T, K, D))).astype(np.float32)
+
+
+def test_animate_shapes_and_types(mesh):
+    V, F = mesh
+    model = _model(randomise=True)
+    X = model.animate(V, F, _keypoints())
+    assert isinstance(X, np.ndarray) and X.shape == (6, len(V), 3) and X.dtype == np.float32
+    Xt = model.animate(V, F, torch.from_numpy(_keypoints()))
+    assert isinstance(Xt, torch.Tensor)
+    np.testing.assert_allclose(Xt.numpy(), X, atol=1e-6)
+
+
+def test_untrained_model_moves_the_rest_mesh_with_the_keypoint_centroid(mesh):
+    V, F = mesh
+    model = _model()
+    kp = _keypoints()
+    X = model.animate(V, F, kp)
+    ctx = model.prepare(V, F)
+    w = ctx.vertex_weights.numpy()
+    centroid = (X * w[None, :, None]).sum(1)                       # area-weighted
+    np.testing.assert_allclose(centroid, kp.mean(1), atol=1e-5)
+    rest = V - (V * w[:, None]).sum(0)
+    np.testing.assert_allclose(X - centroid[:, None], np.broadcast_to(rest, X.shape),
+                               atol=1e-5)
+
+
+def test_2d_keypoints_keep_the_rest_frame(mesh):
+    V, F = mesh
+    model = _model(D=2)
+    X = model.animate(V, F, _keypoints(D=2))
+    w = model.prepare(V, F).vertex_weights.numpy()
+    np.testing.assert_allclose((X * w[None, :, None]).sum(1),
+                               np.broadcast_to((V * w[:, None]).sum(0), (6, 3)), atol=1e-5)
+
+
+def test_forward_matches_animate_and_is_differentiable(mesh):
+    V, F = mesh
+    model = _model(randomise=True)
+    ctx = model.prepare(V, F)
+    kp = torch.from_numpy(_keypoints())
+    X, J = model(ctx, kp)
+    assert J.shape == (6, len(F), 3, 3)
+    X.pow(2).sum().backward()
+    assert model.deformation.head.weight.grad.abs().sum() > 0
+    np.testing.assert_allclose(X.detach().numpy(), model.animate(V, F, kp.numpy()), atol=1e-5)
+
+
+def test_full_resolution_trick_is_exact_for_a_linear_deformation(mesh):
+    """Subdivide the mesh (children lie in their parent's plane). If the coarse
+    Jacobians are those of a linear map A, the fine solve must reproduce A on the fine mesh,
+    placed like the coarse result."""
+    V, F = mesh
+    Vf, Ff, index = trimesh.remesh.subdivide(V, F, return_index=True)
+    parent = np.empty(len(Ff), dtype=np.int64)
+    for coarse_face, children in index.items():  # {coarse face: its 4 children}
+        parent[children] = coarse_face
+    model = _model()
+    ctx = model.prepare(V, F)
+    A = torch.tensor([[1.1, 0.2, 0.0], [-0.1, 0.9, 0.3], [0.05, 0.0, 1.2]])
+    T = 2
+    J = (A @ ctx.J0).expand(T, -1, -1, -1)
+    anchor, offsets = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]), torch.zeros(T, 3)
+    Xc = model.solve(ctx, J, anchor, offsets)
+    Xf = model._solve_fine(ctx, J, anchor, offsets, Vf, Ff, parent)
+    expect = torch.as_tensor(Vf, dtype=torch.float32) @ A.T
+    for k in range(T):
+        got = Xf[k] - Xf[k].mean(0)
+        torch.testing.assert_close(got, expect - expect.mean(0), atol=1e-4, rtol=0)
+    # fine vertices that are coarse vertices land where the coarse solve put them
+    torch.testing.assert_close(Xf[:, : len(V)], Xc, atol=1e-4, rtol=0)
+
+
+def test_full_resolution_inputs_are_checked(mesh):
+    V, F = mesh
+    model = _model()
+    with pytest.raises(ValueError, match="together"):
+        model.animate(V, F, _keypoints(), fine_vertices=V)
+    with pytest.raises(ValueError, match="face_parent"):
+        model.animate(V, F, _keypoints(), fine_vertices=V, fine_faces=F,
+                      face_parent=np.zeros(3, dtype=int))
+
+
+def test_bad_inputs_give_clear_errors(mesh):
+    V, F = mesh
+    model = _model()
+    with pytest.raises(ValueError, match="K = 5 keypoints.*K = 4"):
+        model.animate(V, F, np.zeros((6, 5, 3), np.float32))
+    with pytest.raises(ValueError, match="D = 2 values.*D = 3"):
+        model.animate(V, F, np.zeros((6, K, 2), np.float32))
+    kp = _keypoints()
+    kp[2, 1, 0] = np.nan
+    with pytest.raises(ValueError, match="NaN or inf \\(first at frame 2, keypoint 1\\)"):
+        model.animate(V, F, kp)
+    with pytest.raises(ValueError, match="no faces"):
+        model.animate(V, np.zeros((0, 3), dtype=int), _keypoints())
+    with pytest.raises(ValueError, match=r"\(T, K, D\)"):
+        model.animate(V, F, np.zeros((K, 3), np.float32))
+    with pytest.raises(ValueError):
+        model.animate(V[:, :2], F, _keypoints())
+    with pytest.raises(ValueError, match="n_keypoints"):
+        SMFConfig(n_keypoints=3, keypoint_names=["a", "b"])
+    with pytest.raises(ValueError, match="keypoint_dim"):
+        SMFConfig(keypoint_dim=1)
+
+
+def test_checkpoint_round_trip_gives_identical_outputs(mesh, tmp_path):
+    V, F = mesh
+    model = _model(randomise=True, keypoint_names=["a", "b", "c", "d"])
+    torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.05)
+    model.kinetic.scale.fill_(0.37)
+    path = model.save(tmp_path / "m.pt", extra={"note": "test"})
+    loaded, extra = SMF.load(path, return_extra=True)
+    assert extra == {"note": "test"}
+    assert loaded.config.to_dict() == model.config.to_dict()
+    kp = _keypoints()
+    np.testing.assert_array_equal(loaded.animate(V, F, kp), model.animate(V, F, kp))
+
+
+def test_checkpoint_mismatches_are_named(mesh, tmp_path):
+    model = _model()
+    path = model.save(tmp_path / "m.pt")
+    with pytest.raises(ValueError, match="K = 4 keypoints, but the data has K = 7"):
+        SMF.load(path, n_keypoints=7)
+    with pytest.raises(ValueError, match="D = 3 keypoint dimensions, but the data has D = 2"):
+        SMF.load(path, keypoint_dim=2)
+    other = SMF(SMFConfig(n_keypoints=K, deformation=DeformationConfig(n_wks=8, n_eigen=24,
+                                                                          hidden=16)))
+    with pytest.raises(ValueError, match="deformation.hidden: checkpoint 32, model 16"):
+        other.load_weights(path)
