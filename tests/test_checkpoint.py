@@ -7,7 +7,7 @@ from smf_lite.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 
 def _save(path, **kw):
     model = torch.nn.Linear(2, 3)
-    args = dict(n_keypoints=3, keypoint_dim=3, keypoint_names=["a", "b", "c"])
+    args = {"n_keypoints": 3, "keypoint_dim": 3, "keypoint_names": ["a", "b", "c"]}
     args.update(kw)
     return model, save_checkpoint(path, model, {"width": 2}, **args)
 

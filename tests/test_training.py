@@ -52,7 +52,7 @@ def test_loss_falls_and_history_and_callbacks():
 
 
 def test_resume_after_interruption_matches_an_uninterrupted_run(tmp_path):
-    cfg = dict(max_steps=12, lr=0.05, progress=False, checkpoint_every=5)
+    cfg = {"max_steps": 12, "lr": 0.05, "progress": False, "checkpoint_every": 5}
     ref = Trainer(TrainerConfig(**cfg), _fresh(), _step, _problem())
     ref.fit()
 
