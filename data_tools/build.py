@@ -17,7 +17,9 @@ Folder layout (``DIR``, default ``$SMF_DATA_DIR/<preset>``, ``SMF_DATA_DIR`` def
 Every file is written to a temporary file in the same folder and renamed into place
 (``os.replace``), so a file either exists complete or not at all. A rebuild skips every
 file that exists and opens; an interrupted build therefore loses nothing already written
-and the next build does only what is missing.
+and the next build does only what is missing. Sequence ids hash their definition and the
+generating code (`data_tools.presets.generator_version`); a complete build deletes sequence
+files that are no longer planned.
 """
 from __future__ import annotations
 
@@ -39,7 +41,14 @@ from data_tools.keypoints import (
     learning_annotation,
     project,
 )
-from data_tools.presets import FORMAT_VERSION, Preset, SequenceSpec, get_preset, plan_sequences
+from data_tools.presets import (
+    FORMAT_VERSION,
+    Preset,
+    SequenceSpec,
+    generator_version,
+    get_preset,
+    plan_sequences,
+)
 
 SEQUENCE_KEYS = (
     "vertices",          # (T, n, 3) float32, learning-resolution ground truth, metres, z up
@@ -229,6 +238,7 @@ def _manifest(preset: Preset, specs, status: str, seconds: float | None) -> dict
     return {
         "format": "smf_lite.dataset",
         "version": FORMAT_VERSION,
+        "generator": generator_version(),
         "status": status,
         "build_seconds": seconds,
         "preset": preset.to_dict(),
@@ -270,6 +280,18 @@ def _write_static(out: Path, specs, model) -> None:
             "faces": mesh.faces.astype(np.int32),
             "full_faces": full_faces(model).astype(np.int32),
         })
+
+
+def _remove_stale(out: Path, specs) -> None:
+    """Delete sequence files no longer planned (made by older code or another preset
+    definition) and temporary files left by killed builds more than an hour ago."""
+    planned = {Path(s.file).name for s in specs}
+    for path in (out / "sequences").glob("*.npz"):
+        if path.name not in planned:
+            path.unlink(missing_ok=True)
+    for path in out.rglob(".*.tmp"):
+        if time.time() - path.stat().st_mtime > 3600:
+            path.unlink(missing_ok=True)
 
 
 def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool = True,
@@ -320,6 +342,8 @@ def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool
         built.append(spec.id)
     bar.close()
     remaining = len(todo) - len(built)
+    if remaining == 0:
+        _remove_stale(out, specs)
     seconds = time.perf_counter() - t0
     status = "complete" if remaining == 0 else "building"
     manifest_path = out / MANIFEST

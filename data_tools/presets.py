@@ -17,8 +17,10 @@ So train and unseen_motion share no motion category, train and unseen_shape shar
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
+import os
 
 from data_tools.bodies import Body, get_body
 
@@ -134,7 +136,8 @@ class SequenceSpec:
     ----------
     id : str
         Unique, stable id ``<body>__<motion>__s<seed>__<hash8>``; the hash covers every
-        field below and `FORMAT_VERSION`, so a changed definition gets a new file.
+        field below, `FORMAT_VERSION` and `generator_version`, so a changed definition or
+        generating code gets a new file.
     body : Body
     motion : str
         Registry name, or ``"long_<k>"`` for long sequences.
@@ -182,9 +185,38 @@ def _seed(*parts) -> int:
     return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
 
 
+_GENERATOR_FILES = ("bodies.py", "keypoints.py", "build.py", "motions.py", "retarget.py",
+                    "procedural.py", "deepmimic.py", "posing.py", "rig.py",
+                    "assets/anny_keypoints.json")
+
+
+@functools.lru_cache(maxsize=1)
+def generator_version() -> str:
+    """Hash (8 hex digits) of the code and assets that compute a sequence, and anny's version.
+
+    Part of every sequence id: after a change to how data are made, a rebuild recomputes the
+    sequences instead of serving stale files.
+    """
+    import importlib.metadata
+
+    h = hashlib.sha256()
+    here = os.path.dirname(os.path.abspath(__file__))
+    for name in _GENERATOR_FILES:
+        path = os.path.join(here, name)
+        h.update(name.encode())
+        if os.path.exists(path):
+            with open(path, "rb") as fh:
+                h.update(fh.read())
+    try:
+        h.update(importlib.metadata.version("anny").encode())
+    except importlib.metadata.PackageNotFoundError:
+        pass
+    return h.hexdigest()[:8]
+
+
 def _spec(body: Body, motion: str, category: str, source: str, split: str, n_frames: int,
           fps: float, seed: int, parts: tuple) -> SequenceSpec:
-    key = json.dumps([FORMAT_VERSION, body.name, body.full_phenotype(), body.topology, motion,
+    key = json.dumps([FORMAT_VERSION, generator_version(), body.name, body.full_phenotype(), body.topology, motion,
                       split, n_frames, fps, seed, list(parts)], sort_keys=True)
     h = hashlib.sha256(key.encode()).hexdigest()[:8]
     return SequenceSpec(id=f"{body.name}__{motion}__s{seed}__{h}", body=body, motion=motion,
