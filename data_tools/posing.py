@@ -93,6 +93,43 @@ def _fk_heads(parents, heads, rotations, root):
     return torch.stack(x, 1)  # (B, nb, 3)
 
 
+def _check_motion(model, motion) -> None:
+    if not isinstance(motion, Motion):
+        raise TypeError(f"motion must be a data_tools.motions.Motion; got {type(motion).__name__}")
+    n_bones = len(model.bone_labels)
+    if motion.rotations.shape[1] != n_bones:
+        raise ValueError(
+            f"motion.rotations must have {n_bones} bones for this model; "
+            f"got {motion.rotations.shape[1]}"
+        )
+
+
+def _root_scale(model, rest: dict, motion: Motion) -> float:
+    """This body's leg length over the motion's (see AnnyRig.leg_length)."""
+    heads, floor_z = rest["rest_bone_heads"], rest["rest_vertices"][:, 2].min()
+    leg = []
+    for side in ("L", "R"):
+        hip = heads[model.bone_labels.index(f"upperleg01.{side}")]
+        ankle = heads[model.bone_labels.index(f"foot.{side}")]
+        leg.append(float(torch.linalg.norm(hip - ankle) + ankle[2] - floor_z))
+    return (sum(leg) / 2) / motion.leg_length
+
+
+def posed_bone_heads(model, phenotype: dict | None, motion: Motion) -> np.ndarray:
+    """Posed bone heads (T, nb, 3) float32, metres, Anny frame, without skinning
+    (``model.bone_labels`` order; the same heads :func:`pose_body` uses)."""
+    _check_motion(model, motion)
+    rest = _rest(model, phenotype)
+    dtype, device = rest["rest_vertices"].dtype, rest["rest_vertices"].device
+    R = torch.as_tensor(motion.rotations, dtype=dtype, device=device)
+    root = torch.as_tensor(motion.root_translation, dtype=dtype, device=device)
+    parents = [int(p) for p in model.bone_parents]
+    scale = _root_scale(model, rest, motion)
+    with torch.no_grad():
+        x = _fk_heads(parents, rest["rest_bone_heads"], R, scale * root)
+    return x.float().cpu().numpy()
+
+
 def pose_body(
     model,
     phenotype: dict | None,
@@ -120,27 +157,15 @@ def pose_body(
     vertices : (T, n, 3) float32 array, metres, Anny frame (z up, facing -y, left +x)
     heads : (T, nb, 3) float32 array, only if ``return_heads``
     """
-    if not isinstance(motion, Motion):
-        raise TypeError(f"motion must be a data_tools.motions.Motion; got {type(motion).__name__}")
+    _check_motion(model, motion)
     if not isinstance(batch, (int, np.integer)) or batch < 1:
         raise ValueError(f"batch must be a positive int; got {batch!r}")
-    n_bones = len(model.bone_labels)
-    if motion.rotations.shape[1] != n_bones:
-        raise ValueError(
-            f"motion.rotations must have {n_bones} bones for this model; "
-            f"got {motion.rotations.shape[1]}"
-        )
     rest = _rest(model, phenotype)
     dtype, device = rest["rest_vertices"].dtype, rest["rest_vertices"].device
     heads = rest["rest_bone_heads"]
-    floor_z = rest["rest_vertices"][:, 2].min()
     parents = [int(p) for p in model.bone_parents]
-    leg = []
-    for side in ("L", "R"):
-        hip = heads[model.bone_labels.index(f"upperleg01.{side}")]
-        ankle = heads[model.bone_labels.index(f"foot.{side}")]
-        leg.append(torch.linalg.norm(hip - ankle) + ankle[2] - floor_z)
-    scale = float(sum(leg) / 2) / motion.leg_length
+    scale = _root_scale(model, rest, motion)
+    n_bones = len(parents)
 
     T = motion.n_frames
     vertices = np.empty((T, rest["rest_vertices"].shape[0], 3), dtype=np.float32)
@@ -173,15 +198,19 @@ def pose_bodies(model, phenotypes: list, motion: Motion, batch: int = 32) -> np.
 
 
 def world_bone_poses(model, phenotype: dict | None, motion: Motion) -> torch.Tensor:
-    """The posed bone poses ``[Delta_c R_c | x_c]`` (T, nb, 4, 4) that Anny's
+    """The posed bone poses ``[Delta_c R_c | x_c]`` (T, nb, 4, 4), model dtype, that Anny's
     ``model(poses, phenotype_kwargs=phenotype, pose_parameterization="world")`` consumes
     (an independent route to the same vertices as :func:`pose_body`)."""
+    _check_motion(model, motion)
     rest = _rest(model, phenotype)
-    dtype = rest["rest_vertices"].dtype
-    _, heads = pose_body(model, phenotype, motion, return_heads=True)
-    R = torch.as_tensor(motion.rotations, dtype=dtype)
-    W = torch.zeros(motion.n_frames, R.shape[1], 4, 4, dtype=dtype)
+    dtype, device = rest["rest_vertices"].dtype, rest["rest_vertices"].device
+    R = torch.as_tensor(motion.rotations, dtype=dtype, device=device)
+    root = torch.as_tensor(motion.root_translation, dtype=dtype, device=device)
+    parents = [int(p) for p in model.bone_parents]
+    with torch.no_grad():
+        x = _fk_heads(parents, rest["rest_bone_heads"], R, _root_scale(model, rest, motion) * root)
+    W = torch.zeros(motion.n_frames, R.shape[1], 4, 4, dtype=dtype, device=device)
     W[..., :3, :3] = R @ rest["rest_bone_poses"][:, :3, :3]
-    W[..., :3, 3] = torch.as_tensor(heads, dtype=dtype)
+    W[..., :3, 3] = x
     W[..., 3, 3] = 1.0
     return W

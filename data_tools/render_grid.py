@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+VIEWS = {"front-right": (-2.2, -3.8, 0.9), "front": (0.0, -4.4, 0.6), "left": (4.4, 0.0, 0.6)}
 LEFT_COLOR, RIGHT_COLOR, PLAIN_COLOR = "#d9826f", "#7f9fd1", "#d8c7b5"
 
 
@@ -28,6 +29,7 @@ def render_frame_grid(
     panel_size: tuple = (260, 360),
     side_colors: bool = False,
     rest_vertices: np.ndarray | None = None,
+    view: str = "front-right",
 ) -> Path:
     """Render ``n_columns`` evenly spaced frames of each row into one PNG.
 
@@ -46,6 +48,9 @@ def render_frame_grid(
         Tint the body's left half red and right half blue (needs ``rest_vertices``).
     rest_vertices : (n, 3) array, optional
         Rest mesh deciding which side a vertex is on.
+    view : str
+        Camera direction from the body: ``"front-right"``, ``"front"`` or ``"left"``
+        (the body's own front and left; it faces -y).
 
     Returns
     -------
@@ -59,6 +64,8 @@ def render_frame_grid(
     faces = np.asarray(faces, dtype=np.int64)
     if faces.ndim != 2 or faces.shape[1] != 3:
         raise ValueError(f"faces must have shape (m, 3); got {faces.shape}")
+    if view not in VIEWS:
+        raise ValueError(f"view must be one of {tuple(VIEWS)}; got {view!r}")
     if side_colors and rest_vertices is None:
         raise ValueError("side_colors=True needs rest_vertices (n, 3)")
     cells = np.hstack([np.full((len(faces), 1), 3), faces]).ravel()
@@ -94,7 +101,8 @@ def render_frame_grid(
             plotter.add_mesh(floor, color="#bbbbbb", opacity=0.6)
             focus = (centre[0], centre[1], floor_z + 0.85)
             plotter.camera.focal_point = focus
-            plotter.camera.position = (focus[0] - 2.2, focus[1] - 3.8, focus[2] + 0.9)
+            offset = VIEWS[view]
+            plotter.camera.position = tuple(f + o for f, o in zip(focus, offset))
             plotter.camera.up = (0, 0, 1)
             plotter.camera.view_angle = 36
             plotter.add_text(f"{label}  t={t}", font_size=7, position="upper_left", color="black")
