@@ -1,0 +1,132 @@
+"""Building a micro preset: manifest, atomic files, resuming an interrupted build."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+from data_tools import build as Bd
+from data_tools.__main__ import main
+from data_tools.dataset import load_dataset
+from data_tools.presets import FORMAT_VERSION, Preset, plan_sequences
+
+MICRO = Preset(
+    name="micro",
+    train_bodies=("f_average",),
+    unseen_bodies=("heavy_coarse",),
+    motions=("mocap_walk", "proc_jumping_jacks"),
+    held_out_categories=("jumping_jacks",),
+    n_frames=12,
+)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("micro")
+    report = Bd.build(MICRO, out=out, progress=False)
+    return out, report
+
+
+def test_build_writes_every_planned_sequence(built):
+    out, report = built
+    specs = plan_sequences(MICRO)
+    assert report.complete and len(report.built) == len(specs) == 3 and not report.skipped
+    for spec in specs:
+        assert Bd.npz_is_complete(out / spec.file, Bd.SEQUENCE_KEYS)
+    assert not list(out.rglob("*.tmp")), "no temporary files may remain"
+    assert Bd.disk_size(out) > 0
+
+
+def test_manifest_round_trip(built):
+    out, _ = built
+    manifest = json.loads((out / Bd.MANIFEST).read_text())
+    assert manifest["format"] == "smf_lite.dataset" and manifest["version"] == FORMAT_VERSION
+    assert manifest["status"] == "complete"
+    assert Preset.from_dict(manifest["preset"]) == MICRO
+    specs = plan_sequences(MICRO)
+    assert manifest["sequences"] == [Bd.sequence_entry(s) for s in specs]
+    for entry in manifest["sequences"]:
+        assert set(entry) >= {"body", "motion", "category", "source", "split", "frames", "fps",
+                              "file"}
+    ds = load_dataset(out)
+    assert [(s.id, s.body, s.motion, s.category, s.source, s.split, s.n_frames, s.fps)
+            for s in ds] == [(s.id, s.body.name, s.motion, s.category, s.source, s.split,
+                              s.n_frames, s.fps) for s in specs]
+    assert set(manifest["bodies"]) == {"f_average", "heavy_coarse"}
+    assert set(manifest["meshes"]) == {"collapse10pc", "collapse5pc"}
+
+
+def test_interrupted_build_resumes_doing_only_what_is_missing(tmp_path):
+    first = Bd.build(MICRO, out=tmp_path, stop_after=1, progress=False)
+    assert len(first.built) == 1 and first.remaining == 2 and not first.complete
+    assert json.loads((tmp_path / Bd.MANIFEST).read_text())["status"] == "building"
+    kept = tmp_path / plan_sequences(MICRO)[0].file
+    stamp = os.stat(kept).st_mtime_ns
+    with pytest.raises(Exception, match="missing"):  # the unfinished dataset says what is missing
+        [s.vertices for s in load_dataset(tmp_path)]
+
+    second = Bd.build(MICRO, out=tmp_path, progress=False)
+    assert second.skipped == first.built and len(second.built) == 2 and second.complete
+    assert os.stat(kept).st_mtime_ns == stamp, "a finished file must not be rewritten"
+
+    # delete one sequence: the next build writes exactly that one, identical to before
+    victim = tmp_path / plan_sequences(MICRO)[1].file
+    before = dict(np.load(victim))
+    victim.unlink()
+    third = Bd.build(MICRO, out=tmp_path, progress=False)
+    assert third.built == [plan_sequences(MICRO)[1].id] and len(third.skipped) == 2
+    after = np.load(victim)
+    for key in Bd.SEQUENCE_KEYS:
+        assert np.array_equal(before[key], after[key]), key
+
+    # a corrupted file (truncated) is not trusted: it is rebuilt
+    data = victim.read_bytes()
+    victim.write_bytes(data[: len(data) // 2])
+    fourth = Bd.build(MICRO, out=tmp_path, progress=False)
+    assert fourth.built == [plan_sequences(MICRO)[1].id]
+    assert not list(tmp_path.rglob("*.tmp"))
+
+
+def test_nothing_to_do_on_a_complete_dataset(built, tmp_path):
+    out, _ = built
+    again = Bd.build(MICRO, out=out, progress=False)
+    assert again.built == [] and len(again.skipped) == 3
+
+
+def test_atomic_write_leaves_old_file_on_failure(tmp_path):
+    path = tmp_path / "x.npz"
+    Bd.write_npz_atomic(path, {"a": np.arange(3)})
+
+    class Boom(Exception):
+        pass
+
+    class Bad:
+        def __array__(self, *args, **kwargs):
+            raise Boom()
+
+    with pytest.raises(Boom):
+        Bd.write_npz_atomic(path, {"a": Bad()})
+    assert np.array_equal(np.load(path)["a"], np.arange(3))
+    assert [p.name for p in tmp_path.iterdir()] == ["x.npz"]
+
+
+def test_data_dir_env_var(monkeypatch, tmp_path):
+    monkeypatch.setenv("SMF_DATA_DIR", str(tmp_path))
+    assert Bd.default_data_dir("tiny") == tmp_path / "tiny"
+    monkeypatch.delenv("SMF_DATA_DIR")
+    assert Bd.default_data_dir("small").parts[-4:] == (".cache", "smf_lite", "data", "small")
+
+
+def test_build_argument_errors(capsys):
+    with pytest.raises(ValueError, match="stop_after"):
+        Bd.build(MICRO, out="/nonexistent", stop_after=-1)
+    with pytest.raises(SystemExit):
+        main(["build", "--preset", "huge"])
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_cli_info(built, capsys):
+    out, _ = built
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "unseen_motion" in text and "jumping_jacks" in text and "heavy_coarse" in text
