@@ -214,3 +214,27 @@ def test_metadata_and_bad_inputs():
         PoissonSolver(V, F, backend="cuda")
     with pytest.raises(ValueError, match="unreferenced"):
         PoissonSolver(np.vstack([V, [[0.0, 0, 0]]]), F)
+
+
+def test_custom_pins_same_result_and_missing_pin_error():
+    V, F = _two_tetrahedra()
+    J = torch.randn((len(F), 3, 3), dtype=torch.float64, generator=torch.Generator().manual_seed(5))
+    a = PoissonSolver(V, F).solve(J)
+    b = PoissonSolver(V, F, pins=[3, 6]).solve(J)
+    assert _rel_err(b, a) < 1e-12
+    with pytest.raises(ValueError, match="component 1 has 2"):
+        PoissonSolver(V, F, pins=[3, 5, 6])
+    with pytest.raises(ValueError, match="2 components and 1 have no pin \\(first: component 1\\)"):
+        PoissonSolver(V, F, pins=[0])
+    with pytest.raises(ValueError, match="`pins` should be vertex indices in \\[0, 8\\)"):
+        PoissonSolver(V, F, pins=[0, 8])
+
+
+def test_rotation_matrix_matches_rodrigues_reference():
+    from smf_lite.geometry import rotation_matrix
+
+    R = rotation_matrix([1, 2, 3], torch.tensor([30.0, -75.0], dtype=torch.float64))
+    np.testing.assert_allclose(R[0].numpy(), _rotation([1, 2, 3], 30.0), atol=1e-14)
+    np.testing.assert_allclose(R[1].numpy(), _rotation([1, 2, 3], -75.0), atol=1e-14)
+    with pytest.raises(ValueError, match="nonzero 3-vector"):
+        rotation_matrix([0, 0, 0], 10.0)

@@ -4,7 +4,8 @@ Public API::
 
     validate_mesh, connected_components, face_areas, face_normals, face_centroids
     gradient_operator, mass_matrix, laplacian
-    face_frames, rest_jacobians, restrict_jacobians, lift_jacobians, stretch_and_rotation
+    face_frames, rest_jacobians, restrict_jacobians, lift_jacobians, stretch_and_rotation,
+    rotation_matrix
     PoissonSolver, PoissonSolve, pinned_laplacian
     wave_kernel_signature, laplacian_eigenpairs, face_features, WKSConfig
 
@@ -17,6 +18,7 @@ from .frames import (
     lift_jacobians,
     rest_jacobians,
     restrict_jacobians,
+    rotation_matrix,
     stretch_and_rotation,
 )
 from .grad import gradient_operator, laplacian, mass_matrix
@@ -50,6 +52,7 @@ __all__ = [
     "rest_jacobians",
     "restrict_jacobians",
     "stretch_and_rotation",
+    "rotation_matrix",
     "validate_mesh",
     "wave_kernel_signature",
 ]

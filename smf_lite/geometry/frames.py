@@ -30,6 +30,7 @@ __all__ = [
     "rest_jacobians",
     "restrict_jacobians",
     "stretch_and_rotation",
+    "rotation_matrix",
 ]
 
 
@@ -156,3 +157,31 @@ def stretch_and_rotation(J, frames) -> tuple[torch.Tensor, torch.Tensor]:
     Rot = Rnew @ R0.transpose(-1, -2)  # world rotation, (..., m, 3, 3)
     cos = ((Rot.diagonal(dim1=-2, dim2=-1).sum(-1) - 1.0) / 2.0).clamp(-1.0, 1.0)
     return S, torch.rad2deg(torch.arccos(cos))
+
+
+def rotation_matrix(axis, degrees) -> torch.Tensor:
+    """Rotation matrices about one axis (Rodrigues' formula), batched over angles.
+
+    Parameters
+    ----------
+    axis : (3,) array or tensor
+        Rotation axis (normalised here).
+    degrees : float or (...,) array or tensor
+        Angles, right-handed about ``axis``.
+
+    Returns
+    -------
+    R : (..., 3, 3) tensor, float64 unless ``degrees`` is a floating tensor
+    """
+    t = degrees if isinstance(degrees, torch.Tensor) else torch.as_tensor(
+        np.asarray(degrees, dtype=np.float64))
+    a = torch.as_tensor(np.asarray(axis, dtype=np.float64) if not isinstance(axis, torch.Tensor)
+                        else axis).to(dtype=t.dtype, device=t.device)
+    if a.shape != (3,) or float(a.norm()) == 0.0:
+        raise ValueError(f"`axis` should be a nonzero 3-vector, got {tuple(a.shape)} {a}")
+    a = a / a.norm()
+    K = torch.zeros(3, 3, dtype=t.dtype, device=t.device)  # cross-product matrix [a]_x
+    K[0, 1], K[0, 2], K[1, 0], K[1, 2], K[2, 0], K[2, 1] = -a[2], a[1], a[2], -a[0], -a[1], a[0]
+    rad = torch.deg2rad(t)[..., None, None]
+    eye = torch.eye(3, dtype=t.dtype, device=t.device)
+    return eye + torch.sin(rad) * K + (1 - torch.cos(rad)) * (K @ K)

@@ -84,6 +84,11 @@ class PoissonSolver:
         back-substitution costs about 0.6 ms per frame in blocks of 12 to 24 columns and
         0.8 ms per frame with all 96 columns of 32 frames at once (cache effects);
         ``benchmarks/poisson.py`` measures both.
+    pins : (n_components,) int array, optional
+        One vertex to pin in every connected component (default: the first vertex of
+        each). Which vertex does not change the result, since every component is centred
+        afterwards. A component without a pin makes L singular, and a second pin in a
+        component would force two vertices together: both raise ValueError.
 
     Attributes
     ----------
@@ -91,7 +96,7 @@ class PoissonSolver:
     component_labels : (n,) int64 ndarray
         Connected component of each vertex.
     pins : (n_components,) int64 ndarray
-        The pinned vertex of each component (its smallest index).
+        The pinned vertex of each component (default: its smallest vertex index).
     G : (3m, n) scipy.sparse.csr_matrix
         Gradient operator, face-major rows (see ``grad.py``).
     areas : (m,) ndarray
@@ -109,7 +114,7 @@ class PoissonSolver:
     >>> X_back = solver.solve(J, like=X)   # components moved to X's component means
     """
 
-    def __init__(self, V, F, backend: str = "auto", block_columns: int | None = 24):
+    def __init__(self, V, F, backend: str = "auto", block_columns: int | None = 24, pins=None):
         if backend not in ("auto", "cholespy", "scipy"):
             raise ValueError(
                 f"`backend` should be one of 'auto', 'cholespy', 'scipy'; got {backend!r}"
@@ -125,7 +130,30 @@ class PoissonSolver:
         self.n_vertices, self.n_faces = V.shape[0], F.shape[0]
         self.faces = F
         self.n_components, self.component_labels = connected_components(F, self.n_vertices)
-        _, self.pins = np.unique(self.component_labels, return_index=True)  # first vertex
+        if pins is None:
+            _, self.pins = np.unique(self.component_labels, return_index=True)  # first vertex
+        else:
+            self.pins = np.unique(np.asarray(pins, dtype=np.int64).ravel())
+            if self.pins.size == 0 or self.pins.min() < 0 or self.pins.max() >= self.n_vertices:
+                raise ValueError(
+                    f"`pins` should be vertex indices in [0, {self.n_vertices}); got {pins!r}"
+                )
+            unpinned = np.setdiff1d(np.arange(self.n_components), self.component_labels[self.pins])
+            per_component = np.bincount(self.component_labels[self.pins],
+                                        minlength=self.n_components)
+            if per_component.max() > 1:
+                c = int(np.argmax(per_component))
+                raise ValueError(
+                    f"`pins` should hold one vertex per connected component; component {c} "
+                    f"has {int(per_component[c])} (they would all be forced to the same point)"
+                )
+            if unpinned.size:
+                raise ValueError(
+                    f"`pins` should hold a vertex of every connected component: the mesh has "
+                    f"{self.n_components} components and {unpinned.size} have no pin (first: "
+                    f"component {int(unpinned[0])}), so L + pins is singular (one zero "
+                    "eigenvalue per unpinned component) and cannot be factorised"
+                )
         self.component_sizes = np.bincount(self.component_labels, minlength=self.n_components)
 
         self.G = gradient_operator(V, F)  # (3m, n)
