@@ -24,7 +24,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from data_tools.rig import AnnyRig, slerp_matrices
+from data_tools.rig import AnnyRig, local_from_world, slerp_matrices, world_from_local
 
 DEFAULT_FPS = 30.0
 SOURCES = ("mocap", "procedural", "blend")
@@ -90,7 +90,7 @@ class Motion:
         """Seconds."""
         return self.n_frames / self.fps
 
-    def frames(self, start: int, stop: int) -> "Motion":
+    def frames(self, start: int, stop: int) -> Motion:
         """The frames [start, stop) as a new Motion."""
         if not 0 <= start < stop <= self.n_frames:
             raise ValueError(
@@ -183,7 +183,7 @@ def get_motion(
         raise ValueError(f"n_frames must be a positive int or None; got {n_frames!r}")
     rig = reference_rig(model)
     if name.startswith("mocap_"):
-        motion = _mocap(name[len("mocap_"):], float(fps))
+        motion = _mocap(name[len("mocap_") :], float(fps))
         if n_frames is None or n_frames == motion.n_frames:
             return motion
         if n_frames < motion.n_frames:
@@ -191,7 +191,7 @@ def get_motion(
         return concatenate([motion], n_frames, order=None, name=name, source="mocap")
     from data_tools.procedural import generate
 
-    return generate(name[len("proc_"):], rig, n_frames or 120, fps=fps, seed=seed)
+    return generate(name[len("proc_") :], rig, n_frames or 120, fps=fps, seed=seed)
 
 
 # --------------------------------------------------------------------------- blending
@@ -242,7 +242,8 @@ def concatenate(
 
     Each next piece is turned and moved about the vertical axis so it starts where and
     facing as the sequence is at the start of the seam; over ``crossfade`` frames the
-    rotations are slerped and the root translation lerped with smoothstep weights.
+    joint rotations (relative to the parent) are slerped and the root translation lerped
+    with smoothstep weights.
 
     Parameters
     ----------
@@ -271,6 +272,7 @@ def concatenate(
     if crossfade < 1:
         raise ValueError(f"crossfade must be >= 1; got {crossfade}")
     order = list(order) if order is not None else list(range(len(motions)))
+    parents = reference_rig().parents  # the Anny rig every motion here is made for
     rotations = motions[order[0]].rotations.astype(np.float64)
     root = motions[order[0]].root_translation.astype(np.float64)
     segments = [(motions[order[0]].name, 0, len(root))]
@@ -281,9 +283,16 @@ def concatenate(
         fade = min(crossfade, piece.n_frames - 1, len(root) - 1)
         start = len(root) - fade
         R_new, t_new = _aligned(piece, rotations[start], root[start])
-        w = (np.arange(1, fade + 1) / (fade + 1))
+        w = np.arange(1, fade + 1) / (fade + 1)
         w = w * w * (3 - 2 * w)  # smoothstep
-        R_seam = slerp_matrices(rotations[start:], R_new[:fade], w[:, None])
+        # Slerp the joint (parent-relative) rotations: world rotations of a raised and a
+        # lowered arm can be 180 degrees apart, where slerp flips.
+        local_seam = slerp_matrices(
+            local_from_world(parents, rotations[start:]),
+            local_from_world(parents, R_new[:fade]),
+            w[:, None],
+        )
+        R_seam = world_from_local(parents, local_seam)
         t_seam = root[start:] + w[:, None] * (t_new[:fade] - root[start:])
         rotations = np.concatenate([rotations[:start], R_seam, R_new[fade:]])
         root = np.concatenate([root[:start], t_seam, t_new[fade:]])

@@ -200,7 +200,7 @@ def _gait(t, amp, tempo, phase, rig, hip_deg, knee_deg, arm_deg, elbow_deg, freq
 
 
 def _walk(t, amp, tempo, phase, rng, rig):
-    local, theta, speed = _gait(t, amp, tempo, phase, rig, 22, 50, 18, 15, 0.9, 2)
+    local, _, speed = _gait(t, amp, tempo, phase, rig, 22, 50, 18, 15, 0.9, 2)
     return local, {}, np.zeros_like(t), speed
 
 
@@ -296,7 +296,9 @@ def _shake_arms(t, amp, tempo, phase, rng, rig):
         local[f"upperarm01.{side}"] = _flex(
             _rad(30) + _rad(25) * amp * np.sin(2 * np.pi * f1 * t + p1)
         ) @ _abduct(_rad(25) + _rad(15) * amp * np.sin(2 * np.pi * f2 * t + p2), side)
-        local[f"lowerarm01.{side}"] = _flex(_rad(35) + _rad(25) * amp * np.sin(2 * np.pi * f2 * t + p1))
+        local[f"lowerarm01.{side}"] = _flex(
+            _rad(35) + _rad(25) * amp * np.sin(2 * np.pi * f2 * t + p1)
+        )
         local[f"wrist.{side}"] = _flex(_rad(25) * amp * np.sin(2 * np.pi * f1 * t + p2))
     return local, {}, np.zeros_like(t), 0.0
 

@@ -67,7 +67,7 @@ def test_skeleton_and_forward_kinematics():
     assert offsets["right_hip"][2] > 0 > offsets["left_hip"][2]  # right side is +z
     assert 0.04 < offsets["sole"] < 0.06
     clip = deepmimic.load_clip("walk")
-    rotations, positions = deepmimic.forward_kinematics(clip)
+    _, positions = deepmimic.forward_kinematics(clip)
     # The walk goes about 1.24 m along +x.
     assert 1.1 < positions["root"][-1, 0] - positions["root"][0, 0] < 1.4
     # Rigid links: thigh length constant.

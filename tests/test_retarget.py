@@ -7,16 +7,16 @@ import torch
 
 pytest.importorskip("pybullet_data")
 
-from data_tools import deepmimic  # noqa: E402
-from data_tools.motions import get_motion, reference_rig  # noqa: E402
-from data_tools.posing import posed_bone_heads, pose_body, rest_body  # noqa: E402
-from data_tools.retarget import (  # noqa: E402
+from data_tools import deepmimic
+from data_tools.motions import get_motion, reference_rig
+from data_tools.posing import pose_body, posed_bone_heads, rest_body
+from data_tools.retarget import (
     DEEPMIMIC_TO_ANNY,
     RetargetConfig,
     rest_alignment,
     retarget_clip,
 )
-from data_tools.rig import posed_heads  # noqa: E402
+from data_tools.rig import posed_heads
 
 BODIES = [{}, {"age": 0.3, "gender": 1.0, "height": 0.2}]  # default adult, short girl
 
@@ -118,9 +118,16 @@ def test_all_clips_left_stays_left_and_limbs_follow_deepmimic(model, rig):
             assert wrist_l @ left > 0.05, (name, body, wrist_l @ left)
             for a, b, dm_a, dm_b, least in limbs:
                 for side, dm_side in (("L", "left"), ("R", "right")):
-                    anny = heads[:, _bone(model, f"{b}.{side}")] - heads[:, _bone(model, f"{a}.{side}")]
+                    anny = (
+                        heads[:, _bone(model, f"{b}.{side}")]
+                        - heads[:, _bone(model, f"{a}.{side}")]
+                    )
                     ref = (dm[f"{dm_side}_{dm_b}"] - dm[f"{dm_side}_{dm_a}"]) @ C.T
-                    cos = np.sum(anny * ref, 1) / np.linalg.norm(anny, axis=1) / np.linalg.norm(ref, axis=1)
+                    cos = (
+                        np.sum(anny * ref, 1)
+                        / np.linalg.norm(anny, axis=1)
+                        / np.linalg.norm(ref, axis=1)
+                    )
                     assert cos.min() > least, (name, side, a, cos.min())
 
 
@@ -130,19 +137,22 @@ def test_bone_lengths_are_preserved(model, rig):
         heads = posed_bone_heads(model, BODIES[1], motion)  # (T, nb, 3)
         parents = np.asarray(model.bone_parents[1:])
         lengths = np.linalg.norm(heads[:, 1:] - heads[:, parents], axis=2)  # (T, nb - 1)
-        rest = rest_body(model, BODIES[1])  # noqa: F841  (same body)
         assert np.abs(lengths - lengths[0]).max() < 1e-4
         # And they are the rest lengths of that body.
         from data_tools.posing import rest_bone_heads
 
         h = rest_bone_heads(model, BODIES[1])
-        np.testing.assert_allclose(lengths[0], np.linalg.norm(h[1:] - h[parents], axis=1), atol=1e-5)
+        np.testing.assert_allclose(
+            lengths[0], np.linalg.norm(h[1:] - h[parents], axis=1), atol=1e-5
+        )
 
 
 def test_retarget_rotations_are_rotations_and_numpy_fk_matches(model, rig):
     motion = retarget_clip(deepmimic.load_clip("dance_a"), rig)
     R = motion.rotations.astype(np.float64)
-    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-5)
+    np.testing.assert_allclose(
+        R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-5
+    )
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-5)
     ours = posed_heads(rig, R, motion.root_translation.astype(np.float64))
     np.testing.assert_allclose(ours, posed_bone_heads(model, {}, motion), atol=1e-5)
