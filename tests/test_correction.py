@@ -253,3 +253,25 @@ def test_unrolled_integrator_equals_odeint(feedback):
     assert torch.allclose(ga, gb, atol=1e-5)
     with pytest.raises(ValueError, match="integrator"):
         CorrectionConfig(integrator="rk4")
+
+
+@pytest.mark.parametrize("carry", [True, False])
+def test_folded_projection_equals_the_augmented_integral(carry):
+    """Eq. 9: integrating W_p f_C (9 numbers) gives the same correctives and gradients as
+    integrating the 9 + A state and projecting it. (With detach_between_windows the
+    values still agree, but the truncated gradient of W_p differs: the full path also
+    differentiates W_p through the carried, detached state.)"""
+    torch.manual_seed(10)
+    cfg = dict(TINY, augment=16, carry_state=carry, detach_between_windows=False)
+    full = TemporalCorrection(CorrectionConfig(**cfg, fold_projection=False))
+    _random_last_layer(full)
+    folded = TemporalCorrection(CorrectionConfig(**cfg, fold_projection=True))
+    folded.load_state_dict(full.state_dict())
+    J, J0 = _posed(10, 4)
+    a, b = full(J, J0), folded(J, J0)
+    assert torch.allclose(a.correctives, b.correctives, atol=1e-6)
+    assert a.correctives.abs().max() > 1e-3
+    a.jacobians.square().sum().backward()
+    b.jacobians.square().sum().backward()
+    for (name, pa), (_, pb) in zip(full.named_parameters(), folded.named_parameters()):
+        assert torch.allclose(pa.grad, pb.grad, atol=1e-5), name

@@ -29,6 +29,13 @@ Choices this implementation makes where the paper is silent (all in `CorrectionC
   then only integrated and projected. ``state_feedback=True`` lets f_C read the state as
   in Dupont et al.'s ANODE (dy/dt = f(t, y)); it is the ablation
   ``smf_3d_state_feedback``.
+- Without state feedback, Euler's steps and W_p are linear, so W_p hat J^C is itself the
+  Euler integral of W_p f_C. ``fold_projection=True`` (default) integrates that 9-number
+  field instead of the 9 + A state: the same correctives, (9 + A) / 9 times less work in
+  f_C's last layer (the augmented dimensions only widen what is integrated). The full
+  augmented state is integrated whenever it is read (state feedback) or requested
+  (``return_states=True``). (With ``detach_between_windows`` the two differ only in the
+  truncated gradient of W_p: folded, the carried W_p hat J^C is detached as a whole.)
 - ``carry_state=True`` (default) runs one ODE trajectory through the whole sequence: the
   state is zero at the sequence's first frame (Eq. 11) and each later window starts from
   the previous window's last state (one Euler step bridges the window boundary), so the
@@ -83,6 +90,10 @@ class CorrectionConfig:
     state_feedback: bool = False  # f_C reads its own state (Dupont's ANODE); False = Eq. 9
     carry_state: bool = True  # continue the state across windows (False: restart at zero)
     detach_between_windows: bool = True  # truncate gradients at window borders
+    fold_projection: bool = True  # Eq. 9 only: integrate W_p f_C (9 numbers per face)
+    # instead of the 9 + A state; exactly equal (Euler steps and W_p are linear), about
+    # (9 + A) / 9 times less work in f_C's last layer. Ignored with state_feedback or when
+    # the states are requested.
     integrator: str = "odeint"  # "odeint": torchdiffeq.odeint(method="euler"); "unrolled":
     # the same Euler steps written out, equal to float precision and about 2x faster to
     # train (torchdiffeq's solution buffer costs O(W^2) copies in the backward pass)
@@ -347,15 +358,21 @@ def euler_unrolled(field, y0: torch.Tensor, times: torch.Tensor) -> torch.Tensor
 
 
 class _WindowField(nn.Module):
-    """torchdiffeq-style vector field forward(t, y) for one window's fixed context."""
+    """torchdiffeq-style vector field forward(t, y) for one window's fixed context.
 
-    def __init__(self, dynamics: CorrectiveDynamics, context: torch.Tensor):
+    With ``project`` (W_p) it returns W_p f_C: the field of the projected state W_p hat J^C,
+    valid only when f_C does not read its state (Eq. 9).
+    """
+
+    def __init__(self, dynamics: CorrectiveDynamics, context: torch.Tensor, project=None):
         super().__init__()
         self.dynamics = dynamics
         self.context = context
+        self.project = project
 
     def forward(self, t, y):
-        return self.dynamics(t, y, self.context)
+        dy = self.dynamics(t, y, self.context)
+        return dy if self.project is None else self.project(dy)
 
 
 # ----------------------------------------------------------------------------- module
@@ -440,7 +457,9 @@ class TemporalCorrection(nn.Module):
         J0_flat = J0.reshape(m, 9)
         flat = J.reshape(T, m, 9)
 
-        state = torch.zeros(m, cfg.state_dim, **opts)  # hat J^C_0 = 0 (Eq. 11)
+        folded = cfg.fold_projection and not cfg.state_feedback and not return_states
+        # hat J^C_0 = 0 (Eq. 11); folded, we carry W_p hat J^C (9 numbers) instead
+        state = torch.zeros(m, 9 if folded else cfg.state_dim, **opts)
         prev_correctives = torch.zeros(W, m, 9, **opts)  # no previous window: zeros
         prev_times = (torch.arange(W, **opts) - W) / W  # in [-1, 0)
         outputs, correctives_all, states_all = [], [], []
@@ -449,7 +468,8 @@ class TemporalCorrection(nn.Module):
             times = torch.arange(w, **opts) / W  # (w,), in [0, 1)
             enc_pose = self.encode_pose(flat[s:e].transpose(0, 1), times)  # (m, 2d)
             enc_corr = self.encode_correctives(prev_correctives.transpose(0, 1), prev_times)
-            field = _WindowField(self.dynamics, self.dynamics.condition(J0_flat, enc_pose, enc_corr))
+            context = self.dynamics.condition(J0_flat, enc_pose, enc_corr)  # (m, hidden)
+            field = _WindowField(self.dynamics, context, self.project if folded else None)
             if index > 0 and cfg.carry_state:
                 # one Euler step from the previous window's last frame into this window
                 grid = torch.cat([times.new_tensor([-1.0 / W]), times])
@@ -458,7 +478,8 @@ class TemporalCorrection(nn.Module):
                 states = self._integrate(field, torch.zeros_like(state), times)
             # Eq. 12, expressed in the rest frame: J^C_k = (W_p hat J^C_k) J_0 (with J_0 the
             # tangent projector this keeps J n = 0, the ground truth's convention)
-            correctives = (self.project(states).reshape(w, m, 3, 3) @ J0).reshape(w, m, 9)
+            projected = states if folded else self.project(states)  # (w, m, 9)
+            correctives = (projected.reshape(w, m, 3, 3) @ J0).reshape(w, m, 9)
             outputs.append(flat[s:e] + correctives)
             correctives_all.append(correctives)
             if return_states:
