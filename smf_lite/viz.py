@@ -10,6 +10,7 @@ Typical use::
     img = render_mesh(V, F, scalars=angle_per_face, clim=(0, 90), title="rotation (deg)")
     show_images([img_a, img_b], titles=["rest", "deformed"])
     frame_slider(X_frames, F)                      # (T,n,3) vertices -> slider over k
+    image_slider(lambda amount: render_mesh(...), amount=(0.0, 1.0, 0.1))
 
 Argument conventions: ``V`` (n,3) and ``F`` (m,3) as everywhere in smf_lite, numpy or
 torch. ``scalars`` may have one value per face (m,) or per vertex (n,); faces win if
@@ -151,7 +152,9 @@ def render_mesh(
         if scalars is None:
             plotter.add_mesh(mesh, color=color, **kwargs)
         else:
-            bar = {"title": title or "", "n_labels": 3, "fmt": "%.3g"}
+            bar = {"title": title or "", "n_labels": 3, "fmt": "%.3g", "vertical": True,
+                   "position_x": 0.8, "position_y": 0.15, "width": 0.08, "height": 0.7,
+                   "title_font_size": 12, "label_font_size": 11}
             plotter.add_mesh(mesh, scalars="values", cmap=cmap, clim=clim,
                              show_scalar_bar=scalar_bar, scalar_bar_args=bar, **kwargs)
         for extra in extra_meshes:
@@ -204,8 +207,8 @@ def show_images(images: Sequence[np.ndarray], titles: Sequence[str] | None = Non
 
     Returns
     -------
-    matplotlib.figure.Figure
-        Already displayed in Jupyter (``plt.show()`` is called).
+    None
+        The figure is shown (``plt.show()``) and closed, so nothing is displayed twice.
     """
     import matplotlib.pyplot as plt
 
@@ -226,7 +229,7 @@ def show_images(images: Sequence[np.ndarray], titles: Sequence[str] | None = Non
         fig.suptitle(suptitle)
     fig.tight_layout()
     plt.show()
-    return fig
+    plt.close(fig)
 
 
 def side_by_side(meshes: Sequence, titles: Sequence[str] | None = None, ncols=None,
@@ -243,11 +246,9 @@ def side_by_side(meshes: Sequence, titles: Sequence[str] | None = None, ncols=No
 
     Returns
     -------
-    list of images
+    None
     """
-    images = render_meshes(meshes, None, **kwargs)
-    show_images(images, titles, ncols=ncols)
-    return images
+    show_images(render_meshes(meshes, None, **kwargs), titles, ncols=ncols)
 
 
 def image_slider(render: Callable[..., np.ndarray], width: float = 5.0, **sliders):
@@ -265,9 +266,10 @@ def image_slider(render: Callable[..., np.ndarray], width: float = 5.0, **slider
 
     Returns
     -------
-    ipywidgets.interactive
-        Displayed already; in a headless run it renders the initial values once.
-        Mark notebook cells that call it with ``# NBVAL_IGNORE_OUTPUT``.
+    None
+        The ``ipywidgets.interactive`` widget is displayed; in a headless run it renders
+        the initial values once. Start notebook cells that call it with the line
+        ``# NBVAL_IGNORE_OUTPUT`` (the widget's text differs between runs).
     """
     import ipywidgets
     import matplotlib.pyplot as plt
@@ -280,10 +282,9 @@ def image_slider(render: Callable[..., np.ndarray], width: float = 5.0, **slider
         ax.imshow(img)
         ax.axis("off")
         plt.show()
+        plt.close(fig)
 
-    widget = ipywidgets.interactive(_show, **sliders)
-    display(widget)
-    return widget
+    display(ipywidgets.interactive(_show, **sliders))
 
 
 def frame_slider(frames_vertices, faces, scalars=None, *, camera=None, description="frame",
@@ -307,7 +308,7 @@ def frame_slider(frames_vertices, faces, scalars=None, *, camera=None, descripti
 
     Returns
     -------
-    ipywidgets.interactive
+    None (the slider is displayed; see :func:`image_slider`)
     """
     import ipywidgets
 
@@ -324,4 +325,4 @@ def frame_slider(frames_vertices, faces, scalars=None, *, camera=None, descripti
 
     slider = ipywidgets.IntSlider(value=0, min=0, max=X.shape[0] - 1, step=1,
                                   description=description, continuous_update=False)
-    return image_slider(_render, **{description: slider})
+    image_slider(_render, **{description: slider})
