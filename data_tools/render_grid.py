@@ -82,6 +82,8 @@ def render_frame_grid(
         if vertices.ndim != 3 or vertices.shape[2] != 3:
             raise ValueError(f"rows[{r}] vertices must have shape (T, n, 3); got {vertices.shape}")
         T = vertices.shape[0]
+        floor_z = vertices[:, :, 2].min()
+        reach = max(1.8, float(np.max(np.ptp(vertices, axis=1))))  # metres
         for c, t in enumerate(np.linspace(0, T - 1, n_columns).round().astype(int)):
             plotter.subplot(r, c)
             mesh = pv.PolyData(vertices[t].astype(np.float64), cells)
@@ -93,15 +95,16 @@ def render_frame_grid(
                 )  # fmt: skip
             else:
                 plotter.add_mesh(mesh, color=PLAIN_COLOR, smooth_shading=True)
-            centre = vertices[t].mean(0)
-            floor_z = vertices[:, :, 2].min()
+            lo, hi = vertices[t].min(0), vertices[t].max(0)
+            centre = (lo + hi) / 2
             floor = pv.Plane(
                 center=(centre[0], centre[1], floor_z), direction=(0, 0, 1), i_size=1.6, j_size=1.6
             )
             plotter.add_mesh(floor, color="#bbbbbb", opacity=0.6)
-            focus = (centre[0], centre[1], floor_z + 0.85)
+            # Same zoom along a row: the camera backs off with the row's largest extent.
+            focus = (centre[0], centre[1], max(centre[2], floor_z + 0.5 * reach))
+            offset = np.asarray(VIEWS[view]) * reach / 1.8
             plotter.camera.focal_point = focus
-            offset = VIEWS[view]
             plotter.camera.position = tuple(f + o for f, o in zip(focus, offset))
             plotter.camera.up = (0, 0, 1)
             plotter.camera.view_angle = 36
@@ -126,7 +129,7 @@ def readme_grid(out: str | Path, model=None) -> Path:
         model = anny.Anny()
     bodies = [
         ("walk, default body", "mocap_walk", {}),
-        ("cartwheel, tall heavy man", "mocap_cartwheel", {"gender": 0.0, "weight": 0.85, "height": 0.85}),
+        ("cartwheel, tall man", "mocap_cartwheel", {"gender": 0.0, "muscle": 0.9, "height": 0.9}),
         ("dance_a, girl", "mocap_dance_a", {"age": 0.33, "gender": 1.0}),
     ]  # fmt: skip
     rows = []
