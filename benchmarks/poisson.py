@@ -8,14 +8,20 @@ Run from the repository root::
 Prints, in one run and on the same mesh: the time to build the solver (assembly +
 Cholesky factorisation) and to factorise alone; milliseconds per frame for one frame
 and for B frames batched, in float32 and float64; the same Jacobians solved one frame at
-a time with scipy's SuperLU (``splu``, what NJF uses on the CPU), and the ratio. Every
-timing is the median of ``--repeats`` runs after one warm-up. Both paths include the
-right-hand side G^T M J; ours also includes centring each component.
+a time with scipy's SuperLU (``splu``, what NJF uses on the CPU), and the ratio. The
+cases run interleaved, ``--repeats`` times after one warm-up, and the best run of each
+is reported (the machine may be shared; interleaving gives every case the same load).
+Both paths include the right-hand side G^T M J; ours also centres each component.
 """
 from __future__ import annotations
 
-import argparse
 import os
+
+# One thread for OpenMP/BLAS too, unless the caller says otherwise: on a shared machine
+# oversubscribed threads make every timing noisy (torch threads: --threads).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
 import statistics
 import sys
 import time
@@ -26,7 +32,7 @@ import scipy.sparse.linalg as spla
 import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
-from smf_lite.geometry import PoissonSolver, face_features, pinned_laplacian  # noqa: E402
+from smf_lite.geometry import PoissonSolver, face_features, pinned_laplacian
 
 
 def load_mesh(kind: str) -> tuple[np.ndarray, np.ndarray, str]:
@@ -64,7 +70,7 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--mesh", choices=["auto", "anny", "sphere"], default="auto")
     p.add_argument("--frames", type=int, default=32, help="B, frames solved together")
-    p.add_argument("--repeats", type=int, default=7)
+    p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -83,7 +89,7 @@ def main(argv=None) -> None:
             n, rows, cols, A.data, cholespy.MatrixType.COO), 3)
     else:
         factor_ms = float("nan")
-    splu_factor_ms = median_ms(lambda: spla.splu(A.tocsc()), 3)
+    splu_factor_ms = median_ms(lambda: spla.splu(A.tocsc()), 3)  # float64
 
     g = torch.Generator().manual_seed(0)
     X = torch.tensor(V)[None] + 0.01 * torch.randn((B, n, 3), dtype=torch.float64, generator=g)
@@ -95,38 +101,58 @@ def main(argv=None) -> None:
     print(f"Cholesky factorisation alone (cholespy, float64): {factor_ms:8.1f} ms")
     print(f"SuperLU factorisation alone (scipy splu):         {splu_factor_ms:8.1f} ms")
 
-    lu = spla.splu(A.tocsc())
-    GtM = solver._GtM
+    superlu = {  # dtype -> (factor, G^T M), both in that dtype
+        dt: (spla.splu(A.tocsc().astype(dt)), solver._GtM.astype(dt))
+        for dt in (np.float32, np.float64)
+    }
 
     def superlu_loop(J):
+        lu, GtM = superlu[np.float32 if J.dtype == torch.float32 else np.float64]
         out = []
         for b in range(J.shape[0]):  # one frame at a time, as NJF's CPU path
             rhs = GtM @ J[b].transpose(1, 2).reshape(3 * m, 3).numpy()  # (n, 3)
             out.append(lu.solve(rhs))
         return out
 
-    rows = []
+    def one_rhs_solve(J):
+        solver.block_columns = None  # all 3B columns in one cholespy call
+        try:
+            return solver.solve(J)
+        finally:
+            solver.block_columns = 24
+
+    cases = {}  # name -> (callable, frames per call)
     for dtype in (torch.float32, torch.float64):
         J = J64.to(dtype).contiguous()
-        single = median_ms(lambda: solver.solve(J[0]), args.repeats)
-        batched = median_ms(lambda: solver.solve(J), args.repeats) / B
-        solver.block_columns = None
-        one_rhs = median_ms(lambda: solver.solve(J), args.repeats) / B
-        solver.block_columns = 24
-        rows.append((str(dtype).replace("torch.", ""), single, batched, one_rhs))
-    slu = median_ms(lambda: superlu_loop(J64), max(3, args.repeats // 2)) / B
+        tag = str(dtype).replace("torch.", "")
+        cases[f"single {tag}"] = (lambda J=J: solver.solve(J[0]), 1)
+        cases[f"batched {tag}"] = (lambda J=J: solver.solve(J), B)
+        cases[f"one-rhs {tag}"] = (lambda J=J: one_rhs_solve(J), B)
+        cases[f"superlu {tag}"] = (lambda J=J: superlu_loop(J), B)
+
+    # Interleave the cases so every one sees the same machine load; keep the best run.
+    best = {name: float("inf") for name in cases}
+    for fn, _ in cases.values():
+        fn()  # warm-up (builds the float32 factor, caches operators)
+    for _ in range(args.repeats):
+        for name, (fn, frames) in cases.items():
+            t = time.perf_counter()
+            fn()
+            best[name] = min(best[name], 1e3 * (time.perf_counter() - t) / frames)
 
     err = float((solver.solve(J64) - solver.centre(X)).norm() / solver.centre(X).norm())
     print(f"round-trip relative error (float64): {err:.1e}")
     print()
-    print(f"{'ms per frame':<44}{'float32':>10}{'float64':>10}")
-    print(f"{'one frame':<44}{rows[0][1]:>10.3f}{rows[1][1]:>10.3f}")
-    print(f"{f'{B} frames batched (blocks of 24 columns)':<44}{rows[0][2]:>10.3f}{rows[1][2]:>10.3f}")
-    print(f"{f'{B} frames batched (one {3 * B}-column solve)':<44}"
-          f"{rows[0][3]:>10.3f}{rows[1][3]:>10.3f}")
-    print(f"{'SuperLU splu loop, one frame at a time':<44}{'':>10}{slu:>10.3f}")
-    print(f"speed-up of batched over the SuperLU loop:   "
-          f"{slu / rows[0][2]:>9.1f}x{slu / rows[1][2]:>9.1f}x")
+    print(f"{'ms per frame (best of ' + str(args.repeats) + ')':<44}{'float32':>10}{'float64':>10}")
+    for label, key in [("one frame", "single"),
+                       (f"{B} frames batched (blocks of 24 columns)", "batched"),
+                       (f"{B} frames batched (one {3 * B}-column solve)", "one-rhs")]:
+        print(f"{label:<44}{best[key + ' float32']:>10.3f}{best[key + ' float64']:>10.3f}")
+    print(f"{'SuperLU splu loop, one frame at a time':<44}"
+          f"{best['superlu float32']:>10.3f}{best['superlu float64']:>10.3f}")
+    print(f"{'speed-up, batched over the SuperLU loop':<44}"
+          f"{best['superlu float32'] / best['batched float32']:>9.1f}x"
+          f"{best['superlu float64'] / best['batched float64']:>9.1f}x")
 
     t = time.perf_counter()
     C = face_features(V, F)

@@ -25,14 +25,14 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 __all__ = [
-    "to_polydata",
+    "default_camera",
+    "frame_slider",
+    "image_slider",
     "render_mesh",
     "render_meshes",
     "show_images",
     "side_by_side",
-    "image_slider",
-    "frame_slider",
-    "default_camera",
+    "to_polydata",
 ]
 
 
@@ -148,7 +148,7 @@ def render_mesh(
     plotter = pv.Plotter(off_screen=True, window_size=list(window_size))
     try:
         mesh = to_polydata(V, F, scalars)
-        kwargs = dict(show_edges=show_edges, smooth_shading=False)
+        kwargs = {"show_edges": show_edges, "smooth_shading": False}
         if scalars is None:
             plotter.add_mesh(mesh, color=color, **kwargs)
         else:

@@ -238,3 +238,14 @@ def test_rotation_matrix_matches_rodrigues_reference():
     np.testing.assert_allclose(R[1].numpy(), _rotation([1, 2, 3], -75.0), atol=1e-14)
     with pytest.raises(ValueError, match="nonzero 3-vector"):
         rotation_matrix([0, 0, 0], 10.0)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_device_follows_the_input():
+    V, F = _sphere(1)
+    solver = PoissonSolver(V, F)
+    X = torch.tensor(V, device="cuda")
+    J = solver.jacobians(X)
+    back = solver.solve(J, like=X)
+    assert J.device.type == "cuda" and back.device.type == "cuda"
+    assert _rel_err(back.cpu(), X.cpu()) < 1e-6

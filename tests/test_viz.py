@@ -4,7 +4,7 @@ import pytest
 
 pv = pytest.importorskip("pyvista")
 
-from smf_lite.viz import default_camera, render_mesh, render_meshes, to_polydata  # noqa: E402
+from smf_lite.viz import default_camera, render_mesh, render_meshes, to_polydata
 
 
 def _sphere():
@@ -39,7 +39,7 @@ def test_scalars_per_face_and_per_vertex_change_the_colours():
 
 def test_default_camera_fits_the_bounding_sphere():
     V, _ = _sphere()
-    pos, focal, up = default_camera(V + 3.0)
+    pos, focal, _up = default_camera(V + 3.0)
     np.testing.assert_allclose(focal, [3.0, 3.0, 3.0], atol=0.1)
     assert pos[1] < focal[1]  # looks from -y
     radius = 0.5 * np.linalg.norm(np.ptp(V, axis=0))

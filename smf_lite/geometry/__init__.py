@@ -51,8 +51,8 @@ __all__ = [
     "pinned_laplacian",
     "rest_jacobians",
     "restrict_jacobians",
-    "stretch_and_rotation",
     "rotation_matrix",
+    "stretch_and_rotation",
     "validate_mesh",
     "wave_kernel_signature",
 ]

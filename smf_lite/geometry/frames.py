@@ -29,8 +29,8 @@ __all__ = [
     "lift_jacobians",
     "rest_jacobians",
     "restrict_jacobians",
-    "stretch_and_rotation",
     "rotation_matrix",
+    "stretch_and_rotation",
 ]
 
 
