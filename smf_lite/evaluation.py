@@ -475,7 +475,8 @@ def add_evaluate_arguments(parser) -> None:
                         help="evaluate only the first N sequences of the split")
     parser.add_argument("--long", action="store_true",
                         help="also run the long-sequence drift test on the dataset's 'long' "
-                             "split (or a --long-frames sequence made on the fly)")
+                             "split if it has --long-frames frames, else on a sequence of "
+                             "that length made (once, cached) with data_tools")
     parser.add_argument("--long-frames", type=int, default=4000,
                         help="frames of the long sequence made when the dataset has none")
     parser.add_argument("--drift-plot", default=None, metavar="OUT.png",
@@ -500,12 +501,10 @@ def _load_methods(specs) -> dict:
 
 
 def _load_split(args, split: str):
-    import data_tools  # the command line is the one place that reads a dataset
+    from data_tools.dataset import load_dataset  # the command line is the one place that
+    # reads a dataset: the library itself never imports data_tools
 
-    if args.data is None:
-        dataset = data_tools.load_dataset(data_tools.default_dataset_dir(args.preset))
-    else:
-        dataset = data_tools.load_dataset(args.data)
+    dataset = load_dataset(args.data if args.data is not None else args.preset)
     for name in (split, split.replace("-", "_")):
         try:
             seqs = list(dataset.split(name))
@@ -534,8 +533,8 @@ def run_evaluate(args) -> dict:
               f"{sum(len(s.vertices) for s in sequences)} frames\n")
         print(markdown_table(results))
     if args.long or args.split == "long":
-        long_seqs = _load_split(args, "long")[:1] or [_make_long_sequence(args)]
-        seq = long_seqs[0]
+        long_seqs = [s for s in _load_split(args, "long") if len(s.vertices) >= args.long_frames]
+        seq = long_seqs[0] if long_seqs else _make_long_sequence(args)
         drift, errors = {}, {}
         for name, model in methods.items():
             e = long_sequence_errors(model, seq)
@@ -585,5 +584,28 @@ def _atomic_savefig(fig, path) -> Path:
 
 
 def _make_long_sequence(args):
-    raise ValueError("the dataset has no 'long' split; build one with a preset that has "
-                     "long sequences (python -m data_tools build --preset small)")
+    """A ``--long-frames`` blend of the preset's training motions on its first training
+    body, posed by data_tools and cached next to the dataset (built once, minutes)."""
+    import dataclasses
+    import types
+
+    from data_tools import build as data_build
+    from data_tools import presets
+    from data_tools.dataset import resolve_dir
+
+    preset = dataclasses.replace(presets.get_preset(args.preset), long_sequences=1,
+                                 long_frames=int(args.long_frames))
+    spec = next(s for s in presets.plan_sequences(preset) if s.split == "long")
+    cache = Path(resolve_dir(args.data or args.preset)).parent / "long" / f"{spec.id}.npz"
+    if cache.is_file():
+        arrays = dict(np.load(cache))
+    else:
+        print(f"posing a {spec.n_frames}-frame long sequence (cached at {cache}) ...")
+        arrays = data_build.compute_sequence(spec)
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        data_build.write_npz_atomic(cache, arrays)
+    return types.SimpleNamespace(
+        vertices=arrays["vertices"], faces=arrays["faces"],
+        rest_vertices=arrays["rest_vertices"], keypoints=arrays["keypoints"],
+        keypoints_2d=arrays["keypoints_2d"], fps=float(arrays["fps"]),
+        motion=spec.motion, body=spec.body.name)
