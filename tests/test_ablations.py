@@ -1,0 +1,148 @@
+"""Tests for smf_lite.ablations: the methods are switches on one config, and training works."""
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from smf_lite.ablations import (
+    ABLATIONS,
+    SWITCHES,
+    CorrectionWindows,
+    StageSteps,
+    ablation_config,
+    end_to_end_stage,
+    train_methods,
+)
+from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.correction import CorrectionConfig
+from smf_lite.models.deformation import DeformationConfig
+from smf_lite.training import TrainerConfig
+
+K = 4
+SMALL_CORRECTION = CorrectionConfig(window=4, augment=8, width=8, heads=2, hidden=16)
+
+
+def _base():
+    return SMFConfig(n_keypoints=K, deformation=DeformationConfig(n_wks=4, n_eigen=12, hidden=16),
+                     correction=SMALL_CORRECTION)
+
+
+def test_every_method_is_the_base_with_its_switches():
+    base = _base()
+    for name, switches in SWITCHES.items():
+        cfg = ablation_config(name, base)
+        assert cfg.use_kinetic_codes == switches["use_kinetic_codes"]
+        assert cfg.use_correction == switches["use_correction"]
+        assert cfg.keypoint_dim == switches.get("keypoint_dim", 3)
+        assert cfg.deformation.hidden == 16 and cfg.n_keypoints == K  # sizes kept
+        if cfg.use_correction:
+            assert cfg.correction.state_feedback == switches.get("state_feedback", False)
+            assert cfg.correction.window == 4
+        else:
+            assert cfg.correction is None
+    # only the switches differ between full SMF and the NJF-style baseline
+    a, b = ablation_config("smf_3d", base).to_dict(), ablation_config("njf_per_frame", base).to_dict()
+    differ = {k for k in a if a[k] != b[k] and k not in ("deformation",)}
+    assert differ == {"use_kinetic_codes", "use_correction", "correction"}
+    assert set(ABLATIONS) == set(SWITCHES)
+    assert ABLATIONS["smf_3d_state_feedback"].correction.state_feedback is True
+    assert ABLATIONS["smf_3d"].correction.augment == 256  # the paper's A
+    with pytest.raises(ValueError, match="unknown method 'nope'"):
+        ablation_config("nope")
+    with pytest.raises(TypeError, match="SMFConfig"):
+        ablation_config("smf_3d", base={"n_keypoints": 3})
+
+
+def test_correction_windows_crops():
+    crops = list(CorrectionWindows([10, 50], frames=16, batches=200, p_start=0.5, seed=0))
+    assert len(crops) == 200
+    for i, start, stop in crops:
+        T = [10, 50][i]
+        assert 0 <= start < stop <= T and stop - start == min(16, T)
+    starts = [s for i, s, _ in crops if i == 1]
+    assert 0.3 < np.mean([s == 0 for s in starts]) < 0.8  # about p_start, plus chance zeros
+    with pytest.raises(ValueError, match="frames"):
+        CorrectionWindows([10], frames=0)
+    with pytest.raises(ValueError, match="p_start"):
+        CorrectionWindows([10], frames=4, p_start=2.0)
+
+
+@dataclass
+class Seq:
+    vertices: np.ndarray
+    faces: np.ndarray
+    rest_vertices: np.ndarray
+    keypoints: np.ndarray
+    keypoints_2d: np.ndarray
+    motion: str = "bend"
+    body: str = "cylinder"
+
+
+@pytest.fixture(scope="module")
+def sequences():
+    """A cylinder bending back and forth (a real, if simple, deforming mesh sequence)."""
+    m = trimesh.creation.cylinder(radius=0.1, height=1.0, sections=10)
+    m = m.subdivide()
+    V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    out = []
+    for seed, T in ((0, 12), (1, 10)):
+        t = np.arange(T) / 30.0
+        angle = 0.6 * np.sin(2 * np.pi * (1.0 + 0.3 * seed) * t)  # (T,)
+        z = V[:, 2] + 0.5  # 0..1 along the axis
+        a = angle[:, None] * z[None]  # bend grows along the axis
+        X = np.repeat(V[None], T, 0).copy()
+        X[..., 0] = V[None, :, 0] * np.cos(a) + z[None] * np.sin(a) * 0.5
+        idx = np.linspace(0, len(V) - 1, K).astype(int)
+        kp = X[:, idx].astype(np.float32)
+        out.append(Seq(X.astype(np.float32), F, V.astype(np.float32), kp, kp[..., :2].copy()))
+    return out
+
+
+def test_end_to_end_stage_lowers_the_loss(sequences):
+    torch.manual_seed(0)
+    model = SMF(ablation_config("smf_3d", _base()))
+    model.kinetic.fit_scale([s.keypoints for s in sequences])
+    tr = end_to_end_stage(model, sequences, TrainerConfig(max_steps=30, lr=3e-3, progress=False),
+                          frames=8)
+    losses = [h["loss"] for h in tr.history]
+    assert len(losses) == 30
+    assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
+    # the correction was trained (its zero-initialised last layer moved)
+    assert model.correction.dynamics.rest[-1].weight.abs().max() > 0
+
+
+def test_train_methods_shares_the_trunk(sequences):
+    steps = StageSteps(kinetic=3, deformation=4, end_to_end=2, end_to_end_frames=8,
+                       deformation_window=4)
+    out = train_methods(["per_frame_codes", "smf_3d", "njf_per_frame"], sequences, base=_base(),
+                        steps=steps, progress=False)
+    assert set(out) == {"per_frame_codes", "smf_3d", "njf_per_frame"}
+    codes, smf, njf = (out[n][0] for n in ("per_frame_codes", "smf_3d", "njf_per_frame"))
+    # same stage-1 autoencoder for the two methods on codes
+    for (k, a), (_, b) in zip(codes.kinetic.state_dict().items(), smf.kinetic.state_dict().items()):
+        assert torch.equal(a, b), k
+    assert smf.correction is not None and codes.correction is None and njf.correction is None
+    assert out["smf_3d"][1]["history"]["end_to_end"][-1]["step"] == 2
+    X = smf.animate(sequences[0].rest_vertices, sequences[0].faces, sequences[0].keypoints)
+    assert X.shape == sequences[0].vertices.shape and np.isfinite(X).all()
+    with pytest.raises(ValueError, match="unknown method"):
+        train_methods(["smf_4d"], sequences)
+
+
+def test_checkpoint_round_trip_keeps_the_switches(tmp_path, sequences):
+    cfg = ablation_config("smf_3d_state_feedback", _base())
+    model = SMF(cfg)
+    model.kinetic.fit_scale([s.keypoints for s in sequences])
+    with torch.no_grad():
+        model.correction.dynamics.rest[-1].weight.normal_(std=0.1)
+    model.save(tmp_path / "m.pt", extra={"method": "smf_3d_state_feedback"})
+    back, extra = SMF.load(tmp_path / "m.pt", return_extra=True)
+    assert extra["method"] == "smf_3d_state_feedback"
+    assert back.config.correction.state_feedback is True
+    assert dataclasses.asdict(back.config.correction) == dataclasses.asdict(cfg.correction)
+    s = sequences[0]
+    np.testing.assert_array_equal(back.animate(s.rest_vertices, s.faces, s.keypoints),
+                                  model.eval().animate(s.rest_vertices, s.faces, s.keypoints))
