@@ -196,7 +196,7 @@ def resample(durations: np.ndarray, parts: dict, fps: float) -> dict:
     if not fps > 0:
         raise ValueError(f"fps must be > 0; got {fps}")
     times = np.concatenate([[0.0], np.cumsum(durations[:-1])])
-    n_out = int(np.floor(times[-1] * fps + 1e-6)) + 1
+    n_out = int(np.floor(times[-1] * fps + 0.05)) + 1  # a clip 0.05 frame short keeps its end
     t = np.arange(n_out) / fps
     i0 = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 1)
     i1 = np.minimum(i0 + 1, len(times) - 1)

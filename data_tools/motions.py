@@ -24,7 +24,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from data_tools.rig import AnnyRig, local_from_world, slerp_matrices, world_from_local
+from data_tools.rig import (
+    AnnyRig,
+    local_from_world,
+    matrix_to_rotvec,
+    rotvec_to_matrix,
+    world_from_local,
+)
 
 DEFAULT_FPS = 30.0
 SOURCES = ("mocap", "procedural", "blend")
@@ -150,7 +156,10 @@ def _mocap(clip: str, fps: float) -> Motion:
     from data_tools.retarget import retarget_clip
 
     motion = retarget_clip(deepmimic.load_clip(clip, fps=fps), reference_rig())
-    return replace(motion, name=f"mocap_{clip}")
+    motion = replace(motion, name=f"mocap_{clip}", segments=[])
+    motion.rotations.setflags(write=False)  # shared by every caller of the cache
+    motion.root_translation.setflags(write=False)
+    return motion
 
 
 def get_motion(
@@ -167,7 +176,8 @@ def get_motion(
         are deterministic and ignore it).
     n_frames : int, optional
         Length. Mocap: default the clip's own length; shorter crops, longer loops the
-        clip (root motion continued, crossfaded seams). Procedural: default 120.
+        clip (root motion continued, seams blended, see :func:`concatenate`). Procedural:
+        default 120.
     fps : float
         Frame rate (mocap clips are resampled to it).
     model : anny.Anny, optional
@@ -233,27 +243,30 @@ def concatenate(
     motions: list[Motion],
     n_frames: int,
     order=None,
-    crossfade: int = 12,
+    crossfade: int = 20,
     name: str = "blend",
     source: str = "blend",
     category: str | None = None,
 ) -> Motion:
-    """Play motions one after another until ``n_frames``, crossfading each seam.
+    """Play motions one after another until ``n_frames``, blending each seam.
 
-    Each next piece is turned and moved about the vertical axis so it starts where and
-    facing as the sequence is at the start of the seam; over ``crossfade`` frames the
-    joint rotations (relative to the parent) are slerped and the root translation lerped
-    with smoothstep weights.
+    Each next piece is turned and moved about the vertical axis so that its first frame
+    stands where and faces as the sequence's last frame, and it replaces that frame (a
+    looping clip's last frame repeats its first). The pose jump left at the seam is taken
+    out gradually: every joint rotation (relative to its parent) of the new piece is
+    multiplied by the rotation from its first frame to the sequence's last frame, scaled
+    from 1 down to 0 with smoothstep over ``crossfade`` frames; the pelvis height likewise.
+    No frame of either piece is dropped or overlapped, so gait phases stay intact.
 
     Parameters
     ----------
-    motions : list of Motion, same fps and leg_length
+    motions : list of Motion, same fps and leg_length, at least 2 frames each
     n_frames : int
     order : sequence of int, optional
         Indices into ``motions`` giving the play order, repeated as needed; default
         cycles through them.
     crossfade : int
-        Seam length in frames (>= 1).
+        Frames over which a seam's pose difference fades out (>= 1).
 
     Returns
     -------
@@ -269,34 +282,38 @@ def concatenate(
                 f"motions must share fps and leg_length; got {m.name!r} at {m.fps} fps, "
                 f"leg {m.leg_length:.4f} vs {fps} fps, leg {leg:.4f}"
             )
+        if m.n_frames < 2:
+            raise ValueError(f"motions must have at least 2 frames; {m.name!r} has {m.n_frames}")
     if crossfade < 1:
         raise ValueError(f"crossfade must be >= 1; got {crossfade}")
     order = list(order) if order is not None else list(range(len(motions)))
     parents = reference_rig().parents  # the Anny rig every motion here is made for
-    rotations = motions[order[0]].rotations.astype(np.float64)
-    root = motions[order[0]].root_translation.astype(np.float64)
-    segments = [(motions[order[0]].name, 0, len(root))]
+    rotations = [motions[order[0]].rotations.astype(np.float64)]
+    root = [motions[order[0]].root_translation.astype(np.float64)]
+    length = len(root[0])
+    segments = [(motions[order[0]].name, 0, length)]
     k = 1
-    while len(root) < n_frames:
+    while length < n_frames:
         piece = motions[order[k % len(order)]]
         k += 1
-        fade = min(crossfade, piece.n_frames - 1, len(root) - 1)
-        start = len(root) - fade
-        R_new, t_new = _aligned(piece, rotations[start], root[start])
-        w = np.arange(1, fade + 1) / (fade + 1)
-        w = w * w * (3 - 2 * w)  # smoothstep
-        # Slerp the joint (parent-relative) rotations: world rotations of a raised and a
-        # lowered arm can be 180 degrees apart, where slerp flips.
-        local_seam = slerp_matrices(
-            local_from_world(parents, rotations[start:]),
-            local_from_world(parents, R_new[:fade]),
-            w[:, None],
-        )
-        R_seam = world_from_local(parents, local_seam)
-        t_seam = root[start:] + w[:, None] * (t_new[:fade] - root[start:])
-        rotations = np.concatenate([rotations[:start], R_seam, R_new[fade:]])
-        root = np.concatenate([root[:start], t_seam, t_new[fade:]])
-        segments.append((piece.name, start, len(root)))
+        R_new, t_new = _aligned(piece, rotations[-1][-1], root[-1][-1])
+        fade = min(crossfade, piece.n_frames - 1)
+        w = np.arange(fade + 1) / fade
+        w = 1.0 - w * w * (3 - 2 * w)  # smoothstep from 1 down to 0
+        # Offsets on joint (parent-relative) rotations: world rotations of a raised and a
+        # lowered arm can be 180 degrees apart, where a rotation log is ill defined.
+        L_new = local_from_world(parents, R_new[: fade + 1])
+        L_end = local_from_world(parents, rotations[-1][-1:])[0]
+        offset = matrix_to_rotvec(L_end @ np.swapaxes(L_new[0], -1, -2))  # (nb, 3)
+        L_new = rotvec_to_matrix(w[:, None, None] * offset) @ L_new
+        R_new[: fade + 1] = world_from_local(parents, L_new)
+        t_new[: fade + 1, 2] += w * (root[-1][-1, 2] - t_new[0, 2])
+        rotations.append(R_new[1:])
+        root.append(t_new[1:])
+        segments.append((piece.name, length, length + piece.n_frames - 1))
+        length += piece.n_frames - 1
+    rotations = np.concatenate(rotations)
+    root = np.concatenate(root)
     return Motion(
         name=name,
         category=category or (motions[0].category if len(motions) == 1 else "blend"),
@@ -310,7 +327,7 @@ def concatenate(
 
 
 def long_sequence(
-    names: list[str], n_frames: int = 4000, seed: int = 0, crossfade: int = 12, model=None
+    names: list[str], n_frames: int = 4000, seed: int = 0, crossfade: int = 20, model=None
 ) -> Motion:
     """A long sequence (e.g. 4,000+ frames) looping and blending registry motions.
 
@@ -324,7 +341,7 @@ def long_sequence(
     n_frames : int
     seed : int
     crossfade : int
-        Frames per seam.
+        Frames over which each seam is blended (:func:`concatenate`).
 
     Returns
     -------
@@ -346,6 +363,6 @@ def long_sequence(
         piece = get_motion(name, seed=int(rng.integers(2**31)), n_frames=n, model=model)
         pieces.append(piece)
         order.append(len(pieces) - 1)
-        total += piece.n_frames - crossfade
+        total += piece.n_frames - 1
         last = i
     return concatenate(pieces, n_frames, order=order, crossfade=crossfade, name=f"long_{seed}")

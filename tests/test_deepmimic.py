@@ -30,7 +30,7 @@ def test_every_clip_loads_at_one_rate():
         durations = np.array([f[0] for f in raw])
         clip = deepmimic.load_clip(name, fps=30.0)
         assert clip.fps == 30.0
-        assert clip.n_frames == int(np.floor(durations[:-1].sum() * 30 + 1e-6)) + 1
+        assert clip.n_frames == int(np.floor(durations[:-1].sum() * 30 + 0.05)) + 1
         for q in [clip.root_rotation, *clip.rotations.values()]:
             np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
         assert set(clip.rotations) | set(clip.angles) == {j for j, _, _ in deepmimic.JOINTS}

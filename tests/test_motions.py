@@ -50,12 +50,13 @@ def test_long_sequence_of_4000_frames_is_continuous(model):
     assert starts == sorted(starts) and starts[0] == 0
     R = seq.rotations.astype(np.float64)
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-4)
-    # No jumps at the seams: per-frame bone-head motion stays human (< 0.5 m per frame).
+    # No flips: per-frame bone-head motion stays within the clips' own (DeepMimic's run has
+    # a 0.46 m hand jump between two of its frames; the seam test below is tighter).
     from data_tools.motions import reference_rig
 
     heads = posed_heads(reference_rig(model), R, seq.root_translation.astype(np.float64))
     step = np.linalg.norm(np.diff(heads, axis=0), axis=2).max(1)
-    assert step.max() < 0.5, step.max()
+    assert step.max() < 0.75, step.max()
     assert np.array_equal(seq.rotations, long_sequence(names, 4000, seed=7, model=model).rotations)
 
 
@@ -69,7 +70,7 @@ def test_get_motion_loops_and_crops(model):
     # Looping carries the root on: three cycles go about three times as far.
     forward = -(loop.root_translation[-1, 1] - loop.root_translation[0, 1])
     one = -(walk.root_translation[-1, 1] - walk.root_translation[0, 1])
-    assert 2.5 * one < forward < 3.2 * one
+    assert 2.9 * one < forward < 3.1 * one, (forward, one)
 
 
 def test_concatenate_turns_the_next_piece_to_the_current_heading(model):
@@ -92,3 +93,26 @@ def test_bad_inputs(model):
         Motion("x", "x", "mocap", 30.0, np.zeros((1, 2, 3, 3)), np.zeros((2, 3)), 1.0)
     with pytest.raises(ValueError, match="names must be a non-empty list"):
         long_sequence([], 10)
+
+
+def _max_step(rig, motion):
+    heads = posed_heads(rig, motion.rotations.astype(float), motion.root_translation.astype(float))
+    return np.linalg.norm(np.diff(heads, axis=0), axis=2).max(1)  # (T - 1,) metres per frame
+
+
+def test_a_seam_from_arms_up_to_arms_down_is_smooth(model):
+    """Jumping jacks cut with the hands over the head, then a walk (arms down): the seam
+    moves no bone faster than the pieces themselves do."""
+    from data_tools.motions import reference_rig
+
+    rig = reference_rig(model)
+    jacks = get_motion("proc_jumping_jacks", seed=0, n_frames=90, model=model)
+    hands = posed_heads(rig, jacks.rotations.astype(float), jacks.root_translation.astype(float))
+    top = int(np.argmax(hands[:, rig.index("wrist.L"), 2]))
+    jacks = jacks.frames(0, top + 1)
+    walk = get_motion("proc_walk", seed=0, n_frames=60, model=model)
+    both = concatenate([jacks, walk], n_frames=jacks.n_frames + 50, crossfade=20)
+    steps = _max_step(rig, both)
+    own = max(_max_step(rig, jacks).max(), _max_step(rig, walk).max())
+    assert steps.max() < own + 0.06, (steps.max(), own)
+    np.testing.assert_array_equal(both.rotations[: jacks.n_frames], jacks.rotations)
