@@ -153,7 +153,7 @@ def render_mesh(
             plotter.add_mesh(mesh, color=color, **kwargs)
         else:
             bar = {"title": title or "", "n_labels": 3, "fmt": "%.3g", "vertical": True,
-                   "position_x": 0.8, "position_y": 0.15, "width": 0.08, "height": 0.7,
+                   "position_x": 0.86, "position_y": 0.15, "width": 0.06, "height": 0.7,
                    "title_font_size": 12, "label_font_size": 11}
             plotter.add_mesh(mesh, scalars="values", cmap=cmap, clim=clim,
                              show_scalar_bar=scalar_bar, scalar_bar_args=bar, **kwargs)

@@ -103,6 +103,10 @@ def test_round_trip_batched_matches_frame_loop_and_float32():
     b32 = solver.solve(J.float())
     assert b32.dtype == torch.float32 and b32.shape == X.shape
     assert _rel_err(b32.double(), solver.centre(X)) < 1e-4
+    # strided (non-contiguous) tensors and numpy arrays are accepted too
+    assert _rel_err(solver.solve(J[::2]), batched[::2]) < 1e-12
+    assert _rel_err(solver.solve(J.numpy()), batched) < 1e-12
+    assert _rel_err(solver.jacobians(X.numpy()), J) < 1e-12
 
 
 def test_solve_is_the_weighted_least_squares_minimiser():
