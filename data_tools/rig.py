@@ -204,21 +204,3 @@ def matrix_to_rotvec(matrix: np.ndarray) -> np.ndarray:
 
     matrix = np.asarray(matrix, dtype=np.float64)
     return Rotation.from_matrix(matrix.reshape(-1, 3, 3)).as_rotvec().reshape(matrix.shape[:-1])
-
-
-def slerp_matrices(a: np.ndarray, b: np.ndarray, w) -> np.ndarray:
-    """Spherical interpolation between rotation matrices, elementwise.
-
-    Parameters
-    ----------
-    a, b : (..., 3, 3) arrays
-    w : float or array broadcastable to a.shape[:-2]
-        0 gives ``a``, 1 gives ``b``.
-
-    Returns
-    -------
-    (..., 3, 3) array
-    """
-    w = np.asarray(w, dtype=np.float64)[..., None]
-    rel = matrix_to_rotvec(np.swapaxes(a, -1, -2) @ b)  # (..., 3)
-    return a @ rotvec_to_matrix(rel * w)
