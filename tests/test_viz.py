@@ -50,3 +50,28 @@ def test_bad_scalars_length():
     V, F = _sphere()
     with pytest.raises(ValueError, match="one value per face \\(m=320\\) or per vertex"):
         render_mesh(V, F, np.zeros(7))
+
+
+def test_frame_slider_renders_the_first_frame(monkeypatch):
+    pytest.importorskip("ipywidgets")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import smf_lite.viz as viz
+
+    V, F = _sphere()
+    frames = np.stack([V, 1.5 * V, 2.0 * V])  # (T=3, n, 3)
+    seen = []
+    real_render = viz.render_mesh
+
+    def spy(X, *args, **kwargs):
+        seen.append((np.asarray(X).copy(), kwargs["camera"]))
+        return real_render(X, *args, **kwargs)
+
+    monkeypatch.setattr(viz, "render_mesh", spy)
+    viz.frame_slider(frames, F, window_size=(40, 40))
+    assert len(seen) == 1 and np.array_equal(seen[0][0], frames[0])
+    # one camera for all frames: it frames the largest (last) frame too
+    assert seen[0][1] == default_camera(frames)
+    with pytest.raises(ValueError, match="`frames_vertices` should have shape \\(T,n,3\\)"):
+        viz.frame_slider(V, F)

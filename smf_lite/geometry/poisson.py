@@ -79,7 +79,9 @@ class PoissonSolver:
     F : (m,3) int array or tensor
         Triangles. Validated with ``validate_mesh(V, F, allow_nonmanifold=True)``.
     backend : {"auto", "cholespy", "scipy"}
-        Sparse factorisation. "auto" uses cholespy when installed.
+        Sparse factorisation. "auto" uses cholespy when installed (a float64 Cholesky
+        factor at construction, plus a float32 one the first time float32 Jacobians are
+        solved); "scipy" factorises once with SuperLU and solves every dtype in float64.
     block_columns : int or None, default 24
         The 3B right-hand-side columns are passed to cholespy in blocks of this many
         columns (None: all at once). On the 2-core CPU used to build this package the
