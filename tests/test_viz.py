@@ -57,7 +57,7 @@ def test_frame_slider_renders_the_first_frame(monkeypatch):
     import matplotlib
 
     matplotlib.use("Agg")
-    import smf_lite.viz as viz
+    from smf_lite import viz
 
     V, F = _sphere()
     frames = np.stack([V, 1.5 * V, 2.0 * V])  # (T=3, n, 3)
