@@ -38,12 +38,15 @@ __all__ = [
     "Callback",
     "FrameWindows",
     "KeypointBatches",
+    "TRAINING_PRESETS",
     "LambdaCallback",
     "Trainer",
     "TrainerConfig",
+    "TrainingPreset",
     "deformation_stage",
     "kinetic_code_stage",
     "plot_history",
+    "train_smf",
     "vertex_jacobian_loss",
 ]
 
@@ -398,3 +401,57 @@ def deformation_stage(model, sequences, config: TrainerConfig, window=16,
     trainer = Trainer(config, model, step_fn, data, parameters=params, callbacks=callbacks)
     trainer.fit()
     return trainer
+
+
+# ====================================================================== presets, pipeline
+@dataclass
+class TrainingPreset:
+    """How long and on what windows each stage trains (named instances below)."""
+
+    name: str
+    kinetic_steps: int = 600       # stage 1 optimiser steps
+    kinetic_lr: float = 2e-3
+    kinetic_batch: int = 16        # sequences (random crops) per stage-1 batch
+    kinetic_max_len: int = 128     # longest stage-1 crop
+    deformation_steps: int = 1500  # stage 2 optimiser steps
+    deformation_lr: float = 2e-3
+    window: int = 16               # frames per stage-2 step
+
+
+TRAINING_PRESETS = {
+    "tiny": TrainingPreset("tiny", kinetic_steps=150, deformation_steps=150),
+    "small": TrainingPreset("small", kinetic_steps=800, deformation_steps=4000, window=8,
+                            deformation_lr=3e-3),
+}
+
+
+def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, progress=True,
+              callbacks=(), seed: int = 0):
+    """Stage 1 then stage 2 on ``train_sequences`` (duck-typed, see module docstring).
+
+    With ``out_dir`` both stages checkpoint there and resume after an interruption.
+    Returns ``{"kinetic": Trainer or None, "deformation": Trainer, "seconds": float}``.
+    """
+    t0 = time.perf_counter()
+    sequences = list(train_sequences)
+    if not sequences:
+        raise ValueError("train_smf needs at least one training sequence")
+    kp_attr = "keypoints" if model.config.keypoint_dim == 3 else "keypoints_2d"
+    keypoints = [np.asarray(getattr(s, kp_attr), dtype=np.float32) for s in sequences]
+    kin = None
+    if model.config.use_kinetic_codes:
+        kin = kinetic_code_stage(
+            model.kinetic, keypoints,
+            TrainerConfig(max_steps=preset.kinetic_steps, lr=preset.kinetic_lr, out_dir=out_dir,
+                          name="stage1_kinetic", progress=progress, seed=seed),
+            batch_size=preset.kinetic_batch, max_len=preset.kinetic_max_len,
+            callbacks=callbacks)
+    else:
+        model.kinetic.fit_scale(keypoints)  # the raw-displacement baseline still scales them
+    fd = deformation_stage(
+        model, sequences,
+        TrainerConfig(max_steps=preset.deformation_steps, lr=preset.deformation_lr,
+                      out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
+        window=preset.window, callbacks=callbacks)
+    model.eval()
+    return {"kinetic": kin, "deformation": fd, "seconds": time.perf_counter() - t0}

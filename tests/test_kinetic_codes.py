@@ -6,6 +6,7 @@ import torch
 from smf_lite.models.kinetic_codes import (
     KineticAutoencoder,
     KineticCodeConfig,
+    frame_rotations,
     keypoint_displacements,
     pad_sequences,
     reconstruction_loss,
@@ -36,6 +37,29 @@ def test_displacements_start_at_zero_and_ignore_translation():
     torch.testing.assert_close(d2, delta, atol=1e-5, rtol=0)
     raw, _ = keypoint_displacements(kp, centre=False)
     torch.testing.assert_close(raw, kp - kp[:1])
+
+
+@pytest.mark.parametrize("D", [2, 3])
+def test_rotation_is_recovered_and_removed(D):
+    """A keypoint cloud turning rigidly (and drifting) has R_k = its rotation and zero
+    canonical displacements."""
+    kp0 = _motion(1, D=D)[0]                                           # (K, D)
+    angles = torch.linspace(0, 2.5, 8)
+    c, s = torch.cos(angles), torch.sin(angles)
+    if D == 2:
+        R = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
+    else:
+        z, o = torch.zeros_like(c), torch.ones_like(c)
+        R = torch.stack([torch.stack([c, -s, z], -1), torch.stack([s, c, z], -1),
+                         torch.stack([z, z, o], -1)], -2)              # about z
+    centre = kp0.mean(0)
+    kp = (kp0 - centre) @ R.transpose(-1, -2) + centre + torch.linspace(0, 1, 8)[:, None, None]
+    R_est = frame_rotations(kp)
+    torch.testing.assert_close(R_est, R, atol=1e-5, rtol=0)
+    delta, _, _ = keypoint_displacements(kp, rotation=True)
+    assert delta.abs().max() < 1e-5
+    with pytest.raises(ValueError, match="centre"):
+        keypoint_displacements(kp, centre=False, rotation=True)
 
 
 @pytest.mark.parametrize("D", [2, 3])
@@ -89,7 +113,7 @@ def test_scale_is_rms_displacement():
     seqs = [_motion(30, seed=1)]
     model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5))
     s = model.fit_scale(seqs)
-    delta, _ = keypoint_displacements(seqs[0].double())
+    delta, _, _ = keypoint_displacements(seqs[0].double(), rotation=True)
     assert s == pytest.approx(float(delta.pow(2).mean().sqrt()), rel=1e-5)
 
 

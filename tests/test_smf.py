@@ -41,7 +41,11 @@ def test_animate_shapes_and_types(mesh):
     np.testing.assert_allclose(Xt.numpy(), X, atol=1e-6)
 
 
-def test_untrained_model_moves_the_rest_mesh_with_the_keypoint_centroid(mesh):
+def test_untrained_model_moves_the_rest_mesh_with_the_keypoints(mesh):
+    """Untrained f_D returns J0: the rest shape, turned by the keypoints' best-fit rotation
+    R_k and placed at the keypoint centroid."""
+    from smf_lite.models.kinetic_codes import frame_rotations
+
     V, F = mesh
     model = _model()
     kp = _keypoints()
@@ -51,7 +55,11 @@ def test_untrained_model_moves_the_rest_mesh_with_the_keypoint_centroid(mesh):
     centroid = (X * w[None, :, None]).sum(1)                       # area-weighted
     np.testing.assert_allclose(centroid, kp.mean(1), atol=1e-5)
     rest = V - (V * w[:, None]).sum(0)
-    np.testing.assert_allclose(X - centroid[:, None], np.broadcast_to(rest, X.shape),
+    R = frame_rotations(torch.from_numpy(kp)).numpy()              # (T, 3, 3)
+    np.testing.assert_allclose(X - centroid[:, None], rest[None] @ R.transpose(0, 2, 1),
+                               atol=1e-5)
+    plain = _model(canonical_rotation=False).animate(V, F, kp)    # switch off: no turn
+    np.testing.assert_allclose(plain - centroid[:, None], np.broadcast_to(rest, X.shape),
                                atol=1e-5)
 
 

@@ -21,7 +21,10 @@ centroid c_k = mean_j gamma_k[j], so the displacement is
 ``(gamma_k - c_k) - (gamma_0 - c_0)``. The codes then describe articulation only and stay
 bounded on long walks; the global trajectory c_k is returned separately by
 :func:`keypoint_displacements` and used by the deformation model to place the mesh.
-Displacements are divided by a scalar ``scale`` (a buffer fitted once on the training
+With ``canonical_rotation=True`` each frame is also turned back by the rotation that best
+maps frame 0's centred keypoints onto it (Kabsch), so the codes see a character that
+turns on the spot like one that does not; the deformation model turns its Jacobians by
+the same rotation. Displacements are divided by a scalar ``scale`` (a buffer fitted once on the training
 data with :meth:`KineticAutoencoder.fit_scale`) so that the network sees numbers near 1.
 
 Shapes: B sequences in a batch, T frames, K keypoints, D dimensions per keypoint.
@@ -37,6 +40,7 @@ from torch import nn
 __all__ = [
     "KineticAutoencoder",
     "KineticCodeConfig",
+    "frame_rotations",
     "keypoint_displacements",
     "reconstruction_loss",
     "sinusoidal_encoding",
@@ -55,6 +59,7 @@ class KineticCodeConfig:
     d_ff: int = 128                # hidden width of each layer's feed-forward block
     dropout: float = 0.0           # small data: dropout hurt more than it helped here
     centre_keypoints: bool = True  # take keypoints relative to their per-frame centroid
+    canonical_rotation: bool = True  # also turn each frame back by its best-fit rotation
     time_period: float = 10000.0   # longest period of the sinusoidal frame encoding
 
     def __post_init__(self):
@@ -106,7 +111,35 @@ def _check_keypoints(keypoints: torch.Tensor, name: str = "keypoints", K=None, D
         raise ValueError(f"{name} contains NaN or inf values")
 
 
-def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True):
+def frame_rotations(keypoints: torch.Tensor) -> torch.Tensor:
+    """Best-fit rotation of every frame's centred keypoints onto frame 0's (Kabsch).
+
+    R_k minimises sum_j || R_k (gamma_0j - c_0) - (gamma_kj - c_k) ||^2 over rotations
+    (det = +1), so ``R_k^T (gamma_k - c_k)`` is frame k turned back to frame 0's heading.
+
+    Parameters
+    ----------
+    keypoints : (..., T, K, D) tensor
+
+    Returns
+    -------
+    R : (..., T, D, D) tensor; R[..., 0, :, :] is the identity (up to round-off).
+    """
+    P = keypoints[..., :1, :, :] - keypoints[..., :1, :, :].mean(-2, keepdim=True)  # (...,1,K,D)
+    Q = keypoints - keypoints.mean(-2, keepdim=True)                                # (...,T,K,D)
+    H = (P.transpose(-1, -2) @ Q).double()                                          # (...,T,D,D)
+    U, _, Vh = torch.linalg.svd(H)
+    V = Vh.transpose(-1, -2)
+    d = torch.sign(torch.linalg.det(V @ U.transpose(-1, -2)))
+    d = torch.where(d == 0, torch.ones_like(d), d)
+    E = torch.ones(H.shape[:-1], dtype=H.dtype, device=H.device)
+    E[..., -1] = d
+    R = V @ (E[..., :, None] * U.transpose(-1, -2))                                  # V E U^T
+    return R.to(keypoints.dtype)
+
+
+def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True,
+                           rotation: bool = False):
     """Displacements of every frame from the first one (paper Eq. 3).
 
     Parameters
@@ -116,6 +149,10 @@ def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True):
     centre : bool
         If True, keypoints are first taken relative to their per-frame centroid, so the
         displacement is ``(gamma_k - c_k) - (gamma_0 - c_0)``.
+    rotation : bool
+        If True (needs ``centre``), each frame is also turned back by its best-fit
+        rotation R_k (:func:`frame_rotations`): ``R_k^T (gamma_k - c_k) - (gamma_0 - c_0)``,
+        so a character that turns around has the displacements of one that does not.
 
     Returns
     -------
@@ -123,12 +160,18 @@ def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True):
         gamma_k^delta; frame 0 is all zeros.
     centroid : (..., T, D) tensor
         c_k, the mean keypoint of every frame (the global trajectory).
+    R : (..., T, D, D) tensor, only if ``rotation``
     """
     _check_keypoints(keypoints)
+    if rotation and not centre:
+        raise ValueError("rotation=True needs centre=True")
     centroid = keypoints.mean(dim=-2)                       # (..., T, D)
     rel = keypoints - centroid.unsqueeze(-2) if centre else keypoints
+    if rotation:
+        R = frame_rotations(keypoints)                      # (..., T, D, D)
+        rel = rel @ R                                       # rows: R^T x
     delta = rel - rel[..., :1, :, :]                        # (..., T, K, D)
-    return delta, centroid
+    return (delta, centroid, R) if rotation else (delta, centroid)
 
 
 def sinusoidal_encoding(positions: torch.Tensor, dim: int, period: float = 10000.0):
@@ -241,7 +284,7 @@ class KineticAutoencoder(nn.Module):
         total, count = 0.0, 0
         for kp in keypoint_sequences:
             kp = torch.as_tensor(kp, dtype=torch.float64)
-            delta, _ = keypoint_displacements(kp, centre=self.config.centre_keypoints)
+            delta = self._delta(kp)
             total += float((delta ** 2).sum())
             count += delta.numel()
         if count == 0:
@@ -251,9 +294,15 @@ class KineticAutoencoder(nn.Module):
         return float(self.scale)
 
     # ------------------------------------------------------------------ model
+    def _delta(self, keypoints: torch.Tensor) -> torch.Tensor:
+        cfg = self.config
+        rotation = cfg.canonical_rotation and cfg.centre_keypoints
+        return keypoint_displacements(keypoints, centre=cfg.centre_keypoints,
+                                      rotation=rotation)[0]
+
     def displacements(self, keypoints: torch.Tensor) -> torch.Tensor:
         """gamma^delta of (B, T, K, D) keypoints, divided by ``scale``: (B, T, K*D)."""
-        delta, _ = keypoint_displacements(keypoints, centre=self.config.centre_keypoints)
+        delta = self._delta(keypoints)
         return delta.flatten(-2) / self.scale.to(delta)
 
     def encode(self, keypoints, lengths=None, padding_mask=None) -> torch.Tensor:
@@ -297,7 +346,7 @@ class KineticAutoencoder(nn.Module):
         """L_gamma (Eq. 6) per valid frame, in squared scaled units (see reconstruction_loss)."""
         kp, _, mask = self._prepare(keypoints, lengths, padding_mask)
         _, rec = self.forward(kp, padding_mask=mask)
-        delta, _ = keypoint_displacements(kp, centre=self.config.centre_keypoints)
+        delta = self._delta(kp)
         s = self.scale.to(delta)
         return reconstruction_loss(rec / s, delta / s, mask)
 

@@ -5,6 +5,12 @@
     J       = J_posed + J^C                 optional temporal correction (Sec. 3.4)
     X       = Poisson(J), placed in space   (Sec. 3.4, last paragraph)
 
+Rotation (a choice beyond the paper, switch ``canonical_rotation``, 3D keypoints only):
+R_k, the best-fit rotation of frame k's centred keypoints onto frame 0's (Kabsch), is
+factored out: the codes and f_D see the motion turned back to frame 0's heading, and
+f_D's Jacobians are turned forward, J_k = R_k J_k^canonical. A pirouette then costs f_D
+nothing; R_k is computed from keypoints only (no rig, no template).
+
 Placement: the Poisson solve returns each connected component centred at the origin.
 We keep the components' relative placement of the rest mesh, then put the mesh's
 area-weighted centroid (a triangulation-independent point) at ``anchor_k + o_k``:
@@ -36,7 +42,12 @@ from .deformation import (
     area_weighted_centroid,
     prepare_mesh,
 )
-from .kinetic_codes import KineticAutoencoder, KineticCodeConfig, keypoint_displacements
+from .kinetic_codes import (
+    KineticAutoencoder,
+    KineticCodeConfig,
+    frame_rotations,
+    keypoint_displacements,
+)
 
 __all__ = ["SMF", "PreparedSequence", "SMFConfig"]
 
@@ -57,6 +68,7 @@ class SMFConfig:
     keypoint_names: list | None = None    # the documented keypoint order (length K)
     use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)
     use_correction: bool = False          # add the ANODE temporal correction (Sec. 3.4)
+    canonical_rotation: bool = True       # factor out each frame's best-fit keypoint rotation
     kinetic: KineticCodeConfig = field(default_factory=KineticCodeConfig)
     deformation: DeformationConfig = field(default_factory=DeformationConfig)
     correction: object | None = None      # CorrectionConfig when use_correction
@@ -77,8 +89,9 @@ class SMFConfig:
             self.kinetic = KineticCodeConfig(**self.kinetic)
         if isinstance(self.deformation, dict):
             self.deformation = DeformationConfig(**self.deformation)
-        self.kinetic = dataclasses.replace(self.kinetic, n_keypoints=self.n_keypoints,
-                                           keypoint_dim=self.keypoint_dim)
+        self.kinetic = dataclasses.replace(
+            self.kinetic, n_keypoints=self.n_keypoints, keypoint_dim=self.keypoint_dim,
+            canonical_rotation=bool(self.canonical_rotation and self.keypoint_dim == 3))
         self.deformation = dataclasses.replace(
             self.deformation, code_size=self.n_keypoints * self.keypoint_dim,
             keypoint_dim=self.keypoint_dim, use_kinetic_codes=self.use_kinetic_codes)
@@ -132,6 +145,7 @@ class PreparedSequence:
     centroid_motion: torch.Tensor  # (T, D), scaled c_k - c_0
     anchor: torch.Tensor          # (T, 3)
     vertices: torch.Tensor        # (T, n, 3) ground truth
+    rotations: torch.Tensor | None = None  # (T, 3, 3) R_k, or None (canonical_rotation off)
 
     @property
     def n_frames(self) -> int:
@@ -204,7 +218,10 @@ class SMF(nn.Module):
         -------
         frame_inputs : (T, frame_dim) tensor
             kinetic codes z_k (or scaled raw displacements), then the first-frame context.
-        centroid_motion : (T, D) tensor, (c_k - c_0) / scale
+        centroid_motion : (T, D) tensor, (c_k - c_0) / scale (turned by R_k^T)
+        rotations : (T, 3, 3) tensor R_k (Kabsch, frame 0 -> frame k), or None when
+            ``canonical_rotation`` is off. f_D works in the frame turned back by R_k; its
+            Jacobians and offsets are turned forward by R_k (:meth:`posed_jacobians`).
         """
         cfg = self.config
         scale = self.kinetic.scale.to(keypoints)
@@ -212,12 +229,16 @@ class SMF(nn.Module):
             per_frame = self.kinetic.encode(keypoints)                          # (T, K*D)
         else:
             per_frame = self.kinetic.displacements(keypoints[None])[0]           # (T, K*D)
+        R = frame_rotations(keypoints) if self.config.kinetic.canonical_rotation else None
         _, centroid = keypoint_displacements(keypoints, centre=True)            # (T, D)
         parts = [per_frame]
         if cfg.deformation.use_first_frame:
             first = (keypoints[0] - centroid[0]).flatten() / scale              # (K*D,)
             parts.append(first.expand(keypoints.shape[0], -1))
-        return torch.cat(parts, -1), (centroid - centroid[:1]) / scale
+        motion = (centroid - centroid[:1]) / scale                              # (T, D)
+        if R is not None:
+            motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
+        return torch.cat(parts, -1), motion, R
 
     def anchor(self, ctx: MeshContext, keypoints: torch.Tensor) -> torch.Tensor:
         """(T, 3) point where the mesh's area-weighted centroid goes, before the offset."""
@@ -228,15 +249,23 @@ class SMF(nn.Module):
         return rest.to(keypoints).expand(T, 3)
 
     # ------------------------------------------------------------------ the model
+    @staticmethod
+    def _turn(J, offsets, R):
+        """Turn canonical-frame Jacobians (T, m, 3, 3) and offsets (T, 3) by R_k."""
+        if R is None:
+            return J, offsets
+        R = R.to(J)
+        return R[:, None] @ J, (R @ offsets[..., None])[..., 0]
+
     def posed_jacobians(self, ctx: MeshContext, keypoints, frame_inputs=None,
-                        centroid_motion=None, chunk: int | None = None):
+                        centroid_motion=None, rotations=None, chunk: int | None = None):
         """Per-frame posed Jacobians J_k (Eq. 8) for a whole sequence, and offsets o_k.
 
         Parameters
         ----------
         ctx : MeshContext from :meth:`prepare`
         keypoints : (T, K, D) tensor
-        frame_inputs, centroid_motion : optional precomputed :meth:`motion_inputs`
+        frame_inputs, centroid_motion, rotations : optional precomputed :meth:`motion_inputs`
         chunk : frames per f_D call (default ``config.chunk_frames``; the face term of the
             first layer is computed once for all chunks)
 
@@ -245,13 +274,14 @@ class SMF(nn.Module):
         J_posed : (T, m, 3, 3) tensor; offsets : (T, 3) tensor
         """
         if frame_inputs is None:
-            frame_inputs, centroid_motion = self.motion_inputs(keypoints)
+            frame_inputs, centroid_motion, rotations = self.motion_inputs(keypoints)
         chunk = chunk or self.config.chunk_frames
         face_term = self.deformation.face_term(ctx)
         Js, offs = [], []
         for s in range(0, frame_inputs.shape[0], chunk):
             J, o = self.deformation(ctx, frame_inputs[s:s + chunk],
                                     centroid_motion[s:s + chunk], face_term=face_term)
+            J, o = self._turn(J, o, None if rotations is None else rotations[s:s + chunk])
             Js.append(J)
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
@@ -407,13 +437,13 @@ class SMF(nn.Module):
             ctx = contexts[key]
             kp = self.check_keypoints(np.asarray(seq.keypoints if self.config.keypoint_dim == 3
                                                  else seq.keypoints_2d, dtype=np.float32))
-            frame_inputs, centroid_motion = self.motion_inputs(kp)
+            frame_inputs, centroid_motion, R = self.motion_inputs(kp)
             X = torch.as_tensor(np.asarray(seq.vertices, dtype=np.float32))
             if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != kp.shape[0]:
                 raise ValueError(f"sequence vertices {tuple(X.shape)} do not match "
                                  f"{kp.shape[0]} frames of a {ctx.n_vertices}-vertex mesh")
             out.append(PreparedSequence(ctx, kp, frame_inputs, centroid_motion,
-                                        self.anchor(ctx, kp), X))
+                                        self.anchor(ctx, kp), X, R))
         return out
 
     def forward_prepared(self, p: PreparedSequence, start: int, stop: int,
@@ -421,6 +451,8 @@ class SMF(nn.Module):
         """Frames [start, stop) of a prepared sequence -> (X (w, n, 3), J (w, m, 3, 3))."""
         J_posed, offsets = self.deformation(p.ctx, p.frame_inputs[start:stop],
                                             p.centroid_motion[start:stop])
+        R = None if p.rotations is None else p.rotations[start:stop]
+        J_posed, offsets = self._turn(J_posed, offsets, R)
         J = self.correct(p.ctx, J_posed) if with_correction else J_posed
         return self.solve(p.ctx, J, p.anchor[start:stop], offsets), J
 
