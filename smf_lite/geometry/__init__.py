@@ -7,12 +7,12 @@ Public API::
     face_frames, rest_jacobians, restrict_jacobians, lift_jacobians, stretch_and_rotation,
     rotation_matrix
     PoissonSolver, PoissonSolve, pinned_laplacian
-    wave_kernel_signature, laplacian_eigenpairs, face_features, WKSConfig
+    wave_kernel_signature, laplacian_eigenpairs, face_features
 
 Jacobian convention: ``J[f, i, j] = dX_i/dx_j`` (m,3,3), zero along the rest normal;
 see :mod:`smf_lite.geometry.frames`.
 """
-from .features import WKSConfig, face_features, laplacian_eigenpairs, wave_kernel_signature
+from .features import face_features, laplacian_eigenpairs, wave_kernel_signature
 from .frames import (
     face_frames,
     lift_jacobians,
@@ -35,7 +35,6 @@ from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
 __all__ = [
     "PoissonSolve",
     "PoissonSolver",
-    "WKSConfig",
     "connected_components",
     "edge_face_counts",
     "face_areas",

@@ -25,8 +25,6 @@ averaged over each face's three corners.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -34,16 +32,7 @@ import scipy.sparse.linalg as spla
 from .grad import laplacian
 from .mesh import face_areas, face_centroids, face_normals, validate_mesh
 
-__all__ = ["WKSConfig", "face_features", "laplacian_eigenpairs", "wave_kernel_signature"]
-
-
-@dataclass
-class WKSConfig:
-    """Settings of the Wave Kernel Signature."""
-
-    n_eigen: int = 64  # k: eigenpairs of the cotangent Laplacian (nonzero ones kept)
-    n_wks: int = 16  # E: number of log-energies sampled
-    wks_variance: float = 6.0  # sigma = wks_variance * (energy range) / E  (Aubry's 6)
+__all__ = ["face_features", "laplacian_eigenpairs", "wave_kernel_signature"]
 
 
 def _vertex_mass(V, F) -> sp.dia_matrix:
@@ -141,10 +130,12 @@ def face_features(V, F, n_wks: int = 16, n_eigen: int = 64, wks_variance: float 
     V : (n,3) array or tensor
         Rest vertices.
     F : (m,3) int array or tensor
-    n_wks : int
-        E, number of WKS energies (``n_wks=0`` gives centroid + normal only).
-    n_eigen, wks_variance
-        See :func:`wave_kernel_signature`.
+    n_wks : int, default 16
+        E, number of WKS log-energies (``n_wks=0`` gives centroid + normal only).
+    n_eigen : int, default 64
+        k, Laplacian eigenpairs computed (the zero ones, one per component, are dropped).
+    wks_variance : float, default 6.0
+        Band width: sigma = wks_variance * (e_E - e_1) / E (see the module docstring).
 
     Returns
     -------
