@@ -25,6 +25,7 @@ import dataclasses
 import functools
 import math
 import os
+import sys
 
 import numpy as np
 
@@ -154,6 +155,26 @@ def get_body(name: str) -> Body:
 # ----------------------------------------------------------------------------- Anny model
 
 
+def _quiet_warp() -> None:
+    """Initialise warp (anny's skinning backend) without its banner and, on machines
+    without a GPU, without the CUDA-driver warning its C library prints to stderr (so that
+    notebook cells stay free of warnings). Real errors still raise."""
+    try:
+        import warp
+    except ImportError:
+        return
+    warp.config.log_level = max(warp.config.log_level, warp.LOG_WARNING)
+    sys.stderr.flush()
+    saved, devnull = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        warp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 @functools.lru_cache(maxsize=4)
 def anny_model(topology: str = "anny"):
     """The Anny model (cached per process), rig ``anny``, the six phenotypes, float64.
@@ -170,6 +191,7 @@ def anny_model(topology: str = "anny"):
         raise TypeError(f"topology must be a str, got {type(topology).__name__}")
     import warnings
 
+    _quiet_warp()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         import anny

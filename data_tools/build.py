@@ -65,10 +65,11 @@ SEQUENCE_KEYS = (
 
 MANIFEST = "manifest.json"
 CAMERA_DOC = (
-    "pinhole, square pixels, no distortion; looks at the centre of the sequence's keypoint "
-    "bounding box from the body's front (-y) turned 20 deg towards +x and raised 5 deg, at "
-    ">= 4.5 m so the box fits; focal 800 px, 512 x 512 image, principal point at the centre; "
-    "u right, v down (data_tools.keypoints.default_camera)"
+    "pinhole, square pixels, no distortion, focal 800 px, 512 x 512 image, principal point "
+    "at the centre, u right, v down; looks at the centre of the sequence's keypoint bounding "
+    "box from the body's front (-y) turned 20 deg towards +x and raised 5 deg, from the "
+    "nearest distance >= 3 m (2% steps) at which every keypoint of every frame lies in the "
+    "central 90% of the image (data_tools.keypoints.default_camera)"
 )
 
 
@@ -333,7 +334,8 @@ def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool
         _write_static(out, specs, model)
         write_json_atomic(out / MANIFEST, _manifest(preset, specs, "building", None))
     built = []
-    bar = tqdm(todo, desc=f"building {preset.name}", unit="seq", disable=not progress)
+    bar = tqdm(todo, desc=f"building {preset.name}", unit="seq",
+               disable=not (progress and todo))
     for spec in bar:
         if stop_after is not None and len(built) >= stop_after:
             break

@@ -276,7 +276,8 @@ def load_dataset(dir_or_preset, build_if_missing: bool = False, progress: bool =
         A dataset folder, or a preset name (then the folder is
         `data_tools.build.default_data_dir`, honouring ``SMF_DATA_DIR``).
     build_if_missing : bool
-        With a preset name: build (or finish) the dataset first when it is not complete.
+        With a preset name: first build whatever is missing or was made by other code
+        (`data_tools.build.build`; a no-op, apart from checking the files, when complete).
     progress : bool
         Progress bars for that build.
 
@@ -290,14 +291,7 @@ def load_dataset(dir_or_preset, build_if_missing: bool = False, progress: bool =
     if build_if_missing:
         if not is_preset:
             raise ValueError("build_if_missing needs a preset name, not a folder")
-        status = None
-        if manifest_path.exists():
-            try:
-                status = json.loads(manifest_path.read_text()).get("status")
-            except ValueError:
-                status = None
-        if status != "complete":
-            build(dir_or_preset, out=root, progress=progress)
+        build(dir_or_preset, out=root, progress=progress)  # only what is missing or stale
     if not manifest_path.exists():
         hint = (f"build it with `python -m data_tools build --preset {dir_or_preset}`"
                 if is_preset else "build one with `python -m data_tools build --preset tiny --out DIR`")

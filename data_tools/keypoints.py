@@ -30,6 +30,31 @@ KEYPOINT_NAMES = (
 )
 """Keypoint order (K = 23). ``.L`` is the body's own left (+x in Anny's rest frame)."""
 
+SKELETON = (
+    ("pelvis", "spine"), ("spine", "chest"), ("chest", "neck"), ("neck", "head"),
+    ("chest", "shoulder.L"), ("shoulder.L", "elbow.L"), ("elbow.L", "wrist.L"),
+    ("wrist.L", "hand.L"), ("pelvis", "hip.L"), ("hip.L", "knee.L"), ("knee.L", "ankle.L"),
+    ("ankle.L", "toe.L"), ("ankle.L", "heel.L"),
+    ("chest", "shoulder.R"), ("shoulder.R", "elbow.R"), ("elbow.R", "wrist.R"),
+    ("wrist.R", "hand.R"), ("pelvis", "hip.R"), ("hip.R", "knee.R"), ("knee.R", "ankle.R"),
+    ("ankle.R", "toe.R"), ("ankle.R", "heel.R"),
+)
+"""Pairs of keypoint names to draw as lines (a stick figure)."""
+
+
+def skeleton_indices() -> np.ndarray:
+    """`SKELETON` as (E, 2) int indices into `KEYPOINT_NAMES`."""
+    return np.array([[KEYPOINT_NAMES.index(a), KEYPOINT_NAMES.index(b)] for a, b in SKELETON])
+
+
+def face_labels(annotation: KeypointAnnotation) -> np.ndarray:
+    """(m,) float array: the keypoint index of each annotated face, NaN elsewhere (for
+    colouring a mesh by its annotation; a face in several sets keeps the last)."""
+    labels = np.full(annotation.n_faces, np.nan)
+    for k, f in enumerate(annotation.faces):
+        labels[f] = k
+    return labels
+
 
 @dataclasses.dataclass(frozen=True)
 class KeypointAnnotation:
@@ -277,30 +302,54 @@ class Camera:
 
 
 def default_camera(keypoints, azimuth_deg: float = 20.0, elevation_deg: float = 5.0,
-                   min_distance: float = 4.5, focal: float = 800.0, size: int = 512) -> Camera:
+                   min_distance: float = 3.0, focal: float = 800.0, size: int = 512,
+                   fill: float = 0.9) -> Camera:
     """The dataset's camera for one sequence.
 
     It looks at the centre of the bounding box of all keypoints over the sequence, from
     the body's front (-y), turned ``azimuth_deg`` towards +x and raised ``elevation_deg``;
-    its distance is ``min_distance`` metres or more, so that the bounding box (plus 10%)
-    fits the image.
+    its distance is the smallest (>= ``min_distance``, in steps of 2%) at which every
+    keypoint of every frame projects into the central ``fill`` fraction of the image.
 
     Parameters
     ----------
     keypoints : (T, K, 3) or (K, 3) array
+    azimuth_deg, elevation_deg : float
+        View direction.
+    min_distance : float
+        Metres.
+    focal : float
+        Pixels.
+    size : int
+        Square image side, pixels.
+    fill : float
+        In (0, 1]: fraction of the image the keypoints may use.
+
+    Returns
+    -------
+    Camera
     """
     kp = np.asarray(keypoints, dtype=np.float64).reshape(-1, 3)
-    if kp.shape[0] == 0:
-        raise ValueError("keypoints must not be empty")
+    if kp.shape[0] == 0 or not np.isfinite(kp).all():
+        raise ValueError("keypoints must be a non-empty array of finite points")
+    if not 0 < fill <= 1:
+        raise ValueError(f"fill must be in (0, 1], got {fill}")
     lo, hi = kp.min(0), kp.max(0)
     target = 0.5 * (lo + hi)
-    radius = 0.5 * np.linalg.norm(hi - lo) * 1.1
-    distance = max(min_distance, radius * focal / (0.5 * size) + radius)
     az, el = np.radians(azimuth_deg), np.radians(elevation_deg)
     direction = np.array([np.sin(az) * np.cos(el), -np.cos(az) * np.cos(el), np.sin(el)])
-    position = target + distance * direction
-    return Camera(tuple(position), tuple(target), focal=float(focal), width=int(size),
-                  height=int(size))
+    margin = 0.5 * size * (1.0 - fill)
+    distance = min_distance
+    for _ in range(400):
+        cam = Camera(tuple(target + distance * direction), tuple(target), focal=float(focal),
+                     width=int(size), height=int(size))
+        depth = (kp - np.asarray(cam.position)) @ cam.rotation()[2]
+        if depth.min() > 0.1:
+            uv = project(kp, cam)
+            if uv.min() >= margin and uv.max() <= size - margin:
+                return cam
+        distance *= 1.02
+    raise ValueError("keypoints do not fit any camera distance (spread over > 1 km?)")
 
 
 def project(points, camera: Camera) -> np.ndarray:

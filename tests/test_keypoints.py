@@ -134,7 +134,10 @@ def test_default_camera_keeps_a_moving_body_in_the_image():
     kp[:, 1, 2], kp[:, 2, 2] = 0.9, 1.8
     cam = K.default_camera(kp)
     uv = K.project(kp, cam)
-    assert np.all(uv > 0) and np.all(uv < cam.width)
+    assert np.all(uv > 0.05 * cam.width) and np.all(uv < 0.95 * cam.width)
+    assert np.ptp(uv, axis=(0, 1)).max() > 0.6 * cam.width  # as near as the image allows
+    with pytest.raises(ValueError, match="fill"):
+        K.default_camera(kp, fill=0.0)
 
 
 def test_savgol_smoothing_removes_noise_and_keeps_quadratics():
