@@ -20,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-ASSETS = Path(__file__).resolve().parent / "assets"
+from smf_lite.checkpoint import ASSETS
+
 SHIPPED_CHECKPOINT = ASSETS / "smf_small.pt"
 """The pretrained checkpoint shipped with the package (see README: how it was trained)."""
 

@@ -25,11 +25,13 @@ from pathlib import Path
 import torch
 
 __all__ = [
+    "ASSETS",
     "FORMAT",
     "atomic_torch_save",
     "check_keypoint_layout",
     "load_checkpoint",
     "save_checkpoint",
+    "shipped_checkpoint",
 ]
 
 FORMAT = "smf_lite.checkpoint/1"
@@ -162,3 +164,19 @@ def check_keypoint_layout(payload: dict, *, n_keypoints=None, keypoint_dim=None,
                 f"{source} expects the keypoint order {layout['names']}, got {names} "
                 f"(first differences: {diff[:3]})"
             )
+
+
+ASSETS = Path(__file__).resolve().parent / "assets"
+
+
+def shipped_checkpoint(name: str = "smf_small") -> Path:
+    """Path of a pretrained checkpoint shipped in ``smf_lite/assets`` (see the README).
+
+    ``"smf_small"``: f_D with kinetic codes; ``"smf_small_nocodes"``: the NJF-style baseline
+    (raw keypoint displacements), both trained by ``python -m smf_lite train --preset small``.
+    """
+    path = ASSETS / f"{name}.pt"
+    if not path.is_file():
+        have = sorted(p.stem for p in ASSETS.glob("*.pt")) if ASSETS.is_dir() else []
+        raise FileNotFoundError(f"no shipped checkpoint {name!r} in {ASSETS} (have: {have})")
+    return path

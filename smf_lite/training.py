@@ -35,10 +35,10 @@ from smf_lite.checkpoint import atomic_torch_save
 
 __all__ = [
     "JACOBIAN_WEIGHT",
+    "TRAINING_PRESETS",
     "Callback",
     "FrameWindows",
     "KeypointBatches",
-    "TRAINING_PRESETS",
     "LambdaCallback",
     "Trainer",
     "TrainerConfig",

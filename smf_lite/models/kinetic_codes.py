@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -384,3 +385,45 @@ def pad_sequences(sequences):
 
 
 __all__.append("pad_sequences")
+
+
+@torch.no_grad()
+def reconstruction_error(model: KineticAutoencoder, keypoints) -> float:
+    """Mean Euclidean error per keypoint and frame of the decoded displacements.
+
+    Parameters
+    ----------
+    model : KineticAutoencoder (evaluated in eval mode)
+    keypoints : (T, K, D) array or tensor
+
+    Returns
+    -------
+    float, in the units of the keypoints (metres for the smf_lite data):
+    mean_k,j || gamma_hat^delta_kj - gamma^delta_kj ||.
+    """
+    kp = torch.as_tensor(np.asarray(keypoints), dtype=torch.float32)
+    was_training = model.training
+    model.eval()
+    try:
+        _, rec = model(kp)
+        delta = model._delta(kp)
+    finally:
+        model.train(was_training)
+    return float((rec - delta).norm(dim=-1).mean())
+
+
+def reconstruction_table(model: KineticAutoencoder, sequences, keypoint_attr: str = "keypoints",
+                         scale: float = 100.0) -> dict:
+    """Mean :func:`reconstruction_error` per motion category (paper Table 3).
+
+    ``sequences`` are duck-typed (``category`` or ``motion``, and ``keypoint_attr``).
+    Returns ``{category: error * scale}`` (scale 100: centimetres for metre data).
+    """
+    errors: dict = {}
+    for s in sequences:
+        key = getattr(s, "category", None) or getattr(s, "motion", "?")
+        errors.setdefault(key, []).append(reconstruction_error(model, getattr(s, keypoint_attr)))
+    return {k: scale * float(np.mean(v)) for k, v in sorted(errors.items())}
+
+
+__all__ += ["reconstruction_error", "reconstruction_table"]
