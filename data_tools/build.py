@@ -156,6 +156,10 @@ def pose_learning(body: Body, motion, model=None, chunk: int = 120) -> np.ndarra
     out = []
     for start in range(0, motion.n_frames, chunk):
         piece = motion.frames(start, min(start + chunk, motion.n_frames))
+        # writable copies (cached motions may be read-only; torch warns on those)
+        piece = dataclasses.replace(piece, rotations=np.array(piece.rotations),
+                                    root_translation=np.array(piece.root_translation),
+                                    segments=list(piece.segments))
         full = pose_body(model, phenotype, piece)  # (t, n_full, 3)
         out.append(mesh.from_full(np.asarray(full, dtype=np.float64)).astype(np.float32))
     return np.concatenate(out, axis=0)

@@ -1,4 +1,5 @@
 """Reading a built dataset: arrays, keypoints on the posed mesh, splits, clear file errors."""
+import dataclasses
 import json
 import shutil
 
@@ -147,3 +148,19 @@ def test_preset_name_uses_the_cache_dir(monkeypatch, tmp_path):
     monkeypatch.setenv("SMF_DATA_DIR", str(tmp_path))
     with pytest.raises(DatasetFileError, match=str(tmp_path / "tiny")):
         load_dataset("tiny")
+
+
+def test_build_if_missing_builds_once(monkeypatch, tmp_path):
+    from data_tools import presets
+
+    auto = dataclasses.replace(MICRO, name="micro_auto", train_bodies=("m_average",),
+                               unseen_bodies=(), motions=("mocap_walk", "mocap_punch"), n_frames=4)
+    monkeypatch.setitem(presets.PRESETS, "micro_auto", auto)
+    monkeypatch.setenv("SMF_DATA_DIR", str(tmp_path))
+    ds = load_dataset("micro_auto", build_if_missing=True, progress=False)
+    assert ds.root == tmp_path / "micro_auto" and len(ds) == 2
+    stamps = [s.path.stat().st_mtime_ns for s in ds]
+    again = load_dataset("micro_auto", build_if_missing=True, progress=False)
+    assert [s.path.stat().st_mtime_ns for s in again] == stamps  # nothing rebuilt
+    with pytest.raises(ValueError, match="needs a preset name"):
+        load_dataset(tmp_path / "micro_auto", build_if_missing=True)
