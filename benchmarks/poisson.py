@@ -11,7 +11,10 @@ and for B frames batched, in float32 and float64; the same Jacobians solved one 
 a time with scipy's SuperLU (``splu``, what NJF uses on the CPU), and the ratio. The
 cases run interleaved, ``--repeats`` times after one warm-up, and the best run of each
 is reported (the machine may be shared; interleaving gives every case the same load).
-Both paths include the right-hand side G^T M J; ours also centres each component.
+The main rows are end to end, Jacobians in, vertices out: both paths include the
+right-hand side G^T M J, and ours also centres each component. The last rows time the
+back-substitution alone (the right-hand sides given), for comparison with figures quoted
+for the sparse solve only.
 """
 from __future__ import annotations
 
@@ -129,6 +132,13 @@ def main(argv=None) -> None:
         cases[f"batched {tag}"] = (lambda J=J: solver.solve(J), B)
         cases[f"one-rhs {tag}"] = (lambda J=J: one_rhs_solve(J), B)
         cases[f"superlu {tag}"] = (lambda J=J: superlu_loop(J), B)
+        # Back-substitution only, right-hand sides G^T M J precomputed (n, 3B):
+        rhs = solver._operators(np.dtype(tag))[0] @ (
+            J.permute(1, 3, 0, 2).reshape(3 * m, 3 * B).numpy())
+        lu = superlu[np.float32 if dtype == torch.float32 else np.float64][0]
+        cases[f"solve-only {tag}"] = (lambda rhs=rhs: solver._solve_columns(rhs), B)
+        cases[f"superlu-solve-only {tag}"] = (
+            lambda rhs=rhs, lu=lu: [lu.solve(rhs[:, 3 * b : 3 * b + 3]) for b in range(B)], B)
 
     # Interleave the cases so every one sees the same machine load; keep the best run.
     best = {name: float("inf") for name in cases}
@@ -153,6 +163,14 @@ def main(argv=None) -> None:
     print(f"{'speed-up, batched over the SuperLU loop':<44}"
           f"{best['superlu float32'] / best['batched float32']:>9.1f}x"
           f"{best['superlu float64'] / best['batched float64']:>9.1f}x")
+    print("back-substitution only (right-hand sides G^T M J given):")
+    print(f"{f'  cholespy, {B} frames batched (blocks of 24)':<44}"
+          f"{best['solve-only float32']:>10.3f}{best['solve-only float64']:>10.3f}")
+    print(f"{'  SuperLU, one frame at a time':<44}"
+          f"{best['superlu-solve-only float32']:>10.3f}{best['superlu-solve-only float64']:>10.3f}")
+    print(f"{'  speed-up':<44}"
+          f"{best['superlu-solve-only float32'] / best['solve-only float32']:>9.1f}x"
+          f"{best['superlu-solve-only float64'] / best['solve-only float64']:>9.1f}x")
 
     t = time.perf_counter()
     C = face_features(V, F)
