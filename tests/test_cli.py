@@ -1,0 +1,87 @@
+"""Command line: train, animate, evaluate, demo (python -m smf_lite ...)."""
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from smf_lite.__main__ import main
+from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.deformation import DeformationConfig
+
+K = 4
+
+
+@pytest.fixture()
+def files(tmp_path):
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    mesh.vertices *= np.array([0.2, 0.3, 0.9])
+    obj = tmp_path / "rest.obj"
+    mesh.export(obj)
+    torch.manual_seed(0)
+    model = SMF(SMFConfig(n_keypoints=K, deformation=DeformationConfig(n_wks=8, n_eigen=24)))
+    torch.nn.init.normal_(model.deformation.head.weight, std=0.05)
+    ckpt = model.save(tmp_path / "m.pt")
+    rng = np.random.default_rng(0)
+    kp = (rng.normal(size=(1, K, 3)) * 0.3 + 0.01 * rng.normal(size=(7, K, 3))).astype(np.float32)
+    np.save(tmp_path / "kp.npy", kp)
+    return {"obj": obj, "ckpt": ckpt, "kp": tmp_path / "kp.npy", "model": model,
+            "mesh": mesh, "dir": tmp_path}
+
+
+def test_animate_writes_the_models_output(files, capsys):
+    out = files["dir"] / "out" / "anim.npz"
+    assert main(["animate", "--checkpoint", str(files["ckpt"]), "--mesh", str(files["obj"]),
+                 "--keypoints", str(files["kp"]), "--out", str(out)]) == 0
+    assert "7 frames" in capsys.readouterr().out
+    z = np.load(out)
+    V = np.asarray(files["mesh"].vertices)
+    expect = files["model"].animate(V, np.asarray(files["mesh"].faces), np.load(files["kp"]))
+    assert z["vertices"].shape == (7, len(V), 3)
+    np.testing.assert_allclose(z["vertices"], expect, atol=1e-5)
+    np.testing.assert_array_equal(z["faces"], files["mesh"].faces)
+
+
+def test_animate_bad_inputs_are_reported(files, capsys):
+    bad = files["dir"] / "bad.npy"
+    np.save(bad, np.zeros((5, K + 1, 3), np.float32))
+    args = ["animate", "--checkpoint", str(files["ckpt"]), "--mesh", str(files["obj"]),
+            "--out", str(files["dir"] / "o.npz")]
+    with pytest.raises(SystemExit):
+        main(args + ["--keypoints", str(bad)])
+    assert "K = 5 keypoints" in capsys.readouterr().err
+    points = files["dir"] / "points.obj"
+    points.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n")
+    with pytest.raises(SystemExit):
+        main(["animate", "--checkpoint", str(files["ckpt"]), "--mesh", str(points),
+              "--keypoints", str(files["kp"]), "--out", str(files["dir"] / "o.npz")])
+    assert "no faces" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(args + ["--keypoints", str(files["dir"] / "missing.npy")])
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_evaluate_dispatches_to_smf_lite_evaluation(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["evaluate", "--help"])
+    assert exc.value.code == 0
+    assert "--split" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
+    ckpt = tmp_path / "tiny.pt"
+    assert main(["train", "--preset", "tiny", "--out", str(ckpt), "--kinetic-steps", "3",
+                 "--deformation-steps", "3", "--quiet"]) == 0
+    model, extra = SMF.load(ckpt, return_extra=True)
+    assert extra["wall_seconds"] > 0 and extra["train_sequences"] > 0
+    assert model.config.n_keypoints == len(model.config.keypoint_names)
+    # training resumes: a second run with the same work folder does no new steps
+    assert main(["train", "--preset", "tiny", "--out", str(ckpt), "--kinetic-steps", "3",
+                 "--deformation-steps", "3", "--quiet"]) == 0
+    assert main(["demo", "--checkpoint", str(ckpt), "--out", str(tmp_path / "demo"),
+                 "--frames", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "L2-V" in out
+    assert (tmp_path / "demo" / "demo.png").stat().st_size > 1000
+    z = np.load(tmp_path / "demo" / "demo.npz")
+    assert z["vertices"].shape == z["ground_truth"].shape
