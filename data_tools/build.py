@@ -19,7 +19,7 @@ Every file is written to a temporary file in the same folder and renamed into pl
 file that exists and opens; an interrupted build therefore loses nothing already written
 and the next build does only what is missing. Sequence ids hash their definition and the
 generating code (`data_tools.presets.generator_version`); a complete build deletes sequence
-files that are no longer planned.
+files that are no longer planned once they are an hour old.
 """
 from __future__ import annotations
 
@@ -289,10 +289,11 @@ def _write_static(out: Path, specs, model) -> None:
 
 def _remove_stale(out: Path, specs) -> None:
     """Delete sequence files no longer planned (made by older code or another preset
-    definition) and temporary files left by killed builds more than an hour ago."""
+    definition) and temporary files left by killed builds, once they are an hour old."""
     planned = {Path(s.file).name for s in specs}
     for path in (out / "sequences").glob("*.npz"):
-        if path.name not in planned:
+        # an hour's grace: a process may still be reading the old files lazily
+        if path.name not in planned and time.time() - path.stat().st_mtime > 3600:
             path.unlink(missing_ok=True)
     for path in out.rglob(".*.tmp"):
         if time.time() - path.stat().st_mtime > 3600:

@@ -68,6 +68,7 @@ class Sequence:
     - ``keypoints`` (T, K, 3) float32: centroids of the annotated faces;
     - ``keypoints_2d`` (T, K, 2) float32: pixels of ``camera`` (a `Camera`);
     - ``root_translation`` (T, 3) float32: pelvis keypoint minus its rest position;
+    - ``rest_keypoints`` (K, 3) float32: keypoints of the rest mesh;
     - ``annotation``: the `KeypointAnnotation` of this mesh.
     """
 
@@ -141,6 +142,14 @@ class Sequence:
         a = self.load()
         return KeypointAnnotation.from_padded(a["keypoint_faces"], a["faces"].shape[0],
                                               self._dataset.keypoint_names)
+
+    @property
+    def rest_keypoints(self) -> np.ndarray:
+        """(K, 3) float32 keypoints of the rest mesh (same annotation, same centroids)."""
+        from data_tools.keypoints import keypoints_from_faces
+
+        return keypoints_from_faces(self.rest_vertices, self.faces, self.annotation).astype(
+            np.float32)
 
     @property
     def mesh(self) -> LearningMesh:

@@ -130,3 +130,14 @@ def test_cli_info(built, capsys):
     assert main(["info", str(out)]) == 0
     text = capsys.readouterr().out
     assert "unseen_motion" in text and "jumping_jacks" in text and "heavy_coarse" in text
+
+
+def test_complete_build_drops_old_stale_files(built):
+    out, _ = built
+    old, new = out / "sequences" / "old_code.npz", out / "sequences" / "recent_code.npz"
+    for p in (old, new):
+        Bd.write_npz_atomic(p, {"a": np.zeros(1)})
+    os.utime(old, (1e9, 1e9))  # 2001
+    Bd.build(MICRO, out=out, progress=False)
+    assert not old.exists() and new.exists()
+    new.unlink()

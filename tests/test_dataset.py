@@ -164,3 +164,10 @@ def test_build_if_missing_builds_once(monkeypatch, tmp_path):
     assert [s.path.stat().st_mtime_ns for s in again] == stamps  # nothing rebuilt
     with pytest.raises(ValueError, match="needs a preset name"):
         load_dataset(tmp_path / "micro_auto", build_if_missing=True)
+
+
+def test_rest_keypoints_match_the_rest_mesh(root):
+    s = load_dataset(root)[0]
+    assert s.rest_keypoints.shape == (len(KEYPOINT_NAMES), 3)
+    # the root translation is the pelvis keypoint's displacement from rest
+    assert np.allclose(s.root_translation, s.keypoints[:, 0] - s.rest_keypoints[0], atol=1e-5)
