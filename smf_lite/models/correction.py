@@ -330,10 +330,16 @@ class CorrectiveDynamics(nn.Module):
         -------
         (m, 9 + A) tensor, d hat J^C / dt
         """
+        return self.rest[-1](self.features(t, state, context))
+
+    def features(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+        """Everything of f_C before its last (output) layer: (m, hidden)."""
         h = context + self.first_time(time_encoding(t.reshape(1), self.config.time_features))
         if self.first_state is not None:
             h = h + self.first_state(state)
-        return self.rest(h)
+        for layer in self.rest[:-1]:
+            h = layer(h)
+        return h
 
 
 def euler_unrolled(field, y0: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
@@ -368,11 +374,16 @@ class _WindowField(nn.Module):
         super().__init__()
         self.dynamics = dynamics
         self.context = context
-        self.project = project
+        self.folded = None
+        if project is not None:  # W_p (W_out h + b) = (W_p W_out) h + W_p b: a 9-row layer
+            out = dynamics.rest[-1]
+            self.folded = (project.weight @ out.weight, project.weight @ out.bias)
 
     def forward(self, t, y):
-        dy = self.dynamics(t, y, self.context)
-        return dy if self.project is None else self.project(dy)
+        if self.folded is None:
+            return self.dynamics(t, y, self.context)
+        weight, bias = self.folded
+        return nn.functional.linear(self.dynamics.features(t, y, self.context), weight, bias)
 
 
 # ----------------------------------------------------------------------------- module
