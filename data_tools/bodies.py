@@ -39,9 +39,12 @@ TOPOLOGIES = {
     "collapse3pc": "notoes_collapse3pc",
     "collapse5pc": "notoes_collapse5pc",
     "collapse10pc": "notoes_collapse10pc",
+    "qslim2k": "qslim:2000",
 }
-"""Learning-resolution meshes: our name -> anny's file under ``anny/data/topology``.
-Triangulated they have 734 / 1,226 / 2,454 faces."""
+"""Learning-resolution meshes: our name -> source. ``notoes_collapse*``: anny's decimated
+bodies (``anny/data/topology/*.obj``; triangulated 734 / 1,226 / 2,454 faces).
+``qslim:<m>``: an independent triangulation, libigl's QSlim decimation of Anny's body
+surface (template, eyes and tongue left out) to m faces."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -131,6 +134,9 @@ UNSEEN_BODIES = (
          description="adult man on another triangulation (1,226 faces)"),
     Body("heavy_coarse", _adult(0.6, weight=0.9), "unseen_shape", topology="collapse5pc",
          description="heavy woman on another triangulation (1,226 faces)"),
+    Body("f_athletic_qslim", _adult(0.8, muscle=0.7, weight=0.4, height=0.6), "unseen_shape",
+         topology="qslim2k",
+         description="athletic woman on an independent triangulation (QSlim, 2,000 faces)"),
 )
 """Held-out bodies (unseen shapes): extremes, and bodies on another triangulation."""
 
@@ -445,6 +451,29 @@ def _largest_component_faces(faces: np.ndarray, n: int) -> np.ndarray:
     return np.flatnonzero(labels[faces[:, 0]] == np.argmax(counts))
 
 
+def _coarse_source(source: str, template: np.ndarray, body_faces: np.ndarray):
+    """Coarse vertices (z up, near the template surface) and triangles of a `TOPOLOGIES` source."""
+    if source.startswith("qslim:"):
+        import igl
+
+        used = np.unique(body_faces)
+        remap = np.full(template.shape[0], -1, dtype=np.int64)
+        remap[used] = np.arange(used.size)
+        out = igl.qslim(template[used], remap[body_faces], int(source.split(":")[1]))
+        return np.asarray(out[0], dtype=np.float64), np.asarray(out[1], dtype=np.int64)
+    import anny
+
+    path = os.path.join(os.path.dirname(anny.__file__), "data", "topology", source + ".obj")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"anny's decimated mesh is missing: {path}")
+    coarse_yup, polygons = _load_obj_polygons(path)
+    # OBJ files are y up; anny rotates them by +90 degrees about x into its z-up frame.
+    c, s = math.cos(math.pi / 2), math.sin(math.pi / 2)
+    rot = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    coarse = coarse_yup @ rot.T
+    return coarse, _triangulate(coarse, polygons)
+
+
 @functools.lru_cache(maxsize=8)
 def learning_mesh(name: str = "collapse10pc") -> LearningMesh:
     """Build (once per process) a learning-resolution mesh and its correspondence.
@@ -460,23 +489,13 @@ def learning_mesh(name: str = "collapse10pc") -> LearningMesh:
     """
     if name not in TOPOLOGIES:
         raise ValueError(f"name must be one of {tuple(TOPOLOGIES)}, got {name!r}")
-    import anny
-
     model = anny_model()
     template = model.template_vertices.double().cpu().numpy()  # (n_full, 3)
     ffaces = full_faces(model)
-    path = os.path.join(os.path.dirname(anny.__file__), "data", "topology", TOPOLOGIES[name] + ".obj")
-    if not os.path.exists(path):
-        raise FileNotFoundError(f"anny's decimated mesh is missing: {path}")
-    coarse_yup, polygons = _load_obj_polygons(path)
-    # OBJ files are y up; anny rotates them by +90 degrees about x into its z-up frame.
-    c, s = math.cos(math.pi / 2), math.sin(math.pi / 2)
-    rot = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-    coarse = coarse_yup @ rot.T
-    faces = _triangulate(coarse, polygons)
+    body = _largest_component_faces(ffaces, template.shape[0])
+    coarse, faces = _coarse_source(TOPOLOGIES[name], template, ffaces[body])
 
     # Coarse vertex -> closest point on the full body surface (not on the eyes or tongue).
-    body = _largest_component_faces(ffaces, template.shape[0])
     source, weights, dist, _ = closest_point_correspondence(coarse, template, ffaces[body])
     if dist.max() > 0.02:
         raise RuntimeError(f"{name}: coarse mesh is {dist.max():.3f} m off the Anny template")

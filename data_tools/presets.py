@@ -207,10 +207,11 @@ def generator_version() -> str:
         if os.path.exists(path):
             with open(path, "rb") as fh:
                 h.update(fh.read())
-    try:
-        h.update(importlib.metadata.version("anny").encode())
-    except importlib.metadata.PackageNotFoundError:
-        pass
+    for package in ("anny", "libigl"):  # anny's data, igl's QSlim triangulation
+        try:
+            h.update(f"{package}=={importlib.metadata.version(package)}".encode())
+        except importlib.metadata.PackageNotFoundError:
+            pass
     return h.hexdigest()[:8]
 
 
@@ -306,7 +307,8 @@ small = Preset(
     name="small",
     train_bodies=("f_average", "m_average", "f_slim_tall", "m_muscular", "f_curvy",
                   "m_lean_short", "n_teen", "m_older_heavy"),
-    unseen_bodies=("child", "elder", "heavy", "very_tall", "very_short", "heavy_coarse"),
+    unseen_bodies=("child", "elder", "heavy", "very_tall", "very_short", "heavy_coarse",
+                   "f_athletic_qslim"),
     motions=_MOCAP_ALL + _PROC_ALL,
     held_out_categories=("kick", "dance_b", "one_leg_jump", "shake_shoulders"),
     n_frames=120,
@@ -314,7 +316,7 @@ small = Preset(
     long_sequences=1,
     long_frames=1200,
 )
-"""Laptop lesson: 8 + 6 bodies, all 15 mocap clips and the procedural categories."""
+"""Laptop lesson: 8 + 7 bodies, all 15 mocap clips and the 11 procedural categories."""
 
 full = Preset(
     name="full",
@@ -322,7 +324,7 @@ full = Preset(
         "f_average", "m_average", "f_slim_tall", "m_muscular", "f_curvy", "m_lean_short",
         "n_teen", "m_older_heavy", "f_athletic", "m_tallish_slim")),
     unseen_bodies=("child", "elder", "heavy", "very_tall", "very_short", "m_average_coarse",
-                   "heavy_coarse"),
+                   "heavy_coarse", "f_athletic_qslim"),
     motions=_MOCAP_ALL + _PROC_ALL,
     held_out_categories=("kick", "dance_b", "one_leg_jump", "shake_shoulders"),
     n_frames=240,
@@ -330,7 +332,7 @@ full = Preset(
     long_sequences=4,
     long_frames=4000,
 )
-"""Everything: 10 + 7 bodies, all motions, two variations of each procedural motion,
+"""Everything: 10 + 8 bodies, all motions, two variations of each procedural motion,
 240-frame sequences and four 4,000-frame blends."""
 
 PRESETS = {p.name: p for p in (tiny, small, full)}

@@ -53,7 +53,7 @@ def test_unseen_bodies_hold_the_extremes_and_another_triangulation():
 
 
 @pytest.mark.parametrize("name, faces", [("collapse3pc", 734), ("collapse5pc", 1226),
-                                         ("collapse10pc", 2454)])
+                                         ("collapse10pc", 2454), ("qslim2k", 2000)])
 def test_learning_mesh_is_a_closed_outward_surface(name, faces):
     mesh = B.learning_mesh(name)
     assert mesh.n_faces == faces

@@ -73,7 +73,7 @@ def test_template_keypoints_are_symmetric_near_joints_and_left_is_plus_x(templat
 
 
 @pytest.mark.parametrize("topology, tol", [("collapse10pc", 0.02), ("collapse5pc", 0.035),
-                                           ("collapse3pc", 0.05)])
+                                           ("collapse3pc", 0.05), ("qslim2k", 0.03)])
 def test_transfer_to_learning_meshes_lands_near_the_template_keypoints(template, topology, tol):
     V, F = template
     kp = K.keypoints_from_faces(V, F, K.template_annotation())
