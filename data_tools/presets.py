@@ -53,9 +53,8 @@ class Preset:
     variations : int
         Sequences per (body, procedural motion), each with its own seed (amplitude,
         tempo, phase). Mocap clips are deterministic and get one sequence.
-    unseen_shape_motions : int or None
-        How many of the training motions (in ``motions`` order) the held-out bodies
-        perform; None: all of them.
+    unseen_shape_motions : tuple of str or None
+        The training motions the held-out bodies perform; None: all of them.
     long_sequences : int
         Number of long blended sequences (split ``long``).
     long_frames : int
@@ -73,7 +72,7 @@ class Preset:
     n_frames: int = 90
     fps: float = 30.0
     variations: int = 1
-    unseen_shape_motions: int | None = None
+    unseen_shape_motions: tuple | None = None
     long_sequences: int = 0
     long_frames: int = 4000
     resolution: str = "collapse10pc"
@@ -83,6 +82,14 @@ class Preset:
             value = getattr(self, field)
             if not isinstance(value, tuple) or not all(isinstance(v, str) for v in value):
                 raise TypeError(f"{field} must be a tuple of str, got {value!r}")
+        if self.unseen_shape_motions is not None and not (
+            isinstance(self.unseen_shape_motions, tuple)
+            and all(isinstance(v, str) for v in self.unseen_shape_motions)
+        ):
+            raise TypeError(
+                f"unseen_shape_motions must be None or a tuple of str, got "
+                f"{self.unseen_shape_motions!r}"
+            )
         if not self.train_bodies:
             raise ValueError("train_bodies must not be empty")
         if not self.motions:
@@ -125,6 +132,8 @@ class Preset:
         d = dict(d)
         for k in ("train_bodies", "unseen_bodies", "motions", "held_out_categories"):
             d[k] = tuple(d[k])
+        if d.get("unseen_shape_motions") is not None:
+            d["unseen_shape_motions"] = tuple(d["unseen_shape_motions"])
         return cls(**d)
 
 
@@ -249,8 +258,15 @@ def plan_sequences(preset: Preset) -> list[SequenceSpec]:
     held_motions = [m for m in preset.motions if cats[m][0] in held]
     if not train_motions:
         raise ValueError("held_out_categories hold out every motion; nothing is left to train on")
-    shape_motions = (train_motions if preset.unseen_shape_motions is None
-                     else train_motions[: preset.unseen_shape_motions])
+    if preset.unseen_shape_motions is None:
+        shape_motions = train_motions
+    else:
+        wrong = [m for m in preset.unseen_shape_motions if m not in train_motions]
+        if wrong:
+            raise ValueError(
+                f"unseen_shape_motions must be training motions of the preset, got {wrong}"
+            )
+        shape_motions = list(preset.unseen_shape_motions)
 
     def variants(body, motion, split):
         category, source = cats[motion]
@@ -299,7 +315,7 @@ tiny = Preset(
              "proc_shake_hips", "proc_shake_arms"),
     held_out_categories=("kick", "shake_arms"),
     n_frames=90,
-    unseen_shape_motions=2,
+    unseen_shape_motions=("mocap_walk", "proc_jumping_jacks"),
 )
 """CI and notebook quick mode: 3 + 2 bodies, 6 motions (2 categories held out), 90 frames."""
 
@@ -312,7 +328,8 @@ small = Preset(
     motions=_MOCAP_ALL + _PROC_ALL,
     held_out_categories=("kick", "dance_b", "one_leg_jump", "shake_shoulders"),
     n_frames=120,
-    unseen_shape_motions=4,
+    unseen_shape_motions=("mocap_walk", "mocap_run", "mocap_cartwheel", "mocap_dance_a",
+                          "proc_jumping_jacks", "proc_shake_hips"),
     long_sequences=1,
     long_frames=1200,
 )

@@ -19,7 +19,7 @@ MICRO = Preset(
     motions=("mocap_walk", "mocap_punch", "proc_shake_hips"),
     held_out_categories=("punch",),
     n_frames=10,
-    unseen_shape_motions=1,
+    unseen_shape_motions=("mocap_walk",),
 )
 
 

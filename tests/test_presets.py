@@ -81,6 +81,10 @@ def test_preset_round_trip_and_errors():
         dataclasses.replace(P.tiny, motions=["mocap_walk"])
     with pytest.raises(ValueError, match="held-out body"):
         dataclasses.replace(P.tiny, train_bodies=("child",), unseen_bodies=()).bodies()
+    with pytest.raises(ValueError, match="unseen_shape_motions must be training motions"):
+        P.plan_sequences(dataclasses.replace(P.tiny, unseen_shape_motions=("mocap_kick",)))
+    with pytest.raises(TypeError, match="unseen_shape_motions"):
+        dataclasses.replace(P.tiny, unseen_shape_motions=2)
     with pytest.raises(ValueError, match="preset must be one of"):
         P.get_preset("huge")
     with pytest.raises(ValueError, match="must start with"):
