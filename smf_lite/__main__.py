@@ -235,10 +235,11 @@ def _frame_strip(X, X_gt, F, path, n_frames: int) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     frames = np.linspace(0, len(X) - 1, n_frames).round().astype(int)
-    allv = np.concatenate([np.asarray(X).reshape(-1, 3), np.asarray(X_gt).reshape(-1, 3)])
-    camera = default_camera(allv, direction=(0.3, -1.0, 0.15))
-    fig, axes = plt.subplots(2, n_frames, figsize=(2.0 * n_frames, 4.4))
+    fig, axes = plt.subplots(2, n_frames, figsize=(2.0 * n_frames, 4.4), squeeze=False)
     for col, k in enumerate(frames):
+        # one camera per column, framing that frame's prediction and ground truth
+        camera = default_camera(np.concatenate([np.asarray(X[k]), np.asarray(X_gt[k])]),
+                                direction=(0.3, -1.0, 0.15), margin=0.8)
         for row, (V, title) in enumerate(((X[k], "SMF"), (X_gt[k], "ground truth"))):
             img = render_mesh(V, F, camera=camera, window_size=(300, 360))
             ax = axes[row, col]

@@ -166,3 +166,31 @@ def test_checkpoint_mismatches_are_named(mesh, tmp_path):
                                                                           hidden=16)))
     with pytest.raises(ValueError, match="deformation.hidden: checkpoint 32, model 16"):
         other.load_weights(path)
+
+
+@pytest.mark.slow
+def test_two_triangulations_of_one_body_get_the_same_motion():
+    """The shipped model animates one Anny body on two learning meshes (2,454 and 1,226
+    faces) with the same keypoints. Lifted to Anny's full resolution the two animations
+    agree to within 3 cm (measured: 0.6 cm on the walk), far below the motion itself and
+    below either one's error against the ground truth (about 9 cm)."""
+    from data_tools.dataset import load_dataset
+
+    from smf_lite.checkpoint import shipped_checkpoint
+
+    model = SMF.load(shipped_checkpoint("smf_small"))
+    ds = load_dataset("tiny", build_if_missing=True, progress=False)
+    seq = next(s for s in ds.split("unseen_shape") if s.topology != "collapse10pc")
+    fine_mesh, coarse_mesh = ds.mesh("collapse10pc"), seq.mesh
+    rest_fine = fine_mesh.from_full(seq.full_rest_vertices).astype(np.float32)
+    assert len(fine_mesh.faces) != len(coarse_mesh.faces)
+    kp = seq.keypoints[:40]
+    X_coarse = coarse_mesh.lift_vertices(model.animate(seq.rest_vertices, seq.faces, kp))
+    X_fine = fine_mesh.lift_vertices(model.animate(rest_fine, fine_mesh.faces, kp))
+    gt = coarse_mesh.lift_vertices(seq.vertices[:40])
+    gap = np.linalg.norm(X_coarse - X_fine, axis=-1).mean()
+    motion = np.linalg.norm(gt - gt[:1], axis=-1).mean()
+    error = min(np.linalg.norm(X_coarse - gt, axis=-1).mean(),
+                np.linalg.norm(X_fine - gt, axis=-1).mean())
+    assert gap < 0.03, f"the two triangulations differ by {100 * gap:.2f} cm on average"
+    assert gap < 0.25 * motion and gap < error, (gap, motion, error)
