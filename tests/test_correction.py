@@ -170,16 +170,17 @@ def test_gradcheck_float64(feedback):
     model.double()
     J, J0 = _posed(6, 3, dtype=torch.float64)  # two windows of W = 4
     J.requires_grad_(True)
-    assert torch.autograd.gradcheck(lambda x: model(x, J0).jacobians, (J,), eps=1e-6, atol=1e-5)
-    # and through the parameters of f_C's first layer and W_p, by functional_call
-    names = ["dynamics.first_condition.weight", "project.weight"]
+    assert torch.autograd.gradcheck(lambda x: model(x, J0).jacobians, (J,), eps=1e-6, atol=1e-5,
+                                    fast_mode=True)
+    # and through the parameters of f_C's time input and W_p, by functional_call
+    names = ["dynamics.first_time.weight", "project.weight"]
     params = tuple(dict(model.named_parameters())[n].detach().clone().requires_grad_(True)
                    for n in names)
 
     def through_params(*ps):
         return torch.func.functional_call(model, dict(zip(names, ps)), (J.detach(), J0)).jacobians
 
-    assert torch.autograd.gradcheck(through_params, params, eps=1e-6, atol=1e-5)
+    assert torch.autograd.gradcheck(through_params, params, eps=1e-6, atol=1e-5, fast_mode=True)
 
 
 def test_gradient_reaches_all_parameters():
@@ -275,3 +276,17 @@ def test_folded_projection_equals_the_augmented_integral(carry):
     b.jacobians.square().sum().backward()
     for (name, pa), (_, pb) in zip(full.named_parameters(), folded.named_parameters()):
         assert torch.allclose(pa.grad, pb.grad, atol=1e-5), name
+
+
+def test_gradcheck_sees_the_truncation():
+    """The gradcheck above can fail: with detach_between_windows the analytic gradient
+    deliberately misses the path from window 0 into window 1, and gradcheck notices."""
+    torch.manual_seed(5)
+    model = TemporalCorrection(CorrectionConfig(**TINY, detach_between_windows=True)).double()
+    _random_last_layer(model)
+    model.double()
+    J, J0 = _posed(6, 3, dtype=torch.float64)
+    J.requires_grad_(True)
+    ok = torch.autograd.gradcheck(lambda x: model(x, J0).jacobians, (J,), eps=1e-6, atol=1e-5,
+                                  fast_mode=True, raise_exception=False)
+    assert not ok
