@@ -279,14 +279,20 @@ def test_folded_projection_equals_the_augmented_integral(carry):
 
 
 def test_gradcheck_sees_the_truncation():
-    """The gradcheck above can fail: with detach_between_windows the analytic gradient
-    deliberately misses the path from window 0 into window 1, and gradcheck notices."""
-    torch.manual_seed(5)
-    model = TemporalCorrection(CorrectionConfig(**TINY, detach_between_windows=True)).double()
-    _random_last_layer(model)
-    model.double()
+    """Window 1's correctives as a function of window 0's frames: gradcheck passes without
+    truncation and fails with detach_between_windows (the analytic gradient is then zero
+    by design) -- so the gradchecks above can fail."""
     J, J0 = _posed(6, 3, dtype=torch.float64)
-    J.requires_grad_(True)
-    ok = torch.autograd.gradcheck(lambda x: model(x, J0).jacobians, (J,), eps=1e-6, atol=1e-5,
-                                  fast_mode=True, raise_exception=False)
-    assert not ok
+    first = J[:4].clone().requires_grad_(True)
+
+    def window1(model):
+        return lambda x: model(torch.cat([x, J[4:]]), J0).correctives[4:]
+
+    for detach, expected in ((False, True), (True, False)):
+        torch.manual_seed(5)
+        model = TemporalCorrection(CorrectionConfig(**TINY, detach_between_windows=detach))
+        _random_last_layer(model)
+        model.double()
+        ok = torch.autograd.gradcheck(window1(model), (first,), eps=1e-6, atol=1e-7,
+                                      fast_mode=True, raise_exception=False)
+        assert ok is expected, detach
