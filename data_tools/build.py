@@ -362,5 +362,11 @@ def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool
 
 
 def disk_size(out) -> int:
-    """Bytes used by the files of a dataset folder."""
-    return sum(p.stat().st_size for p in Path(out).rglob("*") if p.is_file())
+    """Bytes used by a dataset: the manifest and the files it lists (meshes, bodies,
+    sequences; stale files waiting for deletion are not counted)."""
+    out = Path(out)
+    manifest = json.loads((out / MANIFEST).read_text())
+    files = [MANIFEST] + [m["file"] for m in manifest["meshes"].values()]
+    files += [b["file"] for b in manifest["bodies"].values()]
+    files += [s["file"] for s in manifest["sequences"]]
+    return sum((out / f).stat().st_size for f in files if (out / f).exists())
