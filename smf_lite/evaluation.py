@@ -102,7 +102,7 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices, fps: float |
         )
     F = np.asarray(faces)
     V0 = np.asarray(rest_vertices, dtype=np.float64)
-    solver = PoissonSolver(V0, F)  # only its gradient operator is used: J = G X
+    solver = _solver_cache(V0, F)  # only its gradient operator is used: J = G X
     J, J_gt = solver.jacobians(X), solver.jacobians(X_gt)
     out = {
         "L2-V": metrics.l2_v(X, X_gt, scale=SCALE),
@@ -114,6 +114,36 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices, fps: float |
     if per_frame:
         out["L2-V per frame"] = [metrics.l2_v(X[k], X_gt[k], scale=SCALE) for k in range(len(X))]
     return out
+
+
+_SOLVERS: dict = {}
+
+
+def _mesh_key(V, F) -> tuple:
+    V, F = np.ascontiguousarray(V), np.ascontiguousarray(F)
+    return (V.shape, F.shape, hash(V.tobytes()), hash(F.tobytes()))
+
+
+def _solver_cache(V, F) -> PoissonSolver:
+    """One PoissonSolver per rest mesh (the last few kept): many sequences share a body."""
+    key = _mesh_key(V, F)
+    if key not in _SOLVERS:
+        if len(_SOLVERS) >= 8:
+            _SOLVERS.pop(next(iter(_SOLVERS)))
+        _SOLVERS[key] = PoissonSolver(V, F)
+    return _SOLVERS[key]
+
+
+def _animate(model, sequence, keypoints, contexts: dict):
+    """model.animate, reusing the model's per-mesh context (features, factorisation) when
+    the model offers one (``prepare``) -- it depends on the mesh and the config only."""
+    if not hasattr(model, "prepare"):
+        return model.animate(sequence.rest_vertices, sequence.faces, keypoints)
+    cfg = getattr(model.config, "deformation", None)
+    key = (_mesh_key(sequence.rest_vertices, sequence.faces), repr(cfg))
+    if key not in contexts:
+        contexts[key] = model.prepare(sequence.rest_vertices, sequence.faces)
+    return model.animate(sequence.rest_vertices, sequence.faces, keypoints, context=contexts[key])
 
 
 def _keypoints_for(sequence, keypoint_dim: int):
@@ -149,6 +179,7 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
     results = {"schema": SCHEMA, "metrics": list(METRICS), "units": _units(),
                "methods": {}}
     bar = tqdm(total=len(methods) * len(sequences), desc="evaluate", disable=not progress)
+    contexts: dict = {}
     for name, model in methods.items():
         per_sequence = []
         t0 = time.perf_counter()
@@ -156,7 +187,7 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
         for seq in sequences:
             kp = _keypoints_for(seq, _keypoint_dim(model))
             with torch.no_grad():
-                pred = model.animate(seq.rest_vertices, seq.faces, kp)
+                pred = _animate(model, seq, kp, contexts)
             m = sequence_metrics(pred, seq.vertices, seq.faces, seq.rest_vertices)
             per_sequence.append({"motion": str(seq.motion), "body": str(seq.body), **m})
             frames += m["frames"]
