@@ -6,8 +6,9 @@ of n_full = 13,718 vertices and m_full = 27,420 triangles (body, tongue and two 
 
 Training at full resolution is slow on a laptop CPU, so the dataset stores every sequence
 at a *learning resolution* of 1-3k faces. The coarse meshes are the decimated bodies that
-ship with anny (``anny/data/topology/notoes_collapse{3,5,10}pc.obj``): they lie on the
-template surface within a few millimetres, so every coarse vertex is written once as a
+ship with anny (``anny/data/topology/notoes_collapse{3,5,10}pc.obj``) and an independent
+QSlim decimation (libigl) of Anny's body: they lie on the template surface within a few
+millimetres, so every coarse vertex is written once as a
 barycentric combination of three full-resolution vertices (closest point on the template
 surface). Because all Anny bodies share one topology, that map gives the coarse mesh of any
 phenotype in any pose from the full-resolution Anny output, exactly and consistently.
@@ -333,8 +334,7 @@ class LearningMesh:
 
         Parameters
         ----------
-        values : (m, ...) array, e.g. (m, 3, 3) Jacobians, or (B, m, ...) with ``axis``
-            the face axis first; here the face axis must be axis 0.
+        values : (m, ...) array, the face axis first, e.g. (m, 3, 3) Jacobians.
 
         Returns
         -------

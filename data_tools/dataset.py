@@ -216,7 +216,7 @@ class Dataset:
         if name not in SEQUENCE_SPLITS:
             raise ValueError(f"name must be one of {SEQUENCE_SPLITS}, got {name!r}")
         sub = Dataset(self.root, self.manifest, [s for s in self.sequences if s.split == name])
-        sub._parent = self
+        sub._parent = self._top()
         return sub
 
     def _top(self) -> Dataset:

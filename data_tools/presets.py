@@ -199,12 +199,28 @@ _GENERATOR_FILES = ("bodies.py", "keypoints.py", "build.py", "motions.py", "reta
                     "assets/anny_keypoints.json")
 
 
+def _code_fingerprint(source: bytes) -> bytes:
+    """The code of a Python file without comments, docstrings or formatting (its AST), so
+    that editing documentation does not invalidate built datasets."""
+    import ast
+
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(body, list) and body and isinstance(body[0], ast.Expr)
+                and isinstance(body[0].value, ast.Constant) and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree, annotate_fields=False).encode()
+
+
 @functools.lru_cache(maxsize=1)
 def generator_version() -> str:
-    """Hash (8 hex digits) of the code and assets that compute a sequence, and anny's version.
+    """Hash (8 hex digits) of the code and assets that compute a sequence, and of the
+    versions of anny and libigl.
 
     Part of every sequence id: after a change to how data are made, a rebuild recomputes the
-    sequences instead of serving stale files.
+    sequences instead of serving stale files. Python files are hashed without comments and
+    docstrings.
     """
     import importlib.metadata
 
@@ -215,7 +231,8 @@ def generator_version() -> str:
         h.update(name.encode())
         if os.path.exists(path):
             with open(path, "rb") as fh:
-                h.update(fh.read())
+                data = fh.read()
+            h.update(_code_fingerprint(data) if name.endswith(".py") else data)
     for package in ("anny", "libigl"):  # anny's data, igl's QSlim triangulation
         try:
             h.update(f"{package}=={importlib.metadata.version(package)}".encode())

@@ -94,6 +94,8 @@ def test_splits_are_disjoint_by_category_and_body(root):
     assert rows["unseen_shape"]["bodies"] == ["child", "heavy_coarse"]
     with pytest.raises(ValueError, match="name must be one of"):
         ds.split("test")
+    # a split of a split still reaches the shared meshes
+    assert ds.split("train").split("train")[0].mesh.n_faces == 2454
 
 
 def test_lift_to_full_resolution(root):

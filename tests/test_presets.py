@@ -89,3 +89,11 @@ def test_preset_round_trip_and_errors():
         P.get_preset("huge")
     with pytest.raises(ValueError, match="must start with"):
         P.motion_category("walk")
+
+
+def test_code_fingerprint_ignores_documentation_only():
+    a = b'"""Module doc."""\ndef f(x):\n    """Doc."""\n    return x + 1  # comment\n'
+    b = b'"""Other doc."""\n\n\ndef f(x):\n    # another comment\n    return x + 1\n'
+    c = b'"""Module doc."""\ndef f(x):\n    """Doc."""\n    return x + 2\n'
+    assert P._code_fingerprint(a) == P._code_fingerprint(b) != P._code_fingerprint(c)
+    assert len(P.generator_version()) == 8
