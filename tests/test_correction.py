@@ -290,7 +290,8 @@ def test_gradcheck_sees_the_truncation():
 
     for detach, expected in ((False, True), (True, False)):
         torch.manual_seed(5)
-        model = TemporalCorrection(CorrectionConfig(**TINY, detach_between_windows=detach))
+        model = TemporalCorrection(CorrectionConfig(**TINY, detach_between_windows=detach,
+                                                    carry_state=True))
         _random_last_layer(model)
         model.double()
         ok = torch.autograd.gradcheck(window1(model), (first,), eps=1e-6, atol=1e-7,

@@ -36,11 +36,15 @@ Choices this implementation makes where the paper is silent (all in `CorrectionC
   augmented state is integrated whenever it is read (state feedback) or requested
   (``return_states=True``). (With ``detach_between_windows`` the two differ only in the
   truncated gradient of W_p: folded, the carried W_p hat J^C is detached as a whole.)
-- ``carry_state=True`` (default) runs one ODE trajectory through the whole sequence: the
-  state is zero at the sequence's first frame (Eq. 11) and each later window starts from
-  the previous window's last state (one Euler step bridges the window boundary), so the
-  corrective does not jump at window borders. ``carry_state=False`` restarts every window
-  at zero.
+- ``carry_state=False`` (default) reads Eqs. 10-11 window by window: every window's ODE
+  starts at zero at its first frame, and what the previous window did reaches f_C only
+  through E_C. The corrective is then bounded for any sequence length by construction
+  (no accumulation over thousands of frames), at the price of a zero corrective at each
+  window's first frame. ``carry_state=True`` runs one trajectory through the whole
+  sequence instead: zero only at the sequence's first frame, each later window starting
+  from the previous window's last state (one Euler step bridges the border), so nothing
+  jumps at window borders but the state can drift on sequences much longer than the
+  training crops.
 - Memory is bounded for any T: only the current window's states and the previous
   window's correctives are kept. With ``detach_between_windows=True`` the carried state
   and correctives are detached at each window boundary (truncated back-propagation
@@ -88,7 +92,9 @@ class CorrectionConfig:
     depth: int = 2  # number of hidden layers of f_C
     time_features: int = 8  # sinusoidal features of t (positional encoding, f_C's t input)
     state_feedback: bool = False  # f_C reads its own state (Dupont's ANODE); False = Eq. 9
-    carry_state: bool = True  # continue the state across windows (False: restart at zero)
+    carry_state: bool = False  # False: every window's ODE starts at zero (Eqs. 10-11),
+    # bounded for any T; True: continue the previous window's last state (no jump at window
+    # borders, but the state can accumulate over thousands of frames)
     detach_between_windows: bool = True  # truncate gradients at window borders
     fold_projection: bool = True  # Eq. 9 only: integrate W_p f_C (9 numbers per face)
     # instead of the 9 + A state; exactly equal (Euler steps and W_p are linear), about
