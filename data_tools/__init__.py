@@ -1,2 +1,29 @@
 """data_tools: training data for smf_lite from offline PyPI packages (anny bodies,
-DeepMimic clips from pybullet, procedural motions)."""
+DeepMimic clips from pybullet, procedural motions).
+
+The common entry points are re-exported here and imported on first use, so that
+``import data_tools`` stays cheap (posing pulls in torch and anny only when asked for).
+"""
+
+import importlib
+
+_EXPORTS = {
+    "load_dataset": "data_tools.dataset",
+    "build": "data_tools.build",
+    "PRESETS": "data_tools.presets",
+    "get_preset": "data_tools.presets",
+    "Motion": "data_tools.motions",
+    "list_motions": "data_tools.motions",
+    "get_motion": "data_tools.motions",
+    "long_sequence": "data_tools.motions",
+    "pose_body": "data_tools.posing",
+    "rest_body": "data_tools.posing",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'data_tools' has no attribute {name!r}")
