@@ -9,7 +9,6 @@ import importlib
 
 _EXPORTS = {
     "load_dataset": "data_tools.dataset",
-    "build": "data_tools.build",
     "PRESETS": "data_tools.presets",
     "get_preset": "data_tools.presets",
     "Motion": "data_tools.motions",
