@@ -210,7 +210,10 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
 
     Parameters
     ----------
-    names : list of str
+    names : list of str, or dict name -> SMFConfig
+        Methods of :data:`SWITCHES` (built with :func:`ablation_config` on ``base``), or
+        your own configs (e.g. one with a switch flipped); configs that read the same
+        motion input share a trunk.
     sequences : list of training sequences
     base : SMFConfig, optional
         Sizes and keypoint layout shared by all methods.
@@ -225,14 +228,20 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
     dict name -> (SMF in eval mode, info dict with ``seconds`` and ``history`` per stage)
     """
     steps = steps or StageSteps()
-    names = list(names)
-    for name in names:
-        if name not in SWITCHES:
-            raise ValueError(f"unknown method {name!r}; known: {sorted(SWITCHES)}")
+    if isinstance(names, dict):  # your own variants: name -> SMFConfig
+        configs = dict(names)
+        for name, cfg in configs.items():
+            if not isinstance(cfg, SMFConfig):
+                raise TypeError(f"names[{name!r}] must be an SMFConfig, got {type(cfg).__name__}")
+    else:
+        for name in names:
+            if name not in SWITCHES:
+                raise ValueError(f"unknown method {name!r}; known: {sorted(SWITCHES)}")
+        configs = {name: ablation_config(name, base) for name in names}
+    names = list(configs)
     sequences = list(sequences)
     if not sequences:
         raise ValueError("train_methods needs at least one training sequence")
-    configs = {name: ablation_config(name, base) for name in names}
 
     def tconfig(stage, n, lr):
         return TrainerConfig(max_steps=n, lr=lr, name=stage, progress=progress, seed=steps.seed,

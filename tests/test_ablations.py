@@ -146,3 +146,16 @@ def test_checkpoint_round_trip_keeps_the_switches(tmp_path, sequences):
     s = sequences[0]
     np.testing.assert_array_equal(back.animate(s.rest_vertices, s.faces, s.keypoints),
                                   model.eval().animate(s.rest_vertices, s.faces, s.keypoints))
+
+
+def test_train_methods_accepts_own_configs(sequences):
+    cfg = ablation_config("smf_3d", _base())
+    flipped = dataclasses.replace(cfg, correction=dataclasses.replace(cfg.correction,
+                                                                      carry_state=True))
+    steps = StageSteps(kinetic=2, deformation=2, end_to_end=1, end_to_end_frames=8,
+                       deformation_window=4)
+    out = train_methods({"a": cfg, "b": flipped}, sequences, steps=steps, progress=False)
+    assert out["b"][0].config.correction.carry_state is True
+    assert out["a"][0].config.correction.carry_state is False
+    with pytest.raises(TypeError, match=r"names\['x'\] must be an SMFConfig"):
+        train_methods({"x": "smf_3d"}, sequences, steps=steps)
