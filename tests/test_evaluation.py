@@ -186,3 +186,28 @@ def test_long_sequence_errors_and_plot(mesh, tmp_path):
     assert e[7] == pytest.approx(metrics.l2_v(pred[7], seq.vertices[7]) * 100, rel=1e-5)
     ax = plot_drift({"smf": e}, fps=30.0)
     assert len(ax.lines) == 2 and ax.get_xlabel() == "time (s)"
+
+
+@pytest.mark.slow
+def test_evaluate_command_line(tmp_path, capsys):
+    """python -m smf_lite evaluate on the tiny dataset writes a valid JSON and the table."""
+    from data_tools.dataset import load_dataset
+    from smf_lite.__main__ import main
+
+    dataset = load_dataset("tiny", build_if_missing=True, progress=False)
+    seq = next(iter(dataset.split("unseen_motion")))
+    model = SMF(SMFConfig(n_keypoints=seq.keypoints.shape[1], use_correction=True,
+                          deformation=DeformationConfig(n_wks=4, n_eigen=12, hidden=16)))
+    model.kinetic.fit_scale([seq.keypoints])
+    ckpt = model.save(tmp_path / "m.pt", extra={"method": "untrained_smf"})
+    out = tmp_path / "res.json"
+    assert main(["evaluate", "--checkpoint", str(ckpt), "--preset", "tiny", "--split",
+                 "unseen-motion", "--max-sequences", "2", "--json", str(out),
+                 "--markdown", str(tmp_path / "res.md")]) == 0
+    res = load_results(out)
+    assert res["split"] == "unseen-motion" and list(res["methods"]) == ["untrained_smf"]
+    assert len(res["methods"]["untrained_smf"]["per_sequence"]) == 2
+    printed = capsys.readouterr().out
+    assert "| untrained_smf |" in printed and (tmp_path / "res.md").read_text().startswith("| method")
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--checkpoint", str(tmp_path / "missing.pt"), "--preset", "tiny"])
