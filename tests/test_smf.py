@@ -175,7 +175,6 @@ def test_two_triangulations_of_one_body_get_the_same_motion():
     agree to within 3 cm (measured: 0.6 cm on the walk), far below the motion itself and
     below either one's error against the ground truth (about 9 cm)."""
     from data_tools.dataset import load_dataset
-
     from smf_lite.checkpoint import shipped_checkpoint
 
     model = SMF.load(shipped_checkpoint("smf_small"))
