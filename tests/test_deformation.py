@@ -50,7 +50,12 @@ def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
     with torch.no_grad():
         J, _ = net(ctx, frame_inputs, torch.zeros(T, 3))
         per_face, _ = net.pointnet(ctx.features)
-        a = torch.cat([ctx.J0.flatten(-2), per_face], -1)             # (m, 9 + 2P)
+        C = ctx.features
+        freq = torch.pi * 2.0 ** torch.arange(net.config.centroid_frequencies)
+        x = C[:, :3, None] * freq                                     # (m, 3, L)
+        a = torch.cat([ctx.J0.flatten(-2), per_face, C, x.sin().flatten(1),
+                       x.cos().flatten(1)], -1)                        # (m, face_dim)
+        assert a.shape[1] == net.config.face_dim
         W = torch.cat([net.face_layer.weight, net.frame_layer.weight], 1)
         for k in range(T):
             for f in (0, 7, ctx.n_faces - 1):
@@ -61,8 +66,9 @@ def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
                                            atol=1e-5, rtol=0)
 
 
-def test_predicted_jacobians_are_tangent(ctx):
-    net = _net(randomise=True)
+@pytest.mark.parametrize("L", [0, 3])
+def test_predicted_jacobians_are_tangent(ctx, L):
+    net = _net(randomise=True, centroid_frequencies=L)
     with torch.no_grad():
         J, _ = net(ctx, torch.randn(4, net.config.frame_dim), torch.zeros(4, 3))
     n = ctx.features[:, 3:6]

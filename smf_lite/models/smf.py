@@ -122,6 +122,10 @@ class SMFConfig:
         unknown = set(d) - known
         if unknown:
             raise ValueError(f"unknown SMFConfig fields {sorted(unknown)}; known: {sorted(known)}")
+        d = dict(d)
+        if isinstance(d.get("deformation"), dict) and "centroid_frequencies" not in d["deformation"]:
+            # checkpoints written before the switch existed had no centroid encoding
+            d["deformation"] = {**d["deformation"], "centroid_frequencies": 0}
         return cls(**d)
 
 
@@ -490,8 +494,10 @@ class SMF(nn.Module):
         if not isinstance(payload, dict):
             payload = load_checkpoint(payload)
         mine, theirs = _flatten(self.config.to_dict()), _flatten(payload["config"])
+        # fields the checkpoint does not name are newer than it (their legacy defaults are
+        # filled in by SMFConfig.from_dict); every field it names must agree
         diff = [f"{k}: checkpoint {theirs.get(k)!r}, model {mine.get(k)!r}"
-                for k in sorted(set(mine) | set(theirs))
+                for k in sorted(theirs)
                 if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
         if diff:
             raise ValueError(f"{source} was written for a different SMFConfig: " + "; ".join(diff))
