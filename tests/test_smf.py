@@ -193,3 +193,13 @@ def test_two_triangulations_of_one_body_get_the_same_motion():
                 np.linalg.norm(X_fine - gt, axis=-1).mean())
     assert gap < 0.03, f"the two triangulations differ by {100 * gap:.2f} cm on average"
     assert gap < 0.25 * motion and gap < error, (gap, motion, error)
+
+
+def test_config_dict_round_trip_and_legacy_fields():
+    cfg = SMFConfig(n_keypoints=K, keypoint_names=list("abcd"))
+    d = cfg.to_dict()
+    assert SMFConfig.from_dict(d).to_dict() == d
+    del d["deformation"]["centroid_frequencies"]  # a checkpoint from before the switch
+    assert SMFConfig.from_dict(d).deformation.centroid_frequencies == 0
+    with pytest.raises(ValueError, match="unknown SMFConfig fields"):
+        SMFConfig.from_dict({**cfg.to_dict(), "colour": 1})
