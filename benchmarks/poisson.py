@@ -133,8 +133,8 @@ def main(argv=None) -> None:
         cases[f"one-rhs {tag}"] = (lambda J=J: one_rhs_solve(J), B)
         cases[f"superlu {tag}"] = (lambda J=J: superlu_loop(J), B)
         # Back-substitution only, right-hand sides G^T M J precomputed (n, 3B):
-        rhs = solver._operators(np.dtype(tag))[0] @ (
-            J.permute(1, 3, 0, 2).reshape(3 * m, 3 * B).numpy())
+        GtM = solver._GtM.astype(np.dtype(tag))
+        rhs = GtM @ J.permute(1, 3, 0, 2).reshape(3 * m, 3 * B).numpy()
         lu = superlu[np.float32 if dtype == torch.float32 else np.float64][0]
         cases[f"solve-only {tag}"] = (lambda rhs=rhs: solver._solve_columns(rhs), B)
         cases[f"superlu-solve-only {tag}"] = (

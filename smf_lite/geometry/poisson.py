@@ -42,7 +42,20 @@ except ImportError:  # pragma: no cover
 
 __all__ = ["PoissonSolve", "PoissonSolver", "pinned_laplacian"]
 
-_TILE_FACES = 2048  # faces per tile when transposing J into the right-hand side
+
+def _expand_coordinates(GtM: sp.csr_matrix) -> sp.csr_matrix:
+    """From ``G^T M`` (n, 3m), columns (f, j), the map K (3n, 9m) acting on flat Jacobians.
+
+    ``K[3v+i, 9f+3i+j] = (G^T M)[v, 3f+j]`` for each output coordinate i: applied to a
+    Jacobian field flattened in its natural (f, i, j) order it gives ``G^T M J`` flattened
+    in (v, i) order. Three copies of the nonzeros of G^T M.
+    """
+    C = GtM.tocoo()
+    f, j = np.divmod(C.col, 3)
+    rows = np.concatenate([3 * C.row + i for i in range(3)])
+    cols = np.concatenate([9 * f + 3 * i + j for i in range(3)])
+    n, three_m = GtM.shape
+    return sp.csr_matrix((np.tile(C.data, 3), (rows, cols)), shape=(3 * n, 3 * three_m))
 
 
 def pinned_laplacian(L: sp.spmatrix, pins, weight: float = 1.0) -> sp.coo_matrix:
@@ -164,7 +177,12 @@ class PoissonSolver:
         self.areas = face_areas(V, F)  # (m,)
         self.L = laplacian(V, F, self.G)  # (n, n)
         self._GtM = (self.G.T @ sp.diags(np.repeat(self.areas, 3))).tocsr()  # (n, 3m)
-        self._MG = self._GtM.T.tocsr()  # (3m, n)
+        # The same map on flat layouts, so that no frame-sized array is ever transposed:
+        # K[(v,i), (f,i,j)] = (G^T M)[v, (f,j)], so that for J of shape (B,m,3,3) viewed
+        # as (B, 9m), the right-hand side is  J.view(B, 9m) @ K^T  of shape (B, 3n), i.e.
+        # (B, n, 3), and the backward map is  g.view(B, 3n) @ K  of shape (B, 9m).
+        self._K = _expand_coordinates(self._GtM)  # (3n, 9m) csr
+        self._KT = self._K.T.tocsr()  # (9m, 3n) csr
         # Pin weight: the typical diagonal entry, so pinning does not worsen conditioning.
         self.pin_weight = float(self.L.diagonal().mean())
         A = pinned_laplacian(self.L, self.pins, self.pin_weight)
@@ -338,10 +356,10 @@ class PoissonSolver:
 
     # Used by PoissonSolve: the linear map and its transpose on raw tensors.
     def _operators(self, dtype: np.dtype):
-        """G^T M (n, 3m) and M G (3m, n) in the requested dtype (cached)."""
+        """K^T (9m, 3n) and K (3n, 9m) in the requested dtype (cached); see __init__."""
         key = np.dtype(dtype).name
         if key not in self._ops:
-            self._ops[key] = (self._GtM.astype(dtype), self._MG.astype(dtype))
+            self._ops[key] = (self._KT.astype(dtype), self._K.astype(dtype))
         return self._ops[key]
 
     def _centre_columns(self, x: torch.Tensor, B: int) -> torch.Tensor:
@@ -354,16 +372,11 @@ class PoissonSolver:
     def _solve_forward(self, J: torch.Tensor) -> torch.Tensor:
         """(B,m,3,3) -> (B,n,3), no autograd: centre(A^-1 G^T M J)."""
         B, m, n = J.shape[0], self.n_faces, self.n_vertices
-        Jc = J.detach().cpu()
-        # rows 3f+j (gradient direction), columns (b, i) (output coordinate). Copied in
-        # tiles of faces: a cache-friendly transpose, about twice as fast as one permute.
-        Jt = torch.empty((m, 3, B, 3), dtype=Jc.dtype)  # (m, j, B, i)
-        for f0 in range(0, m, _TILE_FACES):
-            Jt[f0 : f0 + _TILE_FACES].copy_(Jc[:, f0 : f0 + _TILE_FACES].permute(1, 3, 0, 2))
-        rhs_in = Jt.view(3 * m, 3 * B).numpy()  # (3m, 3B)
-        GtM, _ = self._operators(rhs_in.dtype)
-        x = torch.from_numpy(self._solve_columns(GtM @ rhs_in))  # (n, 3B)
-        x = self._centre_columns(x, B)
+        Z = J.detach().cpu().contiguous().view(B, 9 * m).numpy()  # (B, 9m), no copy
+        KT, _ = self._operators(Z.dtype)
+        rhs = (Z @ KT).reshape(B, n, 3)  # (B, n, 3) = G^T M J, frame by frame
+        b = np.ascontiguousarray(rhs.transpose(1, 0, 2)).reshape(n, 3 * B)  # (n, 3B)
+        x = self._centre_columns(torch.from_numpy(self._solve_columns(b)), B)  # (n, 3B)
         X = x.view(n, B, 3).permute(1, 0, 2).contiguous()  # (B, n, 3)
         return X.to(device=J.device)
 
@@ -372,10 +385,10 @@ class PoissonSolver:
         B, m, n = g.shape[0], self.n_faces, self.n_vertices
         b = g.detach().cpu().permute(1, 0, 2).reshape(n, 3 * B).clone()  # (n, 3B), ours
         b = self._centre_columns(b, B).numpy()
-        _, MG = self._operators(b.dtype)
-        out = MG @ self._solve_columns(b)  # (3m, 3B)
-        gJ = torch.from_numpy(out).view(m, 3, B, 3).permute(2, 0, 3, 1)  # (B, m, i, j)
-        return gJ.contiguous().to(device=g.device)
+        x = self._solve_columns(b).reshape(n, B, 3).transpose(1, 0, 2)  # (B, n, 3) view
+        _, K = self._operators(b.dtype)
+        gJ = np.ascontiguousarray(x).reshape(B, 3 * n) @ K  # (B, 9m) = (B, m, i, j)
+        return torch.from_numpy(gJ).view(B, m, 3, 3).to(device=g.device)
 
 
 class PoissonSolve(torch.autograd.Function):
