@@ -30,8 +30,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite.ablations import SWITCHES, StageSteps, train_methods  # noqa: E402
-from smf_lite.evaluation import _atomic_write_text  # noqa: E402
+from smf_lite.ablations import SWITCHES, StageSteps, train_methods
+from smf_lite.evaluation import _atomic_write_text
 
 
 def main(argv=None) -> int:

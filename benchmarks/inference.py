@@ -38,9 +38,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite import metrics  # noqa: E402
-from smf_lite.ablations import ablation_config  # noqa: E402
-from smf_lite.models import SMF, SMFConfig  # noqa: E402
+from smf_lite import metrics
+from smf_lite.ablations import ablation_config
+from smf_lite.models import SMF, SMFConfig
 
 
 def _best_of(fn, repeats: int) -> float:
