@@ -71,7 +71,7 @@ def _as_tensor(x, name, dtype=torch.float64):
         raise TypeError(f"{name} must be an array or tensor, got {type(x).__name__}") from exc
 
 
-def sequence_metrics(predicted, ground_truth, faces, rest_vertices, fps: float | None = None,
+def sequence_metrics(predicted, ground_truth, faces, rest_vertices,
                      per_frame: bool = False) -> dict:
     """The four metrics of one predicted sequence against its ground truth.
 
@@ -82,8 +82,6 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices, fps: float |
     faces : (m, 3) int array
     rest_vertices : (n, 3) array
         The rest mesh (its Jacobians define the frames the Jacobian error is measured in).
-    fps : float, optional
-        Frame rate; passed to the velocity metric where it uses one.
     per_frame : bool
         Also return ``"L2-V per frame"``, a (T,) list of floats.
 
@@ -152,8 +150,7 @@ def _keypoints_for(sequence, keypoint_dim: int):
     return np.asarray(sequence.keypoints)
 
 
-def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
-                     long_sequences=()) -> dict:
+def evaluate_methods(methods: Mapping, sequences, progress: bool = True) -> dict:
     """Run every method on every sequence and average the metrics per motion category.
 
     Parameters
@@ -168,6 +165,9 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
     Returns
     -------
     dict, the results layout checked by :func:`validate_results`, without ``split``.
+    ``frames_per_second`` of a method is its throughput over the whole loop (animate
+    plus metrics; the per-mesh preparation is cached across sequences), not a benchmark:
+    see ``benchmarks/inference.py`` for that.
     """
     from tqdm.auto import tqdm
 
