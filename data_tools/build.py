@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 import time
 import zipfile
 from pathlib import Path
@@ -49,6 +48,7 @@ from data_tools.presets import (
     get_preset,
     plan_sequences,
 )
+from smf_lite.io import atomic_write
 
 SEQUENCE_KEYS = (
     "vertices",          # (T, n, 3) float32, learning-resolution ground truth, metres, z up
@@ -87,30 +87,14 @@ def default_data_dir(preset) -> Path:
 # ----------------------------------------------------------------------------- atomic files
 
 
-def _atomic(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-
-
 def write_npz_atomic(path, arrays: dict) -> None:
     """``np.savez`` to a temporary file next to ``path``, then rename it into place."""
-    _atomic(Path(path), lambda fh: np.savez(fh, **arrays))
+    atomic_write(path, lambda fh: np.savez(fh, **arrays))
 
 
 def write_json_atomic(path, obj) -> None:
     """JSON to a temporary file next to ``path``, then rename it into place."""
-    _atomic(Path(path), lambda fh: fh.write(json.dumps(obj, indent=1).encode()))
+    atomic_write(path, lambda fh: fh.write(json.dumps(obj, indent=1).encode()))
 
 
 def npz_is_complete(path, keys) -> bool:

@@ -14,13 +14,13 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from smf_lite.checkpoint import ASSETS
+from smf_lite.io import atomic_savefig, atomic_savez
 
 SHIPPED_CHECKPOINT = ASSETS / "smf_small.pt"
 """The pretrained checkpoint shipped with the package (see README: how it was trained)."""
@@ -32,21 +32,6 @@ def _load_dataset(data, preset, build_if_missing=False):
     if data is not None:
         return load_dataset(data)
     return load_dataset(preset, build_if_missing=build_if_missing)
-
-
-def _atomic_savez(path, **arrays) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=path.parent)
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 # ----------------------------------------------------------------------------- train
@@ -158,7 +143,7 @@ def run_animate(args) -> Path:
     t0 = time.perf_counter()
     X = model.animate(V, F, kp)
     seconds = time.perf_counter() - t0
-    out = _atomic_savez(args.out, vertices=X.astype(np.float32), faces=F,
+    out = atomic_savez(args.out, vertices=X.astype(np.float32), faces=F,
                         rest_vertices=V.astype(np.float32))
     print(f"wrote {out}: {X.shape[0]} frames of a {X.shape[1]}-vertex mesh "
           f"({X.shape[0] / seconds:.1f} frames/s including the one-time mesh preparation)")
@@ -208,7 +193,7 @@ def run_demo(args) -> dict:
     seconds = time.perf_counter() - t0
     m = sequence_metrics(X, seq.vertices, seq.faces, seq.rest_vertices)
     out = Path(args.out)
-    _atomic_savez(out / "demo.npz", vertices=X, ground_truth=seq.vertices, faces=seq.faces,
+    atomic_savez(out / "demo.npz", vertices=X, ground_truth=seq.vertices, faces=seq.faces,
                   keypoints=np.asarray(kp))
     png = _frame_strip(X, seq.vertices, seq.faces, out / "demo.png", args.frames)
     report = {"sequence": seq.id, "body": seq.body, "motion": seq.motion, "split": seq.split,
@@ -247,15 +232,10 @@ def _frame_strip(X, X_gt, F, path, n_frames: int) -> Path:
             ax.set_axis_off()
             ax.set_title(f"{title}, frame {k}", fontsize=8)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=100)
-        os.replace(tmp, path)
+        atomic_savefig(fig, path, dpi=100)
     finally:
         plt.close(fig)
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return path
 
 

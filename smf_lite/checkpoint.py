@@ -18,11 +18,11 @@ so an interrupted save never leaves a half-written checkpoint behind.
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
+
+from smf_lite.io import atomic_write
 
 __all__ = [
     "ASSETS",
@@ -45,20 +45,7 @@ def _package_version() -> str:
 
 def atomic_torch_save(obj, path) -> Path:
     """``torch.save(obj, path)`` through a temporary file and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_write(path, lambda fh: torch.save(obj, fh))
 
 
 def save_checkpoint(path, model: torch.nn.Module, config: dict, *, n_keypoints: int,
