@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from smf_lite.ablations import SWITCHES, StageSteps, train_methods
-from smf_lite.evaluation import _atomic_write_text
+from smf_lite.io import atomic_write_text
 
 
 def main(argv=None) -> int:
@@ -89,7 +89,7 @@ def main(argv=None) -> int:
               "--long-frames", str(args.long_frames), "--json", str(out / "long.json"),
               "--drift-plot", str(out / "drift.png")])
     timings["evaluate_long_seconds"] = time.perf_counter() - t0
-    _atomic_write_text(out / "timings.json", json.dumps(timings, indent=1))
+    atomic_write_text(out / "timings.json", json.dumps(timings, indent=1))
     print(json.dumps(timings, indent=1))
     return 0
 

@@ -194,9 +194,9 @@ def main(argv=None) -> int:
             for k, v in quality.items():
                 print(f"  {k:32s} {v:.3f}")
     if args.json:
-        from smf_lite.evaluation import _atomic_write_text
+        from smf_lite.io import atomic_write_text
 
-        _atomic_write_text(args.json, json.dumps(report, indent=1))
+        atomic_write_text(args.json, json.dumps(report, indent=1))
     return 0
 
 

@@ -144,9 +144,9 @@ def main(argv=None):
     for k, v in sp.items():
         print(f"{k:28s} {v:.3f}" if isinstance(v, float) else f"{k:28s} {v}")
     if args.json:
-        from smf_lite.evaluation import _atomic_write_text
+        from smf_lite.io import atomic_write_text
 
-        _atomic_write_text(args.json, json.dumps(out, indent=1, default=float))
+        atomic_write_text(args.json, json.dumps(out, indent=1, default=float))
         print(f"wrote {args.json}")
     return out
 

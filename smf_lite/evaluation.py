@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -35,6 +33,7 @@ import torch
 
 from smf_lite import metrics
 from smf_lite.geometry import PoissonSolver
+from smf_lite.io import atomic_savefig, atomic_write_text
 
 __all__ = [
     "METRICS",
@@ -287,21 +286,6 @@ def markdown_table(results: dict, metrics=METRICS, digits: int = 3, motions=None
 # ----------------------------------------------------------------------------- JSON
 
 
-def _atomic_write_text(path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
 def _clean(obj):
     """NaN/inf -> None so that the file is strict JSON."""
     if isinstance(obj, float):
@@ -318,7 +302,7 @@ def _clean(obj):
 def save_results(results: dict, path) -> Path:
     """Write results as strict JSON (NaN as null), atomically. Returns the path."""
     validate_results(results)
-    return _atomic_write_text(path, json.dumps(_clean(results), indent=1, allow_nan=False))
+    return atomic_write_text(path, json.dumps(_clean(results), indent=1, allow_nan=False))
 
 
 def load_results(path) -> dict:
@@ -586,7 +570,7 @@ def run_evaluate(args) -> dict:
             plot_drift(errors, ax=ax, smooth=15)
             ax.set_title(f"per-frame L2-V over a {len(seq.vertices)}-frame sequence")
             fig.tight_layout()
-            _atomic_savefig(fig, args.drift_plot)
+            atomic_savefig(fig, args.drift_plot, dpi=110)
             plt.close(fig)
             print(f"wrote {args.drift_plot}")
     results["seconds"] = time.perf_counter() - t0
@@ -594,24 +578,9 @@ def run_evaluate(args) -> dict:
         save_results(results, args.json)
         print(f"wrote {args.json}")
     if args.markdown and results["methods"]:
-        _atomic_write_text(args.markdown, markdown_table(results) + "\n")
+        atomic_write_text(args.markdown, markdown_table(results) + "\n")
         print(f"wrote {args.markdown}")
     return results
-
-
-def _atomic_savefig(fig, path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def _make_long_sequence(args):
