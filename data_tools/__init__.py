@@ -19,7 +19,17 @@ _EXPORTS = {
     "rest_body": "data_tools.posing",
 }
 
-__all__ = sorted(_EXPORTS)
+__all__ = [
+    "PRESETS",
+    "Motion",
+    "get_motion",
+    "get_preset",
+    "list_motions",
+    "load_dataset",
+    "long_sequence",
+    "pose_body",
+    "rest_body",
+]
 
 
 def __getattr__(name):
