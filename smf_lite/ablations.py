@@ -37,11 +37,10 @@ from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.training import (
     JACOBIAN_WEIGHT,
-    Trainer,
     TrainerConfig,
     deformation_stage,
     kinetic_code_stage,
-    vertex_jacobian_loss,
+    train_on_crops,
 )
 
 __all__ = [
@@ -159,19 +158,7 @@ def end_to_end_stage(model: SMF, sequences, config: TrainerConfig, frames: int =
         prepared = model.prepare_training_sequences(sequences)
     data = CorrectionWindows([p.n_frames for p in prepared], frames=frames,
                              batches=max(1, min(100, config.max_steps)), seed=config.seed)
-
-    def step_fn(m, batch):
-        i, start, stop = batch
-        p = prepared[i]
-        X, J = m.forward_prepared(p, start, stop)
-        X_gt = p.vertices[start:stop]
-        J_gt = p.ctx.solver.jacobians(X_gt)  # (w, m, 3, 3)
-        return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight)
-
-    params = [p for n, p in model.named_parameters() if not n.startswith("kinetic.")]
-    trainer = Trainer(config, model, step_fn, data, parameters=params, callbacks=callbacks)
-    trainer.fit()
-    return trainer
+    return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
 
 
 # ----------------------------------------------------------------------------- all stages

@@ -46,6 +46,7 @@ __all__ = [
     "deformation_stage",
     "kinetic_code_stage",
     "plot_history",
+    "train_on_crops",
     "train_smf",
     "vertex_jacobian_loss",
 ]
@@ -388,6 +389,19 @@ def deformation_stage(model, sequences, config: TrainerConfig, window=16,
     prepared = model.prepare_training_sequences(sequences)
     data = FrameWindows([p.n_frames for p in prepared], window=window,
                         batches=max(1, min(100, config.max_steps)), seed=config.seed)
+    return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
+
+
+def train_on_crops(model, prepared, data, config: TrainerConfig,
+                   jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=()):
+    """Train all but the (frozen) kinetic codes on crops of prepared sequences.
+
+    Each batch of ``data`` is ``(sequence_index, start, stop)``; the step runs the model
+    on those frames of ``prepared[sequence_index]`` and minimises the paper's loss,
+    vertex + ``jacobian_weight`` * Jacobian (Sec. 3.4). Shared by stage 2
+    (:func:`deformation_stage`) and stage 3 (``smf_lite.ablations.end_to_end_stage``),
+    which differ only in the crops they draw. Returns the fitted :class:`Trainer`.
+    """
 
     def step_fn(m, batch):
         i, start, stop = batch
