@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import torch
 
 from data_tools.motions import (
     Motion,
@@ -13,14 +12,6 @@ from data_tools.motions import (
     long_sequence,
 )
 from data_tools.rig import posed_heads, rotvec_to_matrix
-
-
-@pytest.fixture(scope="module")
-def model():
-    torch.set_num_threads(1)
-    import anny
-
-    return anny.Anny()
 
 
 def test_registry_lists_mocap_and_procedural():

@@ -18,14 +18,6 @@ from data_tools.posing import (
 CHILD = {"age": 0.3, "height": 0.3}
 
 
-@pytest.fixture(scope="module")
-def model():
-    torch.set_num_threads(1)
-    import anny
-
-    return anny.Anny()
-
-
 def _still(n_bones, T=3, shift=(0.0, 0.0, 0.0)):
     return Motion(
         name="still", category="still", source="procedural", fps=30.0,

@@ -3,7 +3,6 @@ symmetry and the movement each category is named after."""
 
 import numpy as np
 import pytest
-import torch
 
 from data_tools.motions import get_motion, reference_rig
 from data_tools.posing import pose_body, rest_body
@@ -11,14 +10,6 @@ from data_tools.procedural import CATEGORIES, contact_heights, generate
 from data_tools.rig import posed_heads
 
 N = 60  # two seconds at 30 fps
-
-
-@pytest.fixture(scope="module")
-def model():
-    torch.set_num_threads(1)
-    import anny
-
-    return anny.Anny()
 
 
 @pytest.fixture(scope="module")

@@ -2,19 +2,10 @@
 
 import numpy as np
 import pytest
-import torch
 
 from data_tools.motions import get_motion
 from data_tools.posing import pose_body, rest_body
 from data_tools.render_grid import render_frame_grid
-
-
-@pytest.fixture(scope="module")
-def model():
-    torch.set_num_threads(1)
-    import anny
-
-    return anny.Anny()
 
 
 def test_render_frame_grid_draws_the_body(model, tmp_path):

@@ -3,7 +3,6 @@ rigid bones, agreement with DeepMimic's own forward kinematics."""
 
 import numpy as np
 import pytest
-import torch
 
 pytest.importorskip("pybullet_data")
 
@@ -19,14 +18,6 @@ from data_tools.retarget import (
 from data_tools.rig import posed_heads
 
 BODIES = [{}, {"age": 0.3, "gender": 1.0, "height": 0.2}]  # default adult, short girl
-
-
-@pytest.fixture(scope="module")
-def model():
-    torch.set_num_threads(1)
-    import anny
-
-    return anny.Anny()
 
 
 @pytest.fixture(scope="module")
