@@ -115,19 +115,24 @@ def _root_scale(model, rest: dict, motion: Motion) -> float:
     return (sum(leg) / 2) / motion.leg_length
 
 
-def posed_bone_heads(model, phenotype: dict | None, motion: Motion) -> np.ndarray:
-    """Posed bone heads (T, nb, 3) float32, metres, Anny frame, without skinning
-    (``model.bone_labels`` order; the same heads :func:`pose_body` uses)."""
+def _posed_heads(model, phenotype: dict | None, motion: Motion):
+    """The body's rest data, the motion's rotations (T, nb, 3, 3) and the posed bone heads
+    (T, nb, 3), as tensors in the model's dtype and device (no autograd)."""
     _check_motion(model, motion)
     rest = _rest(model, phenotype)
     dtype, device = rest["rest_vertices"].dtype, rest["rest_vertices"].device
     R = torch.as_tensor(motion.rotations, dtype=dtype, device=device)
     root = torch.as_tensor(motion.root_translation, dtype=dtype, device=device)
     parents = [int(p) for p in model.bone_parents]
-    scale = _root_scale(model, rest, motion)
     with torch.no_grad():
-        x = _fk_heads(parents, rest["rest_bone_heads"], R, scale * root)
-    return x.float().cpu().numpy()
+        x = _fk_heads(parents, rest["rest_bone_heads"], R, _root_scale(model, rest, motion) * root)
+    return rest, R, x
+
+
+def posed_bone_heads(model, phenotype: dict | None, motion: Motion) -> np.ndarray:
+    """Posed bone heads (T, nb, 3) float32, metres, Anny frame, without skinning
+    (``model.bone_labels`` order; the same heads :func:`pose_body` uses)."""
+    return _posed_heads(model, phenotype, motion)[2].float().cpu().numpy()
 
 
 def pose_body(
@@ -201,15 +206,8 @@ def world_bone_poses(model, phenotype: dict | None, motion: Motion) -> torch.Ten
     """The posed bone poses ``[Delta_c R_c | x_c]`` (T, nb, 4, 4), model dtype, that Anny's
     ``model(poses, phenotype_kwargs=phenotype, pose_parameterization="world")`` consumes
     (an independent route to the same vertices as :func:`pose_body`)."""
-    _check_motion(model, motion)
-    rest = _rest(model, phenotype)
-    dtype, device = rest["rest_vertices"].dtype, rest["rest_vertices"].device
-    R = torch.as_tensor(motion.rotations, dtype=dtype, device=device)
-    root = torch.as_tensor(motion.root_translation, dtype=dtype, device=device)
-    parents = [int(p) for p in model.bone_parents]
-    with torch.no_grad():
-        x = _fk_heads(parents, rest["rest_bone_heads"], R, _root_scale(model, rest, motion) * root)
-    W = torch.zeros(motion.n_frames, R.shape[1], 4, 4, dtype=dtype, device=device)
+    rest, R, x = _posed_heads(model, phenotype, motion)
+    W = torch.zeros(motion.n_frames, R.shape[1], 4, 4, dtype=R.dtype, device=R.device)
     W[..., :3, :3] = R @ rest["rest_bone_poses"][:, :3, :3]
     W[..., :3, 3] = x
     W[..., 3, 3] = 1.0
