@@ -37,6 +37,7 @@ from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.training import (
     JACOBIAN_WEIGHT,
+    FrameWindows,
     TrainerConfig,
     deformation_stage,
     kinetic_code_stage,
@@ -100,7 +101,7 @@ ABLATIONS: dict[str, SMFConfig] = {name: ablation_config(name) for name in SWITC
 # ----------------------------------------------------------------------------- stage 3
 
 
-class CorrectionWindows:
+class CorrectionWindows(FrameWindows):
     """Random crops of ``frames`` consecutive frames (several windows), for stage 3.
 
     A crop starts at frame 0 with probability ``p_start`` (the test-time situation: the
@@ -109,23 +110,10 @@ class CorrectionWindows:
     """
 
     def __init__(self, lengths, frames: int, batches: int = 50, p_start: float = 0.5, seed=0):
-        if len(lengths) == 0:
-            raise ValueError("CorrectionWindows needs at least one sequence")
         if not isinstance(frames, int) or frames < 1:
             raise ValueError(f"frames must be a positive int, got {frames!r}")
-        if not 0.0 <= p_start <= 1.0:
-            raise ValueError(f"p_start must lie in [0, 1], got {p_start!r}")
-        self.lengths = [int(t) for t in lengths]
-        self.frames, self.batches, self.p_start = frames, int(batches), float(p_start)
-        self.rng = np.random.default_rng(seed)
-
-    def __iter__(self):
-        for _ in range(self.batches):
-            i = int(self.rng.integers(0, len(self.lengths)))
-            T = self.lengths[i]
-            w = min(self.frames, T)
-            start = 0 if self.rng.random() < self.p_start else int(self.rng.integers(0, T - w + 1))
-            yield i, start, start + w
+        super().__init__(lengths, window=frames, batches=batches, seed=seed, p_start=p_start)
+        self.frames = frames
 
 
 def end_to_end_stage(model: SMF, sequences, config: TrainerConfig, frames: int = 64,

@@ -357,14 +357,18 @@ class FrameWindows:
     """Random windows of frames from mesh sequences, for stage 2 and 3.
 
     Each batch is ``(sequence_index, start, stop)``: one sequence, ``window`` consecutive
-    frames (the whole sequence if shorter). One epoch = ``batches`` windows.
+    frames (the whole sequence if shorter). With probability ``p_start`` a window starts
+    at frame 0 (the test-time situation for the temporal correction, whose state is zero
+    at a sequence's first frame), else anywhere. One epoch = ``batches`` windows.
     """
 
-    def __init__(self, lengths, window=16, batches=50, seed=0):
+    def __init__(self, lengths, window=16, batches=50, seed=0, p_start: float = 0.0):
         if len(lengths) == 0:
-            raise ValueError("FrameWindows needs at least one sequence")
+            raise ValueError(f"{type(self).__name__} needs at least one sequence")
+        if not 0.0 <= p_start <= 1.0:
+            raise ValueError(f"p_start must lie in [0, 1], got {p_start!r}")
         self.lengths = [int(t) for t in lengths]
-        self.window, self.batches = window, batches
+        self.window, self.batches, self.p_start = window, int(batches), float(p_start)
         self.rng = np.random.default_rng(seed)
 
     def __iter__(self):
@@ -372,7 +376,8 @@ class FrameWindows:
             i = int(self.rng.integers(0, len(self.lengths)))
             T = self.lengths[i]
             W = min(self.window, T)
-            start = int(self.rng.integers(0, T - W + 1))
+            at_zero = self.p_start > 0 and self.rng.random() < self.p_start
+            start = 0 if at_zero else int(self.rng.integers(0, T - W + 1))
             yield i, start, start + W
 
 
