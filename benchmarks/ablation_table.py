@@ -15,6 +15,13 @@
 
 Interrupted runs resume (every stage checkpoints under ``OUT/stages``). Uses one torch
 thread by default: the machine this was written on has 2 cores shared with others.
+On two cores, train two groups of methods at once (groups that share no stage), then
+evaluate them all::
+
+    python benchmarks/ablation_table.py --no-eval --methods njf_per_frame smf_no_codes smf_2d &
+    python benchmarks/ablation_table.py --no-eval --methods per_frame_codes smf_3d \
+        smf_3d_state_feedback
+    python benchmarks/ablation_table.py --skip-train
 """
 from __future__ import annotations
 
@@ -46,6 +53,7 @@ def main(argv=None) -> int:
     p.add_argument("--end-to-end-frames", type=int, default=StageSteps.end_to_end_frames)
     p.add_argument("--long-frames", type=int, default=4000)
     p.add_argument("--skip-train", action="store_true", help="evaluate existing checkpoints")
+    p.add_argument("--no-eval", action="store_true", help="train and save checkpoints only")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -70,6 +78,14 @@ def main(argv=None) -> int:
                                                   "preset": args.preset})
             timings[f"train_{name}"] = info["seconds"]
         print(f"trained {len(models)} methods in {timings['train_seconds'] / 60:.1f} min")
+    if args.no_eval:
+        return 0
+    if args.skip_train:  # the training times the checkpoints recorded
+        from smf_lite.models import SMF
+
+        for name in args.methods:
+            _, extra = SMF.load(out / f"{name}.pt", return_extra=True)
+            timings[f"train_{name}"] = extra.get("seconds")
 
     ckpts = [f"{n}={out / f'{n}.pt'}" for n in args.methods]
     common = [a for c in ckpts for a in ("--checkpoint", c)] + ["--preset", args.preset,

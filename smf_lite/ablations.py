@@ -154,14 +154,19 @@ def end_to_end_stage(model: SMF, sequences, config: TrainerConfig, frames: int =
 
 @dataclasses.dataclass
 class StageSteps:
-    """Optimiser steps and settings per training stage (one budget for every method)."""
+    """Optimiser steps and settings per training stage (one budget for every method).
 
-    kinetic: int = 300  # stage 1, the autoencoder
+    The defaults are the budget of ``benchmarks/ablation_table.py``: stages 1 and 2 as
+    ``python -m smf_lite train --preset small`` trains the shipped checkpoint, then 300
+    steps of stage 3 on two-window crops (about 40 min per group of methods on one core).
+    """
+
+    kinetic: int = 800  # stage 1, the autoencoder
     kinetic_lr: float = 2e-3  # stage 1 Adam learning rate
-    deformation: int = 400  # stage 2, f_D per frame on short windows
-    deformation_lr: float = 2e-3  # stage 2 Adam learning rate
-    deformation_window: int = 16  # frames per stage-2 step
-    end_to_end: int = 120  # stage 3 (or, per-frame methods, more of stage 2 on the same crops)
+    deformation: int = 4000  # stage 2, f_D per frame on short windows
+    deformation_lr: float = 3e-3  # stage 2 Adam learning rate
+    deformation_window: int = 8  # frames per stage-2 step
+    end_to_end: int = 300  # stage 3 (or, per-frame methods, more of stage 2 on the same crops)
     end_to_end_lr: float = 1e-3  # stage 3 Adam learning rate
     end_to_end_frames: int = 64  # frames per stage-3 step (two windows of W = 32)
     seed: int = 0

@@ -30,7 +30,12 @@ the rest pose.
 Global position (a choice beyond the paper; the Poisson solve only fixes shape): the
 network also predicts a per-frame offset o_k (3 numbers) from the global PointNet feature
 and the motion inputs; the mesh is then placed with its area-weighted centroid at
-``anchor_k + o_k`` (see :class:`smf_lite.models.SMF`).
+``anchor_k + o_k`` (see :class:`smf_lite.models.SMF`). With 3D keypoints o_k is a small,
+pose-dependent gap and is predicted from the pose alone, so a character that walks 20 m
+gets the same offsets as one walking on the spot; with 2D keypoints it carries the whole
+translation and also reads the scaled 2D centroid motion c_k - c_0
+(``offset_reads_centroid_motion``, default: only for D = 2; checkpoints written before the
+switch read it for D = 3 too, which made the placement extrapolate on long walks).
 
 Why a first-frame context: the codes describe gamma_k - gamma_0 only. If a clip does not
 start in the rest pose of X0, nothing else tells f_D the absolute pose of frame 0, so by
@@ -74,6 +79,8 @@ class DeformationConfig:
     n_layers: int = 3               # Linear layers of f_D (first split, last -> 9)
     offset_hidden: int = 64         # width of the global-offset head
     centroid_frequencies: int = 6   # L: sin/cos of the centroid at 2^0..2^(L-1) pi (0: off)
+    offset_reads_centroid_motion: bool | None = None  # offset head reads c_k - c_0;
+    # None: only for 2D keypoints (3D offsets then do not depend on where the body is)
 
     def __post_init__(self):
         for name in ("code_size", "pointnet_width", "pointnet_out", "hidden", "offset_hidden"):
@@ -87,11 +94,22 @@ class DeformationConfig:
                 f"DeformationConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim}")
         if self.n_wks < 0:
             raise ValueError(f"DeformationConfig.n_wks must be >= 0, got {self.n_wks}")
+        if self.offset_reads_centroid_motion not in (None, True, False):
+            raise ValueError(f"DeformationConfig.offset_reads_centroid_motion must be None, "
+                             f"True or False, got {self.offset_reads_centroid_motion!r}")
 
     @property
     def feature_dim(self) -> int:
         """Per-face feature size: centroid 3 + normal 3 + E WKS values."""
         return 6 + self.n_wks
+
+    @property
+    def reads_centroid_motion(self) -> bool:
+        """Whether the offset head reads c_k - c_0 (``offset_reads_centroid_motion``,
+        None meaning: only for 2D keypoints)."""
+        if self.offset_reads_centroid_motion is None:
+            return self.keypoint_dim == 2
+        return self.offset_reads_centroid_motion
 
     @property
     def face_dim(self) -> int:
@@ -196,8 +214,9 @@ class DeformationNet(nn.Module):
         self.head = nn.Linear(c.hidden, 9)
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
+        motion_dim = c.keypoint_dim if c.reads_centroid_motion else 0
         self.offset = nn.Sequential(
-            nn.Linear(c.pointnet_out + c.frame_dim + c.keypoint_dim, c.offset_hidden), nn.ReLU(),
+            nn.Linear(c.pointnet_out + c.frame_dim + motion_dim, c.offset_hidden), nn.ReLU(),
             nn.Linear(c.offset_hidden, 3))
         nn.init.zeros_(self.offset[-1].weight)
         nn.init.zeros_(self.offset[-1].bias)
@@ -226,7 +245,8 @@ class DeformationNet(nn.Module):
         frame_inputs : (T, frame_dim) tensor
             Per-frame code (and first-frame context) from :meth:`SMF.motion_inputs`.
         centroid_motion : (T, D) tensor
-            c_k - c_0, the keypoint centroid's motion (scaled).
+            c_k - c_0, the keypoint centroid's motion (scaled); read by the offset head
+            only with ``offset_reads_centroid_motion``.
         face_term : optional tuple from :meth:`face_term` (reuse it across windows).
 
         Returns
@@ -241,5 +261,8 @@ class DeformationNet(nn.Module):
         R = self.head(self.trunk(h)).unflatten(-1, (3, 3))                   # (T, m, 3, 3)
         J0 = ctx.J0.to(R)
         J = (J0 + R) @ J0                                                    # (T, m, 3, 3)
-        o_in = torch.cat([g.expand(T, -1), frame_inputs, centroid_motion], dim=-1)
+        parts = [g.expand(T, -1), frame_inputs]
+        if self.config.reads_centroid_motion:
+            parts.append(centroid_motion)
+        o_in = torch.cat(parts, dim=-1)
         return J, self.offset(o_in)                                          # (T, 3)

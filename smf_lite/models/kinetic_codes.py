@@ -27,6 +27,12 @@ turns on the spot like one that does not; the deformation model turns its Jacobi
 the same rotation. Displacements are divided by a scalar ``scale`` (a buffer fitted once on the training
 data with :meth:`KineticAutoencoder.fit_scale`) so that the network sees numbers near 1.
 
+Long sequences (a choice beyond the paper): the autoencoder is trained on crops of at most
+128 frames. A sequence longer than ``max_context`` frames is encoded in overlapping chunks
+of that length, cross-faded in the overlaps (:func:`chunk_bounds`): memory stays bounded
+and no frame position exceeds what training saw. Displacements are still taken from the
+sequence's own frame 0, so a chunk's codes mean what they mean in a short clip.
+
 Shapes: B sequences in a batch, T frames, K keypoints, D dimensions per keypoint.
 """
 from __future__ import annotations
@@ -41,6 +47,7 @@ from torch import nn
 __all__ = [
     "KineticAutoencoder",
     "KineticCodeConfig",
+    "chunk_bounds",
     "frame_rotations",
     "keypoint_displacements",
     "reconstruction_loss",
@@ -62,6 +69,9 @@ class KineticCodeConfig:
     centre_keypoints: bool = True  # take keypoints relative to their per-frame centroid
     canonical_rotation: bool = True  # also turn each frame back by its best-fit rotation
     time_period: float = 10000.0   # longest period of the sinusoidal frame encoding
+    max_context: int | None = 128  # frames attended over at once: longer sequences are
+    # encoded in overlapping chunks of this length (bounded memory, and frame positions
+    # stay in the range seen in training); None: always the whole sequence
 
     def __post_init__(self):
         for name in ("n_keypoints", "d_model", "n_heads", "n_layers", "d_ff"):
@@ -79,6 +89,11 @@ class KineticCodeConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"KineticCodeConfig.dropout must be in [0, 1), got {self.dropout}")
+        if self.max_context is not None and (not isinstance(self.max_context, int)
+                                             or isinstance(self.max_context, bool)
+                                             or self.max_context < 8):
+            raise ValueError(f"KineticCodeConfig.max_context must be None or an int >= 8, "
+                             f"got {self.max_context!r}")
 
     @property
     def code_size(self) -> int:
@@ -227,6 +242,45 @@ class _AttentionStack(nn.Module):
         return self.project(self.norm(h))                                            # (B, T, out)
 
 
+def chunk_bounds(n_frames: int, length: int) -> list[tuple[int, int]]:
+    """Overlapping chunks (start, stop) of ``length`` frames covering 0..T-1.
+
+    Neighbours overlap by ``length // 4`` frames; the last chunk ends at T. One chunk
+    (0, T) when T <= length.
+    """
+    if n_frames <= length:
+        return [(0, n_frames)]
+    hop = length - length // 4
+    starts = list(range(0, n_frames - length, hop)) + [n_frames - length]
+    return [(s, s + length) for s in starts]
+
+
+def _chunked(stack, x: torch.Tensor, length: int | None) -> torch.Tensor:
+    """Apply an attention stack to (B, T, C) inputs in overlapping chunks of ``length``.
+
+    Each chunk is encoded on its own (frame positions restart at 0, as in the training
+    crops); in an overlap the two chunks' outputs are cross-faded linearly.
+    """
+    T = x.shape[1]
+    if length is None or T <= length:
+        return stack(x, None)
+    overlap = length // 4
+    out, total = None, x.new_zeros(T)
+    for s, e in chunk_bounds(T, length):
+        y = stack(x[:, s:e], None)                                  # (B, L, out)
+        k = torch.arange(e - s, dtype=x.dtype, device=x.device)
+        w = torch.ones_like(k)
+        if s > 0:
+            w = torch.minimum(w, (k + 1) / (overlap + 1))
+        if e < T:
+            w = torch.minimum(w, (e - s - k) / (overlap + 1))
+        if out is None:
+            out = x.new_zeros(x.shape[0], T, y.shape[-1])
+        out[:, s:e] += y * w[None, :, None]
+        total[s:e] += w
+    return out / total[None, :, None]
+
+
 class KineticAutoencoder(nn.Module):
     """Self-attention autoencoder whose per-frame latents are the kinetic codes.
 
@@ -322,8 +376,21 @@ class KineticAutoencoder(nn.Module):
         z : (T, K*D) or (B, T, K*D) tensor; rows at padded frames are meaningless.
         """
         kp, single, mask = self._prepare(keypoints, lengths, padding_mask)
-        z = self.encoder(self.displacements(kp), mask)                # (B, T, K*D)
+        z = self._apply(self.encoder, self.displacements(kp), mask)   # (B, T, K*D)
         return z[0] if single else z
+
+    def _apply(self, stack, x: torch.Tensor, mask) -> torch.Tensor:
+        """Run the encoder or decoder stack, in chunks of ``max_context`` frames if longer."""
+        L = self.config.max_context
+        if L is None or x.shape[1] <= L:
+            return stack(x, mask)
+        if mask is None:
+            return _chunked(stack, x, L)
+        out = x.new_zeros(x.shape[:2] + (self.config.code_size,))   # one sequence at a time
+        for b in range(x.shape[0]):
+            n = int((~mask[b]).sum())
+            out[b, :n] = _chunked(stack, x[b:b + 1, :n], L)[0]
+        return out
 
     def decode(self, codes: torch.Tensor, padding_mask=None) -> torch.Tensor:
         """Decoded displacements gamma_hat^delta (Eq. 5), in keypoint units.
@@ -332,14 +399,14 @@ class KineticAutoencoder(nn.Module):
         """
         single = codes.dim() == 2
         c = codes.unsqueeze(0) if single else codes
-        out = self.decoder(c, padding_mask) * self.scale.to(c)         # (B, T, K*D)
+        out = self._apply(self.decoder, c, padding_mask) * self.scale.to(c)  # (B, T, K*D)
         out = out.unflatten(-1, (self.config.n_keypoints, self.config.keypoint_dim))
         return out[0] if single else out
 
     def forward(self, keypoints, lengths=None, padding_mask=None):
         """Encode then decode: returns (codes, reconstructed displacements)."""
         kp, single, mask = self._prepare(keypoints, lengths, padding_mask)
-        z = self.encoder(self.displacements(kp), mask)
+        z = self._apply(self.encoder, self.displacements(kp), mask)
         rec = self.decode(z, mask)
         return (z[0], rec[0]) if single else (z, rec)
 

@@ -126,6 +126,13 @@ class SMFConfig:
         if isinstance(d.get("deformation"), dict) and "centroid_frequencies" not in d["deformation"]:
             # checkpoints written before the switch existed had no centroid encoding
             d["deformation"] = {**d["deformation"], "centroid_frequencies": 0}
+        if isinstance(d.get("kinetic"), dict) and "max_context" not in d["kinetic"]:
+            # before chunked encoding the encoder always attended over the whole sequence
+            d["kinetic"] = {**d["kinetic"], "max_context": None}
+        if isinstance(d.get("deformation"), dict) and \
+                "offset_reads_centroid_motion" not in d["deformation"]:
+            # before the switch the offset head always read the centroid motion
+            d["deformation"] = {**d["deformation"], "offset_reads_centroid_motion": True}
         return cls(**d)
 
 
