@@ -86,6 +86,9 @@ def main(argv=None) -> int:
         for name in args.methods:
             _, extra = SMF.load(out / f"{name}.pt", return_extra=True)
             timings[f"train_{name}"] = extra.get("seconds")
+            timings["steps"] = extra.get("steps")
+    else:
+        timings["steps"] = dataclasses.asdict(steps)
 
     ckpts = [f"{n}={out / f'{n}.pt'}" for n in args.methods]
     common = [a for c in ckpts for a in ("--checkpoint", c)] + ["--preset", args.preset,

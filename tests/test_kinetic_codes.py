@@ -6,6 +6,7 @@ import torch
 from smf_lite.models.kinetic_codes import (
     KineticAutoencoder,
     KineticCodeConfig,
+    chunk_bounds,
     frame_rotations,
     keypoint_displacements,
     pad_sequences,
@@ -92,6 +93,38 @@ def test_attention_sees_the_whole_sequence():
         assert (model.encode(kp)[1] - model.encode(kp2)[1]).abs().max() > 1e-4
 
 
+@pytest.mark.parametrize("T", [20, 32, 33, 100])
+def test_chunks_cover_every_frame_in_order(T):
+    bounds = chunk_bounds(T, 32)
+    assert bounds[0][0] == 0 and bounds[-1][1] == T
+    assert all(e - s == min(T, 32) for s, e in bounds)
+    assert all(s2 < e1 and s2 > s1 for (s1, e1), (s2, _) in zip(bounds, bounds[1:]))
+
+
+def test_long_sequences_are_encoded_in_chunks_of_max_context():
+    """Beyond ``max_context`` frames each chunk is encoded on its own: the first chunk's
+    interior equals encoding those frames alone, no code depends on frames more than
+    one chunk away, and ``max_context=None`` attends over everything."""
+    torch.manual_seed(0)
+    chunked = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, max_context=32)).eval()
+    whole = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, max_context=None)).eval()
+    whole.load_state_dict(chunked.state_dict())
+    kp = _motion(100)
+    kp2 = kp.clone()
+    kp2[-1, 2] += 0.3
+    with torch.no_grad():
+        z = chunked.encode(kp)
+        first = chunked.encoder(chunked.displacements(kp[None])[:, :32], None)[0]
+        torch.testing.assert_close(z[:24], first[:24])   # before the first overlap
+        torch.testing.assert_close(chunked.encode(kp2)[:50], z[:50])
+        assert (whole.encode(kp2)[1] - whole.encode(kp)[1]).abs().max() > 1e-4
+        torch.testing.assert_close(chunked.encode(kp[:32]), whole.encode(kp[:32]))
+        batch = chunked.encode(torch.stack([kp, kp]), lengths=[100, 60])
+        torch.testing.assert_close(batch[0], z)
+        torch.testing.assert_close(batch[1, :60], chunked.encode(kp[:60]))
+        assert torch.isfinite(chunked.decode(z)).all()
+
+
 def test_reconstruction_error_falls_during_training():
     torch.manual_seed(0)
     seqs = [_motion(40, seed=s, freq=f) for s, f in [(0, 0.7), (1, 1.0), (2, 1.4)]]
@@ -145,3 +178,5 @@ def test_bad_inputs_give_clear_errors():
         KineticCodeConfig(d_model=30, n_heads=4)
     with pytest.raises(ValueError, match="keypoint_dim"):
         KineticCodeConfig(keypoint_dim=4)
+    with pytest.raises(ValueError, match="max_context"):
+        KineticCodeConfig(max_context=4)

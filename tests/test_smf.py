@@ -63,6 +63,27 @@ def test_untrained_model_moves_the_rest_mesh_with_the_keypoints(mesh):
                                atol=1e-5)
 
 
+@pytest.mark.parametrize("legacy", [False, True])
+def test_a_walk_anywhere_moves_the_mesh_by_the_same_amount(mesh, legacy):
+    """3D keypoints: adding a trajectory t_k (a 50 m walk) to every keypoint of frame k
+    moves frame k's mesh by exactly t_k, as the offsets read the pose only. The legacy
+    offset head (reading c_k - c_0) extrapolates instead."""
+    V, F = mesh
+    torch.manual_seed(0)
+    model = SMF(SMFConfig(n_keypoints=K, deformation=DeformationConfig(
+        n_wks=8, n_eigen=24, hidden=32, offset_reads_centroid_motion=legacy or None))).eval()
+    torch.nn.init.normal_(model.deformation.head.weight, std=0.05)
+    torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.05)
+    kp = _keypoints(T=8)
+    walk = np.zeros((8, 1, 3), np.float32)
+    walk[:, 0, 0] = np.linspace(0.0, 50.0, 8)
+    gap = model.animate(V, F, kp + walk) - model.animate(V, F, kp) - walk
+    if legacy:
+        assert np.abs(gap).max() > 1e-3
+    else:
+        np.testing.assert_allclose(gap, 0.0, atol=2e-4)
+
+
 def test_2d_keypoints_keep_the_rest_frame(mesh):
     V, F = mesh
     model = _model(D=2)
@@ -201,5 +222,10 @@ def test_config_dict_round_trip_and_legacy_fields():
     assert SMFConfig.from_dict(d).to_dict() == d
     del d["deformation"]["centroid_frequencies"]  # a checkpoint from before the switch
     assert SMFConfig.from_dict(d).deformation.centroid_frequencies == 0
+    del d["deformation"]["offset_reads_centroid_motion"], d["kinetic"]["max_context"]
+    old = SMFConfig.from_dict(d)  # before the long-sequence switches: the old behaviour
+    assert old.deformation.reads_centroid_motion and old.kinetic.max_context is None
+    assert not cfg.deformation.reads_centroid_motion and cfg.kinetic.max_context == 128
+    assert SMFConfig(n_keypoints=K, keypoint_dim=2).deformation.reads_centroid_motion
     with pytest.raises(ValueError, match="unknown SMFConfig fields"):
         SMFConfig.from_dict({**cfg.to_dict(), "colour": 1})
