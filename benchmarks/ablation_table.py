@@ -21,6 +21,7 @@ evaluate them all::
     python benchmarks/ablation_table.py --no-eval --methods njf_per_frame smf_no_codes smf_2d &
     python benchmarks/ablation_table.py --no-eval --methods per_frame_codes smf_3d \
         smf_3d_state_feedback
+    wait
     python benchmarks/ablation_table.py --skip-train
 """
 from __future__ import annotations
