@@ -11,7 +11,11 @@
        ... --split unseen-shape ...
        ... --split long --long-frames 4000 --drift-plot OUT/drift.png
 
-3. prints the wall time of each part (``OUT/timings.json``).
+3. prints the wall time of each part (``OUT/timings.json``);
+4. measures what the correction does (``OUT/correction_effect.json``): for each SMF method
+   beside its per-frame twin (same trunk, same stage-3 crops) the mean stage-3 loss over
+   the last 50 steps, and on the first unseen-motion sequence the mean norm of the
+   correctives beside f_D's Jacobian error.
 
 Interrupted runs resume (every stage checkpoints under ``OUT/stages``). Uses one torch
 thread by default: the machine this was written on has 2 cores shared with others.
@@ -109,9 +113,52 @@ def main(argv=None) -> int:
               "--long-frames", str(args.long_frames), "--json", str(out / "long.json"),
               "--drift-plot", str(out / "drift.png")])
     timings["evaluate_long_seconds"] = time.perf_counter() - t0
+    effect = correction_effect(out, args.methods, args.data or args.preset)
+    atomic_write_text(out / "correction_effect.json", json.dumps(effect, indent=1))
+    print(json.dumps(effect, indent=1))
     atomic_write_text(out / "timings.json", json.dumps(timings, indent=1))
     print(json.dumps(timings, indent=1))
     return 0
+
+
+TWINS = {"smf_no_codes": "njf_per_frame", "smf_3d": "per_frame_codes",
+         "smf_3d_state_feedback": "per_frame_codes"}
+"""SMF method -> the per-frame method trained from the same trunk on the same crops."""
+
+
+def correction_effect(out: Path, methods, data, last: int = 50) -> dict:
+    """Stage-3 loss of each SMF method beside its per-frame twin, and corrective sizes."""
+    from data_tools.dataset import load_dataset
+    from smf_lite.models import SMF
+
+    def final_loss(name):
+        path = out / "stages" / f"{name}_end_to_end_last.pt"
+        if not path.is_file():
+            return None
+        history = torch.load(path, weights_only=False)["history"]
+        return float(sum(h["loss"] for h in history[-last:]) / len(history[-last:]))
+
+    def norm(J):  # mean Frobenius norm per face and frame
+        return float(J.flatten(-2).norm(dim=-1).mean())
+
+    seq = load_dataset(data).split("unseen_motion")[0]
+    report = {"last_steps": last, "sequence": seq.id, "methods": {}}
+    for name, twin in TWINS.items():
+        if name not in methods or twin not in methods:
+            continue
+        model = SMF.load(out / f"{name}.pt")
+        kp = seq.keypoints if model.config.keypoint_dim == 3 else seq.keypoints_2d
+        with torch.no_grad():
+            ctx = model.prepare(seq.rest_vertices, seq.faces)
+            posed, _ = model.posed_jacobians(ctx, model.check_keypoints(kp))
+            corrected = model.correction(posed, ctx.J0)
+            gt = ctx.solver.jacobians(torch.as_tensor(seq.vertices, dtype=torch.float32))
+        report["methods"][name] = {
+            "twin": twin, "loss": final_loss(name), "twin_loss": final_loss(twin),
+            "corrective_norm": norm(corrected.correctives),
+            "posed_jacobian_error": norm(posed - gt),
+            "corrected_jacobian_error": norm(corrected.jacobians - gt)}
+    return report
 
 
 if __name__ == "__main__":

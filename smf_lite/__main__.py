@@ -51,6 +51,8 @@ def add_train_arguments(p):
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
     p.add_argument("--deformation-steps", type=int, default=None, help="override stage-2 steps")
     p.add_argument("--threads", type=int, default=1, help="torch threads (shared CPUs: keep 1)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seeds the initial weights and the training batches")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
@@ -77,17 +79,19 @@ def run_train(args) -> Path:
     names = list(dataset.keypoint_names)
     config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
                        keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes)
+    torch.manual_seed(args.seed)
     model = SMF(config)
     out = Path(args.out or f"runs/smf_{args.preset}.pt")
     work = Path(args.work) if args.work else out.with_suffix(".work")
     print(f"training on {len(train)} sequences of {dataset.root} "
           f"({sum(s.n_frames for s in train)} frames); stage checkpoints in {work}")
-    result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet)
+    result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,
+                       seed=args.seed)
     seconds = time.perf_counter() - t0
     extra = {
         "method": "per_frame_codes" if config.use_kinetic_codes else "njf_per_frame",
         "command": "python -m smf_lite " + " ".join(sys.argv[1:]) if sys.argv else "",
-        "preset": args.preset, "dataset": str(dataset.root),
+        "preset": args.preset, "seed": args.seed, "dataset": str(dataset.root),
         "train_sequences": len(train), "training_preset": dataclasses.asdict(preset),
         "wall_seconds": seconds,
         "stage_seconds": {k: (v.elapsed if v is not None else 0.0)

@@ -156,11 +156,11 @@ def end_to_end_stage(model: SMF, sequences, config: TrainerConfig, frames: int =
 class StageSteps:
     """Optimiser steps and settings per training stage (one budget for every method).
 
-    The defaults are the budget of ``benchmarks/ablation_table.py``: stage 2 as
-    ``python -m smf_lite train --preset small`` trains the shipped checkpoint, stage 1
-    five times longer (the autoencoder is cheap, and on held-out motions its
-    reconstruction error fell from 5.8 cm at 800 steps to 4.4 cm at 4,000), then 300 steps
-    of stage 3 on two-window crops (about 40 min per group of methods on one core).
+    The defaults are the budget of ``benchmarks/ablation_table.py`` and of
+    ``python -m smf_lite train --preset small`` for stages 1 and 2 (4,000 steps each; the
+    autoencoder is cheap, and 4,000 steps instead of 800 cut its held-out reconstruction
+    error from 3.3 to 2.4 cm per keypoint), then 300 steps of stage 3 on two-window crops
+    (about 40 min per group of methods on one core).
     """
 
     kinetic: int = 4000  # stage 1, the autoencoder

@@ -439,7 +439,7 @@ class TrainingPreset:
 
 TRAINING_PRESETS = {
     "tiny": TrainingPreset("tiny", kinetic_steps=150, deformation_steps=150),
-    "small": TrainingPreset("small", kinetic_steps=800, deformation_steps=4000, window=8,
+    "small": TrainingPreset("small", kinetic_steps=4000, deformation_steps=4000, window=8,
                             deformation_lr=3e-3),
 }
 

@@ -75,6 +75,14 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
     model, extra = SMF.load(ckpt, return_extra=True)
     assert extra["wall_seconds"] > 0 and extra["train_sequences"] > 0
     assert model.config.n_keypoints == len(model.config.keypoint_names)
+    assert extra["seed"] == 0
+    # seeded: the same command in a fresh folder gives the same weights, another seed not
+    for seed, same in (("0", True), ("1", False)):
+        again = tmp_path / f"seed{seed}.pt"
+        assert main(["train", "--preset", "tiny", "--out", str(again), "--kinetic-steps", "3",
+                     "--deformation-steps", "3", "--quiet", "--seed", seed]) == 0
+        w, w2 = model.state_dict(), SMF.load(again).state_dict()
+        assert all(torch.equal(w[k], w2[k]) for k in w) == same
     # training resumes: a second run with the same work folder does no new steps
     assert main(["train", "--preset", "tiny", "--out", str(ckpt), "--kinetic-steps", "3",
                  "--deformation-steps", "3", "--quiet"]) == 0

@@ -1,4 +1,6 @@
 """Kinetic-code autoencoder: displacements, masking, training, D = 2 and 3, bad input."""
+import itertools
+
 import numpy as np
 import pytest
 import torch
@@ -98,7 +100,7 @@ def test_chunks_cover_every_frame_in_order(T):
     bounds = chunk_bounds(T, 32)
     assert bounds[0][0] == 0 and bounds[-1][1] == T
     assert all(e - s == min(T, 32) for s, e in bounds)
-    assert all(s2 < e1 and s2 > s1 for (s1, e1), (s2, _) in zip(bounds, bounds[1:]))
+    assert all(s1 < s2 < e1 for (s1, e1), (s2, _) in itertools.pairwise(bounds))
 
 
 def test_long_sequences_are_encoded_in_chunks_of_max_context():

@@ -193,7 +193,7 @@ def test_checkpoint_mismatches_are_named(mesh, tmp_path):
 def test_two_triangulations_of_one_body_get_the_same_motion():
     """The shipped model animates one Anny body on two learning meshes (2,454 and 1,226
     faces) with the same keypoints. Lifted to Anny's full resolution the two animations
-    agree to within 3 cm (measured: 0.3 cm on the walk), far below the motion itself and
+    agree to within 3 cm (measured: 0.32 cm on the walk), far below the motion itself and
     below either one's error against the ground truth (about 5 cm)."""
     from data_tools.dataset import load_dataset
     from smf_lite.checkpoint import shipped_checkpoint
