@@ -37,6 +37,7 @@ from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.training import (
     JACOBIAN_WEIGHT,
+    TRAINING_PRESETS,
     FrameWindows,
     TrainerConfig,
     deformation_stage,
@@ -152,22 +153,25 @@ def end_to_end_stage(model: SMF, sequences, config: TrainerConfig, frames: int =
 # ----------------------------------------------------------------------------- all stages
 
 
+_SMALL = TRAINING_PRESETS["small"]
+
+
 @dataclasses.dataclass
 class StageSteps:
     """Optimiser steps and settings per training stage (one budget for every method).
 
-    The defaults are the budget of ``benchmarks/ablation_table.py`` and of
-    ``python -m smf_lite train --preset small`` for stages 1 and 2 (4,000 steps each; the
-    autoencoder is cheap, and 4,000 steps instead of 800 cut its held-out reconstruction
-    error from 3.3 to 2.4 cm per keypoint), then 300 steps of stage 3 on two-window crops
-    (about 40 min per group of methods on one core).
+    The defaults are the budget of ``benchmarks/ablation_table.py``: stages 1 and 2 take
+    their steps, learning rates and window from ``TRAINING_PRESETS["small"]`` (what
+    ``python -m smf_lite train --preset small`` runs; 4,000 autoencoder steps instead of
+    800 cut its held-out reconstruction error from 3.3 to 2.4 cm per keypoint), then 300
+    steps of stage 3 on two-window crops (about 40 min per group of methods on one core).
     """
 
-    kinetic: int = 4000  # stage 1, the autoencoder
-    kinetic_lr: float = 2e-3  # stage 1 Adam learning rate
-    deformation: int = 4000  # stage 2, f_D per frame on short windows
-    deformation_lr: float = 3e-3  # stage 2 Adam learning rate
-    deformation_window: int = 8  # frames per stage-2 step
+    kinetic: int = _SMALL.kinetic_steps  # stage 1, the autoencoder
+    kinetic_lr: float = _SMALL.kinetic_lr  # stage 1 Adam learning rate
+    deformation: int = _SMALL.deformation_steps  # stage 2, f_D per frame on short windows
+    deformation_lr: float = _SMALL.deformation_lr  # stage 2 Adam learning rate
+    deformation_window: int = _SMALL.window  # frames per stage-2 step
     end_to_end: int = 300  # stage 3 (or, per-frame methods, more of stage 2 on the same crops)
     end_to_end_lr: float = 1e-3  # stage 3 Adam learning rate
     end_to_end_frames: int = 64  # frames per stage-3 step (two windows of W = 32)

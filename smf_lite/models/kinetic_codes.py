@@ -255,15 +255,14 @@ def chunk_bounds(n_frames: int, length: int) -> list[tuple[int, int]]:
     return [(s, s + length) for s in starts]
 
 
-def _chunked(stack, x: torch.Tensor, length: int | None) -> torch.Tensor:
-    """Apply an attention stack to (B, T, C) inputs in overlapping chunks of ``length``.
+def _chunked(stack, x: torch.Tensor, length: int) -> torch.Tensor:
+    """Apply an attention stack to (B, T, C) unpadded inputs in overlapping chunks of
+    ``length`` frames.
 
     Each chunk is encoded on its own (frame positions restart at 0, as in the training
     crops); in an overlap the two chunks' outputs are cross-faded linearly.
     """
     T = x.shape[1]
-    if length is None or T <= length:
-        return stack(x, None)
     overlap = length // 4
     out, total = None, x.new_zeros(T)
     for s, e in chunk_bounds(T, length):

@@ -123,17 +123,22 @@ class SMFConfig:
         if unknown:
             raise ValueError(f"unknown SMFConfig fields {sorted(unknown)}; known: {sorted(known)}")
         d = dict(d)
-        if isinstance(d.get("deformation"), dict) and "centroid_frequencies" not in d["deformation"]:
-            # checkpoints written before the switch existed had no centroid encoding
-            d["deformation"] = {**d["deformation"], "centroid_frequencies": 0}
-        if isinstance(d.get("kinetic"), dict) and "max_context" not in d["kinetic"]:
-            # before chunked encoding the encoder always attended over the whole sequence
-            d["kinetic"] = {**d["kinetic"], "max_context": None}
-        if isinstance(d.get("deformation"), dict) and \
-                "offset_reads_centroid_motion" not in d["deformation"]:
-            # before the switch the offset head always read the centroid motion
-            d["deformation"] = {**d["deformation"], "offset_reads_centroid_motion": True}
+        for (part, name), legacy in _LEGACY_FIELDS.items():
+            if isinstance(d.get(part), dict) and name not in d[part]:
+                d[part] = {**d[part], name: legacy}
         return cls(**d)
+
+
+_LEGACY_FIELDS = {
+    # checkpoints written before the switch existed had no centroid encoding
+    ("deformation", "centroid_frequencies"): 0,
+    # before chunked encoding the encoder always attended over the whole sequence
+    ("kinetic", "max_context"): None,
+    # before the switch the offset head always read the centroid motion
+    ("deformation", "offset_reads_centroid_motion"): True,
+}
+"""(sub-config, field) -> the value a checkpoint that does not name the field was trained
+with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
 
 
 def _flatten(d: dict, prefix="") -> dict:
