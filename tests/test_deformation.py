@@ -44,7 +44,7 @@ def test_untrained_network_returns_the_rest_jacobians(ctx):
 
 def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
     """W_face a_f + W_frame b_k == W [a_f; b_k]: compare with a naive per-(frame, face) loop."""
-    net = _net(randomise=True)
+    net = _net(randomise=True, jacobian_form="residual")
     T = 3
     frame_inputs = torch.randn(T, net.config.frame_dim)
     with torch.no_grad():
@@ -106,3 +106,28 @@ def test_config_validation():
         DeformationConfig(hidden=0)
     with pytest.raises(TypeError, match="DeformationConfig"):
         DeformationNet({"hidden": 3})
+
+
+def test_rotation_stretch_output_is_a_rotation_times_a_stretch():
+    """Zero output is the rest pose; with S = 0 the Jacobian is an exact rotation on the
+    tangent plane (J^T J = J0), whatever the 6D part; S scales it symmetrically."""
+
+    from smf_lite.models.deformation import jacobians_from_output
+
+    m = trimesh.creation.icosphere(subdivisions=1)
+    J0 = prepare_mesh(m.vertices, m.faces, DeformationConfig(n_wks=4, n_eigen=8)).J0.double()
+    zero = torch.zeros(2, len(m.faces), 12, dtype=torch.float64)
+    torch.testing.assert_close(jacobians_from_output(zero, J0, "rotation_stretch"),
+                               J0.expand(2, -1, -1, -1))
+    out = zero.clone()
+    out[..., :6] = torch.randn(2, len(m.faces), 6, dtype=torch.float64)
+    J = jacobians_from_output(out, J0, "rotation_stretch")
+    torch.testing.assert_close(J.transpose(-1, -2) @ J, J0.expand_as(J))
+    out[..., 6:9] = 0.5                                      # S = 0.5 I: a 1.5x stretch
+    J = jacobians_from_output(out, J0, "rotation_stretch")
+    torch.testing.assert_close(J.transpose(-1, -2) @ J, 2.25 * J0.expand_as(J))
+
+
+def test_unknown_jacobian_form_is_named():
+    with pytest.raises(ValueError, match="jacobian_form"):
+        DeformationConfig(jacobian_form="free")

@@ -6,6 +6,7 @@ import trimesh
 
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.deformation import DeformationConfig
+from smf_lite.models.kinetic_codes import KineticCodeConfig
 
 K = 4
 
@@ -229,3 +230,36 @@ def test_config_dict_round_trip_and_legacy_fields():
     assert SMFConfig(n_keypoints=K, keypoint_dim=2).deformation.reads_centroid_motion
     with pytest.raises(ValueError, match="unknown SMFConfig fields"):
         SMFConfig.from_dict({**cfg.to_dict(), "colour": 1})
+
+
+@pytest.mark.parametrize("degrees", [30.0, 90.0, 180.0, -135.0])
+def test_turning_the_keypoints_about_the_vertical_turns_the_mesh(mesh, degrees):
+    """Heading equivariance by construction: keypoints turned by any angle about z give the
+    mesh turned by the same angle (frame 0's heading is taken out and put back). Without the
+    switch a randomised f_D does not have this property."""
+    V, F = mesh
+    kp = _keypoints(T=8)
+    a = np.radians(degrees)
+    Q = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]],
+                 dtype=np.float32)
+    results = {}
+    for heading in (True, False):
+        model = _model(randomise=True, kinetic=KineticCodeConfig(heading=heading))
+        model.kinetic.fit_scale([kp])
+        torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.05)
+        results[heading] = np.abs(model.animate(V, F, kp @ Q.T)
+                                  - model.animate(V, F, kp) @ Q.T).max()
+    assert results[True] < 2e-5
+    assert results[False] > 1e-3
+
+
+def test_heading_of_a_turned_first_frame_is_the_turn():
+    from smf_lite.models.kinetic_codes import heading_rotation
+
+    kp = torch.from_numpy(_keypoints(T=3))
+    ref = kp[0] - kp[0].mean(0)
+    a = 0.7
+    Q = torch.tensor([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0],
+                      [0.0, 0.0, 1.0]], dtype=torch.float32)
+    torch.testing.assert_close(heading_rotation(kp, ref), torch.eye(3), atol=1e-6, rtol=0)
+    torch.testing.assert_close(heading_rotation(kp @ Q.T, ref), Q, atol=1e-6, rtol=0)

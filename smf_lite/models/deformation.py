@@ -59,8 +59,46 @@ __all__ = [
     "MeshContext",
     "PerFacePointNet",
     "area_weighted_centroid",
+    "jacobians_from_output",
     "prepare_mesh",
 ]
+
+
+JACOBIAN_FORMS = {"residual": 9, "rotation_stretch": 12}
+"""f_D's output form -> numbers per face (see :func:`jacobians_from_output`)."""
+
+
+def jacobians_from_output(out: torch.Tensor, J0: torch.Tensor, form: str) -> torch.Tensor:
+    """f_D's raw per-face output -> posed Jacobians; zero output gives J0 (the rest pose).
+
+    Parameters
+    ----------
+    out : (..., m, 9) or (..., m, 12) tensor
+    J0 : (m, 3, 3) rest Jacobians (tangent projectors)
+    form : "residual" (9 numbers R: J = (J0 + R) J0, the paper's Eq. 8) or
+        "rotation_stretch" (12 numbers: a rotation Q from two vectors e1 + u, e2 + v by
+        Gram-Schmidt, the continuous 6D representation, and a symmetric stretch S from
+        6 numbers; J = Q (I + S) J0: an average of such outputs is still a rotation times
+        a stretch, never the shrink an average of free 3x3 matrices is)
+
+    Returns
+    -------
+    J : (..., m, 3, 3) tensor
+    """
+    if form == "residual":
+        return (J0 + out.unflatten(-1, (3, 3))) @ J0
+    eye = torch.eye(3, dtype=out.dtype, device=out.device)
+    a = out[..., 0:3] + eye[0]
+    b = out[..., 3:6] + eye[1]
+    x = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    b = b - (x * b).sum(-1, keepdim=True) * x
+    y = b / b.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    Q = torch.stack([x, y, torch.linalg.cross(x, y)], dim=-1)       # (..., m, 3, 3) columns
+    d, o = out[..., 6:9], out[..., 9:12]
+    S = torch.stack([d[..., 0], o[..., 0], o[..., 1],
+                     o[..., 0], d[..., 1], o[..., 2],
+                     o[..., 1], o[..., 2], d[..., 2]], -1).unflatten(-1, (3, 3))
+    return Q @ (eye + S) @ J0
 
 
 @dataclass
@@ -81,6 +119,9 @@ class DeformationConfig:
     centroid_frequencies: int = 6   # L: sin/cos of the centroid at 2^0..2^(L-1) pi (0: off)
     offset_reads_centroid_motion: bool | None = None  # offset head reads c_k - c_0;
     # None: only for 2D keypoints (3D offsets then do not depend on where the body is)
+    jacobian_form: str = "rotation_stretch"  # "residual": J = (J0 + R) J0, the paper's free
+    # 3x3 residual; "rotation_stretch": J = Q (I + S) J0, a rotation Q (6D representation)
+    # times a symmetric stretch S, both in the rest frame (limbs stay rigid, no shrinking)
 
     def __post_init__(self):
         for name in ("code_size", "pointnet_width", "pointnet_out", "hidden", "offset_hidden"):
@@ -94,6 +135,9 @@ class DeformationConfig:
                 f"DeformationConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim}")
         if self.n_wks < 0:
             raise ValueError(f"DeformationConfig.n_wks must be >= 0, got {self.n_wks}")
+        if self.jacobian_form not in JACOBIAN_FORMS:
+            raise ValueError(f"DeformationConfig.jacobian_form must be one of "
+                             f"{sorted(JACOBIAN_FORMS)}, got {self.jacobian_form!r}")
         if self.offset_reads_centroid_motion not in (None, True, False):
             raise ValueError(f"DeformationConfig.offset_reads_centroid_motion must be None, "
                              f"True or False, got {self.offset_reads_centroid_motion!r}")
@@ -211,7 +255,7 @@ class DeformationNet(nn.Module):
         for _ in range(c.n_layers - 2):
             layers += [nn.Linear(c.hidden, c.hidden), nn.ReLU()]
         self.trunk = nn.Sequential(*layers)
-        self.head = nn.Linear(c.hidden, 9)
+        self.head = nn.Linear(c.hidden, JACOBIAN_FORMS[c.jacobian_form])
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
         motion_dim = c.keypoint_dim if c.reads_centroid_motion else 0
@@ -251,16 +295,15 @@ class DeformationNet(nn.Module):
 
         Returns
         -------
-        J : (T, m, 3, 3) tensor, ``(J0 + R) @ J0`` (tangent projected)
+        J : (T, m, 3, 3) tensor (see :func:`jacobians_from_output`)
         offsets : (T, 3) tensor, o_k
         """
         T = frame_inputs.shape[0]
         a, g = face_term if face_term is not None else self.face_term(ctx)   # (m, H), (P,)
         b = self.frame_layer(frame_inputs)                                    # (T, H)
         h = torch.relu(a.unsqueeze(0) + b.unsqueeze(1))                      # (T, m, H)
-        R = self.head(self.trunk(h)).unflatten(-1, (3, 3))                   # (T, m, 3, 3)
-        J0 = ctx.J0.to(R)
-        J = (J0 + R) @ J0                                                    # (T, m, 3, 3)
+        out = self.head(self.trunk(h))                                       # (T, m, 9|12)
+        J = jacobians_from_output(out, ctx.J0.to(out), self.config.jacobian_form)  # (T,m,3,3)
         parts = [g.expand(T, -1), frame_inputs]
         if self.config.reads_centroid_motion:
             parts.append(centroid_motion)

@@ -49,6 +49,7 @@ __all__ = [
     "KineticCodeConfig",
     "chunk_bounds",
     "frame_rotations",
+    "heading_rotation",
     "keypoint_displacements",
     "reconstruction_loss",
     "sinusoidal_encoding",
@@ -68,6 +69,9 @@ class KineticCodeConfig:
     dropout: float = 0.0           # small data: dropout hurt more than it helped here
     centre_keypoints: bool = True  # take keypoints relative to their per-frame centroid
     canonical_rotation: bool = True  # also turn each frame back by its best-fit rotation
+    heading: bool = True           # take out frame 0's heading about the vertical (z) axis,
+    # measured against a reference layout fitted on the training data (3D only; see
+    # heading_rotation): a clip that starts facing anywhere reads like one facing the rest mesh
     time_period: float = 10000.0   # longest period of the sinusoidal frame encoding
     max_context: int | None = 128  # frames attended over at once: longer sequences are
     # encoded in overlapping chunks of this length (bounded memory, and frame positions
@@ -152,6 +156,36 @@ def frame_rotations(keypoints: torch.Tensor) -> torch.Tensor:
     E[..., -1] = d
     R = V @ (E[..., :, None] * U.transpose(-1, -2))                                  # V E U^T
     return R.to(keypoints.dtype)
+
+
+def heading_rotation(keypoints: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
+    """Rotation about the vertical (z) axis that best turns ``reference`` onto frame 0.
+
+    H = R_z(theta) minimises sum_j || R_z(theta) r_j - p_j ||^2 over the horizontal (x, y)
+    parts of the centred reference layout r (K, 3) and of frame 0's centred keypoints p:
+    theta = atan2(sum_j (r_j x p_j)_z, sum_j r_j . p_j). Turning the whole input by any angle
+    phi about z turns H by exactly phi, so ``H^T (gamma - c)`` does not depend on where the
+    clip starts facing (heading equivariance by construction).
+
+    Parameters
+    ----------
+    keypoints : (..., T, K, 3) tensor, z up
+    reference : (K, 3) tensor, centred keypoints facing the rest meshes' way
+
+    Returns
+    -------
+    H : (..., 3, 3) tensor, one rotation per sequence (identity where frame 0 faces like
+        the reference).
+    """
+    p = keypoints[..., 0, :, :] - keypoints[..., 0, :, :].mean(-2, keepdim=True)  # (..., K, 3)
+    r = reference.to(p)
+    cross = (r[:, 0] * p[..., 1] - r[:, 1] * p[..., 0]).sum(-1)                # (...,)
+    dot = (r[:, 0] * p[..., 0] + r[:, 1] * p[..., 1]).sum(-1)                  # (...,)
+    theta = torch.atan2(cross, dot)
+    c, s = torch.cos(theta), torch.sin(theta)
+    one, zero = torch.ones_like(c), torch.zeros_like(c)
+    H = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], -1)           # (..., 9)
+    return H.unflatten(-1, (3, 3))
 
 
 def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True,
@@ -300,6 +334,20 @@ class KineticAutoencoder(nn.Module):
         self.decoder = _AttentionStack(KD, KD, config)
         # scalar displacement scale (metres for 3D data); fitted by fit_scale, saved with weights
         self.register_buffer("scale", torch.ones(()))
+        # (K, D) centred reference layout for the heading of frame 0; fitted by fit_scale
+        self.register_buffer("reference", torch.zeros(config.n_keypoints, config.keypoint_dim))
+
+    @property
+    def uses_heading(self) -> bool:
+        """Whether frame 0's heading is taken out (config ``heading``, 3D, centred input)."""
+        c = self.config
+        return bool(c.heading and c.keypoint_dim == 3 and c.centre_keypoints)
+
+    def heading(self, keypoints: torch.Tensor) -> torch.Tensor | None:
+        """(..., T, K, 3) keypoints -> (..., 3, 3) heading rotation H of frame 0, or None."""
+        if not self.uses_heading:
+            return None
+        return heading_rotation(keypoints, self.reference)
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
@@ -334,7 +382,18 @@ class KineticAutoencoder(nn.Module):
 
     @torch.no_grad()
     def fit_scale(self, keypoint_sequences) -> float:
-        """Set ``scale`` to the RMS displacement over a list of (T, K, D) sequences."""
+        """Set ``scale`` to the RMS displacement over a list of (T, K, D) sequences.
+
+        With ``heading`` the reference layout (the mean centred first frame of the
+        sequences, which face the way their rest meshes face) is fitted first.
+        """
+        if self.uses_heading:
+            firsts = [torch.as_tensor(np.asarray(kp[0]), dtype=torch.float64)
+                      for kp in keypoint_sequences if len(kp)]
+            if not firsts:
+                raise ValueError("fit_scale needs at least one non-empty sequence")
+            ref = torch.stack([f - f.mean(0) for f in firsts]).mean(0)
+            self.reference.copy_(ref.to(self.reference))
         total, count = 0.0, 0
         for kp in keypoint_sequences:
             kp = torch.as_tensor(kp, dtype=torch.float64)
@@ -351,8 +410,12 @@ class KineticAutoencoder(nn.Module):
     def _delta(self, keypoints: torch.Tensor) -> torch.Tensor:
         cfg = self.config
         rotation = cfg.canonical_rotation and cfg.centre_keypoints
-        return keypoint_displacements(keypoints, centre=cfg.centre_keypoints,
-                                      rotation=rotation)[0]
+        delta = keypoint_displacements(keypoints, centre=cfg.centre_keypoints,
+                                       rotation=rotation)[0]
+        H = self.heading(keypoints)
+        if H is not None:                                   # rows: H^T x
+            delta = delta @ H.to(delta).unsqueeze(-3)
+        return delta
 
     def displacements(self, keypoints: torch.Tensor) -> torch.Tensor:
         """gamma^delta of (B, T, K, D) keypoints, divided by ``scale``: (B, T, K*D)."""

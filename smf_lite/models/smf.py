@@ -5,11 +5,16 @@
     J       = J_posed + J^C                 optional temporal correction (Sec. 3.4)
     X       = Poisson(J), placed in space   (Sec. 3.4, last paragraph)
 
-Rotation (a choice beyond the paper, switch ``canonical_rotation``, 3D keypoints only):
+Rotation (choices beyond the paper, 3D keypoints only). Switch ``canonical_rotation``:
 R_k, the best-fit rotation of frame k's centred keypoints onto frame 0's (Kabsch), is
-factored out: the codes and f_D see the motion turned back to frame 0's heading, and
-f_D's Jacobians are turned forward, J_k = R_k J_k^canonical. A pirouette then costs f_D
-nothing; R_k is computed from keypoints only (no rig, no template).
+factored out, so a pirouette costs f_D nothing. Switch ``kinetic.heading``: H, the turn
+about the vertical axis that best aligns frame 0 with a reference layout fitted on the
+training clips (:func:`~smf_lite.models.kinetic_codes.heading_rotation`), is factored out
+too, so a clip may start facing anywhere. The codes and f_D see the motion in this
+canonical frame, and f_D's Jacobians and offsets are turned forward,
+J_k = R_k H J_k^canonical. Turning the whole input about the vertical turns the output
+mesh by the same angle, exactly. Both rotations come from keypoints only (no rig, no
+template).
 
 Placement: the Poisson solve returns each connected component centred at the origin.
 We keep the components' relative placement of the rest mesh, then put the mesh's
@@ -136,6 +141,10 @@ _LEGACY_FIELDS = {
     ("kinetic", "max_context"): None,
     # before the switch the offset head always read the centroid motion
     ("deformation", "offset_reads_centroid_motion"): True,
+    # before the switch frame 0's heading was not taken out
+    ("kinetic", "heading"): False,
+    # before the switch f_D predicted a free 3x3 residual
+    ("deformation", "jacobian_form"): "residual",
 }
 """(sub-config, field) -> the value a checkpoint that does not name the field was trained
 with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
@@ -235,9 +244,11 @@ class SMF(nn.Module):
         frame_inputs : (T, frame_dim) tensor
             kinetic codes z_k (or scaled raw displacements), then the first-frame context.
         centroid_motion : (T, D) tensor, (c_k - c_0) / scale (turned by R_k^T)
-        rotations : (T, 3, 3) tensor R_k (Kabsch, frame 0 -> frame k), or None when
-            ``canonical_rotation`` is off. f_D works in the frame turned back by R_k; its
-            Jacobians and offsets are turned forward by R_k (:meth:`posed_jacobians`).
+        rotations : (T, 3, 3) tensor, canonical frame -> world: R_k H (R_k the Kabsch
+            rotation frame 0 -> frame k, H frame 0's heading), or None when both switches
+            (``canonical_rotation``, ``kinetic.heading``) are off. f_D works in the
+            canonical frame; its Jacobians and offsets are turned forward by this rotation
+            (:meth:`posed_jacobians`).
         """
         cfg = self.config
         scale = self.kinetic.scale.to(keypoints)
@@ -246,11 +257,16 @@ class SMF(nn.Module):
         else:
             per_frame = self.kinetic.displacements(keypoints[None])[0]           # (T, K*D)
         R = frame_rotations(keypoints) if self.config.kinetic.canonical_rotation else None
+        H = self.kinetic.heading(keypoints)                                     # (3, 3) or None
+        if H is not None:  # canonical -> world: first frame 0's heading, then R_k
+            R = H.expand(keypoints.shape[0], 3, 3) if R is None else R @ H      # (T, 3, 3)
         _, centroid = keypoint_displacements(keypoints, centre=True)            # (T, D)
         parts = [per_frame]
         if cfg.deformation.use_first_frame:
-            first = (keypoints[0] - centroid[0]).flatten() / scale              # (K*D,)
-            parts.append(first.expand(keypoints.shape[0], -1))
+            first = keypoints[0] - centroid[0]                                  # (K, D)
+            if H is not None:
+                first = first @ H                                               # rows: H^T x
+            parts.append((first.flatten() / scale).expand(keypoints.shape[0], -1))
         motion = (centroid - centroid[:1]) / scale                              # (T, D)
         if R is not None:
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
@@ -513,5 +529,8 @@ class SMF(nn.Module):
                 if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
         if diff:
             raise ValueError(f"{source} was written for a different SMFConfig: " + "; ".join(diff))
-        self.load_state_dict(payload["state_dict"])
+        state = dict(payload["state_dict"])
+        # checkpoints written before the heading switch have no reference layout (unused)
+        state.setdefault("kinetic.reference", self.kinetic.reference)
+        self.load_state_dict(state)
 
