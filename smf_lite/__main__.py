@@ -1,7 +1,9 @@
 """Command line: ``python -m smf_lite {train, animate, evaluate, demo}``.
 
     python -m smf_lite train --preset tiny|small [--data DIR] [--out CKPT]
-    python -m smf_lite animate --checkpoint CKPT --mesh REST.obj --keypoints KP.npy --out OUT.npz
+    python -m smf_lite animate [--checkpoint CKPT] --mesh REST.obj --keypoints KP.npy \
+        --out OUT.npz|.glb|.mp4|.gif [--up y] [--units cm] [--annotation KP.json]
+    python -m smf_lite animate --sample --out walk.gif
     python -m smf_lite evaluate --checkpoint CKPT --split unseen-motion|unseen-shape [--json OUT]
     python -m smf_lite demo [--out DIR]
 
@@ -27,10 +29,15 @@ SHIPPED_CHECKPOINT = ASSETS / "smf_small.pt"
 
 
 def _load_dataset(data, preset, build_if_missing=False):
-    from data_tools.dataset import load_dataset  # the CLI is allowed to read datasets
+    from data_tools.dataset import load_dataset, resolve_dir  # the CLI may read datasets
 
     if data is not None:
         return load_dataset(data)
+    root = resolve_dir(preset)
+    if build_if_missing and not (root / "manifest.json").is_file():
+        print(f"building the {preset!r} dataset into {root} (once; offline; the tiny preset "
+              "takes about 3 minutes the first time, Anny's body model build included, "
+              "then about 15 s; progress below)", file=sys.stderr, flush=True)
     return load_dataset(preset, build_if_missing=build_if_missing)
 
 
@@ -106,51 +113,170 @@ def run_train(args) -> Path:
 
 
 # ----------------------------------------------------------------------------- animate
+ANIMATE_EPILOG = """\
+examples:
+  python -m smf_lite animate --sample --out walk.gif          # the shipped sample, a GIF
+  python -m smf_lite animate --mesh me.obj --keypoints walk.npy --out me.glb
+  python -m smf_lite animate --mesh hero.glb --up y --units cm --keypoints kp.npy --out hero.mp4
+  python -m smf_lite animate --list-keypoints                 # the 23 names, in order
+
+--out picks the format by its suffix: .npz (vertices (T, N, 3) in the mesh file's units,
+axes and vertex order, faces, fps), .glb (morph-target animation, y up, metres), .mp4, .gif.
+A preview strip PNG is written next to it unless --no-preview.
+Meshes: .obj .ply .stl .off .glb .gltf, read in the file's vertex order (UV seams stay
+closed), repaired (merged duplicates, dropped degenerate and sliver faces, reported).
+Units and up axis are detected (a warning says what was guessed) unless given.
+Keypoints: (T, K, 3) .npy, .npz (array 'keypoints') or .json ({"names", "keypoints"}).
+Small separate components (a hat) are bound to the body part they sit on
+(--accessories bind; 'solve' lets SMF move them on their own).
+Make the sample files again: python -m data_tools.samples --out smf_lite/assets
+"""
+
+SAMPLE_MESH = ASSETS / "sample_body.obj"
+SAMPLE_KEYPOINTS = ASSETS / "sample_walk.npy"
+SAMPLE_ANNOTATION = ASSETS / "sample_body_keypoints.json"
+
+
 def add_animate_arguments(p):
     p.add_argument("--checkpoint", default=str(SHIPPED_CHECKPOINT), metavar="CKPT",
                    help="trained model (default: the shipped checkpoint)")
-    p.add_argument("--mesh", required=True, metavar="REST.obj",
-                   help="the character's rest mesh (any triangle mesh trimesh reads)")
-    p.add_argument("--keypoints", required=True, metavar="KP.npy",
-                   help="(T, K, D) keypoints in the checkpoint's order (see --list-keypoints)")
-    p.add_argument("--out", required=True, metavar="OUT.npz",
-                   help="writes vertices (T, n, 3) and faces (m, 3)")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--mesh", default=None, metavar="REST",
+                   help="the character's rest mesh: .obj .ply .stl .off .glb .gltf")
+    p.add_argument("--keypoints", default=None, metavar="KP.npy",
+                   help="(T, K, D) keypoints in the checkpoint's order (see --list-keypoints);"
+                        " .npy, .npz or .json")
+    p.add_argument("--sample", action="store_true",
+                   help="use the shipped sample character and walk (smf_lite/assets)")
+    p.add_argument("--annotation", default=None, metavar="KP.json",
+                   help="the character's rest keypoints (faces or points per name); the "
+                        "motion is scaled, turned about the vertical and moved to fit them")
+    p.add_argument("--out", default=None, metavar="OUT.npz|.glb|.mp4|.gif",
+                   help="output file; its suffix picks the format")
+    p.add_argument("--units", default="auto", choices=["auto", "m", "cm", "mm"],
+                   help="length unit of the mesh and keypoint files (default: detected)")
+    p.add_argument("--up", default="auto", choices=["auto", "z", "y", "x", "-z", "-y", "-x"],
+                   help="up axis of the mesh and keypoint files (default: detected)")
+    p.add_argument("--accessories", default="bind", choices=["bind", "solve"],
+                   help="small separate components: bind them rigidly to the body part "
+                        "they sit on (default), or let SMF move them on their own")
+    p.add_argument("--accessory-area", type=float, default=0.1, metavar="FRACTION",
+                   help="a component smaller than this fraction of the largest one's area "
+                        "is an accessory (default 0.1)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of the output")
+    p.add_argument("--preview", default=None, metavar="PNG",
+                   help="preview strip file (default: OUT with _preview.png)")
+    p.add_argument("--no-preview", action="store_true", help="write no preview strip")
+    p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview strip")
+    p.add_argument("--list-keypoints", action="store_true",
+                   help="print the checkpoint's keypoint names in order and exit")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
 
 
-def _read_mesh(path):
-    import trimesh
+def _load_model(path):
+    from smf_lite.meshio import InputError
+    from smf_lite.models import SMF
 
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"--mesh {path}: no such file")
-    mesh = trimesh.load(path, process=False, force="mesh")  # keep the vertex order
-    V = np.asarray(mesh.vertices, dtype=np.float64)
-    F = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if len(F) == 0:
-        raise ValueError(f"--mesh {path}: the file has no faces (a triangle mesh is needed)")
-    return V, F
+        raise InputError(f"--checkpoint {path}: no such file (a checkpoint written by "
+                         "`python -m smf_lite train` is expected)")
+    try:
+        return SMF.load(path)
+    except Exception as exc:  # torch and our loader raise several types for foreign files
+        text = " ".join(str(exc).split())
+        text = text[:120] + "..." if len(text) > 120 else text
+        raise InputError(f"--checkpoint {path}: not a readable smf_lite checkpoint (a file "
+                         f"written by `python -m smf_lite train` is expected; {text})") from exc
 
 
-def run_animate(args) -> Path:
+def _warn(lines):
+    for line in lines:
+        print(f"warning: {line}", file=sys.stderr)
+
+
+def run_animate(args):
     import torch
 
-    from smf_lite.models import SMF
+    from smf_lite.accessories import animate_with_accessories, bind_accessories, body_mesh
+    from smf_lite.export import EXPORT_SUFFIXES, export_animation, write_preview
+    from smf_lite.keypoint_io import fit_motion_to_rest, load_annotation, load_keypoints
+    from smf_lite.meshio import InputError, load_mesh
 
     torch.set_num_threads(max(1, args.threads))
-    model = SMF.load(args.checkpoint)
-    V, F = _read_mesh(args.mesh)
-    kp_path = Path(args.keypoints)
-    if not kp_path.is_file():
-        raise ValueError(f"--keypoints {kp_path}: no such file")
-    kp = np.load(kp_path).astype(np.float32)
+    model = _load_model(args.checkpoint)
+    names = list(model.config.keypoint_names or [])
+    if args.list_keypoints:
+        for i, n in enumerate(names or [f"keypoint {k}" for k in range(model.config.n_keypoints)]):
+            print(f"{i:2d} {n}")
+        return None
+    if args.sample:
+        if args.mesh or args.keypoints:
+            raise InputError("--sample: give either --sample or --mesh/--keypoints, not both")
+        args.mesh, args.keypoints = str(SAMPLE_MESH), str(SAMPLE_KEYPOINTS)
+    for flag, value in (("--mesh", args.mesh), ("--keypoints", args.keypoints),
+                        ("--out", args.out)):
+        if value is None:
+            raise InputError(f"{flag} is required (or --sample for the shipped mesh and "
+                             "keypoints, --list-keypoints for the names)")
+    out = Path(args.out)
+    if out.suffix.lower() not in EXPORT_SUFFIXES:
+        raise InputError(f"--out {out}: unknown output type {out.suffix or '(no suffix)'!r}; "
+                         f"expected one of {', '.join(EXPORT_SUFFIXES)}")
+    if not (np.isfinite(args.fps) and args.fps > 0):
+        raise InputError(f"--fps should be a positive number, got {args.fps}")
+    if not (0.0 <= args.accessory_area < 1.0):
+        raise InputError(f"--accessory-area should be in [0, 1), got {args.accessory_area}")
+    if args.preview_frames < 1:
+        raise InputError(f"--preview-frames should be >= 1, got {args.preview_frames}")
+    mesh = load_mesh(args.mesh, units=args.units, up=args.up)
+    _warn(mesh.warnings)
+    need = model.config.deformation.n_eigen + 2
+    if len(mesh.vertices) < need:
+        raise InputError(f"--mesh {args.mesh}: {len(mesh.vertices)} vertices; this checkpoint's "
+                         f"shape features need at least {need} (subdivide the mesh, e.g. "
+                         "trimesh `subdivide()`)")
+    kp, warnings = load_keypoints(args.keypoints, names=names or None,
+                                  dim=model.config.keypoint_dim, units=args.units, up=args.up)
+    _warn(warnings)
+    if args.annotation:
+        if model.config.keypoint_dim != 3:
+            raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")
+        rest = load_annotation(args.annotation, mesh, names)
+        kp, fit = fit_motion_to_rest(kp, rest)
+        print(f"fitted the motion to {Path(args.annotation).name}: scale {fit['scale']:.3f}, "
+              f"turned {fit['yaw_degrees']:.1f} deg about z")
     t0 = time.perf_counter()
-    X = model.animate(V, F, kp)
+    area = args.accessory_area if args.accessories == "bind" else 0.0
+    binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
+    if binding.parts:
+        print(f"bound {len(binding.parts)} small component(s) to the body surface "
+              "(--accessories solve to let SMF move them)", file=sys.stderr)
+    Vb, Fb = mesh.vertices[binding.body], body_mesh(binding, mesh.faces)
+    try:  # the one-time mesh preparation: validation, Laplacian eigenpairs, Poisson factor
+        context = model.prepare(Vb, Fb)
+    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+        text = " ".join(str(exc).split())[:160]
+        raise InputError(f"--mesh {args.mesh}: SMF could not prepare this mesh ({text}); a "
+                         "closed, evenly triangulated surface is expected") from None
+    X = animate_with_accessories(model, mesh.vertices, mesh.faces, kp, binding=binding,
+                                 context=context)
     seconds = time.perf_counter() - t0
-    out = atomic_savez(args.out, vertices=X.astype(np.float32), faces=F,
-                        rest_vertices=V.astype(np.float32))
-    print(f"wrote {out}: {X.shape[0]} frames of a {X.shape[1]}-vertex mesh "
+    X_model = mesh.file_order(X)                                 # (T, N, 3) metres, z up
+    F = mesh.file_faces
+    if out.suffix.lower() == ".npz":
+        export_animation(out, mesh.from_model(X_model), F, fps=args.fps,
+                         rest=mesh.file_vertices,
+                         extra={"keypoints": kp, "units": np.str_(mesh.units),
+                                "up": np.str_(mesh.up)})
+    else:
+        export_animation(out, X_model, F, fps=args.fps, rest=mesh.file_order(mesh.vertices))
+    print(f"wrote {out}: {X.shape[0]} frames of a {X_model.shape[1]}-vertex mesh "
           f"({X.shape[0] / seconds:.1f} frames/s including the one-time mesh preparation)")
+    if not args.no_preview:
+        png = Path(args.preview) if args.preview else out.with_name(out.stem + "_preview.png")
+        write_preview(png, X_model, F, n_frames=args.preview_frames,
+                      title=f"{Path(args.mesh).name} + {Path(args.keypoints).name}")
+        print(f"wrote {png} (preview strip)")
     return out
 
 
@@ -244,12 +370,39 @@ def _frame_strip(X, X_gt, F, path, n_frames: int) -> Path:
 
 
 # ----------------------------------------------------------------------------- main
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``prog: error: what (see prog --help)``."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _fail(prog: str, exc: BaseException) -> None:
+    """Print one line for a bad input and exit with status 2."""
+    print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _dataset_hint(exc: BaseException, args) -> str:
+    """One line naming the dataset a command needs and how to get it."""
+    preset = getattr(args, "preset", None)
+    if getattr(args, "data", None) is None and preset:
+        return (f"the {preset!r} dataset is not built ({' '.join(str(exc).split())}); build "
+                f"it with `python -m data_tools build --preset {preset}` or pass --preset "
+                "tiny (the dataset `demo` builds) or --data DIR")
+    return " ".join(str(exc).split())
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m smf_lite",
-                                     description="Self-supervised Motion Fields, smf_lite.")
+    parser = _Parser(prog="python -m smf_lite",
+                     description="Self-supervised Motion Fields, smf_lite: animate any "
+                                 "character mesh from keypoints, no rig, no template.")
     sub = parser.add_subparsers(dest="command", required=True)
     add_train_arguments(sub.add_parser("train", help="train SMF (stage 1 + 2) on a dataset"))
-    add_animate_arguments(sub.add_parser("animate", help="animate a rest mesh with keypoints"))
+    add_animate_arguments(sub.add_parser(
+        "animate", help="animate a rest mesh with keypoints; writes .npz/.glb/.mp4/.gif",
+        description="Animate a character's rest mesh with a keypoint motion.",
+        epilog=ANIMATE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter))
     ev = sub.add_parser("evaluate", help="the paper's metrics per motion and method",
                         add_help=False)
     ev.add_argument("-h", "--help", action="store_true")
@@ -264,20 +417,25 @@ def main(argv=None) -> int:
     if argv and argv[0] == "evaluate":  # its arguments belong to smf_lite.evaluation
         from smf_lite.evaluation import add_evaluate_arguments, run_evaluate
 
-        ev = argparse.ArgumentParser(prog="python -m smf_lite evaluate",
-                                     description="L2-V, L2-dV, L2-J, L2-N per motion and method")
+        prog = "python -m smf_lite evaluate"
+        ev = _Parser(prog=prog, description="L2-V, L2-dV, L2-J, L2-N per motion and method")
         add_evaluate_arguments(ev)
+        args = ev.parse_args(argv[1:])
         try:
-            run_evaluate(ev.parse_args(argv[1:]))
+            run_evaluate(args)
         except (ValueError, FileNotFoundError) as exc:
-            ev.error(str(exc))
+            _fail(prog, exc)
+        except OSError as exc:  # data_tools' DatasetFileError: a dataset not built
+            _fail(prog, _dataset_hint(exc, args))
         return 0
     args = parser.parse_args(argv)
     run = {"train": run_train, "animate": run_animate, "demo": run_demo}[args.command]
     try:
         result = run(args)
     except (ValueError, FileNotFoundError) as exc:
-        parser.error(f"{args.command}: {exc}")
+        _fail(f"{parser.prog} {args.command}", exc)
+    except OSError as exc:
+        _fail(f"{parser.prog} {args.command}", _dataset_hint(exc, args))
     if isinstance(result, dict):
         print(json.dumps({k: v for k, v in result.items()}, indent=None, default=str))
     return 0

@@ -6,11 +6,47 @@ the temporary file is removed and the destination is untouched.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_savefig", "atomic_savez", "atomic_write", "atomic_write_text"]
+__all__ = ["atomic_path", "atomic_savefig", "atomic_savez", "atomic_write",
+           "atomic_write_text"]
+
+
+def _umask() -> int:
+    """The process umask (read by setting it and putting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yield a temporary file name next to ``path``; on success rename it to ``path``.
+
+    For writers that need a file name rather than a handle (ffmpeg through imageio).
+    The temporary file is removed if the block raises.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination; its folder is created if missing. The temporary name keeps the
+        suffix, so writers that pick a format from it still work.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def atomic_write(path, write, *, binary: bool = True) -> Path:
@@ -38,6 +74,7 @@ def atomic_write(path, write, *, binary: bool = True) -> Path:
             write(fh)
             fh.flush()
             os.fsync(fh.fileno())
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp made it 0o600
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

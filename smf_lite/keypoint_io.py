@@ -1,0 +1,290 @@
+"""Reading keypoint motions and keypoint annotations from files.
+
+A motion is (T, K, D) keypoints over time in a checkpoint's order
+(``SMF.config.keypoint_names``; ``python -m smf_lite animate --list-keypoints`` prints it),
+stored as ``.npy``, ``.npz`` (the array ``keypoints``, or its only array) or ``.json``
+(``{"names": [...K names...], "keypoints": [[[x, y, z], ...K...], ...T...]}``; with names,
+the columns are put into the checkpoint's order, so any order works).
+
+3D keypoints get the same units and up-axis treatment as meshes (:mod:`smf_lite.meshio`):
+the up axis is the one the pelvis -> head direction of the first frame points along
+(when the layout has those names), the units follow from the height of the first frame.
+
+An annotation (``animate --annotation``) places the K keypoints on a character's rest
+mesh: ``{"format": "smf_lite.annotation/1", "n_faces": M, "keypoints": {name: {"faces":
+[f, ...]} or {"point": [x, y, z]}}}``. A keypoint given by faces is the mean of their
+centroids (as the training data define it); a point is in the mesh file's units and axes.
+:func:`fit_motion_to_rest` then scales, turns (about the vertical) and moves the motion so
+its first frame fits those rest keypoints.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from smf_lite.meshio import UNITS, UP_AXES, InputError, detect_units, up_rotation
+
+__all__ = ["ANNOTATION_FORMAT", "fit_motion_to_rest", "load_annotation", "load_keypoints",
+           "save_annotation"]
+
+ANNOTATION_FORMAT = "smf_lite.annotation/1"
+KEYPOINT_SUFFIXES = (".npy", ".npz", ".json")
+
+
+def _read_array(path: Path, name: str):
+    """(array, names or None) from a .npy / .npz / .json file."""
+    suffix = path.suffix.lower()
+    names = None
+    try:
+        if suffix == ".npy":
+            arr = np.load(path, allow_pickle=False)
+        elif suffix == ".npz":
+            with np.load(path, allow_pickle=False) as z:
+                keys = list(z.keys())
+                if "keypoints" in keys:
+                    arr = z["keypoints"]
+                elif len(keys) == 1:
+                    arr = z[keys[0]]
+                else:
+                    raise InputError(f"{name} {path}: the .npz holds {keys}; expected an array "
+                                     "named 'keypoints' (or a single array)")
+                if "names" in keys:
+                    names = [str(n) for n in z["names"].tolist()]
+        else:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            if not isinstance(data, dict) or "keypoints" not in data:
+                raise InputError(f"{name} {path}: expected a JSON object with a 'keypoints' "
+                                 "list (T, K, D), and optionally 'names'")
+            arr = np.asarray(data["keypoints"], dtype=np.float64)
+            if data.get("names") is not None:
+                names = [str(n) for n in data["names"]]
+    except InputError:
+        raise
+    except Exception as exc:  # numpy/json raise many types for a damaged or foreign file
+        text = " ".join(str(exc).split())[:120] or type(exc).__name__
+        raise InputError(f"{name} {path}: could not read it as a {suffix} keypoint file "
+                         f"((T, K, D) numbers expected; {text})") from exc
+    return arr, names
+
+
+def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: str = "auto",
+                   name: str = "--keypoints"):
+    """Read a keypoint motion and bring 3D keypoints to metres, z up.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.npy``, ``.npz`` or ``.json`` (see the module docstring).
+    names : sequence of str, optional
+        The model's keypoint order (length K). Used to reorder a named JSON/NPZ, to check K
+        and to find the pelvis and head for the up axis.
+    dim : {2, 3}
+        D the model expects. 2D keypoints (pixels) are returned as they are.
+    units : {"auto", "m", "cm", "mm"}
+    up : {"auto", "z", "y", "x", "-z", "-y", "-x"}
+    name : str
+        The argument the path came from, for messages.
+
+    Returns
+    -------
+    keypoints : (T, K, D) float32 array (metres, z up for D = 3)
+    warnings : list of str (one line per guess)
+
+    Raises
+    ------
+    InputError
+        A missing or unreadable file, a wrong shape, K or D, no frames, non-numbers,
+        NaN/inf, missing names, bad ``units``/``up``.
+    """
+    path = Path(path)
+    if units != "auto" and units not in UNITS:
+        raise InputError(f"--units should be auto or one of {', '.join(UNITS)}, got {units!r}")
+    if up != "auto" and up not in UP_AXES:
+        raise InputError(f"--up should be auto or one of {', '.join(UP_AXES)}, got {up!r}")
+    if not path.exists():
+        raise InputError(f"{name} {path}: no such file")
+    if not path.is_file():
+        raise InputError(f"{name} {path}: is not a file (a keypoint file is expected)")
+    if path.suffix.lower() not in KEYPOINT_SUFFIXES:
+        raise InputError(f"{name} {path}: unknown keypoint file type {path.suffix or '(none)'!r}"
+                         f"; expected one of {', '.join(KEYPOINT_SUFFIXES)}")
+    arr, file_names = _read_array(path, name)
+    K = len(names) if names is not None else None
+    if arr.dtype.kind not in "fiu":
+        raise InputError(f"{name} {path}: keypoints should be numbers, got dtype {arr.dtype}")
+    if arr.ndim != 3:
+        raise InputError(f"{name} {path}: keypoints should have shape (T, K, D) = "
+                         f"(T, {K or 'K'}, {dim}), got {arr.shape}")
+    if arr.shape[0] < 1:
+        raise InputError(f"{name} {path}: has no frames (shape {arr.shape})")
+    if file_names is not None and names is not None:
+        if len(file_names) != arr.shape[1]:
+            raise InputError(f"{name} {path}: {len(file_names)} names for {arr.shape[1]} "
+                             "keypoints per frame")
+        missing = [n for n in names if n not in file_names]
+        if missing:
+            raise InputError(f"{name} {path}: lacks the keypoints {missing} (the model needs "
+                             f"all of {list(names)})")
+        arr = arr[:, [file_names.index(n) for n in names]]
+    if K is not None and arr.shape[1] != K:
+        raise InputError(f"{name} {path}: has K = {arr.shape[1]} keypoints per frame, the "
+                         f"model expects K = {K} in the order {list(names)}")
+    if arr.shape[2] != dim:
+        raise InputError(f"{name} {path}: has D = {arr.shape[2]} values per keypoint, the "
+                         f"model expects D = {dim}")
+    arr = arr.astype(np.float64)
+    if not np.isfinite(arr).all():
+        t, k, _ = np.argwhere(~np.isfinite(arr))[0]
+        raise InputError(f"{name} {path}: NaN or inf at frame {t}, keypoint {k}; finite "
+                         "values expected")
+    warnings = []
+    if dim == 3:
+        arr, warnings = _to_model_frame(arr, names, units, up, f"{name} {path.name}")
+    return arr.astype(np.float32), warnings
+
+
+def _to_model_frame(arr, names, units, up, label):
+    warnings = []
+    if up == "auto":
+        up_used = "z"
+        if names is not None and "pelvis" in names and "head" in names:
+            d = arr[0, list(names).index("head")] - arr[0, list(names).index("pelvis")]
+            axis = int(np.argmax(np.abs(d)))
+            if np.abs(d).max() > 0:
+                up_used = ("-" if d[axis] < 0 else "") + "xyz"[axis]
+            if up_used != "z":
+                warnings.append(f"{label}: the head is above the pelvis along {up_used}, "
+                                f"taken as {up_used}-up and turned to z-up; pass --up z to "
+                                "keep it as it is")
+    else:
+        up_used = up
+    R = up_rotation(up_used)
+    arr = arr @ R.T
+    height = float(np.ptp(arr[0, :, 2]))
+    if units == "auto":
+        units_used = detect_units(height)
+        if units_used != "m":
+            warnings.append(f"{label}: keypoints {height:.4g} units tall, taken as "
+                            f"{units_used} ({height * UNITS[units_used]:.2f} m); pass --units "
+                            "m to keep them")
+    else:
+        units_used = units
+    return arr * UNITS[units_used], warnings
+
+
+def save_annotation(path, keypoints: dict, n_faces: int | None = None):
+    """Write an annotation JSON atomically.
+
+    Parameters
+    ----------
+    path : str or Path
+    keypoints : dict name -> list of face indices, or name -> (3,) point
+    n_faces : int, optional
+        m of the mesh the faces index (checked when the annotation is read).
+    """
+    from smf_lite.io import atomic_write_text
+
+    out = {}
+    for k, v in keypoints.items():
+        v = np.asarray(v)
+        out[str(k)] = ({"faces": [int(f) for f in v.ravel()]} if v.dtype.kind in "iu"
+                       else {"point": [float(x) for x in v.ravel()]})
+    doc = {"format": ANNOTATION_FORMAT, "n_faces": n_faces, "keypoints": out}
+    return atomic_write_text(path, json.dumps(doc, indent=1))
+
+
+def load_annotation(path, mesh, names, *, name: str = "--annotation") -> np.ndarray:
+    """Rest keypoints (K, 3) of a character, metres and z up, from an annotation JSON.
+
+    Parameters
+    ----------
+    path : str or Path
+    mesh : smf_lite.meshio.LoadedMesh
+        The character the annotation belongs to (faces index ``mesh.file_faces``).
+    names : sequence of str
+        The K names the model needs; all must be placed.
+    name : str
+
+    Returns
+    -------
+    (K, 3) float64 array in ``names`` order.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{name} {path}: no such file")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except Exception as exc:
+        raise InputError(f"{name} {path}: not a JSON annotation ({' '.join(str(exc).split())[:100]})"
+                         ) from exc
+    if not isinstance(doc, dict) or doc.get("format") != ANNOTATION_FORMAT \
+            or not isinstance(doc.get("keypoints"), dict):
+        raise InputError(f"{name} {path}: expected a JSON object with format "
+                         f"{ANNOTATION_FORMAT!r} and a 'keypoints' mapping")
+    M = len(mesh.file_faces)
+    if doc.get("n_faces") not in (None, M):
+        raise InputError(f"{name} {path}: written for a mesh of {doc['n_faces']} faces, the "
+                         f"mesh has {M}")
+    kp = doc["keypoints"]
+    missing = [n for n in names if n not in kp]
+    if missing:
+        raise InputError(f"{name} {path}: {len(missing)} of the {len(names)} keypoints are not "
+                         f"placed: {missing}")
+    centroids = mesh.file_vertices[mesh.file_faces].mean(1)           # (M, 3), file frame
+    rest = []
+    for n in names:
+        entry = kp[n]
+        try:
+            if "faces" in entry:
+                f = np.asarray(entry["faces"], dtype=np.int64)
+                if f.size == 0 or f.min() < 0 or f.max() >= M:
+                    raise ValueError(f"faces should be indices in 0..{M - 1}")
+                rest.append(centroids[f].mean(0))
+            else:
+                p = np.asarray(entry["point"], dtype=np.float64)
+                if p.shape != (3,) or not np.isfinite(p).all():
+                    raise ValueError("a point should be 3 finite numbers")
+                rest.append(p)
+        except Exception as exc:
+            raise InputError(f"{name} {path}: keypoint {n!r}: {exc} (got {entry!r:.80})"
+                             ) from exc
+    return mesh.to_model(np.asarray(rest))
+
+
+def fit_motion_to_rest(keypoints, rest) -> tuple[np.ndarray, dict]:
+    """Scale, turn about z and move a motion so its first frame fits rest keypoints.
+
+    Least squares (Umeyama, rotation restricted to the vertical axis) of
+    ``s R_z(theta) x + t`` from ``keypoints[0]`` to ``rest``, applied to every frame.
+
+    Parameters
+    ----------
+    keypoints : (T, K, 3) array, metres, z up
+    rest : (K, 3) array, the character's keypoints
+
+    Returns
+    -------
+    (T, K, 3) float32 array, and a dict with ``scale``, ``yaw_degrees``, ``translation``.
+    """
+    X = np.asarray(keypoints, dtype=np.float64)
+    Y = np.asarray(rest, dtype=np.float64)
+    a, b = X[0], Y
+    ca, cb = a.mean(0), b.mean(0)
+    A, B = a - ca, b - cb
+    # best yaw: maximise sum of (R A)_xy . B_xy
+    sxx = (A[:, 0] * B[:, 0] + A[:, 1] * B[:, 1]).sum()
+    sxy = (A[:, 0] * B[:, 1] - A[:, 1] * B[:, 0]).sum()
+    theta = float(np.arctan2(sxy, sxx))
+    c, s_ = np.cos(theta), np.sin(theta)
+    R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]])
+    RA = A @ R.T
+    scale = float((RA * B).sum() / max((A ** 2).sum(), 1e-12))
+    if scale <= 0:
+        raise InputError("--annotation: the motion's first frame does not match the annotated "
+                         "keypoints (best-fit scale is not positive); check the keypoint order")
+    t = cb - scale * (ca @ R.T)
+    out = scale * (X @ R.T) + t
+    return out.astype(np.float32), {"scale": scale, "yaw_degrees": float(np.degrees(theta)),
+                                    "translation": t.tolist()}

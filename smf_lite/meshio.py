@@ -1,0 +1,413 @@
+"""Reading a user's character mesh: any common format, the file's vertex order, a repair
+report, units and up-axis.
+
+SMF works in metres with z up (the training bodies face -y). A mesh from a modelling tool
+is often in centimetres, y up (glTF, Maya, Blender's OBJ exporter default), carries UV
+coordinates that split vertices along texture seams, or has coincident, degenerate or
+sliver triangles. :func:`load_mesh` turns any such file into the mesh SMF needs and keeps
+a map back to the file:
+
+1. **Order-preserving read** (trimesh, ``process=False, maintain_order=True``): the
+   vertices are the file's vertices, in the file's order. A UV seam does not split the
+   surface (trimesh's default OBJ read duplicates every seam vertex, which opens the seam
+   once the two copies move apart).
+2. **Repair** (reported in :class:`RepairReport`): coincident vertices are merged (an STL
+   stores every triangle's corners separately), faces that repeat a vertex, have zero
+   area or are slivers (quality below ``sliver_quality``; their huge cotangent weights
+   break the Laplacian's factorisation) and duplicated faces are dropped, and vertices no
+   face uses are left out of the computation. Every file vertex keeps a place: it is
+   mapped to the repaired vertex it was merged into, or (unreferenced) follows its
+   nearest repaired vertex.
+3. **Units and up-axis**: read from the flags, or detected from the shape. The up axis of
+   a standing character is its tallest direction among y and z (x is left-right in both
+   conventions); a height of 5 to 500 units reads as centimetres, above 500 as millimetres.
+   Every guess is returned as a one-line warning that says which flag overrides it.
+
+:meth:`LoadedMesh.to_file` maps animated vertices (T, n, 3), in metres and z up, back to
+the file: (T, N, 3) in the file's units, axes and vertex order, one row per file vertex.
+"""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "MESH_SUFFIXES",
+    "UNITS",
+    "UP_AXES",
+    "InputError",
+    "LoadedMesh",
+    "RepairReport",
+    "detect_units",
+    "load_mesh",
+    "read_mesh_file",
+    "up_rotation",
+]
+
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+"""File types :func:`load_mesh` reads (through trimesh)."""
+
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+"""Length units and their size in metres."""
+
+UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
+"""Up axes a file may use; SMF's own is ``z``."""
+
+
+class InputError(ValueError):
+    """A user-supplied file or argument is not what SMF expects (one-line message that
+    names the argument or file, what was expected and what came)."""
+
+
+def up_rotation(up: str) -> np.ndarray:
+    """Rotation (3, 3) that takes a file whose up axis is ``up`` to SMF's z-up frame.
+
+    For ``"y"`` (y up, front +z, as in glTF) it is (x, y, z) -> (x, -z, y), so the file's
+    front faces SMF's -y. Every matrix is a proper rotation (determinant +1).
+    """
+    R = {
+        "z": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+        "y": [[1, 0, 0], [0, 0, -1], [0, 1, 0]],
+        "x": [[0, 0, -1], [0, 1, 0], [1, 0, 0]],
+        "-z": [[1, 0, 0], [0, -1, 0], [0, 0, -1]],
+        "-y": [[1, 0, 0], [0, 0, 1], [0, -1, 0]],
+        "-x": [[0, 0, 1], [0, 1, 0], [-1, 0, 0]],
+    }
+    if up not in R:
+        raise InputError(f"up axis should be one of {', '.join(UP_AXES)}, got {up!r}")
+    return np.asarray(R[up], dtype=np.float64)
+
+
+def detect_units(height: float) -> str:
+    """Guess the units of a character ``height`` units tall: m, cm (5 to 500) or mm (> 500).
+
+    A person is 0.5 to 2.5 m tall; 5 to 500 units is far more likely a body in centimetres
+    than a 5 m giant, and above 500 millimetres.
+    """
+    if height > 500.0:
+        return "mm"
+    if height > 5.0:
+        return "cm"
+    return "m"
+
+
+@dataclasses.dataclass
+class RepairReport:
+    """What :func:`load_mesh` changed. Counts refer to the file as read.
+
+    Attributes
+    ----------
+    file_vertices, file_faces : int
+        N and M in the file.
+    merged_vertices : int
+        Vertices merged into an earlier coincident one.
+    degenerate_faces : int
+        Faces that repeat a vertex or have zero area (after merging).
+    sliver_faces : int
+        Faces with quality ``4 sqrt(3) A / (l1^2 + l2^2 + l3^2)`` below the threshold.
+    duplicate_faces : int
+        Faces with the same three vertices as an earlier face.
+    unreferenced_vertices : int
+        Vertices no remaining face uses (they follow their nearest used vertex).
+    components : int
+        Connected components of the repaired mesh.
+    """
+
+    file_vertices: int
+    file_faces: int
+    merged_vertices: int = 0
+    degenerate_faces: int = 0
+    sliver_faces: int = 0
+    duplicate_faces: int = 0
+    unreferenced_vertices: int = 0
+    components: int = 1
+
+    @property
+    def changed(self) -> bool:
+        """True if the repair changed anything."""
+        return bool(self.merged_vertices or self.degenerate_faces or self.sliver_faces
+                    or self.duplicate_faces or self.unreferenced_vertices)
+
+    def summary(self) -> str:
+        """One line: what was repaired, or that nothing needed it."""
+        parts = [f"{v} {k.replace('_', ' ')}" for k, v in (
+            ("merged_vertices", self.merged_vertices),
+            ("degenerate_faces", self.degenerate_faces),
+            ("sliver_faces", self.sliver_faces),
+            ("duplicate_faces", self.duplicate_faces),
+            ("unreferenced_vertices", self.unreferenced_vertices)) if v]
+        head = f"{self.file_vertices} vertices, {self.file_faces} faces, " \
+               f"{self.components} component{'s' if self.components != 1 else ''}"
+        if not parts:
+            return head + "; no repair needed"
+        return head + "; repaired: " + ", ".join(parts) + " (dropped faces; vertices merged " \
+            "or following their nearest neighbour)"
+
+
+@dataclasses.dataclass
+class LoadedMesh:
+    """A character mesh ready for SMF, with the map back to its file.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64 array
+        Repaired rest vertices in metres, z up (SMF's frame).
+    faces : (m, 3) int64 array
+        Repaired faces into ``vertices``.
+    file_vertices : (N, 3) float64 array
+        The file's vertices as read (its units and axes, its order).
+    file_faces : (M, 3) int64 array
+        The file's faces as read.
+    vertex_map : (N,) int64 array
+        Repaired vertex of every file vertex.
+    vertex_offset : (N, 3) float64 array
+        Rest offset (metres, z up) of each file vertex from its repaired vertex: zero for
+        used and merged vertices, the distance to the nearest used vertex for unreferenced
+        ones (they move rigidly with it, by translation).
+    scale : float
+        Metres per file unit.
+    rotation : (3, 3) float64 array
+        File axes -> SMF's z-up axes.
+    units, up : str
+        The units and up axis used (given or detected).
+    report : RepairReport
+    warnings : list of str
+        One line per guess (units, up axis) or repair, for the user to read.
+    path : Path or None
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    file_vertices: np.ndarray
+    file_faces: np.ndarray
+    vertex_map: np.ndarray
+    vertex_offset: np.ndarray
+    scale: float
+    rotation: np.ndarray
+    units: str
+    up: str
+    report: RepairReport
+    warnings: list
+    path: Path | None = None
+
+    def to_model(self, points) -> np.ndarray:
+        """(..., 3) points in the file's units and axes -> metres, z up."""
+        return (np.asarray(points, dtype=np.float64) * self.scale) @ self.rotation.T
+
+    def from_model(self, points) -> np.ndarray:
+        """(..., 3) points in metres, z up -> the file's units and axes."""
+        return (np.asarray(points, dtype=np.float64) @ self.rotation) / self.scale
+
+    def file_order(self, X) -> np.ndarray:
+        """(T, n, 3) repaired vertices -> (T, N, 3) file vertices, still metres and z up."""
+        X = np.asarray(X, dtype=np.float64)
+        return X[..., self.vertex_map, :] + self.vertex_offset
+
+    def to_file(self, X) -> np.ndarray:
+        """(T, n, 3) animated vertices (metres, z up) -> (T, N, 3) in the file's units,
+        axes and vertex order (one row per vertex of the file)."""
+        return self.from_model(self.file_order(X))
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+def read_mesh_file(path, *, name: str = "--mesh") -> tuple[np.ndarray, np.ndarray]:
+    """The vertices and triangles of a mesh file, in the file's order.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.obj``, ``.ply``, ``.stl``, ``.off``, ``.glb`` or ``.gltf``. Polygons are split
+        into triangles by trimesh; a glTF scene's meshes are concatenated in order (node
+        transforms applied).
+    name : str
+        The argument the path came from, used in error messages.
+
+    Returns
+    -------
+    V : (N, 3) float64 array; F : (M, 3) int64 array
+
+    Raises
+    ------
+    InputError
+        Missing file, unknown suffix, unreadable content, no faces, non-finite vertices,
+        face indices out of range.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.exists():
+        raise InputError(f"{name} {path}: no such file")
+    if not path.is_file():
+        raise InputError(f"{name} {path}: is not a file (a mesh file is expected)")
+    suffix = path.suffix.lower()
+    if suffix not in MESH_SUFFIXES:
+        raise InputError(f"{name} {path}: unknown mesh type {suffix or '(no suffix)'!r}; "
+                         f"expected one of {', '.join(MESH_SUFFIXES)}")
+    if path.stat().st_size == 0:
+        raise InputError(f"{name} {path}: the file is empty (a {suffix} mesh is expected)")
+    try:
+        # process=False: no merging or reordering; maintain_order=True: OBJ corners that
+        # share a vertex but not a UV stay one vertex (no seam split)
+        loaded = trimesh.load(str(path), process=False, maintain_order=True, force="mesh",
+                              file_type=suffix[1:])
+    except Exception as exc:  # trimesh raises many types for a damaged file
+        raise InputError(f"{name} {path}: could not read it as a {suffix} mesh "
+                         f"({_one_line(exc)})") from exc
+    V = getattr(loaded, "vertices", None)
+    F = getattr(loaded, "faces", None)
+    V = np.zeros((0, 3)) if V is None else np.asarray(V)
+    F = np.zeros((0, 3), dtype=np.int64) if F is None else np.asarray(F)
+    if F.size == 0 or F.ndim != 2 or F.shape[1] != 3:
+        raise InputError(f"{name} {path}: the file has no triangles (a triangle mesh is "
+                         f"expected; it has {len(V)} vertices and no faces)")
+    if V.ndim != 2 or V.shape[1] != 3 or not np.issubdtype(V.dtype, np.number):
+        raise InputError(f"{name} {path}: vertices should be (N, 3) numbers, got shape "
+                         f"{V.shape}")
+    V = V.astype(np.float64)
+    if not np.isfinite(V).all():
+        bad = int(np.flatnonzero(~np.isfinite(V).all(axis=1))[0])
+        raise InputError(f"{name} {path}: vertex {bad} is not finite ({V[bad].tolist()}); "
+                         "finite coordinates are expected")
+    if not np.issubdtype(F.dtype, np.integer):
+        raise InputError(f"{name} {path}: face indices should be integers, got {F.dtype}")
+    F = F.astype(np.int64)
+    if F.min() < 0 or F.max() >= len(V):
+        bad = int(np.flatnonzero(((F < 0) | (F >= len(V))).any(axis=1))[0])
+        raise InputError(f"{name} {path}: face {bad} uses vertex {F[bad].tolist()} but the "
+                         f"file has {len(V)} vertices (indices 0..{len(V) - 1} expected)")
+    return V, F
+
+
+def _repair(V, F, sliver_quality: float):
+    """Merge coincident vertices, drop bad faces; see :class:`RepairReport`."""
+    from scipy.spatial import cKDTree
+
+    from smf_lite.geometry.mesh import connected_components
+
+    N, M = len(V), len(F)
+    # 1. coincident vertices (exact; first occurrence kept, order preserved)
+    _, first, inverse = np.unique(V, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    rep = first[inverse]                                   # (N,) first file vertex at that spot
+    merged = int(N - len(first))
+    F1 = rep[F]
+    # 2. faces that repeat a vertex, have zero area or are slivers
+    repeated = (F1[:, 0] == F1[:, 1]) | (F1[:, 1] == F1[:, 2]) | (F1[:, 2] == F1[:, 0])
+    a, b, c = V[F1[:, 0]], V[F1[:, 1]], V[F1[:, 2]]
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    lsq = ((b - a) ** 2).sum(1) + ((c - b) ** 2).sum(1) + ((a - c) ** 2).sum(1)
+    diag = float(np.linalg.norm(V.max(0) - V.min(0))) or 1.0
+    degenerate = repeated | (area <= 1e-14 * diag ** 2)
+    quality = 4.0 * np.sqrt(3.0) * area / np.maximum(lsq, np.finfo(float).tiny)
+    sliver = ~degenerate & (quality < sliver_quality)
+    keep = ~degenerate & ~sliver
+    # 3. duplicated faces (same vertex set)
+    key = np.sort(F1, axis=1)
+    _, first_face = np.unique(key, axis=0, return_index=True)
+    dup = np.ones(M, dtype=bool)
+    dup[first_face] = False
+    dup &= keep
+    keep &= ~dup
+    Fk = F1[keep]
+    if len(Fk) == 0:
+        raise InputError("no face is left after dropping degenerate and sliver faces "
+                         f"({int(degenerate.sum())} degenerate, {int(sliver.sum())} slivers "
+                         f"of {M})")
+    # 4. keep only used vertices, in file order
+    used = np.zeros(N, dtype=bool)
+    used[Fk.ravel()] = True
+    new_index = np.full(N, -1, dtype=np.int64)
+    new_index[used] = np.arange(int(used.sum()))
+    V_r, F_r = V[used], new_index[Fk]
+    vertex_map = new_index[rep]                            # merged vertices -> their first
+    offset = np.zeros((N, 3))
+    lonely = vertex_map < 0                                 # referenced by no kept face
+    unreferenced = int((lonely & (rep == np.arange(N))).sum())
+    if lonely.any():
+        _, nearest = cKDTree(V_r).query(V[lonely])
+        vertex_map[lonely] = nearest
+        offset[lonely] = V[lonely] - V_r[nearest]          # file units, converted by caller
+    n_comp, _ = connected_components(F_r, len(V_r))
+    report = RepairReport(N, M, merged, int(degenerate.sum()), int(sliver.sum()),
+                          int(dup.sum()), unreferenced, n_comp)
+    return V_r, F_r, vertex_map, offset, report
+
+
+def load_mesh(path, *, units: str = "auto", up: str = "auto", name: str = "--mesh",
+              sliver_quality: float = 1e-6) -> LoadedMesh:
+    """Read, repair and convert a character mesh for SMF (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        A mesh file (:data:`MESH_SUFFIXES`).
+    units : {"auto", "m", "cm", "mm"}
+        The file's length unit; ``"auto"`` guesses from the height (:func:`detect_units`).
+    up : {"auto", "z", "y", "x", "-z", "-y", "-x"}
+        The file's up axis; ``"auto"`` takes the taller of y and z.
+    name : str
+        The argument the path came from, for error messages and warnings.
+    sliver_quality : float
+        Faces whose quality ``4 sqrt(3) A / sum(l^2)`` (1 for an equilateral triangle) is
+        below this are dropped. The default, 1e-6, drops only needles whose cotangent
+        weights near 1e6 make the Laplacian's factorisation fail.
+
+    Returns
+    -------
+    LoadedMesh
+
+    Raises
+    ------
+    InputError
+        A bad file (see :func:`read_mesh_file`), a bad ``units`` or ``up`` value, or a mesh
+        with nothing left after repair.
+    """
+    if units != "auto" and units not in UNITS:
+        raise InputError(f"--units should be auto or one of {', '.join(UNITS)}, got {units!r}")
+    if up != "auto" and up not in UP_AXES:
+        raise InputError(f"--up should be auto or one of {', '.join(UP_AXES)}, got {up!r}")
+    if not (0.0 <= float(sliver_quality) < 1.0):
+        raise InputError(f"sliver_quality should be in [0, 1), got {sliver_quality!r}")
+    path = Path(path)
+    V_file, F_file = read_mesh_file(path, name=name)
+    try:
+        V_r, F_r, vmap, offset, report = _repair(V_file, F_file, float(sliver_quality))
+    except InputError as exc:
+        raise InputError(f"{name} {path}: {exc}") from None
+    warnings = []
+    extent = V_r.max(0) - V_r.min(0)
+    if up == "auto":
+        up_used = "y" if extent[1] > extent[2] * 1.05 else "z"
+        if up_used == "y":
+            warnings.append(f"{name} {path.name}: taller along y ({extent[1]:.4g}) than z "
+                            f"({extent[2]:.4g}), taken as y-up and turned to SMF's z-up; "
+                            "pass --up z to keep it as it is")
+    else:
+        up_used = up
+    R = up_rotation(up_used)
+    height = float(np.abs(R @ extent)[2])
+    if units == "auto":
+        units_used = detect_units(height)
+        if units_used != "m":
+            warnings.append(f"{name} {path.name}: {height:.4g} units tall, taken as "
+                            f"{units_used} ({height * UNITS[units_used]:.2f} m); pass "
+                            f"--units m if it really is {height:.4g} m tall")
+        elif height < 0.05:
+            warnings.append(f"{name} {path.name}: only {height:.3g} units tall; if these "
+                            "are not metres pass --units (cm or mm)")
+    else:
+        units_used = units
+    scale = UNITS[units_used]
+    if report.changed:
+        warnings.append(f"{name} {path.name}: {report.summary()}")
+    mesh = LoadedMesh(
+        vertices=(V_r * scale) @ R.T, faces=F_r, file_vertices=V_file, file_faces=F_file,
+        vertex_map=vmap, vertex_offset=(offset * scale) @ R.T, scale=scale, rotation=R,
+        units=units_used, up=up_used, report=report, warnings=warnings, path=path)
+    return mesh
