@@ -36,7 +36,7 @@ def test_context_holds_features_rest_jacobians_and_weights(ctx):
 
 def test_untrained_network_returns_the_rest_jacobians(ctx):
     net = _net()
-    J, off = net(ctx, torch.randn(5, 24), torch.randn(5, 3))
+    J, off = net(ctx, torch.randn(5, net.config.frame_dim), torch.randn(5, 3))
     assert J.shape == (5, ctx.n_faces, 3, 3) and off.shape == (5, 3)
     torch.testing.assert_close(J, ctx.J0.expand_as(J))
     assert torch.all(off == 0)
@@ -44,7 +44,7 @@ def test_untrained_network_returns_the_rest_jacobians(ctx):
 
 def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
     """W_face a_f + W_frame b_k == W [a_f; b_k]: compare with a naive per-(frame, face) loop."""
-    net = _net(randomise=True, jacobian_form="residual")
+    net = _net(randomise=True, jacobian_form="residual", keypoint_heads=0)
     T = 3
     frame_inputs = torch.randn(T, net.config.frame_dim)
     with torch.no_grad():
@@ -131,3 +131,24 @@ def test_rotation_stretch_output_is_a_rotation_times_a_stretch():
 def test_unknown_jacobian_form_is_named():
     with pytest.raises(ValueError, match="jacobian_form"):
         DeformationConfig(jacobian_form="free")
+
+
+def test_each_face_reads_its_own_mix_of_the_keypoints(ctx):
+    """keypoint_heads: a face's Jacobian depends on the keypoints through the frame layer
+    and through its attention-weighted keypoints; with the frame layer zeroed, moving one
+    keypoint changes the faces in proportion to how much they attend to it."""
+    net = _net(randomise=True, keypoint_heads=2)
+    with torch.no_grad():
+        net.frame_layer.weight.zero_()
+        net.attend.weight.zero_()
+        bias = torch.full((2, 4), -30.0)
+        bias[:, 1] = 30.0                                            # every face reads keypoint 1
+        net.attend.bias.copy_(bias.flatten())
+        x = torch.randn(1, net.config.frame_dim)
+        y = x.clone()
+        y[0, -12:-9] += 1.0                                          # move keypoint 0 only
+        z = x.clone()
+        z[0, -9:-6] += 1.0                                           # move keypoint 1 only
+        J = [net(ctx, v, torch.zeros(1, 3))[0] for v in (x, y, z)]
+    torch.testing.assert_close(J[1], J[0], atol=1e-6, rtol=0)
+    assert (J[2] - J[0]).abs().max() > 1e-3

@@ -37,6 +37,22 @@ translation and also reads the scaled 2D centroid motion c_k - c_0
 (``offset_reads_centroid_motion``, default: only for D = 2; checkpoints written before the
 switch read it for D = 3 too, which made the placement extrapolate on long walks).
 
+Reading the keypoints near a face (a choice beyond the paper, switch ``keypoint_heads``):
+the paper's first layer adds one linear map of the frame's code to every face, so every
+face reads the same mix of the whole pose and only deeper layers can specialise it. With
+``keypoint_heads`` h > 0, every face also gets h attention distributions over the K
+keypoints, computed from its rest-mesh features alone (so they are fixed per mesh, like
+learned soft skinning weights over keypoints, but nobody gives them: they are trained with
+f_D, no rig and no template), and reads the h weighted means of the frame's canonical,
+centred keypoint positions. A forearm face can then pick its elbow and its wrist and turn
+with the line between them, whatever the rest of the body does: this is what carries the
+per-frame fit over to unseen combinations of limb motions.
+
+Jacobian form (a choice beyond the paper, switch ``jacobian_form``): the paper's free 3x3
+residual, trained with an L2 loss, averages rotations where the data are ambiguous, and an
+average of rotations is a shrink (limbs thin out). ``rotation_stretch`` predicts a rotation
+and a symmetric stretch instead (:func:`jacobians_from_output`).
+
 Why a first-frame context: the codes describe gamma_k - gamma_0 only. If a clip does not
 start in the rest pose of X0, nothing else tells f_D the absolute pose of frame 0, so by
 default (``use_first_frame=True``) the centred, scaled first-frame keypoints are added to
@@ -119,6 +135,8 @@ class DeformationConfig:
     centroid_frequencies: int = 6   # L: sin/cos of the centroid at 2^0..2^(L-1) pi (0: off)
     offset_reads_centroid_motion: bool | None = None  # offset head reads c_k - c_0;
     # None: only for 2D keypoints (3D offsets then do not depend on where the body is)
+    keypoint_heads: int = 8         # per-face attention heads over the K keypoints (0: off,
+    # the paper's f_D reads the frame's code only); see "Reading the keypoints near a face"
     jacobian_form: str = "rotation_stretch"  # "residual": J = (J0 + R) J0, the paper's free
     # 3x3 residual; "rotation_stretch": J = Q (I + S) J0, a rotation Q (6D representation)
     # times a symmetric stretch S, both in the rest frame (limbs stay rigid, no shrinking)
@@ -133,6 +151,12 @@ class DeformationConfig:
         if self.keypoint_dim not in (2, 3):
             raise ValueError(
                 f"DeformationConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim}")
+        if not isinstance(self.keypoint_heads, int) or self.keypoint_heads < 0:
+            raise ValueError(f"DeformationConfig.keypoint_heads must be an int >= 0, got "
+                             f"{self.keypoint_heads!r}")
+        if self.code_size % self.keypoint_dim:
+            raise ValueError(f"DeformationConfig.code_size ({self.code_size}) must be K * D "
+                             f"with D = keypoint_dim = {self.keypoint_dim}")
         if self.n_wks < 0:
             raise ValueError(f"DeformationConfig.n_wks must be >= 0, got {self.n_wks}")
         if self.jacobian_form not in JACOBIAN_FORMS:
@@ -163,9 +187,16 @@ class DeformationConfig:
         return 9 + 2 * self.pointnet_out + (self.feature_dim + 6 * L if L > 0 else 0)
 
     @property
+    def n_keypoints(self) -> int:
+        """K, keypoints per frame (code_size = K * D)."""
+        return self.code_size // self.keypoint_dim
+
+    @property
     def frame_dim(self) -> int:
-        """Per-frame input size: code (K*D) + first-frame context (K*D, optional)."""
-        return self.code_size * (2 if self.use_first_frame else 1)
+        """Per-frame input size: code (K*D) + first-frame context (K*D, optional) + the
+        frame's canonical centred keypoints (K*D, with ``keypoint_heads``; last)."""
+        blocks = 1 + int(self.use_first_frame) + int(self.keypoint_heads > 0)
+        return self.code_size * blocks
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -254,6 +285,9 @@ class DeformationNet(nn.Module):
         layers = []
         for _ in range(c.n_layers - 2):
             layers += [nn.Linear(c.hidden, c.hidden), nn.ReLU()]
+        if c.keypoint_heads:  # per-face attention over keypoints (time-independent weights)
+            self.attend = nn.Linear(c.face_dim, c.keypoint_heads * c.n_keypoints)
+            self.local_layer = nn.Linear(c.keypoint_heads * c.keypoint_dim, c.hidden, bias=False)
         self.trunk = nn.Sequential(*layers)
         self.head = nn.Linear(c.hidden, JACOBIAN_FORMS[c.jacobian_form])
         nn.init.zeros_(self.head.weight)
@@ -266,7 +300,9 @@ class DeformationNet(nn.Module):
         nn.init.zeros_(self.offset[-1].bias)
 
     def face_term(self, ctx: MeshContext):
-        """The time-independent part: (m, H) first-layer face term and (P,) global feature."""
+        """The time-independent part: (m, H) first-layer face term, (P,) global feature and,
+        with ``keypoint_heads``, (m, heads, K) attention weights of every face over the
+        keypoints (else None)."""
         C = ctx.features.to(self.face_layer.weight)
         J0 = ctx.J0.to(C)
         per_face, g = self.pointnet(C)                               # (m, 2P), (P,)
@@ -277,7 +313,11 @@ class DeformationNet(nn.Module):
             x = C[:, :3, None] * freq                                # (m, 3, L)
             parts += [C, torch.sin(x).flatten(1), torch.cos(x).flatten(1)]
         a = torch.cat(parts, dim=-1)                                 # (m, face_dim)
-        return self.face_layer(a), g                                 # (m, H), (P,)
+        A = None
+        if self.config.keypoint_heads:
+            logits = self.attend(a).unflatten(-1, (self.config.keypoint_heads, -1))
+            A = torch.softmax(logits, dim=-1)                        # (m, heads, K)
+        return self.face_layer(a), g, A                              # (m, H), (P,), ...
 
     def forward(self, ctx: MeshContext, frame_inputs: torch.Tensor, centroid_motion: torch.Tensor,
                 face_term=None):
@@ -298,10 +338,16 @@ class DeformationNet(nn.Module):
         J : (T, m, 3, 3) tensor (see :func:`jacobians_from_output`)
         offsets : (T, 3) tensor, o_k
         """
+        c = self.config
         T = frame_inputs.shape[0]
-        a, g = face_term if face_term is not None else self.face_term(ctx)   # (m, H), (P,)
+        a, g, A = face_term if face_term is not None else self.face_term(ctx)  # (m, H), (P,)
         b = self.frame_layer(frame_inputs)                                    # (T, H)
-        h = torch.relu(a.unsqueeze(0) + b.unsqueeze(1))                      # (T, m, H)
+        pre = a.unsqueeze(0) + b.unsqueeze(1)                                 # (T, m, H)
+        if A is not None:  # each face reads its own mix of the frame's keypoints, per head
+            P = frame_inputs[:, -c.code_size:].unflatten(-1, (c.n_keypoints, c.keypoint_dim))
+            near = torch.einsum("mhk,tkd->tmhd", A, P).flatten(2)             # (T, m, heads*D)
+            pre = pre + self.local_layer(near)                                # (T, m, H)
+        h = torch.relu(pre)                                                   # (T, m, H)
         out = self.head(self.trunk(h))                                       # (T, m, 9|12)
         J = jacobians_from_output(out, ctx.J0.to(out), self.config.jacobian_form)  # (T,m,3,3)
         parts = [g.expand(T, -1), frame_inputs]

@@ -145,6 +145,8 @@ _LEGACY_FIELDS = {
     ("kinetic", "heading"): False,
     # before the switch f_D predicted a free 3x3 residual
     ("deformation", "jacobian_form"): "residual",
+    # before the switch f_D read the frame's code only
+    ("deformation", "keypoint_heads"): 0,
 }
 """(sub-config, field) -> the value a checkpoint that does not name the field was trained
 with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
@@ -267,6 +269,11 @@ class SMF(nn.Module):
             if H is not None:
                 first = first @ H                                               # rows: H^T x
             parts.append((first.flatten() / scale).expand(keypoints.shape[0], -1))
+        if cfg.deformation.keypoint_heads:  # the frame's own canonical, centred keypoints
+            now = keypoints - centroid[:, None]                                 # (T, K, D)
+            if R is not None:
+                now = now @ R                                                   # rows: R^T x
+            parts.append(now.flatten(1) / scale)
         motion = (centroid - centroid[:1]) / scale                              # (T, D)
         if R is not None:
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
