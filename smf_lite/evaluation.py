@@ -19,6 +19,17 @@ Sequences are duck-typed (``vertices`` (T, n, 3), ``faces`` (m, 3), ``rest_verti
 (n, 3), ``keypoints`` (T, K, 3), ``keypoints_2d`` (T, K, 2), ``motion``, ``body``); this
 module never imports ``data_tools``. Only :func:`run_evaluate` (the command line) loads a
 dataset, through ``data_tools``, at call time.
+
+Beyond the paper's four, every method also gets the :data:`QUALITY_METRICS` (see
+:func:`quality_metrics`): volume ratio (mean and worst frame), bone-length error at the
+keypoints, foot sliding, acceleration error and the dynamic-part error. They read more of
+the sequence when it has it: ``annotation`` (``names`` and per-keypoint ``faces``, for
+keypoints measured on the predicted mesh), ``skinned_vertices`` (T, n, 3) (the ground
+truth without soft-tissue dynamics) and ``fps``; what a sequence lacks is reported as NaN
+(``null`` in JSON, ``n/a`` in tables). A method is anything with
+``animate(rest_vertices, faces, keypoints)``, or with ``animate_sequence(sequence,
+keypoints)`` when it needs more of the sequence (the baselines of
+:mod:`smf_lite.baselines` read ``rest_keypoints``).
 """
 from __future__ import annotations
 
@@ -37,6 +48,7 @@ from smf_lite.io import atomic_savefig, atomic_write_text
 
 __all__ = [
     "METRICS",
+    "QUALITY_METRICS",
     "SCHEMA",
     "add_evaluate_arguments",
     "drift_statistics",
@@ -45,6 +57,8 @@ __all__ = [
     "long_sequence_errors",
     "markdown_table",
     "plot_drift",
+    "quality_metrics",
+    "quality_table",
     "run_evaluate",
     "save_results",
     "sequence_metrics",
@@ -56,6 +70,18 @@ SCHEMA = "smf_lite.evaluation/1"
 SCALE = 100.0  # the data are in metres: L2-V and L2-dV are reported in centimetres
 UNITS = {"L2-V": "cm", "L2-dV": "cm/frame", "L2-J": "Frobenius, dimensionless",
          "L2-N": "degrees"}
+QUALITY_METRICS = ("Vol mean", "Vol worst", "Bone-len", "Foot slide", "Accel", "Dyn-part")
+QUALITY_UNITS = {
+    "Vol mean": "predicted / ground-truth enclosed volume, mean over frames (1 is right)",
+    "Vol worst": "the same ratio in the worst frame (the lowest)",
+    "Bone-len": "% mean relative bone-length error at the keypoints",
+    "Foot slide": "cm/frame the predicted toes and heels slide where the ground truth's "
+                  "are planted",
+    "Accel": "cm/frame^2 (the smf_lite datasets: 30 frames/s)",
+    "Dyn-part": "cm, (predicted - its quasi-static part) vs (ground truth - skinned); "
+                "needs skinned_vertices",
+}
+FOOT_KEYPOINTS = ("toe.L", "heel.L", "toe.R", "heel.R")  # the foot points of foot sliding
 
 
 # ----------------------------------------------------------------------------- metrics
@@ -113,6 +139,115 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices,
     return out
 
 
+def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
+                    keypoint_names=None, skinned=None, predicted_static=None) -> dict:
+    """What the paper's averages hide: volume, limb length, feet, accelerations, dynamics.
+
+    Parameters
+    ----------
+    predicted, ground_truth : (T, n, 3) arrays or tensors
+    faces : (m, 3) int array
+    keypoint_faces : sequence of K int arrays, optional
+        Faces of each keypoint on this mesh (a keypoint is the centroid of its faces);
+        with ``keypoint_names`` it gives the bone-length error and foot sliding.
+    keypoint_names : sequence of K str, optional
+        Bones are the pairs of :data:`smf_lite.baselines.HUMANOID_BONES` whose names are
+        all present; feet are :data:`FOOT_KEYPOINTS`.
+    skinned : (T, n, 3) array, optional
+        The ground truth without soft-tissue dynamics (for the dynamic-part error).
+    predicted_static : (T, n, 3) array, optional
+        The method's own quasi-static prediction (default: ``predicted``, a method with no
+        dynamic part). See :func:`smf_lite.metrics.dynamic_part_error`.
+
+    Returns
+    -------
+    dict with a float (NaN where an input is missing) for each of :data:`QUALITY_METRICS`
+    (units: :data:`QUALITY_UNITS`), and ``"Foot contacts"``: the number of (foot point,
+    step) pairs the ground truth keeps planted (the weight of ``"Foot slide"`` when
+    averaging).
+    """
+    from smf_lite.baselines import HUMANOID_BONES
+
+    X = _as_tensor(predicted, "predicted")
+    X_gt = _as_tensor(ground_truth, "ground_truth")
+    if X.dim() != 3 or X.shape != X_gt.shape:
+        raise ValueError(f"predicted and ground_truth must both have shape (T, n, 3), got "
+                         f"{tuple(X.shape)} and {tuple(X_gt.shape)}")
+    nan = float("nan")
+    ratios = metrics.volume_ratios(X, X_gt, np.asarray(faces))
+    out = {"Vol mean": float(ratios.mean()), "Vol worst": float(ratios.min()),
+           "Bone-len": nan, "Foot slide": nan, "Foot contacts": 0,
+           "Accel": metrics.acceleration_error(X, X_gt, scale=SCALE) if len(X) > 2 else nan,
+           "Dyn-part": nan}
+    if keypoint_faces is not None and keypoint_names is not None:
+        names = [str(n) for n in keypoint_names]
+        if len(names) != len(keypoint_faces):
+            raise ValueError(f"keypoint_names has {len(names)} names, keypoint_faces "
+                             f"{len(keypoint_faces)} face sets")
+        P = metrics.face_set_centroids(X, faces, keypoint_faces)            # (T, K, 3)
+        P_gt = metrics.face_set_centroids(X_gt, faces, keypoint_faces)
+        bones = [(names.index(a), names.index(b)) for a, b in HUMANOID_BONES
+                 if a in names and b in names]
+        if bones:
+            out["Bone-len"] = metrics.bone_length_error(P, P_gt, np.array(bones))
+        feet = [names.index(n) for n in FOOT_KEYPOINTS if n in names]
+        if feet and len(X) > 1:
+            out["Foot contacts"] = int(metrics.foot_contacts(P_gt[:, feet]).sum())
+            out["Foot slide"] = metrics.foot_sliding(P[:, feet], P_gt[:, feet], scale=SCALE)
+    if skinned is not None:
+        out["Dyn-part"] = metrics.dynamic_part_error(
+            X, X_gt, _as_tensor(skinned, "skinned"),
+            pred_static=X if predicted_static is None else _as_tensor(predicted_static,
+                                                                      "predicted_static"),
+            scale=SCALE)
+    return out
+
+
+def _sequence_quality_inputs(sequence) -> dict:
+    """The optional inputs of :func:`quality_metrics` a (duck-typed) sequence offers."""
+    out = {}
+    annotation = getattr(sequence, "annotation", None)
+    if annotation is not None and hasattr(annotation, "faces") and hasattr(annotation, "names"):
+        out["keypoint_faces"] = list(annotation.faces)
+        out["keypoint_names"] = list(annotation.names)
+    try:
+        skinned = getattr(sequence, "skinned_vertices", None)
+    except KeyError:  # a dataset file written before the field existed
+        skinned = None
+    if skinned is not None:
+        out["skinned"] = skinned
+    return out
+
+
+def _static_prediction(model, sequence, keypoints, predicted, contexts: dict):
+    """A method's quasi-static prediction (its output without its temporal part).
+
+    Per-frame methods (``model.per_frame`` true, or an SMF without correction) return
+    ``predicted`` itself; an SMF with its correction: the same model's Poisson solve of
+    the posed Jacobians before the correction. None for a method of unknown kind."""
+    if getattr(model, "per_frame", False):
+        return predicted
+    if not all(hasattr(model, a) for a in ("posed_jacobians", "solve", "anchor", "prepare")):
+        return None
+    if getattr(model, "correction", None) is None:
+        return predicted
+    cfg = getattr(model.config, "deformation", None)
+    key = (_mesh_key(sequence.rest_vertices, sequence.faces), repr(cfg))
+    if key not in contexts:
+        contexts[key] = model.prepare(sequence.rest_vertices, sequence.faces)
+    ctx = contexts[key]
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            kp = model.check_keypoints(torch.as_tensor(np.asarray(keypoints, dtype=np.float32)))
+            J, offsets = model.posed_jacobians(ctx, kp)
+            X = model.solve(ctx, J, model.anchor(ctx, kp), offsets)
+    finally:
+        model.train(was_training)
+    return X.detach().cpu().numpy()
+
+
 _SOLVERS: dict = {}
 
 
@@ -133,7 +268,10 @@ def _solver_cache(V, F) -> PoissonSolver:
 
 def _animate(model, sequence, keypoints, contexts: dict):
     """model.animate, reusing the model's per-mesh context (features, factorisation) when
-    the model offers one (``prepare``) -- it depends on the mesh and the config only."""
+    the model offers one (``prepare``) -- it depends on the mesh and the config only.
+    A method with ``animate_sequence`` (the baselines) reads the sequence itself."""
+    if hasattr(model, "animate_sequence"):
+        return model.animate_sequence(sequence, keypoints)
     if not hasattr(model, "prepare"):
         return model.animate(sequence.rest_vertices, sequence.faces, keypoints)
     cfg = getattr(model.config, "deformation", None)
@@ -149,7 +287,8 @@ def _keypoints_for(sequence, keypoint_dim: int):
     return np.asarray(sequence.keypoints)
 
 
-def evaluate_methods(methods: Mapping, sequences, progress: bool = True) -> dict:
+def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
+                     quality: bool = True) -> dict:
     """Run every method on every sequence and average the metrics per motion category.
 
     Parameters
@@ -160,6 +299,10 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True) -> dict
     sequences : list of sequences (duck-typed, see the module docstring)
     progress : bool
         Show a ``tqdm.auto`` bar.
+    quality : bool
+        Also compute the :data:`QUALITY_METRICS` (see :func:`quality_metrics`): per
+        sequence, per motion and in the mean (frame-weighted; ``Vol worst`` is the
+        minimum over frames, ``Foot slide`` weighted by the planted steps).
 
     Returns
     -------
@@ -188,6 +331,13 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True) -> dict
             with torch.no_grad():
                 pred = _animate(model, seq, kp, contexts)
             m = sequence_metrics(pred, seq.vertices, seq.faces, seq.rest_vertices)
+            if quality:
+                extra = _sequence_quality_inputs(seq)
+                if "skinned" in extra:
+                    extra["predicted_static"] = _static_prediction(model, seq, kp, pred,
+                                                                   contexts)
+                m.update(quality_metrics(pred, seq.vertices, seq.faces, **extra))
+                m["fps"] = float(getattr(seq, "fps", float("nan")))
             per_sequence.append({"motion": str(seq.motion), "body": str(seq.body), **m})
             frames += m["frames"]
             bar.update(1)
@@ -199,6 +349,9 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True) -> dict
             "frames_per_second": frames / max(seconds, 1e-9),
         }
     bar.close()
+    if quality:
+        results["quality_metrics"] = list(QUALITY_METRICS)
+        results["quality_units"] = dict(QUALITY_UNITS)
     return results
 
 
@@ -212,13 +365,24 @@ def _units() -> dict:
 
 
 def _average(rows) -> dict:
-    """Frame-weighted mean of each metric over rows (NaN values are skipped)."""
+    """Frame-weighted mean of each metric over rows (NaN values are skipped); the quality
+    metrics when the rows have them (``Vol worst``: the minimum; ``Foot slide``: weighted
+    by ``Foot contacts``)."""
     out = {}
-    for key in METRICS:
+    present = [k for k in QUALITY_METRICS if rows and all(k in r for r in rows)]
+    for key in (*METRICS, *present):
         vals = np.array([r[key] for r in rows], dtype=float)
-        w = np.array([r["frames"] for r in rows], dtype=float)
-        ok = np.isfinite(vals)
-        out[key] = float(np.sum(vals[ok] * w[ok]) / np.sum(w[ok])) if ok.any() else float("nan")
+        if key == "Foot slide":
+            w = np.array([r.get("Foot contacts", 0) for r in rows], dtype=float)
+        else:
+            w = np.array([r["frames"] for r in rows], dtype=float)
+        ok = np.isfinite(vals) & (w > 0)
+        if not ok.any():
+            out[key] = float("nan")
+        elif key == "Vol worst":
+            out[key] = float(vals[ok].min())
+        else:
+            out[key] = float(np.sum(vals[ok] * w[ok]) / np.sum(w[ok]))
     return out
 
 
@@ -280,6 +444,54 @@ def markdown_table(results: dict, metrics=METRICS, digits: int = 3, motions=None
     if unit_note:
         lines.append("")
         lines.append(f"Units: {unit_note}. Lower is better; best per column in bold.")
+    return "\n".join(lines)
+
+
+def quality_table(results: dict, digits: int = 2, metrics=QUALITY_METRICS) -> str:
+    """The :data:`QUALITY_METRICS` as a markdown table: one row per method, the mean
+    over all sequences (the worst frame for ``Vol worst``).
+
+    Best per column in bold: the volume ratios closest to 1, the lowest otherwise. A
+    results file written before these metrics existed gives ``n/a`` cells.
+
+    Parameters
+    ----------
+    results : dict from :func:`evaluate_methods` / :func:`load_results`
+    digits : int
+    metrics : sequence of names among :data:`QUALITY_METRICS`
+
+    Returns
+    -------
+    str
+    """
+    validate_results(results)
+    unknown = [k for k in metrics if k not in QUALITY_METRICS]
+    if unknown:
+        raise ValueError(f"metrics must be among {list(QUALITY_METRICS)}, got {unknown}")
+    rows = [(name, [float(m["mean"].get(k, float("nan"))) for k in metrics])
+            for name, m in results["methods"].items()]
+
+    def badness(k, v):  # lower is better
+        return abs(math.log(v)) if k.startswith("Vol") and v > 0 else v
+
+    best = []
+    for i, k in enumerate(metrics):
+        vals = [badness(k, r[1][i]) for r in rows if np.isfinite(r[1][i])]
+        best.append(min(vals) if vals else float("nan"))
+    lines = ["| method | " + " | ".join(metrics) + " |", "|" + "---|" * (len(metrics) + 1)]
+    for name, cells in rows:
+        text = []
+        for i, (k, v) in enumerate(zip(metrics, cells)):
+            s = "n/a" if not np.isfinite(v) else f"{v:.{digits}f}"
+            if np.isfinite(v) and len(rows) > 1 and badness(k, v) == best[i]:
+                s = f"**{s}**"
+            text.append(s)
+        lines.append("| " + " | ".join([name, *text]) + " |")
+    units = {**QUALITY_UNITS, **results.get("quality_units", {})}
+    lines.append("")
+    lines.append("Units: " + "; ".join(f"{k}: {units[k]}" for k in metrics) + ". Best per "
+                 "column in bold (volume ratios: closest to 1; else lowest). n/a: the "
+                 "sequences lack the input (keypoint annotation, skinned_vertices).")
     return "\n".join(lines)
 
 
@@ -367,6 +579,12 @@ def validate_results(results, allow_null: bool = False) -> None:
             if k not in m["mean"]:
                 raise ValueError(f"results['methods'][{name!r}]['mean'] lacks {k!r}")
             number(m["mean"][k], f"results['methods'][{name!r}]['mean'][{k!r}]")
+        for k in results.get("quality_metrics", []):  # optional: absent in older files
+            if k not in QUALITY_METRICS:
+                raise ValueError(f"results['quality_metrics'] has unknown {k!r}; known: "
+                                 f"{list(QUALITY_METRICS)}")
+            if k in m["mean"]:
+                number(m["mean"][k], f"results['methods'][{name!r}]['mean'][{k!r}]")
         for i, row in enumerate(m["per_sequence"]):
             for k in ("motion", "body", "frames", *METRICS):
                 if k not in row:
@@ -392,7 +610,11 @@ def long_sequence_errors(model, sequence, keypoint_dim: int | None = None) -> np
     """
     D = keypoint_dim if keypoint_dim is not None else _keypoint_dim(model)
     with torch.no_grad():
-        pred = model.animate(sequence.rest_vertices, sequence.faces, _keypoints_for(sequence, D))
+        if hasattr(model, "animate_sequence"):  # the baselines read the rest keypoints
+            pred = model.animate_sequence(sequence, _keypoints_for(sequence, D))
+        else:
+            pred = model.animate(sequence.rest_vertices, sequence.faces,
+                                 _keypoints_for(sequence, D))
     X = _as_tensor(pred, "predicted")
     X_gt = _as_tensor(sequence.vertices, "sequence.vertices")
     if X.shape != X_gt.shape:
@@ -473,9 +695,14 @@ def plot_drift(errors: Mapping, ax=None, fps: float | None = None, smooth: int =
 
 def add_evaluate_arguments(parser) -> None:
     """Arguments of ``python -m smf_lite evaluate`` (added to an argparse parser)."""
-    parser.add_argument("--checkpoint", action="append", required=True, metavar="[NAME=]CKPT",
+    parser.add_argument("--checkpoint", action="append", default=None, metavar="[NAME=]CKPT",
                         help="a trained model; repeat for several methods. NAME defaults "
                              "to the method stored in the checkpoint, else the file name")
+    parser.add_argument("--baseline", action="append", default=None,
+                        choices=["keypoint_rig", "standing_still"],
+                        help="also evaluate a method without learning (smf_lite.baselines; "
+                             "both need the keypoints located on the rest mesh, the rig a "
+                             "humanoid bone tree); repeat for both")
     parser.add_argument("--split", default="unseen-motion",
                         choices=["unseen-motion", "unseen-shape", "train", "long"],
                         help="which sequences of the dataset to evaluate on")
@@ -515,6 +742,19 @@ def _load_methods(specs) -> dict:
     return methods
 
 
+def _baseline_methods(names, keypoint_names) -> dict:
+    from smf_lite.baselines import KeypointRig, StandingStill
+
+    make = {"keypoint_rig": lambda: KeypointRig(keypoint_names), "standing_still": StandingStill}
+    return {name: make[name]() for name in dict.fromkeys(names)}
+
+
+def _dataset_keypoint_names(args) -> list:
+    from data_tools.dataset import load_dataset
+
+    return list(load_dataset(args.data if args.data is not None else args.preset).keypoint_names)
+
+
 def _load_split(args, split: str):
     from data_tools.dataset import load_dataset  # the command line is the one place that
     # reads a dataset: the library itself never imports data_tools
@@ -533,7 +773,14 @@ def _load_split(args, split: str):
 def run_evaluate(args) -> dict:
     """``python -m smf_lite evaluate``: print (and write) the table; returns the results."""
     torch.set_num_threads(max(1, int(args.threads)))
-    methods = _load_methods(args.checkpoint)
+    if not args.checkpoint and not args.baseline:
+        raise ValueError("give at least one --checkpoint CKPT or --baseline NAME")
+    methods = _load_methods(args.checkpoint or [])
+    if args.baseline:
+        for name, method in _baseline_methods(args.baseline, _dataset_keypoint_names(args)).items():
+            if name in methods:
+                raise ValueError(f"--baseline {name}: a checkpoint already has that method name")
+            methods[name] = method
     t0 = time.perf_counter()
     results = {"schema": SCHEMA, "metrics": list(METRICS), "units": _units(), "methods": {}}
     if args.split != "long":
@@ -547,6 +794,8 @@ def run_evaluate(args) -> dict:
         print(f"\n{args.split}: {len(sequences)} sequences, "
               f"{sum(len(s.vertices) for s in sequences)} frames\n")
         print(markdown_table(results))
+        print()
+        print(quality_table(results))
     if args.long or args.split == "long":
         long_seqs = [s for s in _load_split(args, "long") if len(s.vertices) >= args.long_frames]
         seq = long_seqs[0] if long_seqs else _make_long_sequence(args)
@@ -578,7 +827,10 @@ def run_evaluate(args) -> dict:
         save_results(results, args.json)
         print(f"wrote {args.json}")
     if args.markdown and results["methods"]:
-        atomic_write_text(args.markdown, markdown_table(results) + "\n")
+        text = markdown_table(results) + "\n"
+        if "quality_metrics" in results:
+            text += "\n" + quality_table(results) + "\n"
+        atomic_write_text(args.markdown, text)
         print(f"wrote {args.markdown}")
     return results
 

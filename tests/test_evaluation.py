@@ -11,6 +11,7 @@ import trimesh
 from smf_lite import metrics
 from smf_lite.evaluation import (
     METRICS,
+    QUALITY_METRICS,
     SCHEMA,
     drift_statistics,
     evaluate_methods,
@@ -18,6 +19,8 @@ from smf_lite.evaluation import (
     long_sequence_errors,
     markdown_table,
     plot_drift,
+    quality_metrics,
+    quality_table,
     save_results,
     sequence_metrics,
     validate_results,
@@ -107,7 +110,8 @@ def test_evaluate_methods_schema_and_grouping(mesh, tmp_path):
     raw = json.loads(path.read_text())  # strict JSON
     assert raw["split"] == "unseen-motion"
     back = load_results(path)
-    assert back["methods"]["per_frame"]["mean"] == pytest.approx(res["methods"]["per_frame"]["mean"])
+    assert back["methods"]["per_frame"]["mean"] == pytest.approx(  # NaN: what Seq lacks
+        res["methods"]["per_frame"]["mean"], nan_ok=True)
     assert not list((tmp_path / "out").glob(".*tmp"))  # atomic write left no temp file
 
 
@@ -188,6 +192,113 @@ def test_long_sequence_errors_and_plot(mesh, tmp_path):
     assert len(ax.lines) == 2 and ax.get_xlabel() == "time (s)"
 
 
+@dataclass
+class Annotation:
+    names: tuple
+    faces: tuple
+
+
+@dataclass
+class RichSeq(Seq):
+    """A sequence with a keypoint annotation and a skinned (no dynamics) ground truth."""
+
+    annotation: Annotation = None
+    skinned_vertices: np.ndarray = None
+    fps: float = 30.0
+
+
+def _rich_sequence(mesh, motion, body, T=8, seed=0):
+    base = _sequence(mesh, motion, body, T=T, seed=seed)
+    names = ("pelvis", "spine", "toe.L", "heel.L")
+    faces = tuple(np.array([i, i + 1]) for i in range(0, 8, 2))
+    rng = np.random.default_rng(seed + 100)
+    skinned = base.vertices - 0.004 * rng.normal(size=base.vertices.shape)
+    return RichSeq(**vars(base), annotation=Annotation(names, faces), skinned_vertices=skinned)
+
+
+def test_quality_metrics_of_a_scaled_copy(mesh):
+    seq = _rich_sequence(mesh, "walk", "a")
+    c = seq.vertices.mean(1, keepdims=True)
+    pred = c + 0.9 * (seq.vertices - c)  # 10% smaller in every direction
+    out = quality_metrics(pred, seq.vertices, seq.faces,
+                          keypoint_faces=seq.annotation.faces,
+                          keypoint_names=seq.annotation.names, skinned=seq.skinned_vertices)
+    assert set(QUALITY_METRICS) <= set(out)
+    assert out["Vol mean"] == pytest.approx(0.729) and out["Vol worst"] == pytest.approx(0.729)
+    assert out["Bone-len"] == pytest.approx(10.0)  # one bone, pelvis-spine
+    accel = metrics.acceleration_error(pred, seq.vertices, scale=100)
+    assert out["Accel"] == pytest.approx(accel)
+    # a method without a temporal part: the error is the size of the dynamic part
+    size = 100 * np.linalg.norm(seq.vertices - seq.skinned_vertices, axis=-1).mean()
+    assert out["Dyn-part"] == pytest.approx(size)
+    bare = quality_metrics(pred, seq.vertices, seq.faces)  # nothing more known: NaN
+    assert all(math.isnan(bare[k]) for k in ("Bone-len", "Foot slide", "Dyn-part"))
+
+
+def test_evaluate_methods_reports_the_quality_metrics(mesh, tmp_path):
+    seqs = [_rich_sequence(mesh, "walk", "a", seed=0), _rich_sequence(mesh, "jump", "b", seed=1)]
+    import copy
+
+    smf = _model(use_correction=True)
+    with torch.no_grad():  # an untrained correction starts at zero: give it some output
+        for p in smf.correction.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=torch.Generator().manual_seed(0)))
+    methods = {"per_frame": _model(use_correction=False), "smf_3d": smf}
+    res = evaluate_methods(methods, seqs, progress=False)
+    assert res["quality_metrics"] == list(QUALITY_METRICS)
+    for name in methods:
+        m = res["methods"][name]
+        rows = m["per_sequence"]
+        assert m["mean"]["Vol worst"] == pytest.approx(min(r["Vol worst"] for r in rows))
+        assert m["mean"]["Vol mean"] == pytest.approx(np.mean([r["Vol mean"] for r in rows]))
+        assert all(r["fps"] == 30.0 for r in rows)
+        assert math.isfinite(m["mean"]["Dyn-part"]) and math.isfinite(m["mean"]["Bone-len"])
+    size = np.mean([100 * np.linalg.norm(s.vertices - s.skinned_vertices, axis=-1).mean()
+                    for s in seqs])
+    assert res["methods"]["per_frame"]["mean"]["Dyn-part"] == pytest.approx(size)
+    # with a correction, its quasi-static part is the same model with the correction off
+    static_model = copy.deepcopy(smf)
+    static_model.correction = None
+    expected = []
+    for s in seqs:
+        pred = smf.animate(s.rest_vertices, s.faces, s.keypoints)
+        static = static_model.animate(s.rest_vertices, s.faces, s.keypoints)
+        assert np.abs(pred - static).max() > 1e-4  # the correction does something
+        expected.append(metrics.dynamic_part_error(pred, s.vertices, s.skinned_vertices,
+                                                   pred_static=static, scale=100))
+    smf = res["methods"]["smf_3d"]["mean"]
+    assert smf["Dyn-part"] == pytest.approx(np.mean(expected), rel=1e-5)
+    assert smf["Dyn-part"] != pytest.approx(size, rel=1e-3)
+
+    back = load_results(save_results(res, tmp_path / "q.json"))
+    assert back["methods"]["smf_3d"]["mean"]["Vol mean"] == pytest.approx(smf["Vol mean"])
+    table = quality_table(back)
+    assert table.splitlines()[0] == "| method | " + " | ".join(QUALITY_METRICS) + " |"
+    assert "| per_frame |" in table and "| smf_3d |" in table
+    with pytest.raises(ValueError, match="metrics must be among"):
+        quality_table(back, metrics=["L2-V"])
+
+
+def test_results_without_quality_metrics_still_load(mesh, tmp_path):
+    """Files written before the quality metrics existed load, and their table says n/a."""
+    res = evaluate_methods({"m": _model()}, [_sequence(mesh, "walk", "a")], progress=False,
+                           quality=False)
+    assert "quality_metrics" not in res and "Vol mean" not in res["methods"]["m"]["mean"]
+    back = load_results(save_results(res, tmp_path / "old.json"))
+    assert "| m | n/a | n/a | n/a | n/a | n/a | n/a |" in quality_table(back)
+    assert markdown_table(back).startswith("| method |")
+    bad = json.loads(json.dumps(_clean_copy(back)))
+    bad["quality_metrics"] = ["Volume"]
+    with pytest.raises(ValueError, match="unknown 'Volume'"):
+        validate_results(bad, allow_null=True)
+
+
+def _clean_copy(results):
+    from smf_lite.evaluation import _clean
+
+    return _clean(results)
+
+
 @pytest.mark.slow
 def test_evaluate_command_line(tmp_path, capsys):
     """python -m smf_lite evaluate on the tiny dataset writes a valid JSON and the table."""
@@ -201,13 +312,18 @@ def test_evaluate_command_line(tmp_path, capsys):
     model.kinetic.fit_scale([seq.keypoints])
     ckpt = model.save(tmp_path / "m.pt", extra={"method": "untrained_smf"})
     out = tmp_path / "res.json"
-    assert main(["evaluate", "--checkpoint", str(ckpt), "--preset", "tiny", "--split",
+    assert main(["evaluate", "--checkpoint", str(ckpt), "--baseline", "keypoint_rig",
+                 "--preset", "tiny", "--split",
                  "unseen-motion", "--max-sequences", "2", "--json", str(out),
                  "--markdown", str(tmp_path / "res.md")]) == 0
     res = load_results(out)
-    assert res["split"] == "unseen-motion" and list(res["methods"]) == ["untrained_smf"]
+    assert res["split"] == "unseen-motion"
+    assert list(res["methods"]) == ["untrained_smf", "keypoint_rig"]
     assert len(res["methods"]["untrained_smf"]["per_sequence"]) == 2
+    rig = res["methods"]["keypoint_rig"]["mean"]
+    assert rig["L2-V"] < 2.0 and math.isfinite(rig["Bone-len"]) and 0.5 < rig["Vol mean"] < 1.5
     printed = capsys.readouterr().out
     assert "| untrained_smf |" in printed and (tmp_path / "res.md").read_text().startswith("| method")
+    assert "| method | Vol mean |" in printed and "Vol mean" in (tmp_path / "res.md").read_text()
     with pytest.raises(SystemExit):
         main(["evaluate", "--checkpoint", str(tmp_path / "missing.pt"), "--preset", "tiny"])

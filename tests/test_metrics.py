@@ -2,8 +2,23 @@
 import numpy as np
 import pytest
 import torch
+import trimesh
 
-from smf_lite.metrics import l2_dv, l2_j, l2_n, l2_v
+from smf_lite.metrics import (
+    acceleration_error,
+    bone_length_error,
+    boundary_loops,
+    dynamic_part_error,
+    enclosed_volume,
+    face_set_centroids,
+    foot_contacts,
+    foot_sliding,
+    l2_dv,
+    l2_j,
+    l2_n,
+    l2_v,
+    volume_ratios,
+)
 
 V = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
 F = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
@@ -74,5 +89,135 @@ def test_l2_n_flipped_and_collapsed_faces():
     ],
 )
 def test_bad_inputs(fn, args, message):
+    with pytest.raises(ValueError, match=message):
+        fn(*args)
+
+
+# ----------------------------------------------------------------------------- beyond the paper
+
+
+def test_enclosed_volume_of_closed_meshes_and_components():
+    box = trimesh.creation.box(extents=(1.0, 2.0, 3.0))
+    assert enclosed_volume(box.vertices, box.faces)[0] == pytest.approx(6.0)
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
+    assert enclosed_volume(sphere.vertices, sphere.faces)[0] == pytest.approx(sphere.volume)
+    two = trimesh.util.concatenate([box, sphere.apply_translation([5.0, 0, 0])])
+    assert enclosed_volume(two.vertices, two.faces)[0] == pytest.approx(6.0 + sphere.volume)
+    # a sequence: frame 1 scaled by 2 in every direction (8x the volume), moved far away
+    X = np.stack([box.vertices, 2 * box.vertices + 10.0])
+    assert np.allclose(enclosed_volume(torch.tensor(X), box.faces), [6.0, 48.0])
+
+
+def test_open_mesh_is_capped():
+    """A box without its top: capped, the volume is the box's wherever the mesh is."""
+    box = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    top = box.face_normals[:, 2] > 0.5
+    F = box.faces[~top]
+    loops = boundary_loops(F)
+    assert len(loops) == 1 and len(loops[0]) == 4
+    for shift in (0.0, 3.0):
+        assert enclosed_volume(box.vertices + shift, F)[0] == pytest.approx(1.0)
+    # without capping the signed-volume sum would depend on the origin
+    V = box.vertices + 3.0
+    raw = np.einsum("fi,fi->", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])) / 6
+    assert abs(raw - 1.0) > 0.5
+    assert boundary_loops(box.faces) == []
+
+
+def test_volume_ratios_per_frame():
+    s = trimesh.creation.icosphere(subdivisions=2)
+    gt = np.stack([s.vertices, s.vertices])
+    pred = np.stack([s.vertices, 0.5 * s.vertices])
+    assert np.allclose(volume_ratios(pred, gt, s.faces), [1.0, 0.125])
+    with pytest.raises(ValueError, match="same shape"):
+        volume_ratios(pred[:, :5], gt, s.faces)
+
+
+def test_face_set_centroids_and_bone_lengths():
+    V = np.array([[0.0, 0, 0], [3, 0, 0], [0, 3, 0], [0, 0, 3]])
+    F = np.array([[0, 1, 2], [0, 1, 3]])
+    P = face_set_centroids(V, F, [np.array([0]), np.array([0, 1])])
+    assert P.shape == (1, 2, 3)
+    assert np.allclose(P[0], [[1, 1, 0], [1, 0.5, 0.5]])  # mean of the corners
+    gt = np.random.default_rng(0).normal(size=(4, 5, 3))
+    bones = np.array([[0, 1], [1, 2], [2, 3], [3, 4]])
+    assert bone_length_error(gt, gt, bones) == pytest.approx(0.0)
+    assert bone_length_error(1.1 * gt + 2.0, gt, bones) == pytest.approx(10.0)
+    with pytest.raises(ValueError, match=r"`bones` indices should lie in \[0, 5\)"):
+        bone_length_error(gt, gt, np.array([[0, 5]]))
+    with pytest.raises(ValueError, match=r"`face_sets\[1\]` indices"):
+        face_set_centroids(V, F, [np.array([0]), np.array([2])])
+
+
+def test_foot_contacts_and_sliding():
+    T = 10
+    gt = np.zeros((T, 2, 3))
+    gt[5:, 0, 0] = 0.02 * np.arange(1, 6)   # foot 0 planted for frames 0-5, then walks off
+    gt[:, 1, 2] = np.linspace(0.0, 0.5, T)  # foot 1 is still in x, y but rises: no contact
+    planted = foot_contacts(gt)
+    assert planted.shape == (T - 1, 2)
+    assert planted[:, 0].tolist() == [True] * 4 + [False] * 5 and not planted[:, 1].any()
+    pred = gt.copy()
+    pred[:, 0, 1] = 0.01 * np.arange(T)     # the prediction slides 1 cm per frame
+    assert foot_sliding(pred, gt, scale=100) == pytest.approx(1.0)
+    assert foot_sliding(gt, gt) == pytest.approx(0.0)
+    assert np.isnan(foot_sliding(pred[:, 1:], gt[:, 1:]))  # nothing planted
+    # other vertical axis: y up
+    assert foot_contacts(gt[..., [0, 2, 1]], up_axis=1)[:, 0].sum() == 4
+    with pytest.raises(ValueError, match="up_axis"):
+        foot_contacts(gt, up_axis=3)
+
+
+def test_acceleration_error_matches_a_loop():
+    rng = np.random.default_rng(1)
+    gt = rng.normal(size=(7, 4, 3))
+    k = np.arange(7)[:, None, None]
+    assert acceleration_error(gt + 0.3 * k, gt) == pytest.approx(0.0, abs=1e-12)  # velocity
+    pred = gt + rng.normal(size=gt.shape)
+    loop = np.mean([np.linalg.norm((pred[i + 1] - 2 * pred[i] + pred[i - 1])
+                                   - (gt[i + 1] - 2 * gt[i] + gt[i - 1]), axis=1).mean()
+                    for i in range(1, 6)])
+    assert acceleration_error(pred, gt, scale=100) == pytest.approx(100 * loop)
+    assert acceleration_error(gt + 0.5 * k ** 2, gt) == pytest.approx(np.sqrt(3.0))
+    with pytest.raises(ValueError, match="T >= 3"):
+        acceleration_error(gt[:2], gt[:2])
+
+
+def test_dynamic_part_error():
+    rng = np.random.default_rng(2)
+    skinned = rng.normal(size=(5, 6, 3))
+    gt = skinned + 0.01 * rng.normal(size=skinned.shape)          # a small dynamic part
+    pred = gt + 0.1 * rng.normal(size=gt.shape)
+    # with the skinned mesh as the reference it is L2-V, exactly
+    assert dynamic_part_error(pred, gt, skinned) == pytest.approx(l2_v(pred, gt))
+    # a per-frame method (its own quasi-static part is itself) scores the dynamic part's size
+    size = np.linalg.norm(gt - skinned, axis=-1).mean()
+    assert dynamic_part_error(pred, gt, skinned, pred_static=pred) == pytest.approx(size)
+    # a method that predicts the dynamic part on top of its static part scores 0
+    static = skinned + 0.2
+    assert dynamic_part_error(static + (gt - skinned), gt, skinned, pred_static=static) == \
+        pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="`skinned` should have the shape"):
+        dynamic_part_error(pred, gt, skinned[:3])
+    with pytest.raises(ValueError, match="`pred_static` should have the shape"):
+        dynamic_part_error(pred, gt, skinned, pred_static=pred[:, :2])
+
+
+@pytest.mark.parametrize(
+    "fn, args, message",
+    [
+        (enclosed_volume, (np.zeros((4, 2)), F), r"`vertices` should have shape \(T, n, 3\)"),
+        (enclosed_volume, (np.full((4, 3), np.nan), F), "NaN"),
+        (enclosed_volume, (V, F.astype(float)), "integer"),
+        (enclosed_volume, (V, F + 1), r"indices should lie in \[0, 4\)"),
+        (boundary_loops, (np.array([[0, 1, 2], [0, 3, 4]]),), "non-manifold boundary"),
+        (face_set_centroids, (V, F, [np.array([], dtype=int)]), "non-empty"),
+        (bone_length_error, (np.zeros((2, 3, 3)), np.zeros((2, 4, 3)), np.array([[0, 1]])),
+         "same shape"),
+        (foot_sliding, (np.zeros((3, 2, 2)), np.zeros((3, 2, 2))), r"\(T, P, 3\)"),
+        (foot_contacts, (np.zeros((1, 2, 3)),), "T >= 2"),
+    ],
+)
+def test_bad_inputs_beyond_the_paper(fn, args, message):
     with pytest.raises(ValueError, match=message):
         fn(*args)
