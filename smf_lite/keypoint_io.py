@@ -39,6 +39,10 @@ def _read_array(path: Path, name: str):
     names = None
     try:
         if suffix == ".npy":
+            with open(path, "rb") as fh:
+                if fh.read(6) != b"\x93NUMPY":
+                    raise InputError(f"{name} {path}: not a NumPy .npy file (no .npy header); "
+                                     "save (T, K, D) keypoints with numpy.save")
             arr = np.load(path, allow_pickle=False)
         elif suffix == ".npz":
             with np.load(path, allow_pickle=False) as z:

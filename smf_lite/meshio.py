@@ -265,7 +265,7 @@ def read_mesh_file(path, *, name: str = "--mesh") -> tuple[np.ndarray, np.ndarra
     F = np.zeros((0, 3), dtype=np.int64) if F is None else np.asarray(F)
     if F.size == 0 or F.ndim != 2 or F.shape[1] != 3:
         raise InputError(f"{name} {path}: the file has no triangles (a triangle mesh is "
-                         f"expected; it has {len(V)} vertices and no faces)")
+                         "expected; points or lines alone have no faces)")
     if V.ndim != 2 or V.shape[1] != 3 or not np.issubdtype(V.dtype, np.number):
         raise InputError(f"{name} {path}: vertices should be (N, 3) numbers, got shape "
                          f"{V.shape}")

@@ -1,0 +1,204 @@
+"""Bad inputs to ``python -m smf_lite animate`` / ``evaluate``: each gives one line on
+stderr that names the argument or file and says what was expected (no traceback), and
+exit status 2. The same loaders back the API (smf_lite.meshio, smf_lite.keypoint_io)."""
+import json
+
+import numpy as np
+import pytest
+
+from smf_lite.__main__ import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH, main
+
+WALK = np.load(SAMPLE_KEYPOINTS)
+
+
+def _write(path, content):
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content)
+    return path
+
+
+def _npy(path, array):
+    np.save(path, array)
+    return path
+
+
+RANDOM = np.random.default_rng(0).integers(0, 256, 3000, dtype=np.uint8).tobytes()
+
+# name: (function tmp -> extra CLI arguments, substrings the one error line must contain)
+CASES = {
+    "mesh missing": (lambda d: ["--mesh", str(d / "none.obj")], ["--mesh", "none.obj",
+                                                                 "no such file"]),
+    "mesh is a folder": (lambda d: ["--mesh", str(d)], ["--mesh", "is not a file"]),
+    "mesh unknown suffix": (lambda d: ["--mesh", str(_write(d / "m.txt", "v 0 0 0"))],
+                            ["--mesh", "m.txt", "unknown mesh type '.txt'", ".obj"]),
+    "mesh empty file": (lambda d: ["--mesh", str(_write(d / "e.obj", ""))],
+                        ["--mesh", "e.obj", "the file is empty"]),
+    "mesh garbage ply": (lambda d: ["--mesh", str(_write(d / "g.ply", "hello\n"))],
+                         ["--mesh", "g.ply", "could not read it as a .ply mesh"]),
+    "mesh garbage glb": (lambda d: ["--mesh", str(_write(d / "g.glb", RANDOM))],
+                         ["--mesh", "g.glb", "could not read it as a .glb mesh"]),
+    "mesh garbage off": (lambda d: ["--mesh", str(_write(d / "g.off", RANDOM))],
+                         ["--mesh", "g.off", "could not read"]),
+    "mesh garbage stl": (lambda d: ["--mesh", str(_write(d / "g.stl", RANDOM))],
+                         ["--mesh", "g.stl", "triangle"]),
+    "mesh points only": (lambda d: ["--mesh", str(_write(d / "p.obj", "v 0 0 0\nv 1 0 0\n"
+                                                                       "v 0 1 0\n"))],
+                         ["--mesh", "p.obj", "no triangles", "no faces"]),
+    "mesh face index out of range": (
+        lambda d: ["--mesh", str(_write(d / "i.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n"))],
+        ["--mesh", "i.obj", "out of bounds"]),
+    "mesh face index out of range (ply)": (
+        lambda d: ["--mesh", str(_write(d / "i.ply", "ply\nformat ascii 1.0\nelement vertex 3\n"
+                                        "property float x\nproperty float y\nproperty float z\n"
+                                        "element face 1\nproperty list uchar int vertex_indices\n"
+                                        "end_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 7\n"))],
+        ["--mesh", "i.ply", "face 0", "3 vertices"]),
+    "mesh nan vertex": (lambda d: ["--mesh", str(_write(d / "n.obj", "v nan 0 0\nv 1 0 0\n"
+                                                                     "v 0 1 0\nf 1 2 3\n"))],
+                        ["--mesh", "n.obj", "not finite"]),
+    "mesh one triangle": (lambda d: ["--mesh", str(_write(d / "t.obj", "v 0 0 0\nv 1 0 0\n"
+                                                                       "v 0 1 0\nf 1 2 3\n"))],
+                          ["--mesh", "t.obj", "3 vertices", "need at least", "subdivide"]),
+    "mesh all faces degenerate": (
+        lambda d: ["--mesh", str(_write(d / "c.obj", "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n"))],
+        ["--mesh", "c.obj", "no face is left"]),
+    "keypoints missing": (lambda d: ["--keypoints", str(d / "none.npy")],
+                          ["--keypoints", "none.npy", "no such file"]),
+    "keypoints text file as .npy": (
+        lambda d: ["--keypoints", str(_write(d / "k.npy", "1 2 3\n4 5 6\n"))],
+        ["--keypoints", "k.npy", "not a NumPy .npy file", "numpy.save"]),
+    "keypoints pickled objects": (
+        lambda d: (np.save(d / "k.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True),
+                   ["--keypoints", str(d / "k.npy")])[1],
+        ["--keypoints", "k.npy", "could not read it as a .npy keypoint file", "(T, K, D)"]),
+    "keypoints wrong K": (lambda d: ["--keypoints", str(_npy(d / "k.npy", WALK[:, :5]))],
+                          ["--keypoints", "K = 5", "expects K = 23"]),
+    "keypoints wrong D": (lambda d: ["--keypoints", str(_npy(d / "k.npy", WALK[..., :2]))],
+                          ["--keypoints", "D = 2", "expects D = 3"]),
+    "keypoints flat array": (lambda d: ["--keypoints", str(_npy(d / "k.npy",
+                                                                WALK.reshape(90, -1)))],
+                             ["--keypoints", "shape (T, K, D)", "(90, 69)"]),
+    "keypoints nan": (lambda d: ["--keypoints", str(_npy(d / "k.npy", np.where(
+        np.arange(90)[:, None, None] == 4, np.nan, WALK)))],
+        ["--keypoints", "NaN or inf at frame 4"]),
+    "keypoints no frames": (lambda d: ["--keypoints", str(_npy(d / "k.npy", WALK[:0]))],
+                            ["--keypoints", "no frames"]),
+    "keypoints unknown suffix": (lambda d: ["--keypoints", str(_write(d / "k.csv", "1,2,3"))],
+                                 ["--keypoints", "k.csv", "unknown keypoint file type",
+                                  ".npy"]),
+    "keypoints npz with two arrays": (
+        lambda d: (np.savez(d / "k.npz", a=WALK, b=WALK), ["--keypoints", str(d / "k.npz")])[1],
+        ["--keypoints", "k.npz", "named 'keypoints'"]),
+    "keypoints strings": (lambda d: ["--keypoints", str(_npy(d / "k.npy",
+                                                             np.full((2, 23, 3), "a")))],
+                          ["--keypoints", "should be numbers"]),
+    "keypoints json without keypoints": (
+        lambda d: ["--keypoints", str(_write(d / "k.json", json.dumps({"frames": []})))],
+        ["--keypoints", "k.json", "'keypoints' list"]),
+    "keypoints json lacking names": (
+        lambda d: ["--keypoints", str(_write(d / "k.json", json.dumps(
+            {"names": ["head"], "keypoints": [[[0, 0, 1]]]})))],
+        ["--keypoints", "k.json", "lacks the keypoints", "pelvis"]),
+    "checkpoint missing": (lambda d: ["--checkpoint", str(d / "none.pt")],
+                           ["--checkpoint", "none.pt", "no such file"]),
+    "checkpoint garbage": (lambda d: ["--checkpoint", str(_write(d / "g.pt", RANDOM))],
+                           ["--checkpoint", "g.pt", "not a readable smf_lite checkpoint",
+                            "smf_lite train"]),
+    "out unknown suffix": (lambda d: ["--out", str(d / "o.fbx")],
+                           ["--out", "o.fbx", "unknown output type '.fbx'", ".glb"]),
+    "units not a unit": (lambda d: ["--units", "feet"], ["--units", "invalid choice", "cm"]),
+    "up not an axis": (lambda d: ["--up", "w"], ["--up", "invalid choice", "'y'"]),
+    "fps not positive": (lambda d: ["--fps", "0"], ["--fps", "positive"]),
+    "accessory area out of range": (lambda d: ["--accessory-area", "1.5"],
+                                    ["--accessory-area", "[0, 1)"]),
+    "annotation missing names": (
+        lambda d: ["--annotation", str(_write(d / "a.json", json.dumps(
+            {"format": "smf_lite.annotation/1", "keypoints": {"head": {"faces": [0]}}})))],
+        ["--annotation", "a.json", "22 of the 23 keypoints are not placed"]),
+    "annotation not json": (lambda d: ["--annotation", str(_write(d / "a.json", "{oops"))],
+                            ["--annotation", "a.json", "not a JSON annotation"]),
+    "annotation faces out of range": (
+        lambda d: ["--annotation", str(_write(d / "a.json", json.dumps(
+            {"format": "smf_lite.annotation/1", "keypoints": {
+                n: {"faces": [99999]} for n in json.loads(SAMPLE_ANNOTATION.read_text())[
+                    "keypoints"]}})))],
+        ["--annotation", "a.json", "keypoint 'pelvis'", "faces should be indices"]),
+    "annotation for another mesh": (
+        lambda d: ["--annotation", str(_write(d / "a.json", json.dumps(
+            {"format": "smf_lite.annotation/1", "n_faces": 7, "keypoints": {}})))],
+        ["--annotation", "a.json", "7 faces", "2454"]),
+}
+
+BASE = {"--mesh": str(SAMPLE_MESH), "--keypoints": str(SAMPLE_KEYPOINTS)}
+
+
+def _run(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if x.strip() and not x.startswith("warning:")]
+    return exc.value.code, lines
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_input_gives_one_clear_line(case, tmp_path, capsys):
+    make, expected = CASES[case]
+    extra = make(tmp_path)
+    args = dict(BASE, **{"--out": str(tmp_path / "out.npz")})
+    argv = ["animate", "--no-preview"]
+    for flag, value in args.items():
+        if flag not in extra:
+            argv += [flag, value]
+    argv += extra
+    code, lines = _run(argv, capsys)
+    assert code == 2
+    assert len(lines) == 1, lines
+    assert "Traceback" not in lines[0]
+    for text in expected:
+        assert text in lines[0], (text, lines[0])
+    assert not (tmp_path / "out.npz").exists()
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["animate", "--keypoints", str(SAMPLE_KEYPOINTS), "--out", "o.npz"],
+     ["--mesh is required", "--sample"]),
+    (["animate", "--sample"], ["--out is required"]),
+    (["animate", "--sample", "--mesh", str(SAMPLE_MESH), "--out", "o.npz"],
+     ["--sample", "not both"]),
+])
+def test_missing_or_conflicting_arguments(argv, expected, capsys):
+    code, lines = _run(argv, capsys)
+    assert code == 2 and len(lines) == 1
+    assert all(t in lines[0] for t in expected), lines[0]
+
+
+def test_evaluate_names_the_dataset_it_needs(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("SMF_DATA_DIR", str(tmp_path / "nothing"))
+    code, lines = _run(["evaluate", "--checkpoint", str(SAMPLE_MESH.parent / "smf_small.pt")],
+                       capsys)
+    assert code == 2 and len(lines) == 1, lines
+    assert "'small' dataset is not built" in lines[0]
+    assert "python -m data_tools build --preset small" in lines[0] and "--preset tiny" in lines[0]
+
+
+def test_evaluate_bad_checkpoint_is_one_line(tmp_path, capsys):
+    code, lines = _run(["evaluate", "--checkpoint", str(tmp_path / "none.pt")], capsys)
+    assert code == 2 and len(lines) == 1 and "--checkpoint" in lines[0]
+
+
+def test_animate_help_names_only_real_flags(capsys):
+    with pytest.raises(SystemExit):
+        main(["animate", "--help"])
+    text = capsys.readouterr().out
+    import re
+
+    from smf_lite.__main__ import build_parser
+
+    parser = build_parser()
+    animate = parser._subparsers._group_actions[0].choices["animate"]
+    real = {s for a in animate._actions for s in a.option_strings}
+    mentioned = set(re.findall(r"(?<![\w-])--[a-z][a-z-]*", text))
+    assert mentioned <= real, mentioned - real
+    assert "--list-keypoints" in real
