@@ -4,7 +4,7 @@
   camera that frames every frame, one plotter for the whole sequence.
 * :func:`write_gif` and :func:`write_mp4` encode those images with imageio (Pillow for GIF,
   the ffmpeg binary shipped in the ``imageio-ffmpeg`` wheel for MP4, H.264, yuv420p so
-  browsers and phones play it).
+  browsers and phones play it; that wheel is the ``export`` extra, about 170 MB).
 * :func:`write_glb` stores the rest mesh and one **morph target** per frame (the frame's
   offsets from the rest mesh) with an animation of the morph weights: at time t_k = k / fps
   target k has weight 1 and all others 0, interpolated linearly in between, so a viewer
@@ -114,6 +114,11 @@ def write_mp4(path, frames, fps: float = 30.0) -> Path:
     """Encode (T, h, w, 3) uint8 images as H.264 MP4 (ffmpeg from ``imageio-ffmpeg``)."""
     import imageio.v2 as iio2
 
+    try:
+        import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary)
+    except ImportError:
+        raise ValueError(f"--out {path}: MP4 needs the ffmpeg binary of the `export` extra "
+                         "(pip install 'smf_lite[export]'), or write a .gif") from None
     fps = _check_fps(fps)
     frames = np.asarray(frames, dtype=np.uint8)
     with atomic_path(path) as tmp:
