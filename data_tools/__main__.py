@@ -1,4 +1,4 @@
-"""Command line: ``python -m data_tools build --preset tiny [--out DIR]``.
+"""Command line: ``python -m data_tools build --preset tiny [--out DIR] [--dynamics none|soft]``.
 
 Commands
 --------
@@ -22,6 +22,9 @@ def main(argv=None) -> int:
     b.add_argument("--out", default=None,
                    help="dataset folder (default: $SMF_DATA_DIR/<preset>, "
                         "SMF_DATA_DIR defaulting to ~/.cache/smf_lite/data)")
+    b.add_argument("--dynamics", default=None, choices=("none", "soft"),
+                   help="ground truth: soft = skinning + soft-tissue dynamics, none = "
+                        "skinning only (default: the preset's, soft)")
     b.add_argument("--stop-after", type=int, default=None,
                    help="stop after writing this many sequences (resume later)")
     i = sub.add_parser("info", help="summarise a built dataset")
@@ -29,9 +32,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     if args.command == "build":
+        import dataclasses
+
         from data_tools.build import build, disk_size
 
-        report = build(args.preset, out=args.out, stop_after=args.stop_after)
+        preset = PRESETS[args.preset]
+        if args.dynamics is not None:
+            preset = dataclasses.replace(preset, dynamics=args.dynamics)
+        report = build(preset, out=args.out, stop_after=args.stop_after)
         state = "complete" if report.complete else f"{report.remaining} sequences left"
         print(f"{report.out}: built {len(report.built)}, already there {len(report.skipped)}, "
               f"{state}; {report.seconds:.1f} s, {disk_size(report.out) / 1e6:.1f} MB")

@@ -2,9 +2,11 @@
 
 For every planned sequence (`data_tools.presets.plan_sequences`): make the motion
 (`data_tools.motions`), pose the body at full resolution with Anny's own skinning
-(`data_tools.posing.pose_body`, the ground truth), take the learning-resolution vertices
-through the exact correspondence (`data_tools.bodies.LearningMesh.from_full`), compute the
-keypoints (centroids of annotated faces) and their 2D projection, and write one ``.npz``.
+(`data_tools.posing.pose_body`), take the learning-resolution vertices through the exact
+correspondence (`data_tools.bodies.LearningMesh.from_full`), add soft-tissue dynamics
+(`data_tools.dynamics`, preset option ``dynamics="soft"``, the default) to get the ground
+truth, compute the keypoints (centroids of annotated faces of the *skinned* mesh, so they
+follow the skeleton, not the flesh) and their 2D projection, and write one ``.npz``.
 
 Folder layout (``DIR``, default ``$SMF_DATA_DIR/<preset>``, ``SMF_DATA_DIR`` defaulting to
 ``~/.cache/smf_lite/data``)::
@@ -24,8 +26,10 @@ files that are no longer planned once they are an hour old.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
+import sys
 import time
 import zipfile
 from pathlib import Path
@@ -44,6 +48,7 @@ from data_tools.presets import (
     FORMAT_VERSION,
     Preset,
     SequenceSpec,
+    dynamics_record,
     generator_version,
     get_preset,
     plan_sequences,
@@ -61,7 +66,20 @@ SEQUENCE_KEYS = (
     "keypoint_faces",    # (K, L) int64 face indices per keypoint, padded with -1
     "fps",               # () float64
 )
-"""Keys of a sequence file."""
+"""Keys of every sequence file."""
+
+SKINNED_KEY = "skinned_vertices"
+"""(T, n, 3) float32: the skinned vertices, without soft-tissue dynamics (``vertices``
+minus the dynamic offsets); stored only when the dataset's dynamics is ``"soft"``."""
+
+
+def sequence_keys(dynamics: str) -> tuple:
+    """Keys of a sequence file of a dataset built with ``dynamics`` (``"soft"`` or ``"none"``)."""
+    from data_tools.dynamics import DYNAMICS
+
+    if dynamics not in DYNAMICS:
+        raise ValueError(f"dynamics must be one of {DYNAMICS}, got {dynamics!r}")
+    return SEQUENCE_KEYS + ((SKINNED_KEY,) if dynamics == "soft" else ())
 
 MANIFEST = "manifest.json"
 CAMERA_DOC = (
@@ -149,16 +167,42 @@ def pose_learning(body: Body, motion, model=None, chunk: int = 120) -> np.ndarra
     return np.concatenate(out, axis=0)
 
 
+def body_soft_tissue(body: Body, model=None):
+    """The soft-tissue parameters of a body on its learning mesh (`data_tools.dynamics`,
+    default `SoftTissueConfig`), computed at full resolution and carried over; cached per
+    (mesh, phenotype)."""
+    from data_tools.bodies import anny_model
+
+    model = anny_model() if model is None else model
+    return _soft_tissue(body.topology, tuple(sorted(body.full_phenotype().items())), model)
+
+
+@functools.lru_cache(maxsize=32)
+def _soft_tissue(topology: str, phenotype: tuple, model):
+    from data_tools.dynamics import soft_tissue
+
+    mesh = learning_mesh(topology)
+    full = soft_tissue(model, dict(phenotype))
+    return full.on_learning_mesh(mesh, mesh.from_full(rest_full(dict(phenotype), model)))
+
+
 def compute_sequence(spec: SequenceSpec, model=None) -> dict:
-    """All arrays of one sequence file (keys `SEQUENCE_KEYS`)."""
+    """All arrays of one sequence file (keys `sequence_keys` of ``spec.dynamics``)."""
     mesh = learning_mesh(spec.body.topology)
     annotation = learning_annotation(mesh)
     motion = make_motion(spec, model)
     if abs(motion.fps - spec.fps) > 1e-6:
         raise RuntimeError(f"{spec.id}: motion has {motion.fps} fps, expected {spec.fps}")
-    vertices = pose_learning(spec.body, motion, model)  # (T, n, 3)
+    skinned = pose_learning(spec.body, motion, model)  # (T, n, 3)
+    extra = {}
+    vertices = skinned
+    if spec.dynamics == "soft":
+        tissue = body_soft_tissue(spec.body, model)
+        offsets = tissue.offsets(skinned, motion.rotations, motion.fps)  # (T, n, 3)
+        vertices = (skinned + offsets).astype(np.float32)
+        extra[SKINNED_KEY] = skinned
     rest = mesh.from_full(rest_full(spec.body.full_phenotype(), model)).astype(np.float32)
-    keypoints = keypoints_from_faces(vertices, mesh.faces, annotation).astype(np.float32)
+    keypoints = keypoints_from_faces(skinned, mesh.faces, annotation).astype(np.float32)
     rest_kp = keypoints_from_faces(rest, mesh.faces, annotation)
     camera = default_camera(keypoints)
     return {
@@ -171,6 +215,7 @@ def compute_sequence(spec: SequenceSpec, model=None) -> dict:
         "root_translation": (keypoints[:, 0] - rest_kp[0]).astype(np.float32),
         "keypoint_faces": annotation.padded(),
         "fps": np.float64(spec.fps),
+        **extra,
     }
 
 
@@ -212,7 +257,7 @@ def sequence_entry(spec: SequenceSpec) -> dict:
         "id": spec.id, "body": spec.body.name, "motion": spec.motion, "category": spec.category,
         "source": spec.source, "split": spec.split, "frames": spec.n_frames, "fps": spec.fps,
         "seed": spec.seed, "topology": spec.body.topology, "parts": list(spec.parts),
-        "file": spec.file,
+        "dynamics": spec.dynamics, "file": spec.file,
     }
 
 
@@ -234,6 +279,7 @@ def _manifest(preset: Preset, specs, status: str, seconds: float | None) -> dict
         "keypoint_names": list(KEYPOINT_NAMES),
         "camera": CAMERA_DOC,
         "units": "metres, z up, bodies face -y at rest, left side on +x",
+        "dynamics": dynamics_record(preset.dynamics),
         "meshes": {t: {"file": f"meshes/{t}.npz", "faces": learning_mesh(t).n_faces,
                        "vertices": learning_mesh(t).n_vertices} for t in topologies},
         "bodies": bodies,
@@ -284,6 +330,21 @@ def _remove_stale(out: Path, specs) -> None:
             path.unlink(missing_ok=True)
 
 
+def _announce_rebuild(out: Path, preset: Preset, n_todo: int) -> None:
+    """Say why, when a folder holds a dataset made in another format or with other
+    dynamics (its sequences all get new ids, so the whole dataset is rebuilt once)."""
+    try:
+        old = json.loads((out / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return
+    old_dyn = (old.get("dynamics") or {}).get("model", "none")
+    if n_todo and (old.get("version") != FORMAT_VERSION or old_dyn != preset.dynamics):
+        print(f"{out}: the cached dataset has format version {old.get('version')!r} with "
+              f"dynamics {old_dyn!r}; rebuilding it once as version {FORMAT_VERSION} with "
+              f"dynamics {preset.dynamics!r} ({n_todo} sequences; the old files are deleted "
+              "an hour after the rebuild completes)", file=sys.stderr, flush=True)
+
+
 def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool = True,
           model=None) -> BuildReport:
     """Build (or finish building) a preset's dataset.
@@ -291,7 +352,8 @@ def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool
     Parameters
     ----------
     preset : str or Preset
-        ``"tiny"``, ``"small"``, ``"full"`` or a `Preset`.
+        ``"tiny"``, ``"small"``, ``"full"`` or a `Preset` (its ``dynamics`` field chooses
+        soft-tissue dynamics or skinning only).
     out : str or Path, optional
         Folder; default `default_data_dir`.
     stop_after : int, optional
@@ -316,8 +378,10 @@ def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool
     t0 = time.perf_counter()
     specs = plan_sequences(preset)
     out.mkdir(parents=True, exist_ok=True)
-    todo = [s for s in specs if not npz_is_complete(out / s.file, SEQUENCE_KEYS)]
+    keys = sequence_keys(preset.dynamics)
+    todo = [s for s in specs if not npz_is_complete(out / s.file, keys)]
     skipped = [s.id for s in specs if s not in todo]
+    _announce_rebuild(out, preset, len(todo))
     if todo or not (out / MANIFEST).exists():
         model = anny_model() if model is None else model
         _write_static(out, specs, model)

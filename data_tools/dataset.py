@@ -17,9 +17,10 @@ from data_tools.build import (
     BODY_KEYS,
     MANIFEST,
     MESH_KEYS,
-    SEQUENCE_KEYS,
+    SKINNED_KEY,
     build,
     default_data_dir,
+    sequence_keys,
 )
 from data_tools.keypoints import Camera, KeypointAnnotation
 from data_tools.presets import FORMAT_VERSION, PRESETS, SEQUENCE_SPLITS
@@ -58,14 +59,19 @@ class Sequence:
 
     Metadata (from the manifest): ``id``, ``body``, ``motion``, ``category``, ``source``
     (``"mocap"``, ``"procedural"``, ``"blend"``), ``split``, ``n_frames``, ``fps``,
-    ``topology``, ``path``.
+    ``topology``, ``dynamics`` (``"soft"`` or ``"none"``), ``path``.
 
     Arrays (loaded on first use, learning resolution):
 
-    - ``vertices`` (T, n, 3) float32, metres, z up: ground truth from Anny's skinning;
+    - ``vertices`` (T, n, 3) float32, metres, z up: the ground truth, Anny's skinning plus
+      soft-tissue dynamics (`data_tools.dynamics`) when ``dynamics == "soft"``, skinning
+      alone when ``"none"``;
+    - ``skinned_vertices`` (T, n, 3) float32: Anny's skinning alone, so that
+      ``vertices - skinned_vertices`` is the dynamic part; ``None`` when ``dynamics ==
+      "none"`` (the ground truth is then the skinned mesh itself);
     - ``faces`` (m, 3) int64;
     - ``rest_vertices`` (n, 3) float32: the body's rest (A-pose) mesh;
-    - ``keypoints`` (T, K, 3) float32: centroids of the annotated faces;
+    - ``keypoints`` (T, K, 3) float32: centroids of the annotated faces of the skinned mesh;
     - ``keypoints_2d`` (T, K, 2) float32: pixels of ``camera`` (a `Camera`);
     - ``root_translation`` (T, 3) float32: pelvis keypoint minus its rest position;
     - ``rest_keypoints`` (K, 3) float32: keypoints of the rest mesh;
@@ -85,6 +91,7 @@ class Sequence:
         self.n_frames = int(entry["frames"])
         self.fps = float(entry["fps"])
         self.topology = entry["topology"]
+        self.dynamics = entry.get("dynamics", "none")
         self.path = dataset.root / entry["file"]
 
     def __repr__(self):
@@ -94,7 +101,7 @@ class Sequence:
     def load(self) -> dict:
         """All arrays of the file (cached)."""
         if self._arrays is None:
-            arrays = _load_npz(self.path, SEQUENCE_KEYS, self._dataset.root,
+            arrays = _load_npz(self.path, sequence_keys(self.dynamics), self._dataset.root,
                                self._dataset.preset_name)
             T = arrays["vertices"].shape[0]
             if T != self.n_frames:
@@ -112,6 +119,11 @@ class Sequence:
     @property
     def vertices(self) -> np.ndarray:
         return self.load()["vertices"]
+
+    @property
+    def skinned_vertices(self) -> np.ndarray | None:
+        """(T, n, 3) float32 skinned vertices without dynamics; None for ``dynamics="none"``."""
+        return self.load().get(SKINNED_KEY) if self.dynamics == "soft" else None
 
     @property
     def faces(self) -> np.ndarray:
@@ -310,8 +322,10 @@ def load_dataset(dir_or_preset, build_if_missing: bool = False, progress: bool =
     except ValueError as err:
         raise DatasetFileError(f"dataset manifest is corrupted: {manifest_path} ({err})") from err
     if manifest.get("format") != "smf_lite.dataset" or manifest.get("version") != FORMAT_VERSION:
+        preset = manifest.get("preset", {}).get("name") if isinstance(manifest.get("preset"), dict) else None
         raise DatasetFileError(
             f"dataset manifest {manifest_path} has format {manifest.get('format')!r} version "
-            f"{manifest.get('version')!r}; expected 'smf_lite.dataset' version {FORMAT_VERSION}"
+            f"{manifest.get('version')!r}; expected 'smf_lite.dataset' version {FORMAT_VERSION} "
+            f"({_rebuild_hint(root, preset)}, or load_dataset(<preset>, build_if_missing=True))"
         )
     return Dataset(root, manifest)

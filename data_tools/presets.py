@@ -23,9 +23,12 @@ import json
 import os
 
 from data_tools.bodies import Body, get_body
+from data_tools.dynamics import DYNAMICS, SoftTissueConfig
 
-FORMAT_VERSION = 1
-"""Version of the on-disk format (manifest and .npz keys); part of every sequence id."""
+FORMAT_VERSION = 2
+"""Version of the on-disk format (manifest and .npz keys); part of every sequence id.
+Version 2: ground truth with soft-tissue dynamics (`data_tools.dynamics`) and the skinned
+vertices stored beside it."""
 
 SEQUENCE_SPLITS = ("train", "unseen_motion", "unseen_shape", "long")
 
@@ -62,6 +65,10 @@ class Preset:
     resolution : str
         Learning mesh of the training bodies (`data_tools.bodies.TOPOLOGIES`); held-out
         bodies keep their own ``topology``.
+    dynamics : str
+        Ground truth: ``"soft"`` (Anny's skinning plus soft-tissue dynamics with the
+        default `data_tools.dynamics.SoftTissueConfig`; sequence files also keep the
+        skinned vertices) or ``"none"`` (skinning only).
     """
 
     name: str
@@ -76,8 +83,11 @@ class Preset:
     long_sequences: int = 0
     long_frames: int = 4000
     resolution: str = "collapse10pc"
+    dynamics: str = "soft"
 
     def __post_init__(self):
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics must be one of {DYNAMICS}, got {self.dynamics!r}")
         for field in ("train_bodies", "unseen_bodies", "motions", "held_out_categories"):
             value = getattr(self, field)
             if not isinstance(value, tuple) or not all(isinstance(v, str) for v in value):
@@ -161,6 +171,8 @@ class SequenceSpec:
     seed : int
     parts : tuple of str
         For long sequences, the registry names blended; else ``(motion,)``.
+    dynamics : str
+        ``"soft"`` or ``"none"`` (the preset's `Preset.dynamics`).
     """
 
     id: str
@@ -173,6 +185,7 @@ class SequenceSpec:
     fps: float
     seed: int
     parts: tuple
+    dynamics: str = "soft"
 
     @property
     def file(self) -> str:
@@ -195,7 +208,7 @@ def _seed(*parts) -> int:
 
 
 _GENERATOR_FILES = ("bodies.py", "keypoints.py", "build.py", "motions.py", "retarget.py",
-                    "procedural.py", "deepmimic.py", "posing.py", "rig.py",
+                    "procedural.py", "deepmimic.py", "posing.py", "rig.py", "dynamics.py",
                     "assets/anny_keypoints.json")
 
 
@@ -241,14 +254,24 @@ def generator_version() -> str:
     return h.hexdigest()[:8]
 
 
+def dynamics_record(dynamics: str) -> dict:
+    """What the manifest records about a dataset's dynamics: the option and, for
+    ``"soft"``, every parameter of `data_tools.dynamics.SoftTissueConfig`."""
+    if dynamics not in DYNAMICS:
+        raise ValueError(f"dynamics must be one of {DYNAMICS}, got {dynamics!r}")
+    return {"model": dynamics,
+            "parameters": SoftTissueConfig().to_dict() if dynamics == "soft" else None}
+
+
 def _spec(body: Body, motion: str, category: str, source: str, split: str, n_frames: int,
-          fps: float, seed: int, parts: tuple) -> SequenceSpec:
+          fps: float, seed: int, parts: tuple, dynamics: str = "soft") -> SequenceSpec:
     key = json.dumps([FORMAT_VERSION, generator_version(), body.name, body.full_phenotype(), body.topology, motion,
-                      split, n_frames, fps, seed, list(parts)], sort_keys=True)
+                      split, n_frames, fps, seed, list(parts), dynamics_record(dynamics)],
+                     sort_keys=True)
     h = hashlib.sha256(key.encode()).hexdigest()[:8]
     return SequenceSpec(id=f"{body.name}__{motion}__s{seed}__{h}", body=body, motion=motion,
                         category=category, source=source, split=split, n_frames=n_frames,
-                        fps=fps, seed=seed, parts=parts)
+                        fps=fps, seed=seed, parts=parts, dynamics=dynamics)
 
 
 def plan_sequences(preset: Preset) -> list[SequenceSpec]:
@@ -290,7 +313,7 @@ def plan_sequences(preset: Preset) -> list[SequenceSpec]:
         n = preset.variations if source == "procedural" else 1
         return [_spec(body, motion, category, source, split, preset.n_frames, preset.fps,
                       _seed(preset.name, body.name, motion, k) if source == "procedural" else 0,
-                      (motion,))
+                      (motion,), preset.dynamics)
                 for k in range(n)]
 
     specs = []
@@ -307,7 +330,7 @@ def plan_sequences(preset: Preset) -> list[SequenceSpec]:
         body = train_bodies[k % len(train_bodies)]
         seed = _seed(preset.name, "long", k)
         specs.append(_spec(body, f"long_{k}", "blend", "blend", "long", preset.long_frames,
-                           preset.fps, seed, tuple(train_motions)))
+                           preset.fps, seed, tuple(train_motions), preset.dynamics))
     ids = [s.id for s in specs]
     assert len(set(ids)) == len(ids), "sequence ids must be unique"
     return specs

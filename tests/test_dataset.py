@@ -58,9 +58,10 @@ def test_sequences_expose_the_arrays(root):
     assert {s.topology for s in ds} == {"collapse10pc", "collapse5pc"}
 
 
-def test_keypoints_are_centroids_of_annotated_faces_on_the_posed_mesh(root):
+def test_keypoints_are_centroids_of_annotated_faces_on_the_skinned_mesh(root):
     for s in load_dataset(root):
-        V, F, ann = s.vertices.astype(np.float64), s.faces, s.annotation
+        assert s.dynamics == "soft" and s.skinned_vertices.shape == s.vertices.shape
+        V, F, ann = s.skinned_vertices.astype(np.float64), s.faces, s.annotation
         for k in range(len(KEYPOINT_NAMES)):
             tri = F[ann.faces[k]]  # (L, 3)
             naive = V[:, tri].mean(axis=2).mean(axis=1)  # (T, 3): mean of face centroids
@@ -173,3 +174,26 @@ def test_rest_keypoints_match_the_rest_mesh(root):
     assert s.rest_keypoints.shape == (len(KEYPOINT_NAMES), 3)
     # the root translation is the pelvis keypoint's displacement from rest
     assert np.allclose(s.root_translation, s.keypoints[:, 0] - s.rest_keypoints[0], atol=1e-5)
+
+
+def test_soft_dynamics_on_top_of_the_skinning_only_ground_truth(root, tmp_path):
+    """Soft (default) vs ``dynamics="none"``: the skinned vertices are the same, the
+    ground truth differs by centimetres on the soft tissue and not at all on the head."""
+    one = dataclasses.replace(MICRO, name="micro_none", train_bodies=("f_curvy",),
+                              unseen_bodies=(), motions=("mocap_punch",),
+                              held_out_categories=(), unseen_shape_motions=None,
+                              dynamics="none")
+    Bd.build(one, out=tmp_path, progress=False)
+    plain = load_dataset(tmp_path)
+    assert plain.manifest["dynamics"] == {"model": "none", "parameters": None}
+    (p,) = list(plain)
+    assert p.dynamics == "none" and p.skinned_vertices is None
+    soft = next(s for s in load_dataset(root) if s.body == "f_curvy" and s.motion == "mocap_punch")
+    assert np.array_equal(soft.skinned_vertices, p.vertices)
+    assert np.array_equal(soft.keypoints, p.keypoints)
+    offsets = np.linalg.norm(soft.vertices - soft.skinned_vertices, axis=-1)  # (T, n)
+    assert 0.002 < offsets.max() < 0.1
+    head = soft.rest_vertices[:, 2] > 0.70  # the head does not move
+    assert offsets[:, head].max() < 1e-4
+    params = load_dataset(root).manifest["dynamics"]
+    assert params["model"] == "soft" and params["parameters"]["frequency_hz"]["belly"] == 3.0

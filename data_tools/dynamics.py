@@ -1,0 +1,686 @@
+"""Soft-tissue dynamics: a damped "wobbling mass" per vertex, added to skinned sequences.
+
+Linear blend skinning makes every frame a function of that frame's pose alone, so a model
+that corrects per-frame predictions over time (SMF's ANODE correction) would have nothing
+to learn from it. This module adds secondary motion that depends on the motion's history,
+the way real flesh lags and rings after a jump landing.
+
+The model
+---------
+Each vertex carries a lag z(t) expressed in the frame of its own skinning rotation R(t)
+(the skinning weights' blend of its bones' rotations): with u = R^T s' the skin velocity
+seen in that frame,
+
+    z'' + 2 zeta omega z' + omega^2 z = -u',        x = s + g R z
+
+where s is the skinned position, omega = 2 pi f the tissue's natural frequency, zeta its
+damping ratio and g in [0, 1] its gain (0: rigid, 1: the vertex lags fully). While the
+frame does not rotate this is y'' + 2 zeta omega y' + omega^2 y = -s'' with y = R z, a mass
+on a damped spring dragged by the skin. Damping acts on the lag only, so a body in steady
+motion has no offset: u is constant in a steady translation and also in a steady rotation
+about a fixed axis (the centrifugal load of a steady spin is, like gravity, taken to be in
+the rest shape). A spin combined with a drift is not steady in this sense (the drift
+velocity turns in the body's frame) and does drive the lag.
+
+Integration is exact for a piecewise-linear path (samples joined by straight lines, the
+velocity constant within each frame interval): u' is then a train of impulses at the
+frames, the lag oscillates freely between them, and ::
+
+    z[k+1] = a1 z[k] + a2 z[k-1] - b (u[k] - u[k-1]),   u[k] = R[k+1/2]^T (s[k+1] - s[k]) / h
+    a1 = 2 exp(-zeta omega h) cos(omega_d h),   a2 = -exp(-2 zeta omega h),
+    b = exp(-zeta omega h) sin(omega_d h) / omega_d,   omega_d = omega sqrt(1 - zeta^2)
+
+(h = 1 / fps; with R = I the bracket is (s[k+1] - 2 s[k] + s[k-1]) / h). No numerical
+damping is added, so the offsets do not depend on the frame rate (implicit Euler or
+Newmark would damp 30-50% more at 30 fps). This is the second-order autoregressive form of
+Dyna's soft-tissue model, with coefficients from physics instead of fitted ones.
+
+Details (`SoftTissueConfig` holds every number)
+-----------------------------------------------
+- The state starts moving with the skin (z = 0 and the path extended at its first
+  velocity: no kick at frame 0). A cyclic clip (its last frame is its first moved
+  rigidly) is played once before itself to warm up.
+- The skinned paths are smoothed in time (a Gaussian of ``drive_smoothing_s`` seconds)
+  before they are differentiated, so that motion-capture jitter does not appear, negated,
+  in the offsets. The offsets are added to the unsmoothed skin.
+- The gain-weighted mean of the lag is removed per frame (``x = s + g (y - c)``, c the
+  lag's mean weighted by vertex area times gain): the offsets have no mass-weighted mean,
+  which a translation-free Poisson reconstruction could not see anyway, and vertices with
+  g = 0 (head, hands, feet) stay exactly on the skin.
+
+Where the body is soft (`soft_tissue`)
+--------------------------------------
+From Anny's rig at full resolution: g rises from 0 within ``bone_clearance_m`` of the
+nearest bone (the segments joining parent and child bone heads) to its full value at
+``soft_depth_m``; regions come from the skinning weights and the rest shape: belly (front
+torso from below the hips up to the lower chest), chest (front upper torso, away from the
+sternum), buttocks (back of the pelvis), thighs, upper arms, and "other" (forearms,
+calves, the rest of the torso) with a small gain; head, neck, hands and feet are rigid.
+Region weights are smoothed once over the surface, so that neighbours move together.
+The phenotype scales the gain by ``1 + weight_scale (weight - 0.5) + muscle_scale
+(muscle - 0.5)``. Parameters computed at full resolution are carried to a learning mesh
+by its barycentric correspondence (`SoftTissue.on_learning_mesh`), where the oscillators
+run (11x fewer vertices; `tests/test_dynamics.py` checks that this agrees with running at
+full resolution and carrying the offsets).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+REGIONS = ("belly", "chest", "buttocks", "thighs", "upper_arms", "other")
+"""Tissue regions, each with its own frequency, damping and gain; the first five are the
+"soft regions" the figures report."""
+
+SOFT_REGIONS = REGIONS[:5]
+
+DYNAMICS = ("none", "soft")
+"""Dataset options: ``"none"`` (skinning only) or ``"soft"`` (skinning + this module)."""
+
+
+@dataclasses.dataclass
+class SoftTissueConfig:
+    """Every parameter of the soft-tissue model (see the module docstring).
+
+    Frequencies follow the soft-tissue literature (belly and chest about 2.5-4 Hz,
+    buttocks 3-5 Hz, thighs and upper arms 4-6 Hz, damping ratios 0.12-0.3).
+    ``damping * frequency >= min_decay_hz`` keeps each vertex's memory shorter than a
+    32-frame window at 30 fps (the envelope exp(-2 pi zeta f t) falls below 6% in 1.07 s).
+    """
+
+    gain_max: float = 0.35          # gain of the softest tissue on an average body (0.5 weight/muscle)
+    frequency_hz: dict = dataclasses.field(default_factory=lambda: {
+        "belly": 3.0, "chest": 3.0, "buttocks": 4.0, "thighs": 5.0, "upper_arms": 5.0,
+        "other": 6.0})              # natural frequency f per region, Hz
+    damping: dict = dataclasses.field(default_factory=lambda: {
+        "belly": 0.2, "chest": 0.2, "buttocks": 0.2, "thighs": 0.2, "upper_arms": 0.2,
+        "other": 0.25})             # damping ratio zeta per region, in [0, 1)
+    relative_gain: dict = dataclasses.field(default_factory=lambda: {
+        "belly": 1.0, "chest": 1.0, "buttocks": 0.8, "thighs": 0.6, "upper_arms": 0.6,
+        "other": 0.2})              # gain per region as a fraction of gain_max, in [0, 1]
+    weight_scale: float = 0.5       # phenotype: gain x (1 + weight_scale (weight - 0.5) + ...)
+    muscle_scale: float = -0.5      # ... + muscle_scale (muscle - 0.5)); more muscle, firmer
+    bone_clearance_m: float = 0.015  # gain is exactly 0 this close to the nearest bone
+    soft_depth_m: float = 0.06      # distance to the nearest bone at which the gain is full
+    front_margin_m: float = 0.02    # torso vertices this far in front of the spine start to count as front
+    edge_m: float = 0.04            # width of the smooth edges of the region windows
+    smoothing_passes: int = 1       # neighbour-averaging passes over the region weights
+    drive_smoothing_s: float = 0.025  # temporal Gaussian (std, seconds) on the skin before differentiating; 0: off
+    cyclic_tolerance_m: float = 0.01  # a clip is cyclic (warm-up loop) if its ends differ by less, after a translation
+    min_decay_hz: float = 0.45      # lower bound on damping * frequency, Hz
+    remove_mean: bool = True        # remove the gain-weighted mean lag per frame
+
+    def __post_init__(self):
+        validate_config(self)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SoftTissueConfig:
+        return cls(**d)
+
+
+def _check_scalar(name, value, lo=None, hi=None, lo_open=False, hi_open=False):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(float(value)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    v = float(value)
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ValueError(f"{name} must be {'>' if lo_open else '>='} {lo}, got {value!r}")
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise ValueError(f"{name} must be {'<' if hi_open else '<='} {hi}, got {value!r}")
+
+
+def validate_config(config: SoftTissueConfig) -> None:
+    """Raise ``ValueError`` naming the first bad parameter of a `SoftTissueConfig`."""
+    for name in ("frequency_hz", "damping", "relative_gain"):
+        table = getattr(config, name)
+        if not isinstance(table, dict) or set(table) != set(REGIONS):
+            got = sorted(table) if isinstance(table, dict) else type(table).__name__
+            raise ValueError(f"{name} must be a dict with the keys {REGIONS}, got {got}")
+    for r in REGIONS:
+        f, z = config.frequency_hz[r], config.damping[r]
+        _check_scalar(f"frequency_hz[{r!r}]", f, lo=0.0, lo_open=True)
+        _check_scalar(f"damping[{r!r}]", z, lo=0.0, hi=1.0, hi_open=True)
+        _check_scalar(f"relative_gain[{r!r}]", config.relative_gain[r], lo=0.0, hi=1.0)
+        if z * f < config.min_decay_hz:
+            raise ValueError(
+                f"damping[{r!r}] * frequency_hz[{r!r}] must be >= min_decay_hz = "
+                f"{config.min_decay_hz} Hz (memory shorter than one window), got "
+                f"{z} * {f} = {z * f:.3f} Hz")
+    _check_scalar("gain_max", config.gain_max, lo=0.0, hi=1.0)
+    _check_scalar("weight_scale", config.weight_scale)
+    _check_scalar("muscle_scale", config.muscle_scale)
+    _check_scalar("bone_clearance_m", config.bone_clearance_m, lo=0.0)
+    _check_scalar("soft_depth_m", config.soft_depth_m, lo=config.bone_clearance_m, lo_open=True)
+    _check_scalar("front_margin_m", config.front_margin_m, lo=0.0)
+    _check_scalar("edge_m", config.edge_m, lo=0.0, lo_open=True)
+    _check_scalar("drive_smoothing_s", config.drive_smoothing_s, lo=0.0)
+    _check_scalar("cyclic_tolerance_m", config.cyclic_tolerance_m, lo=0.0)
+    _check_scalar("min_decay_hz", config.min_decay_hz, lo=0.0)
+    if not (isinstance(config.smoothing_passes, int) and config.smoothing_passes >= 0):
+        raise ValueError(f"smoothing_passes must be an int >= 0, got {config.smoothing_passes!r}")
+
+
+# ----------------------------------------------------------------------------- the oscillator
+
+
+def oscillator_coefficients(frequency_hz, damping, fps: float):
+    """Coefficients of the exact recursion (module docstring) for a time step 1 / fps.
+
+    Parameters
+    ----------
+    frequency_hz, damping : (n,) arrays or floats
+        f > 0 and 0 <= zeta < 1 per vertex.
+    fps : float
+
+    Returns
+    -------
+    a1, a2, b : (n,) float64 arrays
+    """
+    f = np.atleast_1d(np.asarray(frequency_hz, dtype=np.float64))
+    z = np.atleast_1d(np.asarray(damping, dtype=np.float64))
+    _check_scalar("fps", fps, lo=0.0, lo_open=True)
+    if not np.all(np.isfinite(f)) or np.any(f <= 0):
+        raise ValueError(f"frequency_hz must be > 0 everywhere, got min {f.min()!r}")
+    if not np.all(np.isfinite(z)) or np.any(z < 0) or np.any(z >= 1):
+        raise ValueError(f"damping must lie in [0, 1) everywhere, got range "
+                         f"[{z.min()!r}, {z.max()!r}]")
+    h = 1.0 / float(fps)
+    omega = 2 * np.pi * f
+    omega_d = omega * np.sqrt(1 - z * z)
+    decay = np.exp(-z * omega * h)
+    return 2 * decay * np.cos(omega_d * h), -decay * decay, decay * np.sin(omega_d * h) / omega_d
+
+
+def quaternion_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors by unit quaternions (scalar last, scipy's order), broadcasting.
+
+    Parameters
+    ----------
+    q : (..., 4) array (x, y, z, w)
+    v : (..., 3) array
+
+    Returns
+    -------
+    (..., 3) array
+    """
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    a, b, c = v[..., 0], v[..., 1], v[..., 2]
+    tx, ty, tz = 2 * (y * c - z * b), 2 * (z * a - x * c), 2 * (x * b - y * a)  # t = 2 u x v
+    return np.stack([a + w * tx + (y * tz - z * ty),  # v + w t + u x t
+                     b + w * ty + (z * tx - x * tz),
+                     c + w * tz + (x * ty - y * tx)], axis=-1)
+
+
+def _conjugate(q):
+    return np.concatenate([-q[..., :3], q[..., 3:]], axis=-1)
+
+
+def lag_response(paths, fps: float, frequency_hz, damping, frames=None) -> np.ndarray:
+    """The lag y of each vertex (module docstring), exact for piecewise-linear paths.
+
+    Parameters
+    ----------
+    paths : (T, n, 3) array
+        Skinned positions s, metres.
+    fps : float
+    frequency_hz, damping : (n,) arrays or floats
+        f > 0 and 0 <= zeta < 1.
+    frames : (T, n, 4) array, optional
+        Unit quaternions (x, y, z, w) of each vertex's skinning rotation R per frame (see
+        `vertex_frames`); default the identity (a world-frame oscillator).
+
+    Returns
+    -------
+    (T, n, 3) float64 array: y = R z, with z = 0 at the first two frames (the state starts
+    moving with the skin).
+    """
+    s = np.asarray(paths, dtype=np.float64)
+    if s.ndim != 3 or s.shape[-1] != 3 or s.shape[0] < 1:
+        raise ValueError(f"paths must have shape (T, n, 3), got {np.shape(paths)}")
+    T, n = s.shape[:2]
+    a1, a2, b = (np.broadcast_to(c, (n,))[:, None]
+                 for c in oscillator_coefficients(frequency_hz, damping, fps))
+    q = None
+    if frames is not None:
+        q = np.asarray(frames, dtype=np.float64)
+        if q.shape != (T, n, 4):
+            raise ValueError(f"frames must have shape ({T}, {n}, 4), got {q.shape}")
+    h = 1.0 / float(fps)
+    if T < 3:
+        return np.zeros_like(s)
+    step = np.diff(s, axis=0) / h  # (T-1, n, 3) velocity in each interval
+    if q is not None:
+        mid = q[:-1] + q[1:]  # (T-1, n, 4) the rotation half-way through each interval
+        mid /= np.sqrt(np.einsum("tnq,tnq->tn", mid, mid))[..., None]
+        step = quaternion_rotate(_conjugate(mid), step)  # u = R^T s'
+    jump = np.diff(step, axis=0)  # (T-2, n, 3): u[k] - u[k-1] at frames k = 1 .. T-2
+    z = np.zeros((T, n, 3))
+    for k in range(1, T - 1):
+        z[k + 1] = a1 * z[k] + a2 * z[k - 1] - b * jump[k - 1]
+    return z if q is None else quaternion_rotate(q, z)
+
+
+# ----------------------------------------------------------------------------- frames
+
+
+def bone_quaternions(rotations: np.ndarray, parents) -> np.ndarray:
+    """Unit quaternions (T, nb, 4) (x, y, z, w) of bone rotations, each in its parent's
+    hemisphere (so that blending neighbouring bones never averages q with -q).
+
+    Parameters
+    ----------
+    rotations : (T, nb, 3, 3) array
+        World rotations of the bones (`data_tools.motions.Motion.rotations`).
+    parents : (nb,) ints, parents before children, root -1 (or 0 for itself)
+    """
+    R = np.asarray(rotations, dtype=np.float64)
+    if R.ndim != 4 or R.shape[-2:] != (3, 3):
+        raise ValueError(f"rotations must have shape (T, nb, 3, 3), got {R.shape}")
+    q = matrix_to_quaternion(R)  # (T, nb, 4)
+    parents = np.asarray(parents, dtype=np.int64)
+    child = np.flatnonzero((parents >= 0) & (parents < np.arange(len(parents))))
+    negative = np.einsum("tcq,tcq->tc", q[:, child], q[:, parents[child]]) < 0  # (T, c)
+    sign = np.ones(q.shape[:2])
+    for i, c in enumerate(child):  # parents first: a child takes its parent's sign
+        sign[:, c] = np.where(negative[:, i], -sign[:, parents[c]], sign[:, parents[c]])
+    return q * sign[..., None]
+
+
+def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) (x, y, z, w) of rotation matrices (..., 3, 3), by the
+    largest of the four diagonal combinations (numerically stable for any angle)."""
+    m = np.asarray(R, dtype=np.float64)
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    cand = np.stack([1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22,
+                     1 + m00 + m11 + m22], axis=-1)  # 4 x^2, 4 y^2, 4 z^2, 4 w^2
+    best = cand.argmax(-1)
+    d = 0.5 * np.sqrt(np.maximum(np.take_along_axis(cand, best[..., None], -1)[..., 0], 1e-300))
+    xy, yx = m[..., 0, 1], m[..., 1, 0]
+    xz, zx = m[..., 0, 2], m[..., 2, 0]
+    yz, zy = m[..., 1, 2], m[..., 2, 1]
+    q = np.empty(m.shape[:-2] + (4,))
+    rows = [  # (x, y, z, w) * 4 d for each choice of the largest component
+        (d * d * 4, xy + yx, xz + zx, zy - yz),
+        (xy + yx, d * d * 4, yz + zy, xz - zx),
+        (xz + zx, yz + zy, d * d * 4, yx - xy),
+        (zy - yz, xz - zx, yx - xy, d * d * 4),
+    ]
+    for k, row in enumerate(rows):
+        sel = best == k
+        for j in range(4):
+            q[..., j] = np.where(sel, row[j] / (4 * d), q[..., j] if k else 0.0)
+    return q / np.sqrt(np.einsum("...q,...q->...", q, q))[..., None]
+
+
+def vertex_frames(bone_quats: np.ndarray, skin_weights) -> np.ndarray:
+    """Each vertex's skinning rotation: the normalised blend of its bones' quaternions.
+
+    Parameters
+    ----------
+    bone_quats : (T, nb, 4) array (`bone_quaternions`)
+    skin_weights : (n, nb) array or scipy sparse matrix, rows summing to 1
+
+    Returns
+    -------
+    (T, n, 4) unit quaternions, continuous in time (q and -q chosen so that consecutive
+    frames agree).
+    """
+    T, nb, _ = bone_quats.shape
+    W = skin_weights
+    if W.shape[1] != nb:
+        raise ValueError(f"skin_weights must have {nb} columns (bones), got shape {W.shape}")
+    flat = np.ascontiguousarray(bone_quats.transpose(1, 0, 2).reshape(nb, T * 4))
+    q = np.asarray(W @ flat).reshape(-1, T, 4).transpose(1, 0, 2)  # (T, n, 4)
+    q = q / np.maximum(np.sqrt(np.einsum("tnq,tnq->tn", q, q)), 1e-12)[..., None]
+    sign = np.ones(q.shape[:2])
+    dots = np.einsum("tnq,tnq->tn", q[1:], q[:-1])
+    sign[1:] = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
+    return q * sign[..., None]
+
+
+# ----------------------------------------------------------------------------- the drive
+
+
+def smooth_paths(paths: np.ndarray, fps: float, sigma_s: float) -> np.ndarray:
+    """Gaussian smoothing in time (std ``sigma_s`` seconds), ends extended by point
+    reflection, so that a path moving at constant velocity is unchanged.
+
+    Parameters
+    ----------
+    paths : (T, ...) array
+
+    Returns
+    -------
+    (T, ...) float64 array
+    """
+    x = np.asarray(paths, dtype=np.float64)
+    sigma = sigma_s * fps
+    if sigma <= 0 or x.shape[0] < 3:
+        return x.copy()
+    pad = min(int(math.ceil(3 * sigma)), x.shape[0] - 1)
+    kernel = np.exp(-0.5 * (np.arange(-pad, pad + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    head = 2 * x[:1] - x[pad:0:-1]
+    tail = 2 * x[-1:] - x[-2:-pad - 2:-1]
+    from scipy.ndimage import correlate1d
+
+    out = correlate1d(np.concatenate([head, x, tail]), kernel, axis=0, mode="nearest")
+    return out[pad:pad + x.shape[0]]
+
+
+def cyclic_shift(paths: np.ndarray, tolerance: float):
+    """The translation d with last frame = first frame + d, if the clip is cyclic.
+
+    A clip is cyclic when every vertex's last position matches its first one moved by d
+    to within ``tolerance`` metres, and the seam is no sharper than the clip itself (the
+    second difference across it, from the frame before last through the first two, is at
+    most the clip's largest second difference plus ``tolerance``).
+
+    Parameters
+    ----------
+    paths : (T, n, 3) array
+
+    Returns
+    -------
+    (3,) array or None
+    """
+    s = np.asarray(paths, dtype=np.float64)
+    if s.shape[0] < 4:
+        return None
+    d = (s[-1] - s[0]).mean(axis=0)
+    if np.abs(s[-1] - s[0] - d).max() >= tolerance:
+        return None
+    seam = np.abs(s[1] - 2 * s[0] + (s[-2] - d)).max()
+    inner = np.abs(s[2:] - 2 * s[1:-1] + s[:-2]).max()
+    return d if seam <= inner + tolerance else None
+
+
+# ----------------------------------------------------------------------------- a body
+
+
+@dataclasses.dataclass
+class SoftTissue:
+    """Per-vertex soft-tissue parameters of one body on one mesh.
+
+    Attributes
+    ----------
+    gain : (n,) float64 array in [0, 1]
+    frequency_hz : (n,) float64 array
+    damping : (n,) float64 array in [0, 1)
+    regions : (n, len(REGIONS)) float64 array
+        Region weights (rows sum to at most 1; the rest is rigid).
+    skin_weights : (n, nb) float64 array
+        Anny's skinning weights (rows sum to 1), for each vertex's rotation frame.
+    mass : (n,) float64 array
+        Lumped vertex area of the rest mesh (m^2), the mass for the mean removal.
+    bone_distance : (n,) float64 array
+        Rest distance to the nearest bone, metres.
+    config : SoftTissueConfig
+    """
+
+    gain: np.ndarray
+    frequency_hz: np.ndarray
+    damping: np.ndarray
+    regions: np.ndarray
+    skin_weights: np.ndarray
+    mass: np.ndarray
+    bone_distance: np.ndarray
+    config: SoftTissueConfig
+
+    def __post_init__(self):
+        g = np.asarray(self.gain, dtype=np.float64)
+        if g.ndim != 1 or not np.all(np.isfinite(g)) or g.min() < 0 or g.max() > 1:
+            raise ValueError(f"gain must be an (n,) array in [0, 1], got shape {g.shape}, "
+                             f"range [{np.nanmin(g)!r}, {np.nanmax(g)!r}]")
+        n = g.shape[0]
+        for name in ("frequency_hz", "damping", "mass", "bone_distance"):
+            if np.shape(getattr(self, name)) != (n,):
+                raise ValueError(f"{name} must have shape ({n},), got {np.shape(getattr(self, name))}")
+        oscillator_coefficients(self.frequency_hz, self.damping, 30.0)  # validates them
+        if np.shape(self.regions) != (n, len(REGIONS)):
+            raise ValueError(f"regions must have shape ({n}, {len(REGIONS)}), got {np.shape(self.regions)}")
+        if np.shape(self.skin_weights)[0] != n:
+            raise ValueError(f"skin_weights must have {n} rows, got {np.shape(self.skin_weights)}")
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.gain.shape[0])
+
+    @property
+    def soft(self) -> np.ndarray:
+        """(n,) bool: vertices of the soft regions (their weights sum to at least 0.5) that
+        are not on the bone (gain > 0); the figures report offsets over these."""
+        return (self.regions[:, :len(SOFT_REGIONS)].sum(1) >= 0.5) & (self.gain > 0)
+
+    def on_learning_mesh(self, mesh, rest_vertices) -> SoftTissue:
+        """These full-resolution parameters carried to a learning mesh.
+
+        Parameters
+        ----------
+        mesh : data_tools.bodies.LearningMesh
+        rest_vertices : (n, 3) array, the body's rest mesh on it (for the masses)
+        """
+        if mesh.n_full_vertices != self.n_vertices:
+            raise ValueError(f"mesh must map to {self.n_vertices} full-resolution vertices, "
+                             f"got {mesh.n_full_vertices}")
+
+        def carry(a):
+            return np.einsum("nk...,nk->n...", a[mesh.vertex_source], mesh.vertex_weights)
+
+        return SoftTissue(
+            gain=np.clip(carry(self.gain), 0.0, 1.0), frequency_hz=carry(self.frequency_hz),
+            damping=carry(self.damping), regions=carry(self.regions),
+            skin_weights=carry(self.skin_weights), mass=vertex_areas(rest_vertices, mesh.faces),
+            bone_distance=carry(self.bone_distance), config=self.config)
+
+    def _moving(self):
+        """Indices of the vertices with g > 0 (the others stay on the skin) and their
+        skinning weights as a sparse matrix (cached)."""
+        if getattr(self, "_moving_cache", None) is None:
+            import scipy.sparse
+
+            moving = np.flatnonzero(self.gain > 0)
+            self._moving_cache = (moving, scipy.sparse.csr_matrix(self.skin_weights[moving]))
+        return self._moving_cache
+
+    def offsets(self, skinned, bone_rotations, fps: float, parents=None) -> np.ndarray:
+        """Soft-tissue offsets x - s of a skinned sequence on this mesh.
+
+        Parameters
+        ----------
+        skinned : (T, n, 3) array, metres
+        bone_rotations : (T, nb, 3, 3) array
+            The motion's world bone rotations (`data_tools.motions.Motion.rotations`).
+        fps : float
+        parents : (nb,) ints, optional
+            Bone parents (default Anny's rig, from `data_tools.motions.reference_rig`).
+
+        Returns
+        -------
+        (T, n, 3) float64 array
+        """
+        s = np.asarray(skinned, dtype=np.float64)
+        if s.ndim != 3 or s.shape[1:] != (self.n_vertices, 3):
+            raise ValueError(f"skinned must have shape (T, {self.n_vertices}, 3), got {s.shape}")
+        T = s.shape[0]
+        if np.shape(bone_rotations)[:1] != (T,) or np.shape(bone_rotations)[1] != self.skin_weights.shape[1]:
+            raise ValueError(f"bone_rotations must have shape ({T}, {self.skin_weights.shape[1]}, 3, 3), "
+                             f"got {np.shape(bone_rotations)}")
+        if self.gain.max() == 0:
+            return np.zeros_like(s)
+        if parents is None:
+            from data_tools.motions import reference_rig
+
+            parents = reference_rig().parents
+        cfg = self.config
+        moving, W = self._moving()
+        q = vertex_frames(bone_quaternions(bone_rotations, parents), W)
+        path = s[:, moving]
+        shift = cyclic_shift(path, cfg.cyclic_tolerance_m)
+        warm = 0
+        if shift is not None:  # play the previous cycle first
+            warm = T - 1
+            path = np.concatenate([path[:-1] - shift, path])
+            q = np.concatenate([q[:-1], q])
+        drive = smooth_paths(path, fps, cfg.drive_smoothing_s)
+        y = lag_response(drive, fps, self.frequency_hz[moving], self.damping[moving], q)[warm:]
+        g = self.gain[moving][None, :, None]
+        if cfg.remove_mean:
+            wgt = (self.mass[moving] * self.gain[moving])[None, :, None]
+            y = y - (wgt * y).sum(1, keepdims=True) / wgt.sum()
+        out = np.zeros_like(s)
+        out[:, moving] = g * y
+        return out
+
+
+def vertex_areas(V, F) -> np.ndarray:
+    """Lumped (barycentric) vertex areas (n,) of a triangle mesh, m^2."""
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    return np.bincount(F.ravel(), weights=np.repeat(area / 3, 3), minlength=V.shape[0])
+
+
+def _smoothstep(t):
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3 - 2 * t)
+
+
+def _window(x, lo, hi, edge):
+    """1 inside [lo, hi], falling smoothly to 0 over ``edge`` outside."""
+    return _smoothstep((x - lo) / edge + 1) * _smoothstep((hi - x) / edge + 1)
+
+
+def _segment_distance(P, A, B):
+    """Distance (k,) from points P (k, 3) to the nearest of the segments A-B (s, 3)."""
+    AB = B - A
+    best = np.full(P.shape[0], np.inf)
+    for a, ab in zip(A, AB):
+        d = P - a
+        t = np.clip(d @ ab / max(ab @ ab, 1e-12), 0.0, 1.0)
+        d -= t[:, None] * ab
+        best = np.minimum(best, np.einsum("ij,ij->i", d, d))
+    return np.sqrt(best)
+
+
+def _neighbour_average(values, F, n, passes):
+    """``passes`` rounds of averaging each vertex with its mesh neighbours (itself included)."""
+    import scipy.sparse
+
+    if passes == 0:
+        return values
+    F = np.asarray(F, dtype=np.int64)
+    i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], np.arange(n)])
+    j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], np.arange(n)])
+    A = scipy.sparse.coo_matrix((np.ones(i.size), (i, j)), shape=(n, n)).tocsr()
+    A = ((A + A.T) > 0).astype(np.float64)
+    A = scipy.sparse.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
+    for _ in range(passes):
+        values = A @ values
+    return values
+
+
+def soft_tissue(model, phenotype: dict | None = None,
+                config: SoftTissueConfig | None = None) -> SoftTissue:
+    """Full-resolution soft-tissue parameters of one Anny body from its rig and phenotype.
+
+    Parameters
+    ----------
+    model : anny.Anny
+    phenotype : dict of str -> float, optional
+        Anny phenotype in [0, 1] (missing values 0.5).
+    config : SoftTissueConfig, optional
+
+    Returns
+    -------
+    SoftTissue on Anny's full-resolution mesh (n_full vertices)
+    """
+    import torch
+
+    from data_tools.posing import _check_phenotype
+
+    config = SoftTissueConfig() if config is None else config
+    if not isinstance(config, SoftTissueConfig):
+        raise TypeError(f"config must be a SoftTissueConfig, got {type(config).__name__}")
+    validate_config(config)
+    pheno = {k: 0.5 for k in ("gender", "age", "muscle", "weight", "height", "proportions")}
+    pheno.update(_check_phenotype(phenotype))
+    with torch.no_grad():
+        out = model(phenotype_kwargs={k: torch.tensor([v], dtype=torch.float64)
+                                      for k, v in pheno.items()})
+    V = out["rest_vertices"][0].double().cpu().numpy()
+    heads = out["rest_bone_heads"][0].double().cpu().numpy()
+    labels = list(model.bone_labels)
+    parents = [int(p) for p in model.bone_parents]
+    n, nb = V.shape[0], len(labels)
+    F = model.faces.cpu().numpy().astype(np.int64)
+    if F.shape[1] != 3:
+        F = model.get_triangular_faces().cpu().numpy().astype(np.int64)
+
+    # skinning weights (n, nb)
+    idx = model.vertex_bone_indices.cpu().numpy()
+    wts = model.vertex_bone_weights.double().cpu().numpy()
+    import scipy.sparse
+
+    skin = scipy.sparse.coo_matrix((wts.ravel(), (np.repeat(np.arange(n), idx.shape[1]),
+                                                  idx.ravel())), shape=(n, nb)).toarray()
+    skin /= skin.sum(1, keepdims=True)
+
+    def bones(*names):
+        return skin[:, [labels.index(b) for b in names]].sum(1)
+
+    # distance to the skeleton: segments from each bone head to its children's heads
+    small = ("finger", "toe", "metacarpal", "eye")  # inside rigid regions (gain 0) anyway
+    child = [c for c in range(1, nb) if 0 <= parents[c] < c and not labels[c].startswith(small)]
+    dist = _segment_distance(V, heads[[parents[c] for c in child]], heads[child])
+
+    # regions
+    cfg, e = config, config.edge_m
+    H = {b: heads[labels.index(b)] for b in ("spine05", "spine02", "spine01", "upperleg01.L",
+                                            "upperleg01.R", "neck01")}
+    z_hip = 0.5 * (H["upperleg01.L"][2] + H["upperleg01.R"][2])
+    spine = np.stack([heads[labels.index(f"spine0{k}")] for k in (5, 4, 3, 2, 1)] + [H["neck01"]])
+    y_spine = np.interp(V[:, 2], spine[:, 2], spine[:, 1])  # the spine's depth at each height
+    x_mid = np.interp(V[:, 2], spine[:, 2], spine[:, 0])
+    front = _smoothstep((y_spine - V[:, 1] - cfg.front_margin_m) / e)  # bodies face -y
+    back = _smoothstep((V[:, 1] - y_spine - cfg.front_margin_m) / e)
+    lateral = _smoothstep((np.abs(V[:, 0] - x_mid) - 0.03) / e)  # away from the sternum
+    torso = bones("root", "pelvis.L", "pelvis.R", "spine05", "spine04", "spine03", "spine02",
+                  "spine01")
+    hips = bones("root", "pelvis.L", "pelvis.R", "spine05", "upperleg01.L", "upperleg01.R")
+    thigh = bones("upperleg01.L", "upperleg01.R", "upperleg02.L", "upperleg02.R")
+    belly = torso * front * _window(V[:, 2], z_hip - 0.5 * e, H["spine02"][2], e)
+    chest = torso * front * lateral * _window(V[:, 2], H["spine02"][2] + e,
+                                              H["spine01"][2] + 0.5 * e, e)
+    buttocks = hips * back * _window(V[:, 2], z_hip - 2.5 * e, H["spine05"][2] + e, e)
+    thighs = np.clip(thigh - buttocks, 0.0, None)
+    upper_arms = bones("upperarm01.L", "upperarm01.R", "upperarm02.L", "upperarm02.R")
+    limbs = bones("lowerleg01.L", "lowerleg01.R", "lowerleg02.L", "lowerleg02.R",
+                  "lowerarm01.L", "lowerarm01.R", "lowerarm02.L", "lowerarm02.R")
+    rest_of_torso = np.clip(torso - belly - chest - buttocks, 0.0, None)
+    other = limbs + rest_of_torso
+    regions = np.stack([belly, chest, buttocks, thighs, upper_arms, other], axis=1)
+    total = regions.sum(1, keepdims=True)
+    regions = regions / np.maximum(total, 1.0)  # at most 1 in all
+    regions = _neighbour_average(regions, F, n, cfg.smoothing_passes)
+    rigid_bones = ("neck", "head", "eye", "wrist", "finger", "metacarpal", "foot", "toe")
+    rigid = skin[:, [i for i, b in enumerate(labels) if b.startswith(rigid_bones)]].sum(1)
+    regions *= np.clip(1.0 - 2.0 * rigid, 0.0, 1.0)[:, None]  # head, neck, hands, feet: rigid
+
+    rel = np.array([cfg.relative_gain[r] for r in REGIONS])
+    freq = np.array([cfg.frequency_hz[r] for r in REGIONS])
+    zeta = np.array([cfg.damping[r] for r in REGIONS])
+    wsum = regions.sum(1)
+    share = np.where(wsum[:, None] > 0, regions / np.maximum(wsum, 1e-12)[:, None], 0.0)
+    share[wsum == 0, REGIONS.index("other")] = 1.0  # rigid vertices: any valid oscillator
+    scale = 1 + cfg.weight_scale * (pheno["weight"] - 0.5) + cfg.muscle_scale * (pheno["muscle"] - 0.5)
+    depth = _smoothstep((dist - cfg.bone_clearance_m) / (cfg.soft_depth_m - cfg.bone_clearance_m))
+    gain = np.clip(cfg.gain_max * max(scale, 0.0) * depth * (regions @ rel), 0.0, 1.0)
+    return SoftTissue(gain=gain, frequency_hz=share @ freq, damping=share @ zeta,
+                      regions=regions, skin_weights=skin, mass=vertex_areas(V, F),
+                      bone_distance=dist, config=config)
