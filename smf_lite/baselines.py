@@ -19,16 +19,22 @@ mesh* (``rest_keypoints``, (K, 3)) and (2) a *humanoid bone tree* keyed by keypo
    bone turns a *reference vector* (the difference of two other keypoints,
    :data:`TWIST_REFERENCES`) so that its component perpendicular to the bone matches the
    posed one. When the reference becomes (nearly) parallel to the bone it says nothing
-   about the twist; there the target is blended towards the parent bone's rotation of the
-   rest reference (a smooth ramp on the sine of the angle, see :class:`KeypointRigConfig`;
-   the root bone's "parent" is the best-fit rotation of all keypoints), so the rig stays
-   continuous and a rigid motion of all keypoints gives exactly a rigid motion of the mesh;
+   about the twist; there the target is blended (a smooth ramp on the sine of the angle,
+   see :class:`KeypointRigConfig`) towards the next reference of the bone if it has
+   several, and last towards its parent's rotation followed by the smallest turn onto the
+   bone (the root bone's "parent" is the best-fit rotation of all keypoints). So the rig
+   is continuous and a rigid motion of all keypoints gives exactly a rigid motion of the
+   mesh;
 4. linear blend skinning: X_v = sum_b w_vb (R_b (x_v - h_b) + h'_b), with h_b and h'_b the
    rest and posed bone heads.
 
 On data made by a rig this does very well (the ground truth here is Anny's own linear
-blend skinning). Known failure: linear blend skinning's volume loss where bones bend
-sharply (8-10 cm under the armpits with raised arms).
+blend skinning, whose weights are painted, not distance-based). Known failures: linear
+blend skinning's volume loss where bones bend sharply (8-10 cm under the armpits with
+raised arms; worst-frame volume ratio about 0.85 on the kick clips), and the thigh's
+twist in deep knee bends and crossed legs, which the keypoints pin down only loosely
+(single vertices of the thigh up to about 20 cm off on the kick and punch clips, the
+99th percentile of the per-vertex error about 8 cm there).
 
 **Standing still** (:class:`StandingStill`, ``standing_still``): the rest mesh translated
 with the keypoint centroid. The floor every method must beat.
@@ -189,6 +195,11 @@ def _perpendicular(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
     return v - (v * axis).sum(-1, keepdims=True) * axis
 
 
+def _signed_angle(a: np.ndarray, b: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Angle turning unit a to unit b about the unit ``axis`` (all (..., 3) across it)."""
+    return np.arctan2((np.cross(a, b) * axis).sum(-1), (a * b).sum(-1))
+
+
 def _ramp(x: np.ndarray, low: float, high: float) -> np.ndarray:
     t = np.clip((x - low) / (high - low), 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)  # smoothstep: continuous slope at both ends
@@ -251,9 +262,9 @@ class KeypointRig:
         The order of the keypoints this rig reads (``dataset.keypoint_names``).
     bones : sequence of (parent, child) name pairs
         A tree (one parent per child, one root); default :data:`HUMANOID_BONES`.
-    twist_references : mapping child name -> (a, b) names, optional
-        Twist reference of each bone (``keypoint[b] - keypoint[a]``); default
-        :data:`TWIST_REFERENCES`. A bone without one takes its parent's twist.
+    twist_references : mapping child name -> (a, b) names or a sequence of them, optional
+        Twist reference(s) of each bone (``keypoint[b] - keypoint[a]``), preferred first;
+        default :data:`TWIST_REFERENCES`. A bone without one follows its parent's twist.
     config : KeypointRigConfig, optional
 
     Examples
@@ -307,20 +318,22 @@ class KeypointRig:
         self._head = np.array([index[p] for p, _ in order])
         self._tail = np.array([index[c] for _, c in order])
         self._parent = np.array([bone_of_child.get(p, -1) for p, _ in order])
-        ref_a, ref_b = [], []
+        self._refs = []  # per bone: list of (i, j) keypoint index pairs, first = preferred
         for _, c in order:
-            pair = refs.get(c)
-            if pair is None:
-                ref_a.append(-1)
-                ref_b.append(-1)
-                continue
-            for n in pair:
-                if n not in index:
-                    raise ValueError(f"`keypoint_names` lacks {n!r}, needed by the twist "
-                                     f"reference of bone ending at {c!r}")
-            ref_a.append(index[pair[0]])
-            ref_b.append(index[pair[1]])
-        self._ref_a, self._ref_b = np.array(ref_a), np.array(ref_b)
+            pairs = refs.get(c) or ()
+            if len(pairs) == 2 and all(isinstance(n, str) for n in pairs):
+                pairs = (pairs,)  # one pair given
+            idx = []
+            for pair in pairs:
+                if len(pair) != 2:
+                    raise ValueError(f"`twist_references[{c!r}]` should be a (a, b) pair of "
+                                     f"names or a sequence of pairs, got {refs.get(c)!r}")
+                for n in pair:
+                    if n not in index:
+                        raise ValueError(f"`keypoint_names` lacks {n!r}, needed by the twist "
+                                         f"reference of bone ending at {c!r}")
+                idx.append((index[pair[0]], index[pair[1]]))
+            self._refs.append(idx)
 
     def __repr__(self):
         return f"KeypointRig({len(self.bones)} bones, {len(self.keypoint_names)} keypoints)"
@@ -393,23 +406,32 @@ class KeypointRig:
             # the root's "parent" is the best-fit rotation of all keypoints
             parent = R[:, self._parent[b]] if self._parent[b] >= 0 else whole
             axis = u[:, b]
-            if self._ref_a[b] >= 0:
-                r0 = P0[self._ref_b[b]] - P0[self._ref_a[b]]                 # (3,) rest
-                r = P[:, self._ref_b[b]] - P[:, self._ref_a[b]]              # (T, 3) posed
-                want = _perpendicular(r, axis)
-                sine = np.linalg.norm(want, axis=-1) / np.maximum(np.linalg.norm(r, axis=-1),
+            # target direction, across the bone, of the swung rest vector r0: from the
+            # last-resort parent rotation up through the references in priority order
+            pairs = self._refs[b]
+            r0 = (P0[pairs[0][1]] - P0[pairs[0][0]]) if pairs else \
+                np.cross(u0[b], [1.0, 0, 0] if abs(u0[b, 0]) < 0.9 else [0, 1.0, 0])
+            # the parent's rotation, then the smallest turn onto this bone's direction: it
+            # maps u0 onto u, so it keeps r0's component across the bone whatever the pose
+            follow = _swing(np.einsum("tij,j->ti", parent, u0[b]), axis) @ parent
+            target = _unit(_perpendicular(np.einsum("tij,j->ti", follow, r0), axis))
+            for i, j in reversed(pairs):
+                q0 = P0[j] - P0[i]                                           # (3,) rest
+                q = P[:, j] - P[:, i]                                        # (T, 3) posed
+                want = _perpendicular(q, axis)
+                sine = np.linalg.norm(want, axis=-1) / np.maximum(np.linalg.norm(q, axis=-1),
                                                                   1e-12)
-                sine0 = np.linalg.norm(_perpendicular(r0, u0[b])) / max(np.linalg.norm(r0), 1e-12)
+                sine0 = np.linalg.norm(_perpendicular(q0, u0[b])) / max(np.linalg.norm(q0), 1e-12)
                 trust = _ramp(np.minimum(sine, sine0), cfg.twist_sine_low, cfg.twist_sine_high)
-            else:  # no reference: take the parent's twist (any rest vector across the bone)
-                r0 = np.cross(u0[b], [1.0, 0, 0] if abs(u0[b, 0]) < 0.9 else [0, 1.0, 0])
-                want, trust = np.zeros((T, 3)), np.zeros(T)
-            have = _perpendicular(np.einsum("tij,j->ti", S, r0), axis)       # swung rest ref
-            fallback = _perpendicular(np.einsum("tij,j->ti", parent, r0), axis)
-            target = trust[:, None] * _unit(want) + (1 - trust[:, None]) * _unit(fallback)
-            have, target = _unit(have), _unit(target)
-            angle = np.arctan2((np.cross(have, target) * axis).sum(-1), (have * target).sum(-1))
-            R[:, b] = _axis_angle(axis, angle) @ S
+                # where this reference is trusted, the rest vector r0 should turn with it:
+                # its swung image is turned by the angle that takes q0's swung image to q
+                swung = _perpendicular(np.einsum("tij,j->ti", S, q0), axis)
+                turn = _signed_angle(_unit(swung), _unit(want), axis)
+                guess = _unit(_perpendicular(np.einsum("tij,j->ti", _axis_angle(axis, turn) @ S,
+                                                       r0), axis))
+                target = _unit(trust[:, None] * guess + (1 - trust[:, None]) * target)
+            have = _unit(_perpendicular(np.einsum("tij,j->ti", S, r0), axis))  # swung rest ref
+            R[:, b] = _axis_angle(axis, _signed_angle(have, target, axis)) @ S
         return R
 
     def pose(self, binding: RigBinding, keypoints) -> np.ndarray:

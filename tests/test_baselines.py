@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from smf_lite.baselines import (
     HUMANOID_BONES,
+    TWIST_REFERENCES,
     KeypointRig,
     KeypointRigConfig,
     StandingStill,
@@ -85,11 +86,19 @@ def test_rest_pose_returns_the_rest_mesh(body):
     assert np.abs(X - V[None]).max() < 1e-6
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_rigid_motion_of_all_keypoints_moves_the_mesh_rigidly(body, seed):
+SEVERAL_REFERENCES = {  # the thighs read the knee bend first, then the foot; no arm twist
+    **{k: v for k, v in TWIST_REFERENCES.items() if not k.startswith(("elbow", "wrist"))},
+    "knee.L": (("knee.L", "ankle.L"), ("heel.L", "toe.L")),
+    "knee.R": (("knee.R", "ankle.R"), ("heel.R", "toe.R")),
+}
+
+
+@pytest.mark.parametrize("seed, refs", [(0, None), (1, None), (2, None),
+                                        (3, SEVERAL_REFERENCES)])
+def test_rigid_motion_of_all_keypoints_moves_the_mesh_rigidly(body, seed, refs):
     V, F = body
     rng = np.random.default_rng(seed)
-    rig = KeypointRig(NAMES)
+    rig = KeypointRig(NAMES, twist_references=refs)
     pose = _random_pose(rng, T=4)
     X = rig.animate(V, F, pose, rest_keypoints=P0).astype(np.float64)
     R = Rotation.random(random_state=seed).as_matrix()
@@ -237,6 +246,8 @@ def test_bad_names_and_trees_are_named():
                                   ("head", "neck")])
     with pytest.raises(ValueError, match="twist reference of bone ending at 'spine'"):
         KeypointRig(NAMES, twist_references={"spine": ("hip.L", "tail")})
+    with pytest.raises(ValueError, match=r"`twist_references\['spine'\]` should be a \(a, b\)"):
+        KeypointRig(NAMES, twist_references={"spine": (("hip.L", "hip.R", "chest"),)})
     with pytest.raises(ValueError, match="top_k"):
         KeypointRigConfig(top_k=0)
     with pytest.raises(ValueError, match="twist_sine_low"):
