@@ -90,7 +90,7 @@ class SoftTissueConfig:
     32-frame window at 30 fps (the envelope exp(-2 pi zeta f t) falls below 6% in 1.07 s).
     """
 
-    gain_max: float = 0.35          # gain of the softest tissue on an average body (0.5 weight/muscle)
+    gain_max: float = 0.43          # gain of the softest tissue on an average body (0.5 weight/muscle)
     frequency_hz: dict = dataclasses.field(default_factory=lambda: {
         "belly": 3.0, "chest": 3.0, "buttocks": 4.0, "thighs": 5.0, "upper_arms": 5.0,
         "other": 6.0})              # natural frequency f per region, Hz
