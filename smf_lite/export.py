@@ -56,7 +56,7 @@ def _check_fps(fps):
 
 
 def render_frames(X, F, *, window_size=(384, 384), direction=(0.3, -1.0, 0.15),
-                  color: str = "lightsteelblue", margin: float = 0.75) -> np.ndarray:
+                  color: str = "lightsteelblue", margin: float = 0.9) -> np.ndarray:
     """Render every frame of an animation with one fixed camera.
 
     Parameters
@@ -258,10 +258,7 @@ def write_preview(path, X, F, n_frames: int = 6, title: str | None = None) -> Pa
     n_frames : int, at most T
     title : str, optional, written above the strip
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: leaves a notebook's backend alone
 
     from smf_lite.io import atomic_savefig
 
@@ -269,7 +266,8 @@ def write_preview(path, X, F, n_frames: int = 6, title: str | None = None) -> Pa
     if not (isinstance(n_frames, int) and n_frames >= 1):
         raise ValueError(f"n_frames should be a positive int, got {n_frames!r}")
     ks = np.unique(np.linspace(0, len(X) - 1, min(n_frames, len(X))).round().astype(int))
-    fig, axes = plt.subplots(1, len(ks), figsize=(2.0 * len(ks), 2.6), squeeze=False)
+    fig = Figure(figsize=(2.0 * len(ks), 2.6))
+    axes = fig.subplots(1, len(ks), squeeze=False)
     for ax, k in zip(axes[0], ks):
         ax.imshow(render_frames(X[k:k + 1], F, window_size=(256, 320))[0])
         ax.set_axis_off()
@@ -277,10 +275,7 @@ def write_preview(path, X, F, n_frames: int = 6, title: str | None = None) -> Pa
     if title:
         fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    try:
-        return atomic_savefig(fig, path, dpi=100)
-    finally:
-        plt.close(fig)
+    return atomic_savefig(fig, path, dpi=100)
 
 
 def export_animation(path, X, F, *, fps: float = 30.0, rest=None, extra=None,
