@@ -4,9 +4,14 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from smf_lite.accessories import (_kabsch, animate_with_accessories, apply_binding,
-                                  bind_accessories, split_components)
 from smf_lite.__main__ import SAMPLE_KEYPOINTS, SAMPLE_MESH, SHIPPED_CHECKPOINT
+from smf_lite.accessories import (
+    _kabsch,
+    animate_with_accessories,
+    apply_binding,
+    bind_accessories,
+    split_components,
+)
 from smf_lite.meshio import read_mesh_file
 
 
@@ -24,14 +29,14 @@ def angle_deg(R):
 
 
 def test_split_finds_the_hat_only():
-    V, F, VH, FH = body_and_hat()
+    V, _, VH, FH = body_and_hat()
     labels, accessory = split_components(VH, FH)
     assert accessory.tolist() == [False, True]
     assert (labels[len(V):] == 1).all() and (labels[:len(V)] == 0).all()
 
 
 def test_rigidly_moved_body_carries_the_accessory_exactly():
-    V, F, VH, FH = body_and_hat()
+    V, _, VH, FH = body_and_hat()
     binding = bind_accessories(VH, FH)
     a = 0.7
     R = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
@@ -81,6 +86,6 @@ def test_body_plus_hat_with_the_shipped_checkpoint():
 
 @pytest.mark.parametrize("bad", [-0.1, 1.0])
 def test_bad_area_fraction(bad):
-    V, F, VH, FH = body_and_hat()
+    _, _, VH, FH = body_and_hat()
     with pytest.raises(ValueError, match="max_area_fraction should be in"):
         split_components(VH, FH, bad)

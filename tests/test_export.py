@@ -8,8 +8,15 @@ import trimesh
 from PIL import Image
 
 from smf_lite.__main__ import main
-from smf_lite.export import (export_animation, read_glb, render_frames, write_gif, write_glb,
-                             write_mp4, write_preview)
+from smf_lite.export import (
+    export_animation,
+    read_glb,
+    render_frames,
+    write_gif,
+    write_glb,
+    write_mp4,
+    write_preview,
+)
 
 
 @pytest.fixture(scope="module")

@@ -24,8 +24,7 @@ def test_files_get_the_umask_permissions(tmp_path, mask):
 
 
 def test_atomic_path_leaves_nothing_on_failure(tmp_path):
-    with pytest.raises(RuntimeError):
-        with atomic_path(tmp_path / "d.mp4") as tmp:
-            tmp.write_bytes(b"half")
-            raise RuntimeError("encoder died")
+    with pytest.raises(RuntimeError), atomic_path(tmp_path / "d.mp4") as tmp:
+        tmp.write_bytes(b"half")
+        raise RuntimeError("encoder died")
     assert list(tmp_path.iterdir()) == []

@@ -5,8 +5,12 @@ import numpy as np
 import pytest
 
 from smf_lite.__main__ import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH, main
-from smf_lite.keypoint_io import (fit_motion_to_rest, load_annotation, load_keypoints,
-                                  save_annotation)
+from smf_lite.keypoint_io import (
+    fit_motion_to_rest,
+    load_annotation,
+    load_keypoints,
+    save_annotation,
+)
 from smf_lite.meshio import InputError, load_mesh, up_rotation
 
 NAMES = ["pelvis", "spine", "chest", "neck", "head",
