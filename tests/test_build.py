@@ -141,3 +141,18 @@ def test_complete_build_drops_old_stale_files(built):
     Bd.build(MICRO, out=out, progress=False)
     assert not old.exists() and new.exists()
     new.unlink()
+
+
+def test_an_old_format_dataset_is_rebuilt_once_with_a_message(tmp_path, capsys):
+    Bd.write_json_atomic(tmp_path / Bd.MANIFEST, {"format": "smf_lite.dataset", "version": 1})
+    Bd.build(MICRO, out=tmp_path, stop_after=0, progress=False)
+    err = capsys.readouterr().err
+    assert "format version 1" in err and "rebuilding it once" in err and "'soft'" in err
+    with pytest.raises(Exception, match="missing"):  # nothing was written yet
+        [s.vertices for s in load_dataset(tmp_path)]
+
+
+def test_cli_dynamics_option(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["build", "--preset", "tiny", "--dynamics", "wobbly", "--out", str(tmp_path)])
+    assert "invalid choice" in capsys.readouterr().err
