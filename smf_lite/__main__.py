@@ -384,7 +384,12 @@ def _fail(prog: str, exc: BaseException) -> None:
 
 
 def _dataset_hint(exc: BaseException, args) -> str:
-    """One line naming the dataset a command needs and how to get it."""
+    """One line naming the dataset a command needs and how to get it; other OS errors
+    (a full disk, a permission) are raised as they are."""
+    from data_tools.dataset import DatasetFileError
+
+    if not isinstance(exc, DatasetFileError):
+        raise exc
     preset = getattr(args, "preset", None)
     if getattr(args, "data", None) is None and preset:
         return (f"the {preset!r} dataset is not built ({' '.join(str(exc).split())}); build "
@@ -426,7 +431,7 @@ def main(argv=None) -> int:
         except (ValueError, FileNotFoundError) as exc:
             _fail(prog, exc)
         except OSError as exc:  # data_tools' DatasetFileError: a dataset not built
-            _fail(prog, _dataset_hint(exc, args))
+            _fail(prog, _dataset_hint(exc, args))  # (other OS errors are re-raised)
         return 0
     args = parser.parse_args(argv)
     run = {"train": run_train, "animate": run_animate, "demo": run_demo}[args.command]
