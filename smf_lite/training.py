@@ -356,33 +356,47 @@ def vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight: float = JACOBIAN_WEI
 class FrameWindows:
     """Random windows of frames from mesh sequences, for stage 2 and 3.
 
-    Each batch is ``(sequence_index, start, stop)``: one sequence, ``window`` consecutive
+    Each crop is ``(sequence_index, start, stop)``: one sequence, ``window`` consecutive
     frames (the whole sequence if shorter). With probability ``p_start`` a window starts
     at frame 0 (the test-time situation for the temporal correction, whose state is zero
-    at a sequence's first frame), else anywhere. One epoch = ``batches`` windows.
+    at a sequence's first frame), else anywhere. A batch is one crop, or with
+    ``crops_per_batch`` c > 1 a list of c crops from c random sequences (the same frames
+    per step, from more motions and bodies: a less noisy gradient). One epoch =
+    ``batches`` batches.
     """
 
-    def __init__(self, lengths, window=16, batches=50, seed=0, p_start: float = 0.0):
+    def __init__(self, lengths, window=16, batches=50, seed=0, p_start: float = 0.0,
+                 crops_per_batch: int = 1):
         if len(lengths) == 0:
             raise ValueError(f"{type(self).__name__} needs at least one sequence")
         if not 0.0 <= p_start <= 1.0:
             raise ValueError(f"p_start must lie in [0, 1], got {p_start!r}")
+        if not isinstance(crops_per_batch, int) or crops_per_batch < 1:
+            raise ValueError(f"crops_per_batch must be a positive int, got {crops_per_batch!r}")
         self.lengths = [int(t) for t in lengths]
         self.window, self.batches, self.p_start = window, int(batches), float(p_start)
+        self.crops_per_batch = crops_per_batch
         self.rng = np.random.default_rng(seed)
+
+    def _crop(self):
+        i = int(self.rng.integers(0, len(self.lengths)))
+        T = self.lengths[i]
+        W = min(self.window, T)
+        at_zero = self.p_start > 0 and self.rng.random() < self.p_start
+        start = 0 if at_zero else int(self.rng.integers(0, T - W + 1))
+        return i, start, start + W
 
     def __iter__(self):
         for _ in range(self.batches):
-            i = int(self.rng.integers(0, len(self.lengths)))
-            T = self.lengths[i]
-            W = min(self.window, T)
-            at_zero = self.p_start > 0 and self.rng.random() < self.p_start
-            start = 0 if at_zero else int(self.rng.integers(0, T - W + 1))
-            yield i, start, start + W
+            if self.crops_per_batch == 1:
+                yield self._crop()
+            else:
+                yield [self._crop() for _ in range(self.crops_per_batch)]
 
 
 def deformation_stage(model, sequences, config: TrainerConfig, window=16,
-                      jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=()):
+                      jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(),
+                      crops_per_batch: int = 1):
     """Stage 2: train f_D (and the per-face PointNet) with the encoder frozen.
 
     ``model`` is an :class:`smf_lite.models.SMF`; ``sequences`` duck-typed as in the module
@@ -393,7 +407,8 @@ def deformation_stage(model, sequences, config: TrainerConfig, window=16,
     model.freeze_kinetic_codes()
     prepared = model.prepare_training_sequences(sequences)
     data = FrameWindows([p.n_frames for p in prepared], window=window,
-                        batches=max(1, min(100, config.max_steps)), seed=config.seed)
+                        batches=max(1, min(100, config.max_steps)), seed=config.seed,
+                        crops_per_batch=crops_per_batch)
     return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
 
 
@@ -401,20 +416,26 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
                    jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=()):
     """Train all but the (frozen) kinetic codes on crops of prepared sequences.
 
-    Each batch of ``data`` is ``(sequence_index, start, stop)``; the step runs the model
-    on those frames of ``prepared[sequence_index]`` and minimises the paper's loss,
-    vertex + ``jacobian_weight`` * Jacobian (Sec. 3.4). Shared by stage 2
-    (:func:`deformation_stage`) and stage 3 (``smf_lite.ablations.end_to_end_stage``),
-    which differ only in the crops they draw. Returns the fitted :class:`Trainer`.
+    Each batch of ``data`` is a crop ``(sequence_index, start, stop)`` or a list of them;
+    the step runs the model on those frames of ``prepared[sequence_index]`` and minimises
+    the paper's loss, vertex + ``jacobian_weight`` * Jacobian (Sec. 3.4), averaged over the
+    crops. Shared by stage 2 (:func:`deformation_stage`) and stage 3
+    (``smf_lite.ablations.end_to_end_stage``), which differ only in the crops they draw.
+    Returns the fitted :class:`Trainer`.
     """
 
-    def step_fn(m, batch):
-        i, start, stop = batch
+    def crop_loss(m, i, start, stop):
         p = prepared[i]
         X, J = m.forward_prepared(p, start, stop)
         X_gt = p.vertices[start:stop]
         J_gt = p.ctx.solver.jacobians(X_gt)           # (w, m, 3, 3), cheap: a gather + matmul
         return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight)
+
+    def step_fn(m, batch):
+        crops = [batch] if isinstance(batch[0], int) else batch
+        losses, logs = zip(*(crop_loss(m, *crop) for crop in crops))
+        return (sum(losses) / len(crops),
+                {k: float(np.mean([g[k] for g in logs])) for k in logs[0]})
 
     params = [p for n, p in model.named_parameters() if not n.startswith("kinetic.")]
     trainer = Trainer(config, model, step_fn, data, parameters=params, callbacks=callbacks)
@@ -434,7 +455,8 @@ class TrainingPreset:
     kinetic_max_len: int = 128     # longest stage-1 crop
     deformation_steps: int = 1500  # stage 2 optimiser steps
     deformation_lr: float = 2e-3
-    window: int = 16               # frames per stage-2 step
+    window: int = 16               # frames per stage-2 crop
+    crops_per_batch: int = 1       # stage-2 crops (from random sequences) per step
 
 
 TRAINING_PRESETS = {
@@ -471,6 +493,6 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
         model, sequences,
         TrainerConfig(max_steps=preset.deformation_steps, lr=preset.deformation_lr,
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
-        window=preset.window, callbacks=callbacks)
+        window=preset.window, callbacks=callbacks, crops_per_batch=preset.crops_per_batch)
     model.eval()
     return {"kinetic": kin, "deformation": fd, "seconds": time.perf_counter() - t0}
