@@ -175,8 +175,7 @@ def main(argv=None) -> int:
         preds = {"keypoint_rig": rig.animate_sequence(seq),
                  args.name: model.animate(seq.rest_vertices, seq.faces, seq.keypoints)}
         png = render_side_by_side(seq, preds, out / "side_by_side.png")
-        summary["side_by_side"] = {"sequence": seq.id, "png": str(png.relative_to(ROOT))
-                                   if png.is_relative_to(ROOT) else str(png)}
+        summary["side_by_side"] = {"sequence": seq.id, "png": png.name}
         print(f"wrote {png}")
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1, default=float))
     print(f"wrote {out}")

@@ -29,12 +29,15 @@ mesh* (``rest_keypoints``, (K, 3)) and (2) a *humanoid bone tree* keyed by keypo
    rest and posed bone heads.
 
 On data made by a rig this does very well (the ground truth here is Anny's own linear
-blend skinning, whose weights are painted, not distance-based). Known failures: linear
-blend skinning's volume loss where bones bend sharply (8-10 cm under the armpits with
-raised arms; worst-frame volume ratio about 0.85 on the kick clips), and the thigh's
-twist in deep knee bends and crossed legs, which the keypoints pin down only loosely
-(single vertices of the thigh up to about 20 cm off on the kick and punch clips, the
-99th percentile of the per-vertex error about 8 cm there).
+blend skinning, whose weights are painted, not distance-based). Known failures, measured
+on the held-out splits of the ``small`` dataset (``python benchmarks/baselines.py
+--preset small``): under the armpits with raised arms the side of the torso is near the
+upper-arm bone and is dragged up with it (8-10 cm on average bodies, up to 28 cm on the
+heavy body in jumping jacks, dances and cartwheels); the head turning against the
+shoulders, which no keypoint sees (the most vertex-frames above 5 cm); and the thigh's
+twist, which no keypoint pins down either (the thigh follows the pelvis; single thigh
+vertices up to about 12 cm off on the kick clips). The worst-frame volume ratio stays at
+0.95-0.97.
 
 **Standing still** (:class:`StandingStill`, ``standing_still``): the rest mesh translated
 with the keypoint centroid. The floor every method must beat.
@@ -82,8 +85,9 @@ TWIST_REFERENCES = {
     "wrist.L": ("wrist.L", "hand.L"),       # forearm: the hand
     "hand.L": ("elbow.L", "wrist.L"),
     "hip.L": ("pelvis", "spine"),
-    "knee.L": ("heel.L", "toe.L"),          # leg: where the foot points
-    "ankle.L": ("heel.L", "toe.L"),
+    # no "knee.L": the thigh follows the pelvis (the foot turns on its own at the ankle,
+    # and in the rest pose the shin is parallel to the thigh)
+    "ankle.L": ("heel.L", "toe.L"),         # shin: where the foot points
     "toe.L": ("heel.L", "toe.L"),           # foot: its own length
     "heel.L": ("heel.L", "toe.L"),
     "shoulder.R": ("chest", "neck"),
@@ -91,13 +95,14 @@ TWIST_REFERENCES = {
     "wrist.R": ("wrist.R", "hand.R"),
     "hand.R": ("elbow.R", "wrist.R"),
     "hip.R": ("pelvis", "spine"),
-    "knee.R": ("heel.R", "toe.R"),
     "ankle.R": ("heel.R", "toe.R"),
     "toe.R": ("heel.R", "toe.R"),
     "heel.R": ("heel.R", "toe.R"),
 }
 """Twist reference per bone, keyed by the bone's child keypoint: the vector
-``keypoint[b] - keypoint[a]`` fixes the rotation about the bone axis."""
+``keypoint[b] - keypoint[a]`` fixes the rotation about the bone axis. Chosen on the
+``small`` training split (dropping any one of them raises its L2-V; the thighs' foot
+reference, dropped, lowered it from 0.92 to 0.84 cm)."""
 
 
 @dataclass
@@ -409,8 +414,7 @@ class KeypointRig:
             # target direction, across the bone, of the swung rest vector r0: from the
             # last-resort parent rotation up through the references in priority order
             pairs = self._refs[b]
-            r0 = (P0[pairs[0][1]] - P0[pairs[0][0]]) if pairs else \
-                np.cross(u0[b], [1.0, 0, 0] if abs(u0[b, 0]) < 0.9 else [0, 1.0, 0])
+            r0 = np.cross(u0[b], [1.0, 0, 0] if abs(u0[b, 0]) < 0.9 else [0, 1.0, 0])  # across
             # the parent's rotation, then the smallest turn onto this bone's direction: it
             # maps u0 onto u, so it keeps r0's component across the bone whatever the pose
             follow = _swing(np.einsum("tij,j->ti", parent, u0[b]), axis) @ parent
