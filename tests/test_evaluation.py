@@ -327,3 +327,7 @@ def test_evaluate_command_line(tmp_path, capsys):
     assert "| method | Vol mean |" in printed and "Vol mean" in (tmp_path / "res.md").read_text()
     with pytest.raises(SystemExit):
         main(["evaluate", "--checkpoint", str(tmp_path / "missing.pt"), "--preset", "tiny"])
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--preset", "tiny"])
+    assert "give at least one --checkpoint CKPT or --baseline NAME" in capsys.readouterr().err
