@@ -234,32 +234,47 @@ def test_config_dict_round_trip_and_legacy_fields():
 
 @pytest.mark.parametrize("degrees", [30.0, 90.0, 180.0, -135.0])
 def test_turning_the_keypoints_about_the_vertical_turns_the_mesh(mesh, degrees):
-    """Heading equivariance by construction: keypoints turned by any angle about z give the
-    mesh turned by the same angle (frame 0's heading is taken out and put back). Without the
-    switch a randomised f_D does not have this property."""
+    """Equivariance by construction: keypoints turned by any angle about z give the mesh
+    turned by the same angle (every frame is turned back onto a fixed reference layout and
+    f_D's output is turned forward). With rotations taken relative to frame 0 instead, a
+    randomised f_D does not have this property (it reads frame 0's absolute pose)."""
     V, F = mesh
     kp = _keypoints(T=8)
     a = np.radians(degrees)
     Q = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]],
                  dtype=np.float32)
-    results = {}
-    for heading in (True, False):
-        model = _model(randomise=True, kinetic=KineticCodeConfig(heading=heading))
+    gaps = {}
+    for target in ("reference", "first_frame"):
+        model = _model(randomise=True, kinetic=KineticCodeConfig(rotation_target=target))
         model.kinetic.fit_scale([kp])
         torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.05)
-        results[heading] = np.abs(model.animate(V, F, kp @ Q.T)
-                                  - model.animate(V, F, kp) @ Q.T).max()
-    assert results[True] < 2e-5
-    assert results[False] > 1e-3
+        gaps[target] = np.abs(model.animate(V, F, kp @ Q.T)
+                              - model.animate(V, F, kp) @ Q.T).max()
+    assert gaps["reference"] < 2e-5
+    assert gaps["first_frame"] > 1e-3
 
 
-def test_heading_of_a_turned_first_frame_is_the_turn():
-    from smf_lite.models.kinetic_codes import heading_rotation
+def test_any_rotation_of_the_input_rotates_the_output(mesh):
+    from scipy.spatial.transform import Rotation
+
+    V, F = mesh
+    kp = _keypoints(T=5)
+    model = _model(randomise=True)
+    model.kinetic.fit_scale([kp])
+    Q = Rotation.from_rotvec([0.3, -1.1, 0.7]).as_matrix().astype(np.float32)
+    np.testing.assert_allclose(model.animate(V, F, kp @ Q.T), model.animate(V, F, kp) @ Q.T,
+                               atol=2e-5)
+
+
+def test_frame_rotations_onto_a_reference():
+    from scipy.spatial.transform import Rotation
+
+    from smf_lite.models.kinetic_codes import frame_rotations
 
     kp = torch.from_numpy(_keypoints(T=3))
     ref = kp[0] - kp[0].mean(0)
-    a = 0.7
-    Q = torch.tensor([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0],
-                      [0.0, 0.0, 1.0]], dtype=torch.float32)
-    torch.testing.assert_close(heading_rotation(kp, ref), torch.eye(3), atol=1e-6, rtol=0)
-    torch.testing.assert_close(heading_rotation(kp @ Q.T, ref), Q, atol=1e-6, rtol=0)
+    Q = torch.as_tensor(Rotation.from_rotvec([0.2, 0.4, -0.9]).as_matrix(), dtype=torch.float32)
+    R = frame_rotations(kp @ Q.T, ref)
+    torch.testing.assert_close(R[0], Q, atol=1e-5, rtol=0)
+    turned = kp @ Q.T
+    torch.testing.assert_close(frame_rotations(turned), frame_rotations(turned, turned[0]))

@@ -49,11 +49,13 @@ __all__ = [
     "KineticCodeConfig",
     "chunk_bounds",
     "frame_rotations",
-    "heading_rotation",
     "keypoint_displacements",
     "reconstruction_loss",
     "sinusoidal_encoding",
 ]
+
+
+ROTATION_TARGETS = ("first_frame", "reference")
 
 
 @dataclass
@@ -69,9 +71,10 @@ class KineticCodeConfig:
     dropout: float = 0.0           # small data: dropout hurt more than it helped here
     centre_keypoints: bool = True  # take keypoints relative to their per-frame centroid
     canonical_rotation: bool = True  # also turn each frame back by its best-fit rotation
-    heading: bool = True           # take out frame 0's heading about the vertical (z) axis,
-    # measured against a reference layout fitted on the training data (3D only; see
-    # heading_rotation): a clip that starts facing anywhere reads like one facing the rest mesh
+    rotation_target: str = "reference"  # with canonical_rotation, turn each frame back by
+    # its best-fit rotation onto: "first_frame" (frame 0's centred keypoints) or "reference"
+    # (a layout fitted on the training data, facing the rest meshes' way: then turning the
+    # whole input by any rotation turns the output by the same rotation)
     time_period: float = 10000.0   # longest period of the sinusoidal frame encoding
     max_context: int | None = 128  # frames attended over at once: longer sequences are
     # encoded in overlapping chunks of this length (bounded memory, and frame positions
@@ -91,6 +94,9 @@ class KineticCodeConfig:
                 f"KineticCodeConfig.d_model ({self.d_model}) must be divisible by "
                 f"n_heads ({self.n_heads})"
             )
+        if self.rotation_target not in ROTATION_TARGETS:
+            raise ValueError(f"KineticCodeConfig.rotation_target must be one of "
+                             f"{ROTATION_TARGETS}, got {self.rotation_target!r}")
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"KineticCodeConfig.dropout must be in [0, 1), got {self.dropout}")
         if self.max_context is not None and (not isinstance(self.max_context, int)
@@ -131,21 +137,30 @@ def _check_keypoints(keypoints: torch.Tensor, name: str = "keypoints", K=None, D
         raise ValueError(f"{name} contains NaN or inf values")
 
 
-def frame_rotations(keypoints: torch.Tensor) -> torch.Tensor:
-    """Best-fit rotation of every frame's centred keypoints onto frame 0's (Kabsch).
+def frame_rotations(keypoints: torch.Tensor, reference: torch.Tensor | None = None
+                    ) -> torch.Tensor:
+    """Best-fit rotation of a reference layout onto every frame's centred keypoints (Kabsch).
 
-    R_k minimises sum_j || R_k (gamma_0j - c_0) - (gamma_kj - c_k) ||^2 over rotations
-    (det = +1), so ``R_k^T (gamma_k - c_k)`` is frame k turned back to frame 0's heading.
+    R_k minimises sum_j || R_k (r_j - r_c) - (gamma_kj - c_k) ||^2 over rotations (det = +1),
+    where r is frame 0 (default) or ``reference``; ``R_k^T (gamma_k - c_k)`` is frame k
+    turned back to the reference's orientation. With a fixed ``reference``, turning every
+    frame by a rotation Q turns every R_k into Q R_k.
 
     Parameters
     ----------
     keypoints : (..., T, K, D) tensor
+    reference : (K, D) tensor, optional (default: each sequence's frame 0)
 
     Returns
     -------
-    R : (..., T, D, D) tensor; R[..., 0, :, :] is the identity (up to round-off).
+    R : (..., T, D, D) tensor; without ``reference``, R[..., 0, :, :] is the identity (up to
+    round-off).
     """
-    P = keypoints[..., :1, :, :] - keypoints[..., :1, :, :].mean(-2, keepdim=True)  # (...,1,K,D)
+    if reference is None:
+        P = keypoints[..., :1, :, :]                                                # (...,1,K,D)
+    else:
+        P = reference.to(keypoints).expand(keypoints.shape[:-3] + (1,) + reference.shape)
+    P = P - P.mean(-2, keepdim=True)
     Q = keypoints - keypoints.mean(-2, keepdim=True)                                # (...,T,K,D)
     H = (P.transpose(-1, -2) @ Q).double()                                          # (...,T,D,D)
     U, _, Vh = torch.linalg.svd(H)
@@ -156,36 +171,6 @@ def frame_rotations(keypoints: torch.Tensor) -> torch.Tensor:
     E[..., -1] = d
     R = V @ (E[..., :, None] * U.transpose(-1, -2))                                  # V E U^T
     return R.to(keypoints.dtype)
-
-
-def heading_rotation(keypoints: torch.Tensor, reference: torch.Tensor) -> torch.Tensor:
-    """Rotation about the vertical (z) axis that best turns ``reference`` onto frame 0.
-
-    H = R_z(theta) minimises sum_j || R_z(theta) r_j - p_j ||^2 over the horizontal (x, y)
-    parts of the centred reference layout r (K, 3) and of frame 0's centred keypoints p:
-    theta = atan2(sum_j (r_j x p_j)_z, sum_j r_j . p_j). Turning the whole input by any angle
-    phi about z turns H by exactly phi, so ``H^T (gamma - c)`` does not depend on where the
-    clip starts facing (heading equivariance by construction).
-
-    Parameters
-    ----------
-    keypoints : (..., T, K, 3) tensor, z up
-    reference : (K, 3) tensor, centred keypoints facing the rest meshes' way
-
-    Returns
-    -------
-    H : (..., 3, 3) tensor, one rotation per sequence (identity where frame 0 faces like
-        the reference).
-    """
-    p = keypoints[..., 0, :, :] - keypoints[..., 0, :, :].mean(-2, keepdim=True)  # (..., K, 3)
-    r = reference.to(p)
-    cross = (r[:, 0] * p[..., 1] - r[:, 1] * p[..., 0]).sum(-1)                # (...,)
-    dot = (r[:, 0] * p[..., 0] + r[:, 1] * p[..., 1]).sum(-1)                  # (...,)
-    theta = torch.atan2(cross, dot)
-    c, s = torch.cos(theta), torch.sin(theta)
-    one, zero = torch.ones_like(c), torch.zeros_like(c)
-    H = torch.stack([c, -s, zero, s, c, zero, zero, zero, one], -1)           # (..., 9)
-    return H.unflatten(-1, (3, 3))
 
 
 def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True,
@@ -334,20 +319,26 @@ class KineticAutoencoder(nn.Module):
         self.decoder = _AttentionStack(KD, KD, config)
         # scalar displacement scale (metres for 3D data); fitted by fit_scale, saved with weights
         self.register_buffer("scale", torch.ones(()))
-        # (K, D) centred reference layout for the heading of frame 0; fitted by fit_scale
+        # (K, D) centred reference layout of rotation_target "reference"; fitted by fit_scale
         self.register_buffer("reference", torch.zeros(config.n_keypoints, config.keypoint_dim))
 
     @property
-    def uses_heading(self) -> bool:
-        """Whether frame 0's heading is taken out (config ``heading``, 3D, centred input)."""
+    def uses_reference(self) -> bool:
+        """Whether frames are turned back onto the fitted ``reference`` layout."""
         c = self.config
-        return bool(c.heading and c.keypoint_dim == 3 and c.centre_keypoints)
+        return bool(c.canonical_rotation and c.centre_keypoints
+                    and c.rotation_target == "reference")
 
-    def heading(self, keypoints: torch.Tensor) -> torch.Tensor | None:
-        """(..., T, K, 3) keypoints -> (..., 3, 3) heading rotation H of frame 0, or None."""
-        if not self.uses_heading:
+    def rotations(self, keypoints: torch.Tensor) -> torch.Tensor | None:
+        """(..., T, K, D) keypoints -> (..., T, D, D) rotations R_k of the canonical frame
+        (see ``canonical_rotation`` and ``rotation_target``), or None when switched off."""
+        c = self.config
+        if not (c.canonical_rotation and c.centre_keypoints):
             return None
-        return heading_rotation(keypoints, self.reference)
+        # an autoencoder whose reference was never fitted (all zeros: no training data seen
+        # yet) turns frames back onto frame 0, so an untrained model is a rigid copy
+        fitted = self.uses_reference and bool(self.reference.any())
+        return frame_rotations(keypoints, self.reference if fitted else None)
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
@@ -384,10 +375,10 @@ class KineticAutoencoder(nn.Module):
     def fit_scale(self, keypoint_sequences) -> float:
         """Set ``scale`` to the RMS displacement over a list of (T, K, D) sequences.
 
-        With ``heading`` the reference layout (the mean centred first frame of the
-        sequences, which face the way their rest meshes face) is fitted first.
+        With ``rotation_target="reference"`` the reference layout (the mean centred first
+        frame of the sequences, which face the way their rest meshes face) is fitted first.
         """
-        if self.uses_heading:
+        if self.uses_reference:
             firsts = [torch.as_tensor(np.asarray(kp[0]), dtype=torch.float64)
                       for kp in keypoint_sequences if len(kp)]
             if not firsts:
@@ -408,14 +399,14 @@ class KineticAutoencoder(nn.Module):
 
     # ------------------------------------------------------------------ model
     def _delta(self, keypoints: torch.Tensor) -> torch.Tensor:
-        cfg = self.config
-        rotation = cfg.canonical_rotation and cfg.centre_keypoints
-        delta = keypoint_displacements(keypoints, centre=cfg.centre_keypoints,
-                                       rotation=rotation)[0]
-        H = self.heading(keypoints)
-        if H is not None:                                   # rows: H^T x
-            delta = delta @ H.to(delta).unsqueeze(-3)
-        return delta
+        """gamma^delta in the canonical frame: R_k^T (gamma_k - c_k) - R_0^T (gamma_0 - c_0)."""
+        if not self.config.centre_keypoints:
+            return keypoint_displacements(keypoints, centre=False)[0]
+        rel = keypoints - keypoints.mean(-2, keepdim=True)          # (..., T, K, D)
+        R = self.rotations(keypoints)
+        if R is not None:
+            rel = rel @ R                                           # rows: R_k^T x
+        return rel - rel[..., :1, :, :]
 
     def displacements(self, keypoints: torch.Tensor) -> torch.Tensor:
         """gamma^delta of (B, T, K, D) keypoints, divided by ``scale``: (B, T, K*D)."""

@@ -5,15 +5,15 @@
     J       = J_posed + J^C                 optional temporal correction (Sec. 3.4)
     X       = Poisson(J), placed in space   (Sec. 3.4, last paragraph)
 
-Rotation (choices beyond the paper, 3D keypoints only). Switch ``canonical_rotation``:
-R_k, the best-fit rotation of frame k's centred keypoints onto frame 0's (Kabsch), is
-factored out, so a pirouette costs f_D nothing. Switch ``kinetic.heading``: H, the turn
-about the vertical axis that best aligns frame 0 with a reference layout fitted on the
-training clips (:func:`~smf_lite.models.kinetic_codes.heading_rotation`), is factored out
-too, so a clip may start facing anywhere. The codes and f_D see the motion in this
-canonical frame, and f_D's Jacobians and offsets are turned forward,
-J_k = R_k H J_k^canonical. Turning the whole input about the vertical turns the output
-mesh by the same angle, exactly. Both rotations come from keypoints only (no rig, no
+Rotation (a choice beyond the paper, switch ``canonical_rotation``, 3D keypoints only):
+R_k, the best-fit rotation (Kabsch) of a reference layout onto frame k's centred keypoints,
+is factored out: the codes and f_D see every frame turned back to the reference's
+orientation, and f_D's Jacobians and offsets are turned forward, J_k = R_k J_k^canonical.
+A pirouette then costs f_D nothing. With ``kinetic.rotation_target = "reference"`` (the
+default) the reference is a layout fitted once on the training clips, facing the way the
+rest meshes face, so turning the whole input by any rotation turns the output mesh by the
+same rotation, exactly, and a clip may start facing anywhere; with "first_frame" (the
+first version) it is each clip's frame 0. R_k comes from keypoints only (no rig, no
 template).
 
 Placement: the Poisson solve returns each connected component centred at the origin.
@@ -50,7 +50,6 @@ from .deformation import (
 from .kinetic_codes import (
     KineticAutoencoder,
     KineticCodeConfig,
-    frame_rotations,
     keypoint_displacements,
 )
 
@@ -141,8 +140,8 @@ _LEGACY_FIELDS = {
     ("kinetic", "max_context"): None,
     # before the switch the offset head always read the centroid motion
     ("deformation", "offset_reads_centroid_motion"): True,
-    # before the switch frame 0's heading was not taken out
-    ("kinetic", "heading"): False,
+    # before the switch frames were turned back onto frame 0
+    ("kinetic", "rotation_target"): "first_frame",
     # before the switch f_D predicted a free 3x3 residual
     ("deformation", "jacobian_form"): "residual",
     # before the switch f_D read the frame's code only
@@ -246,11 +245,10 @@ class SMF(nn.Module):
         frame_inputs : (T, frame_dim) tensor
             kinetic codes z_k (or scaled raw displacements), then the first-frame context.
         centroid_motion : (T, D) tensor, (c_k - c_0) / scale (turned by R_k^T)
-        rotations : (T, 3, 3) tensor, canonical frame -> world: R_k H (R_k the Kabsch
-            rotation frame 0 -> frame k, H frame 0's heading), or None when both switches
-            (``canonical_rotation``, ``kinetic.heading``) are off. f_D works in the
-            canonical frame; its Jacobians and offsets are turned forward by this rotation
-            (:meth:`posed_jacobians`).
+        rotations : (T, 3, 3) tensor R_k, canonical frame -> world (the Kabsch rotation of
+            the reference layout, or of frame 0, onto frame k), or None when
+            ``canonical_rotation`` is off. f_D works in the canonical frame; its Jacobians
+            and offsets are turned forward by R_k (:meth:`posed_jacobians`).
         """
         cfg = self.config
         scale = self.kinetic.scale.to(keypoints)
@@ -258,22 +256,16 @@ class SMF(nn.Module):
             per_frame = self.kinetic.encode(keypoints)                          # (T, K*D)
         else:
             per_frame = self.kinetic.displacements(keypoints[None])[0]           # (T, K*D)
-        R = frame_rotations(keypoints) if self.config.kinetic.canonical_rotation else None
-        H = self.kinetic.heading(keypoints)                                     # (3, 3) or None
-        if H is not None:  # canonical -> world: first frame 0's heading, then R_k
-            R = H.expand(keypoints.shape[0], 3, 3) if R is None else R @ H      # (T, 3, 3)
+        R = self.kinetic.rotations(keypoints)                                   # (T, D, D)
         _, centroid = keypoint_displacements(keypoints, centre=True)            # (T, D)
+        rel = keypoints - centroid[:, None]                                     # (T, K, D)
+        if R is not None:
+            rel = rel @ R                                                       # rows: R_k^T x
         parts = [per_frame]
-        if cfg.deformation.use_first_frame:
-            first = keypoints[0] - centroid[0]                                  # (K, D)
-            if H is not None:
-                first = first @ H                                               # rows: H^T x
-            parts.append((first.flatten() / scale).expand(keypoints.shape[0], -1))
+        if cfg.deformation.use_first_frame:  # frame 0's canonical, centred keypoints
+            parts.append((rel[0].flatten() / scale).expand(keypoints.shape[0], -1))
         if cfg.deformation.keypoint_heads:  # the frame's own canonical, centred keypoints
-            now = keypoints - centroid[:, None]                                 # (T, K, D)
-            if R is not None:
-                now = now @ R                                                   # rows: R^T x
-            parts.append(now.flatten(1) / scale)
+            parts.append(rel.flatten(1) / scale)
         motion = (centroid - centroid[:1]) / scale                              # (T, D)
         if R is not None:
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
@@ -537,7 +529,7 @@ class SMF(nn.Module):
         if diff:
             raise ValueError(f"{source} was written for a different SMFConfig: " + "; ".join(diff))
         state = dict(payload["state_dict"])
-        # checkpoints written before the heading switch have no reference layout (unused)
+        # checkpoints written before rotation_target have no reference layout (unused)
         state.setdefault("kinetic.reference", self.kinetic.reference)
         self.load_state_dict(state)
 
