@@ -360,13 +360,14 @@ class FrameWindows:
     frames (the whole sequence if shorter). With probability ``p_start`` a window starts
     at frame 0 (the test-time situation for the temporal correction, whose state is zero
     at a sequence's first frame), else anywhere. A batch is one crop, or with
-    ``crops_per_batch`` c > 1 a list of c crops from c random sequences (the same frames
-    per step, from more motions and bodies: a less noisy gradient). One epoch =
-    ``batches`` batches.
+    ``crops_per_batch`` c > 1 a list of c crops from c random sequences (more motions per
+    step: a less noisy gradient). With ``groups`` (one label per sequence, e.g. its body)
+    the c crops of a batch come from one random group, so they share one mesh's
+    time-independent work. One epoch = ``batches`` batches.
     """
 
     def __init__(self, lengths, window=16, batches=50, seed=0, p_start: float = 0.0,
-                 crops_per_batch: int = 1):
+                 crops_per_batch: int = 1, groups=None):
         if len(lengths) == 0:
             raise ValueError(f"{type(self).__name__} needs at least one sequence")
         if not 0.0 <= p_start <= 1.0:
@@ -376,10 +377,15 @@ class FrameWindows:
         self.lengths = [int(t) for t in lengths]
         self.window, self.batches, self.p_start = window, int(batches), float(p_start)
         self.crops_per_batch = crops_per_batch
+        if groups is not None and len(groups) != len(self.lengths):
+            raise ValueError(f"groups has {len(groups)} entries for {len(self.lengths)} "
+                             f"sequences")
+        self.members = None if groups is None else [
+            np.flatnonzero(np.asarray(groups) == g) for g in sorted(set(groups))]
         self.rng = np.random.default_rng(seed)
 
-    def _crop(self):
-        i = int(self.rng.integers(0, len(self.lengths)))
+    def _crop(self, pool=None):
+        i = int(self.rng.integers(0, len(self.lengths)) if pool is None else self.rng.choice(pool))
         T = self.lengths[i]
         W = min(self.window, T)
         at_zero = self.p_start > 0 and self.rng.random() < self.p_start
@@ -391,12 +397,14 @@ class FrameWindows:
             if self.crops_per_batch == 1:
                 yield self._crop()
             else:
-                yield [self._crop() for _ in range(self.crops_per_batch)]
+                pool = (None if self.members is None
+                        else self.members[int(self.rng.integers(0, len(self.members)))])
+                yield [self._crop(pool) for _ in range(self.crops_per_batch)]
 
 
 def deformation_stage(model, sequences, config: TrainerConfig, window=16,
                       jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(),
-                      crops_per_batch: int = 1):
+                      crops_per_batch: int = 1, same_mesh: bool = False):
     """Stage 2: train f_D (and the per-face PointNet) with the encoder frozen.
 
     ``model`` is an :class:`smf_lite.models.SMF`; ``sequences`` duck-typed as in the module
@@ -406,9 +414,11 @@ def deformation_stage(model, sequences, config: TrainerConfig, window=16,
     """
     model.freeze_kinetic_codes()
     prepared = model.prepare_training_sequences(sequences)
+    meshes = {id(p.ctx): k for k, p in enumerate(prepared)}
     data = FrameWindows([p.n_frames for p in prepared], window=window,
                         batches=max(1, min(100, config.max_steps)), seed=config.seed,
-                        crops_per_batch=crops_per_batch)
+                        crops_per_batch=crops_per_batch,
+                        groups=[meshes[id(p.ctx)] for p in prepared] if same_mesh else None)
     return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
 
 
@@ -424,16 +434,19 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
     Returns the fitted :class:`Trainer`.
     """
 
-    def crop_loss(m, i, start, stop):
+    def crop_loss(m, i, start, stop, face_terms):
         p = prepared[i]
-        X, J = m.forward_prepared(p, start, stop)
+        if id(p.ctx) not in face_terms:  # once per mesh and step
+            face_terms[id(p.ctx)] = m.deformation.face_term(p.ctx)
+        X, J = m.forward_prepared(p, start, stop, face_term=face_terms[id(p.ctx)])
         X_gt = p.vertices[start:stop]
         J_gt = p.ctx.solver.jacobians(X_gt)           # (w, m, 3, 3), cheap: a gather + matmul
         return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight)
 
     def step_fn(m, batch):
         crops = [batch] if isinstance(batch[0], int) else batch
-        losses, logs = zip(*(crop_loss(m, *crop) for crop in crops))
+        face_terms = {}
+        losses, logs = zip(*(crop_loss(m, *crop, face_terms) for crop in crops))
         return (sum(losses) / len(crops),
                 {k: float(np.mean([g[k] for g in logs])) for k in logs[0]})
 
@@ -457,6 +470,7 @@ class TrainingPreset:
     deformation_lr: float = 2e-3
     window: int = 16               # frames per stage-2 crop
     crops_per_batch: int = 1       # stage-2 crops (from random sequences) per step
+    same_mesh: bool = False        # the crops of a step come from one body (shared work)
 
 
 TRAINING_PRESETS = {
@@ -493,6 +507,7 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
         model, sequences,
         TrainerConfig(max_steps=preset.deformation_steps, lr=preset.deformation_lr,
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
-        window=preset.window, callbacks=callbacks, crops_per_batch=preset.crops_per_batch)
+        window=preset.window, callbacks=callbacks, crops_per_batch=preset.crops_per_batch,
+        same_mesh=preset.same_mesh)
     model.eval()
     return {"kinetic": kin, "deformation": fd, "seconds": time.perf_counter() - t0}

@@ -98,3 +98,22 @@ def test_vertex_jacobian_loss_is_the_papers_weighted_sum():
     assert logs["jacobian"] == pytest.approx(36.0)    # 9 entries * 4
     assert float(loss) == pytest.approx(3.0 + 0.05 * 36.0)
     assert np.isfinite(float(loss))
+
+
+def test_frame_windows_several_crops_from_one_group():
+    from smf_lite.training import FrameWindows
+
+    lengths = [10, 20, 30, 40]
+    batches = list(FrameWindows(lengths, window=4, batches=60, seed=0, crops_per_batch=3,
+                                groups=[0, 0, 1, 1]))
+    assert len(batches) == 60
+    for batch in batches:
+        assert len(batch) == 3
+        assert len({i // 2 for i, _, _ in batch}) == 1          # one group per batch
+        assert all(stop - start == 4 and 0 <= start and stop <= lengths[i]
+                   for i, start, stop in batch)
+    assert {i for b in batches for i, _, _ in b} == {0, 1, 2, 3}
+    with pytest.raises(ValueError, match="crops_per_batch"):
+        FrameWindows(lengths, crops_per_batch=0)
+    with pytest.raises(ValueError, match="groups"):
+        FrameWindows(lengths, crops_per_batch=2, groups=[0, 1])

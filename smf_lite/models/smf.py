@@ -478,10 +478,13 @@ class SMF(nn.Module):
         return out
 
     def forward_prepared(self, p: PreparedSequence, start: int, stop: int,
-                         with_correction: bool = True):
-        """Frames [start, stop) of a prepared sequence -> (X (w, n, 3), J (w, m, 3, 3))."""
+                         with_correction: bool = True, face_term=None):
+        """Frames [start, stop) of a prepared sequence -> (X (w, n, 3), J (w, m, 3, 3)).
+
+        ``face_term``: optional ``self.deformation.face_term(p.ctx)``, shared by crops of
+        one mesh in a training step."""
         J_posed, offsets = self.deformation(p.ctx, p.frame_inputs[start:stop],
-                                            p.centroid_motion[start:stop])
+                                            p.centroid_motion[start:stop], face_term=face_term)
         R = None if p.rotations is None else p.rotations[start:stop]
         J_posed, offsets = self._turn(J_posed, offsets, R)
         J = self.correct(p.ctx, J_posed) if with_correction else J_posed
