@@ -75,3 +75,233 @@ def test_frame_slider_renders_the_first_frame(monkeypatch):
     assert seen[0][1] == default_camera(frames)
     with pytest.raises(ValueError, match="`frames_vertices` should have shape \\(T,n,3\\)"):
         viz.frame_slider(V, F)
+
+
+# --- live or static -------------------------------------------------------------------
+
+
+@pytest.fixture
+def clean_mode(monkeypatch):
+    """No mode variables from the caller; pyvista's backend and our mode restored after."""
+    from smf_lite import viz
+
+    for var in ("SMF_VIEWS", "CI", "PYVISTA_JUPYTER_BACKEND"):
+        monkeypatch.delenv(var, raising=False)
+    backend, mode = pv.global_theme.jupyter_backend, viz._state["mode"]
+    yield viz
+    pv.global_theme.jupyter_backend, viz._state["mode"] = backend, mode
+
+
+def test_notebook_views_picks_static_under_ci_and_for_the_test_suite(clean_mode, monkeypatch):
+    viz = clean_mode
+    assert viz.view_mode() in viz.VIEW_MODES
+    monkeypatch.setenv("CI", "true")
+    assert viz.notebook_views() == "static" and viz.view_mode() == "static"
+    assert pv.global_theme.jupyter_backend == "static"
+    monkeypatch.setenv("CI", "0")  # CI=0 is not CI ...
+    monkeypatch.setenv("PYVISTA_JUPYTER_BACKEND", "static")  # ... but the test suite's setting is
+    assert viz.notebook_views() == "static"
+    monkeypatch.delenv("PYVISTA_JUPYTER_BACKEND")
+    assert viz.notebook_views() == "static"  # no Jupyter kernel here: nothing to be live in
+
+
+def test_notebook_views_explicit_choice_wins(clean_mode, monkeypatch):
+    viz = clean_mode
+    monkeypatch.setenv("CI", "true")
+    monkeypatch.setenv("SMF_VIEWS", "static")
+    assert viz.notebook_views() == "static"
+    if viz.live_views_available():
+        monkeypatch.setenv("SMF_VIEWS", "live")
+        assert viz.notebook_views() == "live" and pv.global_theme.jupyter_backend == "trame"
+        assert viz.notebook_views("static") == "static"  # the argument beats the variable
+
+
+def test_notebook_views_bad_input(clean_mode, monkeypatch):
+    viz = clean_mode
+    with pytest.raises(ValueError, match="`mode` should be 'live' or 'static'; got '3d'"):
+        viz.notebook_views("3d")
+    monkeypatch.setenv("SMF_VIEWS", "yes")
+    with pytest.raises(ValueError, match="`SMF_VIEWS` should be 'live' or 'static'; got 'yes'"):
+        viz.notebook_views()
+    monkeypatch.setattr(viz, "_LIVE_MODULES", ("ipywidgets", "no_such_module_smf"))
+    assert not viz.live_views_available()
+    with pytest.raises(ImportError, match=r"`mode`='live' needs the interactive extra .*"
+                                          r"missing: no_such_module_smf"):
+        viz.notebook_views("live")
+
+
+def test_main_thread_caller_hands_widget_callbacks_to_the_loop_thread():
+    import asyncio
+    import threading
+
+    from smf_lite.viz import _main_thread_caller
+
+    ran_on = []
+
+    async def main():
+        call = _main_thread_caller()  # made on this (the "kernel main") thread
+        worker = threading.Thread(target=call, args=(lambda: ran_on.append(
+            threading.current_thread()),))
+        worker.start()
+        worker.join()
+        for _ in range(100):
+            if ran_on:
+                break
+            await asyncio.sleep(0.01)
+        call(lambda: ran_on.append(threading.current_thread()))  # same thread: at once
+
+    asyncio.run(main())
+    assert ran_on == [threading.current_thread()] * 2
+
+
+def test_live_scene_moves_meshes_and_colours_in_place():
+    from smf_lite.viz import _LiveScene
+
+    V, F = _sphere()
+    cam = default_camera(np.concatenate([V, 1.6 * V]))
+    scene = _LiveScene([(V, None), (V, V[:, 2])], [F, F], ["a", None], cam, (80, 80),
+                       {"clim": (-2.0, 2.0), "scalar_bar": False}, off_screen=True)
+    first = scene.screenshot()
+    assert first.shape == (80, 160, 3)
+    mesh = scene.meshes[1]
+    scene.update([(V, None), (1.6 * V, -V[:, 2])])
+    np.testing.assert_allclose(mesh.points, 1.6 * V)
+    np.testing.assert_allclose(mesh.point_data["values"], -V[:, 2])
+    moved = scene.screenshot()
+    assert _foreground(moved[:, 80:]).mean() > _foreground(first[:, 80:]).mean()  # bigger
+    np.testing.assert_array_equal(moved[:, :80], first[:, :80])  # the other view unchanged
+    scene.plotter.close()
+
+
+def _interact(widget, **values):
+    """Set the controls of a static (ipywidgets.interactive) widget and re-run it."""
+    for w in widget.kwargs_widgets:
+        if w.description in values:
+            w.value = values[w.description]
+    widget.update()
+
+
+def _spy_renders(monkeypatch):
+    from smf_lite import viz
+
+    seen, real = [], viz.render_mesh
+
+    def spy(X, *args, **kwargs):
+        seen.append(np.asarray(X).copy())
+        return real(X, *args, **kwargs)
+
+    monkeypatch.setattr(viz, "render_mesh", spy)
+    return seen
+
+
+def test_frame_slider_side_by_side_and_bad_lengths(monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from smf_lite import viz
+
+    V, F = _sphere()
+    truth, pred = np.stack([V, 1.2 * V]), np.stack([V, 1.5 * V])
+    seen = _spy_renders(monkeypatch)
+    w = viz.frame_slider([truth, pred], F, [None, np.ones((2, len(V)))], show=False,
+                         titles=["truth", "prediction"], window_size=(40, 40))
+    _interact(w, frame=1)
+    assert [s.shape for s in seen[-2:]] == [V.shape, V.shape]
+    np.testing.assert_allclose(seen[-2], 1.2 * V)
+    np.testing.assert_allclose(seen[-1], 1.5 * V)
+    with pytest.raises(ValueError, match=r"`frames_vertices\[1\]` should have shape \(T,n,3\) "
+                                         r"with the same T"):
+        viz.frame_slider([truth, pred[:1]], F)
+    with pytest.raises(ValueError, match=r"`scalars` should have one entry per view \(2\); got 3"):
+        viz.frame_slider([truth, pred], F, [None, None, None])
+
+
+def test_mesh_slider_recomputes_the_vertices(monkeypatch):
+    import ipywidgets
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from smf_lite import viz
+
+    V, F = _sphere()
+    seen = _spy_renders(monkeypatch)
+    slider = ipywidgets.FloatSlider(value=1.0, min=0.5, max=2.0, step=0.5)
+    w = viz.mesh_slider(lambda scale: scale * V, F, {"scale": slider}, V[:, 0], show=False,
+                        window_size=(40, 40))
+    assert slider.description == "scale"  # labelled like ipywidgets.interactive does
+    _interact(w, scale=2.0)
+    np.testing.assert_allclose(seen[-1], 2.0 * V)
+    with pytest.raises(ValueError, match="slider `scale`: expected an ipywidgets widget or an "
+                                         "interact abbreviation"):
+        viz.mesh_slider(lambda scale: V, F, {"scale": object()})
+
+
+def _panel_inputs():
+    V, F = _sphere()
+    T = 3
+    truth = np.stack([V * (1 + 0.1 * t) for t in range(T)])
+    preds = {"smf_3d": truth + 0.01, "smf_no_codes": truth + 0.05, "njf_per_frame": truth * 0.9}
+    results = {"methods": {n: {"mean": {"L2-V": v, "L2-dV": 1.0, "L2-J": 0.5, "L2-N": 20.0}}
+                           for n, v in [("smf_3d", 1.0), ("smf_no_codes", 5.0),
+                                        ("njf_per_frame", 9.0), ("per_frame_codes", 3.0)]}}
+    return results, preds, F, truth
+
+
+def test_switch_panel_flips_the_method_table_row_and_mesh(monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from smf_lite import viz
+
+    results, preds, F, truth = _panel_inputs()
+    seen = _spy_renders(monkeypatch)
+    w = viz.switch_panel(results, preds, F, truth, show=False, window_size=(40, 40))
+    labels = [c.description for c in w.kwargs_widgets]
+    assert labels == ["kinetic codes", "correction", "2D keypoints", "frame"]
+    assert [c.value for c in w.kwargs_widgets[:3]] == [True, True, False]  # smf_3d first
+
+    import ipywidgets
+
+    caption = next(c for c in w.children if isinstance(c, ipywidgets.HTML))
+
+    def shown():
+        return caption.value
+
+    _interact(w, frame=2)
+    np.testing.assert_allclose(seen[-1], preds["smf_3d"][2])
+    np.testing.assert_allclose(seen[-2], truth[2])
+    assert "these switches are <code>smf_3d</code>" in shown()
+    _interact(w, **{"kinetic codes": False})
+    np.testing.assert_allclose(seen[-1], preds["smf_no_codes"][2])
+    assert "these switches are <code>smf_no_codes</code>" in shown()
+    assert 'font-weight:bold"><td>smf_no_codes</td><td>5.00</td>' in shown()
+    _interact(w, correction=False)
+    assert "<code>njf_per_frame</code>" in shown()
+    _interact(w, **{"kinetic codes": True})  # per_frame_codes: in the table, not predicted
+    assert "<code>per_frame_codes</code>: no prediction given for it" in shown()
+    np.testing.assert_allclose(seen[-1], truth[2])
+    _interact(w, **{"2D keypoints": True})
+    assert "no method has these switches" in shown()
+
+
+def test_switch_panel_bad_input():
+    from smf_lite.viz import switch_panel
+
+    results, preds, F, truth = _panel_inputs()
+    with pytest.raises(ValueError, match="`results` should be a results dict with a non-empty "
+                                         r"'methods' mapping .*got \['smf_3d'\]"):
+        switch_panel({"smf_3d": {}}, preds, F, truth)
+    with pytest.raises(ValueError, match=r"`ground_truth` should have shape \(T,n,3\)"):
+        switch_panel(results, preds, F, truth[0])
+    with pytest.raises(ValueError, match="`predictions` should be a non-empty mapping"):
+        switch_panel(results, {}, F, truth)
+    with pytest.raises(ValueError, match=r"`predictions\['smf_9d'\]`: no such method in "
+                                         "`results`"):
+        switch_panel(results, {"smf_9d": truth}, F, truth)
+    with pytest.raises(ValueError, match=r"`predictions\['smf_3d'\]` should have the shape of "
+                                         r"`ground_truth` \(3, 162, 3\), got \(2, 162, 3\)"):
+        switch_panel(results, {"smf_3d": truth[:2]}, F, truth)
+    bad = {"methods": {"smf_3d": {"mean": {"L2-V": 1.0}}}}
+    with pytest.raises(ValueError, match=r"`results\['methods'\]\['smf_3d'\]\['mean'\]` lacks "
+                                         r"\['L2-dV', 'L2-J', 'L2-N'\]"):
+        switch_panel(bad, {"smf_3d": preds["smf_3d"]}, F, truth)
