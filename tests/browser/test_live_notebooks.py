@@ -168,13 +168,15 @@ class Lab:
 
 
 @pytest.fixture(scope="module")
-def lab():
+def lab(browser_timings):
+    t = time.perf_counter()
     root = Path(tempfile.mkdtemp(prefix="smf_lab_"))
     server = Lab(root)
     try:
         yield server
     finally:
         server.stop()
+        browser_timings["browser part in all (server start to stop)"] = time.perf_counter() - t
         ARTIFACTS.mkdir(parents=True, exist_ok=True)
         shutil.copy(server.log, ARTIFACTS / "jupyterlab.log")
         shutil.rmtree(root, ignore_errors=True)
@@ -226,7 +228,8 @@ def _saved_errors(path: Path) -> tuple[list[str], list[int]]:
     for i, cell in enumerate(nb["cells"]):
         if cell["cell_type"] != "code":
             continue
-        first = "".join(cell["source"]).strip().splitlines()[:1]
+        first = [line for line in "".join(cell["source"]).splitlines()
+                 if line.strip() and not line.startswith("#")][:1]
         for out in cell.get("outputs", []):
             if out.get("output_type") == "error":
                 errors.append(f"cell {i} ({first[0] if first else ''!r}): "
@@ -264,7 +267,7 @@ RUN_ALL_JS = """async (timeoutMs) => {
 
 
 @pytest.mark.parametrize("name", list(NOTEBOOKS))
-def test_live_notebook_runs_and_its_slider_moves_the_view(lab, browser, name):
+def test_live_notebook_runs_and_its_slider_moves_the_view(lab, browser, browser_timings, name):
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
     marker, label = NOTEBOOKS[name]
@@ -348,11 +351,12 @@ def test_live_notebook_runs_and_its_slider_moves_the_view(lab, browser, name):
                                f"slider move {step}"
             before, before_value = after, value
         page.screenshot(path=str(ARTIFACTS / f"{stem}_page.png"))
+        cell.screenshot(path=str(ARTIFACTS / f"{stem}_slider_cell.png"))
     except BaseException:
         page.screenshot(path=str(ARTIFACTS / f"{stem}_failure.png"))
         raise
     finally:
         timings["total"] = sum(v for k, v in timings.items() if k != "server start")
         (ARTIFACTS / f"{stem}_timings.json").write_text(json.dumps(timings, indent=1) + "\n")
-        print(f"{name}: " + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()))
+        browser_timings[name] = {k: v for k, v in timings.items() if k != "server start"}
         context.close()
