@@ -171,7 +171,9 @@ class StageSteps:
     kinetic_lr: float = _SMALL.kinetic_lr  # stage 1 Adam learning rate
     deformation: int = _SMALL.deformation_steps  # stage 2, f_D per frame on short windows
     deformation_lr: float = _SMALL.deformation_lr  # stage 2 Adam learning rate
-    deformation_window: int = _SMALL.window  # frames per stage-2 step
+    deformation_window: int = _SMALL.window  # frames per stage-2 crop
+    deformation_crops: int = _SMALL.crops_per_batch  # stage-2 crops per step
+    deformation_same_mesh: bool = _SMALL.same_mesh  # a step's crops come from one body
     end_to_end: int = 300  # stage 3 (or, per-frame methods, more of stage 2 on the same crops)
     end_to_end_lr: float = 1e-3  # stage 3 Adam learning rate
     end_to_end_frames: int = 64  # frames per stage-3 step (two windows of W = 32)
@@ -259,7 +261,9 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
         tr = deformation_stage(trunk, sequences,
                                tconfig(f"{tag}_deformation", steps.deformation,
                                        steps.deformation_lr),
-                               window=steps.deformation_window, callbacks=callbacks)
+                               window=steps.deformation_window, callbacks=callbacks,
+                               crops_per_batch=steps.deformation_crops,
+                               same_mesh=steps.deformation_same_mesh)
         info["history"]["deformation"] = tr.history
         info["seconds"]["deformation"] = time.perf_counter() - t0
         trunks[key] = (trunk.state_dict(), info, trunk.prepare_training_sequences(sequences))

@@ -152,3 +152,28 @@ def test_each_face_reads_its_own_mix_of_the_keypoints(ctx):
         J = [net(ctx, v, torch.zeros(1, 3))[0] for v in (x, y, z)]
     torch.testing.assert_close(J[1], J[0], atol=1e-6, rtol=0)
     assert (J[2] - J[0]).abs().max() > 1e-3
+
+
+def test_bone_swing_turns_the_reference_bone_onto_the_frame_bone():
+    from smf_lite.models.deformation import bone_swing
+
+    torch.manual_seed(0)
+    d_ref, d = torch.randn(6, 3), torch.randn(2, 6, 3)
+    R = bone_swing(d_ref, d, eps=1e-6)
+    torch.testing.assert_close(R @ R.transpose(-1, -2), torch.eye(3).expand_as(R),
+                               atol=1e-5, rtol=0)
+    unit = lambda x: x / x.norm(dim=-1, keepdim=True)           # noqa: E731
+    torch.testing.assert_close((R @ unit(d_ref)[..., None])[..., 0], unit(d), atol=1e-5, rtol=0)
+    # a zero-length bone (uniform attention) gives the identity
+    torch.testing.assert_close(bone_swing(torch.zeros(6, 3), d), torch.eye(3).expand_as(R))
+
+
+def test_keypoint_swing_needs_two_heads_and_the_reference(ctx):
+    with pytest.raises(ValueError, match="keypoint_heads"):
+        DeformationConfig(keypoint_swing=True, keypoint_heads=1)
+    net = _net(keypoint_heads=2, keypoint_swing=True)
+    x = torch.randn(2, net.config.frame_dim)
+    with pytest.raises(ValueError, match="reference"):
+        net(ctx, x, torch.zeros(2, 3))
+    J, _ = net(ctx, x, torch.zeros(2, 3), reference=torch.randn(4, 3))
+    torch.testing.assert_close(J, ctx.J0.expand_as(J))          # uniform attention: no bone

@@ -117,6 +117,37 @@ def jacobians_from_output(out: torch.Tensor, J0: torch.Tensor, form: str) -> tor
     return Q @ (eye + S) @ J0
 
 
+def bone_swing(d_ref: torch.Tensor, d: torch.Tensor, eps: float = 0.05) -> torch.Tensor:
+    """The smallest rotation taking direction ``d_ref`` to ``d``, faded out for short lines.
+
+    Parameters
+    ----------
+    d_ref : (m, 3) tensor, a face's bone in the reference layout
+    d : (T, m, 3) tensor, the same bone in each frame
+    eps : length below which a bone is too short to say where it points: the angle is
+        scaled by |d_ref|^2 |d|^2 / ((|d_ref|^2 + eps^2)(|d|^2 + eps^2)), so zero-length
+        bones (uniform attention, at the start of training) give the identity.
+
+    Returns
+    -------
+    R : (T, m, 3, 3) tensor of rotations (Rodrigues' formula about d_ref x d)
+    """
+    la, lb = (d_ref ** 2).sum(-1, keepdim=True), (d ** 2).sum(-1, keepdim=True)
+    a = d_ref / (la.sqrt() + 1e-12)
+    b = d / (lb.sqrt() + 1e-12)
+    gate = la / (la + eps ** 2) * lb / (lb + eps ** 2)                   # (T, m, 1)
+    v = torch.linalg.cross(a.expand_as(b), b)                            # (T, m, 3)
+    s = v.norm(dim=-1, keepdim=True)
+    theta = gate * torch.atan2(s, (a * b).sum(-1, keepdim=True))         # (T, m, 1)
+    zero = torch.zeros_like(v[..., 0])
+    K = torch.stack([zero, -v[..., 2], v[..., 1], v[..., 2], zero, -v[..., 0],
+                     -v[..., 1], v[..., 0], zero], -1).unflatten(-1, (3, 3))  # [v]x
+    sin_c = (torch.sin(theta) / (s + 1e-9))[..., None]
+    cos_c = ((1 - torch.cos(theta)) / (s ** 2 + 1e-12))[..., None]
+    eye = torch.eye(3, dtype=d.dtype, device=d.device)
+    return eye + sin_c * K + cos_c * (K @ K)
+
+
 @dataclass
 class DeformationConfig:
     """Hyperparameters of f_D and its per-face PointNet."""
@@ -137,6 +168,9 @@ class DeformationConfig:
     # None: only for 2D keypoints (3D offsets then do not depend on where the body is)
     keypoint_heads: int = 8         # per-face attention heads over the K keypoints (0: off,
     # the paper's f_D reads the frame's code only); see "Reading the keypoints near a face"
+    keypoint_swing: bool = False    # turn every face by the swing of its own "bone": the
+    # line between its first two attention heads' keypoint means, from the reference layout
+    # to the frame (needs keypoint_heads >= 2 and a fitted reference); f_D's output on top
     jacobian_form: str = "rotation_stretch"  # "residual": J = (J0 + R) J0, the paper's free
     # 3x3 residual; "rotation_stretch": J = Q (I + S) J0, a rotation Q (6D representation)
     # times a symmetric stretch S, both in the rest frame (limbs stay rigid, no shrinking)
@@ -154,6 +188,9 @@ class DeformationConfig:
         if not isinstance(self.keypoint_heads, int) or self.keypoint_heads < 0:
             raise ValueError(f"DeformationConfig.keypoint_heads must be an int >= 0, got "
                              f"{self.keypoint_heads!r}")
+        if self.keypoint_swing and self.keypoint_heads < 2:
+            raise ValueError(f"DeformationConfig.keypoint_swing needs keypoint_heads >= 2, got "
+                             f"{self.keypoint_heads}")
         if self.code_size % self.keypoint_dim:
             raise ValueError(f"DeformationConfig.code_size ({self.code_size}) must be K * D "
                              f"with D = keypoint_dim = {self.keypoint_dim}")
@@ -287,6 +324,9 @@ class DeformationNet(nn.Module):
             layers += [nn.Linear(c.hidden, c.hidden), nn.ReLU()]
         if c.keypoint_heads:  # per-face attention over keypoints (time-independent weights)
             self.attend = nn.Linear(c.face_dim, c.keypoint_heads * c.n_keypoints)
+            if c.keypoint_swing:  # uniform attention at the start: no bone, no swing
+                nn.init.zeros_(self.attend.weight)
+                nn.init.zeros_(self.attend.bias)
             self.local_layer = nn.Linear(c.keypoint_heads * c.keypoint_dim, c.hidden, bias=False)
         self.trunk = nn.Sequential(*layers)
         self.head = nn.Linear(c.hidden, JACOBIAN_FORMS[c.jacobian_form])
@@ -320,7 +360,7 @@ class DeformationNet(nn.Module):
         return self.face_layer(a), g, A                              # (m, H), (P,), ...
 
     def forward(self, ctx: MeshContext, frame_inputs: torch.Tensor, centroid_motion: torch.Tensor,
-                face_term=None):
+                face_term=None, reference=None):
         """Posed Jacobians and global offsets for T frames.
 
         Parameters
@@ -332,6 +372,8 @@ class DeformationNet(nn.Module):
             c_k - c_0, the keypoint centroid's motion (scaled); read by the offset head
             only with ``offset_reads_centroid_motion``.
         face_term : optional tuple from :meth:`face_term` (reuse it across windows).
+        reference : (K, D) tensor, the reference layout in the units of the canonical
+            keypoints of ``frame_inputs`` (needed by ``keypoint_swing``).
 
         Returns
         -------
@@ -345,11 +387,16 @@ class DeformationNet(nn.Module):
         pre = a.unsqueeze(0) + b.unsqueeze(1)                                 # (T, m, H)
         if A is not None:  # each face reads its own mix of the frame's keypoints, per head
             P = frame_inputs[:, -c.code_size:].unflatten(-1, (c.n_keypoints, c.keypoint_dim))
-            near = torch.einsum("mhk,tkd->tmhd", A, P).flatten(2)             # (T, m, heads*D)
-            pre = pre + self.local_layer(near)                                # (T, m, H)
+            near = torch.einsum("mhk,tkd->tmhd", A, P)                        # (T, m, heads, D)
+            pre = pre + self.local_layer(near.flatten(2))                     # (T, m, H)
         h = torch.relu(pre)                                                   # (T, m, H)
         out = self.head(self.trunk(h))                                       # (T, m, 9|12)
         J = jacobians_from_output(out, ctx.J0.to(out), self.config.jacobian_form)  # (T,m,3,3)
+        if c.keypoint_swing:
+            if reference is None:
+                raise ValueError("keypoint_swing needs the reference layout (reference=...)")
+            rest = torch.einsum("mhk,kd->mhd", A, reference.to(A))            # (m, heads, D)
+            J = bone_swing(rest[:, 1] - rest[:, 0], near[..., 1, :] - near[..., 0, :]) @ J
         parts = [g.expand(T, -1), frame_inputs]
         if self.config.reads_centroid_motion:
             parts.append(centroid_motion)

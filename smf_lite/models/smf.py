@@ -146,6 +146,8 @@ _LEGACY_FIELDS = {
     ("deformation", "jacobian_form"): "residual",
     # before the switch f_D read the frame's code only
     ("deformation", "keypoint_heads"): 0,
+    # before the switch no face was turned by its bone's swing
+    ("deformation", "keypoint_swing"): False,
 }
 """(sub-config, field) -> the value a checkpoint that does not name the field was trained
 with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
@@ -271,6 +273,10 @@ class SMF(nn.Module):
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
         return torch.cat(parts, -1), motion, R
 
+    def canonical_reference(self) -> torch.Tensor:
+        """(K, D) reference layout in the units of f_D's canonical keypoints (/ scale)."""
+        return self.kinetic.reference / self.kinetic.scale
+
     def anchor(self, ctx: MeshContext, keypoints: torch.Tensor) -> torch.Tensor:
         """(T, 3) point where the mesh's area-weighted centroid goes, before the offset."""
         T = keypoints.shape[0]
@@ -311,7 +317,8 @@ class SMF(nn.Module):
         Js, offs = [], []
         for s in range(0, frame_inputs.shape[0], chunk):
             J, o = self.deformation(ctx, frame_inputs[s:s + chunk],
-                                    centroid_motion[s:s + chunk], face_term=face_term)
+                                    centroid_motion[s:s + chunk], face_term=face_term,
+                                    reference=self.canonical_reference())
             J, o = self._turn(J, o, None if rotations is None else rotations[s:s + chunk])
             Js.append(J)
             offs.append(o)
@@ -484,7 +491,8 @@ class SMF(nn.Module):
         ``face_term``: optional ``self.deformation.face_term(p.ctx)``, shared by crops of
         one mesh in a training step."""
         J_posed, offsets = self.deformation(p.ctx, p.frame_inputs[start:stop],
-                                            p.centroid_motion[start:stop], face_term=face_term)
+                                            p.centroid_motion[start:stop], face_term=face_term,
+                                            reference=self.canonical_reference())
         R = None if p.rotations is None else p.rotations[start:stop]
         J_posed, offsets = self._turn(J_posed, offsets, R)
         J = self.correct(p.ctx, J_posed) if with_correction else J_posed
