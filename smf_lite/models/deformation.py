@@ -133,11 +133,11 @@ def bone_swing(d_ref: torch.Tensor, d: torch.Tensor, eps: float = 0.05) -> torch
     R : (T, m, 3, 3) tensor of rotations (Rodrigues' formula about d_ref x d)
     """
     la, lb = (d_ref ** 2).sum(-1, keepdim=True), (d ** 2).sum(-1, keepdim=True)
-    a = d_ref / (la.sqrt() + 1e-12)
-    b = d / (lb.sqrt() + 1e-12)
+    a = d_ref * torch.rsqrt(la + 1e-12)        # (the small constants keep gradients finite
+    b = d * torch.rsqrt(lb + 1e-12)            # at zero-length bones)
     gate = la / (la + eps ** 2) * lb / (lb + eps ** 2)                   # (T, m, 1)
     v = torch.linalg.cross(a.expand_as(b), b)                            # (T, m, 3)
-    s = v.norm(dim=-1, keepdim=True)
+    s = torch.sqrt((v ** 2).sum(-1, keepdim=True) + 1e-12)
     theta = gate * torch.atan2(s, (a * b).sum(-1, keepdim=True))         # (T, m, 1)
     zero = torch.zeros_like(v[..., 0])
     K = torch.stack([zero, -v[..., 2], v[..., 1], v[..., 2], zero, -v[..., 0],
