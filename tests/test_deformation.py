@@ -44,7 +44,8 @@ def test_untrained_network_returns_the_rest_jacobians(ctx):
 
 def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
     """W_face a_f + W_frame b_k == W [a_f; b_k]: compare with a naive per-(frame, face) loop."""
-    net = _net(randomise=True, jacobian_form="residual", keypoint_heads=0)
+    net = _net(randomise=True, jacobian_form="residual", keypoint_heads=0,
+               global_frame_input=True)
     T = 3
     frame_inputs = torch.randn(T, net.config.frame_dim)
     with torch.no_grad():
@@ -134,12 +135,11 @@ def test_unknown_jacobian_form_is_named():
 
 
 def test_each_face_reads_its_own_mix_of_the_keypoints(ctx):
-    """keypoint_heads: a face's Jacobian depends on the keypoints through the frame layer
-    and through its attention-weighted keypoints; with the frame layer zeroed, moving one
-    keypoint changes the faces in proportion to how much they attend to it."""
+    """keypoint_heads without the global frame input: a face's Jacobian depends on the
+    keypoints only through its attention-weighted keypoints, so moving a keypoint no face
+    attends to changes nothing, and moving the one they attend to changes them."""
     net = _net(randomise=True, keypoint_heads=2)
     with torch.no_grad():
-        net.frame_layer.weight.zero_()
         net.attend.weight.zero_()
         bias = torch.full((2, 4), -30.0)
         bias[:, 1] = 30.0                                            # every face reads keypoint 1
@@ -177,3 +177,9 @@ def test_keypoint_swing_needs_two_heads_and_the_reference(ctx):
         net(ctx, x, torch.zeros(2, 3))
     J, _ = net(ctx, x, torch.zeros(2, 3), reference=torch.randn(4, 3))
     torch.testing.assert_close(J, ctx.J0.expand_as(J))          # uniform attention: no bone
+
+
+def test_local_jacobians_need_keypoint_heads():
+    with pytest.raises(ValueError, match="keypoint_heads"):
+        DeformationConfig(keypoint_heads=0)
+    DeformationConfig(keypoint_heads=0, global_frame_input=True)     # the paper's f_D

@@ -168,6 +168,9 @@ class DeformationConfig:
     # None: only for 2D keypoints (3D offsets then do not depend on where the body is)
     keypoint_heads: int = 8         # per-face attention heads over the K keypoints (0: off,
     # the paper's f_D reads the frame's code only); see "Reading the keypoints near a face"
+    global_frame_input: bool = False  # the paper's route: every face's first layer also
+    # reads the frame's whole input (code z_k, first frame); False: with keypoint_heads the
+    # Jacobians read each face's own keypoints only (the code still drives the offset head)
     keypoint_swing: bool = False    # turn every face by the swing of its own "bone": the
     # line between its first two attention heads' keypoint means, from the reference layout
     # to the frame (needs keypoint_heads >= 2 and a fitted reference); f_D's output on top
@@ -188,6 +191,9 @@ class DeformationConfig:
         if not isinstance(self.keypoint_heads, int) or self.keypoint_heads < 0:
             raise ValueError(f"DeformationConfig.keypoint_heads must be an int >= 0, got "
                              f"{self.keypoint_heads!r}")
+        if not self.global_frame_input and self.keypoint_heads < 1:
+            raise ValueError("DeformationConfig: with global_frame_input=False the Jacobians "
+                             "need keypoint_heads >= 1 (else they would read no motion)")
         if self.keypoint_swing and self.keypoint_heads < 2:
             raise ValueError(f"DeformationConfig.keypoint_swing needs keypoint_heads >= 2, got "
                              f"{self.keypoint_heads}")
@@ -318,7 +324,8 @@ class DeformationNet(nn.Module):
         self.config = c = config
         self.pointnet = PerFacePointNet(c.feature_dim, c.pointnet_width, c.pointnet_out)
         self.face_layer = nn.Linear(c.face_dim, c.hidden)            # W_face (bias here)
-        self.frame_layer = nn.Linear(c.frame_dim, c.hidden, bias=False)  # W_frame
+        if c.global_frame_input:
+            self.frame_layer = nn.Linear(c.frame_dim, c.hidden, bias=False)  # W_frame
         layers = []
         for _ in range(c.n_layers - 2):
             layers += [nn.Linear(c.hidden, c.hidden), nn.ReLU()]
@@ -383,8 +390,9 @@ class DeformationNet(nn.Module):
         c = self.config
         T = frame_inputs.shape[0]
         a, g, A = face_term if face_term is not None else self.face_term(ctx)  # (m, H), (P,)
-        b = self.frame_layer(frame_inputs)                                    # (T, H)
-        pre = a.unsqueeze(0) + b.unsqueeze(1)                                 # (T, m, H)
+        pre = a.unsqueeze(0).expand(T, -1, -1)                               # (T, m, H)
+        if c.global_frame_input:
+            pre = pre + self.frame_layer(frame_inputs).unsqueeze(1)           # + (T, 1, H)
         if A is not None:  # each face reads its own mix of the frame's keypoints, per head
             P = frame_inputs[:, -c.code_size:].unflatten(-1, (c.n_keypoints, c.keypoint_dim))
             near = torch.einsum("mhk,tkd->tmhd", A, P)                        # (T, m, heads, D)

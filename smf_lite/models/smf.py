@@ -148,6 +148,8 @@ _LEGACY_FIELDS = {
     ("deformation", "keypoint_heads"): 0,
     # before the switch no face was turned by its bone's swing
     ("deformation", "keypoint_swing"): False,
+    # before the switch every face read the frame's whole input
+    ("deformation", "global_frame_input"): True,
 }
 """(sub-config, field) -> the value a checkpoint that does not name the field was trained
 with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
