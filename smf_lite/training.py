@@ -474,9 +474,10 @@ class TrainingPreset:
 
 
 TRAINING_PRESETS = {
-    "tiny": TrainingPreset("tiny", kinetic_steps=150, deformation_steps=150),
-    "small": TrainingPreset("small", kinetic_steps=4000, deformation_steps=4000, window=8,
-                            deformation_lr=3e-3),
+    "tiny": TrainingPreset("tiny", kinetic_steps=150, deformation_steps=150, window=1,
+                           crops_per_batch=8, same_mesh=True),
+    "small": TrainingPreset("small", kinetic_steps=1500, deformation_steps=4000, window=1,
+                            crops_per_batch=8, same_mesh=True, deformation_lr=3e-3),
 }
 
 

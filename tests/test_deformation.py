@@ -15,6 +15,7 @@ def ctx():
 
 
 def _net(randomise=False, **kw):
+    kw.setdefault("keypoint_swing", False)   # the swing needs a reference layout: see below
     torch.manual_seed(0)
     net = DeformationNet(DeformationConfig(code_size=12, n_wks=8, n_eigen=24, hidden=32, **kw))
     if randomise:  # the head starts at zero; give it weights so the residual is not zero

@@ -171,9 +171,10 @@ class DeformationConfig:
     global_frame_input: bool = False  # the paper's route: every face's first layer also
     # reads the frame's whole input (code z_k, first frame); False: with keypoint_heads the
     # Jacobians read each face's own keypoints only (the code still drives the offset head)
-    keypoint_swing: bool = False    # turn every face by the swing of its own "bone": the
-    # line between its first two attention heads' keypoint means, from the reference layout
-    # to the frame (needs keypoint_heads >= 2 and a fitted reference); f_D's output on top
+    keypoint_swing: bool | None = None  # turn every face by the swing of its own "bone":
+    # the line between its first two attention heads' keypoint means, from the reference
+    # layout to the frame; f_D's output on top. None: on for 3D keypoints with
+    # keypoint_heads >= 2 (True demands it, False switches it off)
     jacobian_form: str = "rotation_stretch"  # "residual": J = (J0 + R) J0, the paper's free
     # 3x3 residual; "rotation_stretch": J = Q (I + S) J0, a rotation Q (6D representation)
     # times a symmetric stretch S, both in the rest frame (limbs stay rigid, no shrinking)
@@ -194,9 +195,13 @@ class DeformationConfig:
         if not self.global_frame_input and self.keypoint_heads < 1:
             raise ValueError("DeformationConfig: with global_frame_input=False the Jacobians "
                              "need keypoint_heads >= 1 (else they would read no motion)")
-        if self.keypoint_swing and self.keypoint_heads < 2:
-            raise ValueError(f"DeformationConfig.keypoint_swing needs keypoint_heads >= 2, got "
-                             f"{self.keypoint_heads}")
+        if self.keypoint_swing not in (None, True, False):
+            raise ValueError(f"DeformationConfig.keypoint_swing must be None, True or False, "
+                             f"got {self.keypoint_swing!r}")
+        if self.keypoint_swing and (self.keypoint_heads < 2 or self.keypoint_dim != 3):
+            raise ValueError(f"DeformationConfig.keypoint_swing=True needs keypoint_heads >= 2 "
+                             f"and 3D keypoints, got keypoint_heads={self.keypoint_heads}, "
+                             f"keypoint_dim={self.keypoint_dim}")
         if self.code_size % self.keypoint_dim:
             raise ValueError(f"DeformationConfig.code_size ({self.code_size}) must be K * D "
                              f"with D = keypoint_dim = {self.keypoint_dim}")
@@ -228,6 +233,14 @@ class DeformationConfig:
         ``centroid_frequencies`` L > 0 also C and the centroid's 6L Fourier features."""
         L = self.centroid_frequencies
         return 9 + 2 * self.pointnet_out + (self.feature_dim + 6 * L if L > 0 else 0)
+
+    @property
+    def swing(self) -> bool:
+        """Whether faces are turned by their bone's swing (``keypoint_swing``; None: for 3D
+        keypoints with at least two heads)."""
+        if self.keypoint_swing is None:
+            return self.keypoint_dim == 3 and self.keypoint_heads >= 2
+        return self.keypoint_swing
 
     @property
     def n_keypoints(self) -> int:
@@ -331,7 +344,7 @@ class DeformationNet(nn.Module):
             layers += [nn.Linear(c.hidden, c.hidden), nn.ReLU()]
         if c.keypoint_heads:  # per-face attention over keypoints (time-independent weights)
             self.attend = nn.Linear(c.face_dim, c.keypoint_heads * c.n_keypoints)
-            if c.keypoint_swing:  # uniform attention at the start: no bone, no swing
+            if c.swing:  # uniform attention at the start: no bone, no swing
                 nn.init.zeros_(self.attend.weight)
                 nn.init.zeros_(self.attend.bias)
             self.local_layer = nn.Linear(c.keypoint_heads * c.keypoint_dim, c.hidden, bias=False)
@@ -400,7 +413,7 @@ class DeformationNet(nn.Module):
         h = torch.relu(pre)                                                   # (T, m, H)
         out = self.head(self.trunk(h))                                       # (T, m, 9|12)
         J = jacobians_from_output(out, ctx.J0.to(out), self.config.jacobian_form)  # (T,m,3,3)
-        if c.keypoint_swing:
+        if c.swing:
             if reference is None:
                 raise ValueError("keypoint_swing needs the reference layout (reference=...)")
             rest = torch.einsum("mhk,kd->mhd", A, reference.to(A))            # (m, heads, D)
