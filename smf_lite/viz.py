@@ -406,9 +406,25 @@ def notebook_views(mode: str | None = None) -> str:
         mode = "live" if live_views_available() and _in_kernel() else "static"
     import pyvista as pv
 
+    if mode == "live":
+        _keep_offline()
     pv.global_theme.jupyter_backend = "trame" if mode == "live" else "static"
     _state["mode"] = mode
     return mode
+
+
+def _keep_offline() -> None:
+    """Stop trame-pyvista from loading trame-vtklocal, which goes online on first use.
+
+    When it can import ``trame.widgets.vtklocal``, trame-pyvista registers it with every
+    trame server it starts, and registering downloads VTK's WebAssembly build from the
+    internet (a traceback in the notebook when offline). The live views here render with
+    trame-vtk (in the kernel, or with vtk.js in the browser) and do not need it, so the
+    module is marked as unavailable unless something already imported it.
+    """
+    import sys
+
+    sys.modules.setdefault("trame.widgets.vtklocal", None)
 
 
 def view_mode() -> str:
@@ -514,6 +530,7 @@ class _LiveScene:
 
     def widget(self):
         """The trame view of this plotter as a Jupyter widget (starts the trame server)."""
+        _keep_offline()
         return self.plotter.show(jupyter_backend="trame", return_viewer=True,
                                  jupyter_kwargs={"collapse_menu": True})
 

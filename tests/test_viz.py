@@ -87,9 +87,15 @@ def clean_mode(monkeypatch):
 
     for var in ("SMF_VIEWS", "CI", "PYVISTA_JUPYTER_BACKEND"):
         monkeypatch.delenv(var, raising=False)
+    import sys
+
     backend, mode = pv.global_theme.jupyter_backend, viz._state["mode"]
+    vtklocal = sys.modules.pop("trame.widgets.vtklocal", "absent")
     yield viz
     pv.global_theme.jupyter_backend, viz._state["mode"] = backend, mode
+    sys.modules.pop("trame.widgets.vtklocal", None)
+    if vtklocal != "absent":
+        sys.modules["trame.widgets.vtklocal"] = vtklocal
 
 
 def test_notebook_views_picks_static_under_ci_and_for_the_test_suite(clean_mode, monkeypatch):
@@ -113,6 +119,8 @@ def test_notebook_views_explicit_choice_wins(clean_mode, monkeypatch):
     if viz.live_views_available():
         monkeypatch.setenv("SMF_VIEWS", "live")
         assert viz.notebook_views() == "live" and pv.global_theme.jupyter_backend == "trame"
+        with pytest.raises(ImportError):  # trame-vtklocal would fetch VTK.wasm online
+            from trame.widgets import vtklocal  # noqa: F401
         assert viz.notebook_views("static") == "static"  # the argument beats the variable
 
 

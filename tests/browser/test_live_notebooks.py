@@ -122,7 +122,7 @@ class Lab:
                "--ServerApp.port_retries=0", f"--IdentityProvider.token={self.token}",
                f"--ServerApp.root_dir={root}", f"--LabApp.user_settings_dir={settings.parent}",
                f"--LabApp.workspaces_dir={root / 'workspaces'}",
-               "--LabApp.expose_app_in_browser=True"]
+               "--LabApp.expose_app_in_browser=True", "--LabApp.extension_manager=readonly"]
         if hasattr(os, "geteuid") and os.geteuid() == 0:
             cmd.append("--allow-root")
         self.log = root / "jupyterlab.log"
@@ -231,9 +231,13 @@ def _saved_errors(path: Path) -> tuple[list[str], list[int]]:
         first = [line for line in "".join(cell["source"]).splitlines()
                  if line.strip() and not line.startswith("#")][:1]
         for out in cell.get("outputs", []):
+            where = f"cell {i} ({first[0] if first else ''!r})"
             if out.get("output_type") == "error":
-                errors.append(f"cell {i} ({first[0] if first else ''!r}): "
-                              f"{out.get('ename')}: {out.get('evalue')}")
+                errors.append(f"{where}: {out.get('ename')}: {out.get('evalue')}")
+            text = "".join(out.get("text", "")) if out.get("name") == "stderr" else ""
+            if "Traceback (most recent call last)" in text:  # printed, not raised
+                errors.append(f"{where}: a traceback on stderr, ending "
+                              f"{text.strip().splitlines()[-1]!r}")
         if cell.get("execution_count") is None and "".join(cell["source"]).strip():
             not_run.append(i)
     return errors, not_run
@@ -350,6 +354,10 @@ def test_live_notebook_runs_and_its_slider_moves_the_view(lab, browser, browser_
             assert dark < 0.5, f"{name}: {100 * dark:.0f}% of the view is black after " \
                                f"slider move {step}"
             before, before_value = after, value
+        page.evaluate("() => window.jupyterapp.commands.execute('docmanager:save')")
+        time.sleep(1)
+        errors, _ = _saved_errors(saved)
+        assert not errors, f"{name}: after the slider moves:\n" + "\n".join(errors)
         page.screenshot(path=str(ARTIFACTS / f"{stem}_page.png"))
         cell.screenshot(path=str(ARTIFACTS / f"{stem}_slider_cell.png"))
     except BaseException:
