@@ -14,8 +14,9 @@ reconstruction error on both). It writes ``<out>/seed<S>.pt`` and ``<out>/curves
 ``evaluate`` takes one checkpoint per seed and reports, per split (train subset,
 unseen_motion, unseen_shape): the seed mean and spread (min, max) of the paper's four
 metrics and of the quality metrics of ``smf_lite.evaluation`` (volume ratio, bone-length
-error, foot sliding), the **error split** (global placement: distance between predicted
-and true centroids; local shape: L2-V after moving both to their centroids), the ratio to
+error, foot sliding) and the **error split** (global placement: distance between
+predicted and true centroids; local shape: L2-V after moving both to their centroids), the
+ratio to
 the keypoint rig (``smf_lite.baselines``), and **robustness** on the unseen-motion split:
 the input turned by 90 and 180 degrees about the vertical, played backwards, with 1 cm of
 keypoint noise, and twice slower (every input change applied to the ground truth too).
@@ -101,8 +102,6 @@ class CurveRecorder(Callback):
 
 
 def run_train(args):
-    from smf_lite.checkpoint import ASSETS  # noqa: F401  (same package as the CLI)
-
     torch.set_num_threads(args.threads)
     ds = _dataset(args.data)
     train = list(ds.split("train"))
@@ -158,23 +157,17 @@ VARIANTS = {
 
 
 def _split_errors(X, G) -> dict:
-    """Global placement vs local shape, cm (plain centroids: one topology)."""
+    """Global placement vs local shape, cm (as ``smf_lite.evaluation.quality_metrics``)."""
     cX, cG = X.mean(1, keepdims=True), G.mean(1, keepdims=True)
-    return {"placement": float(100 * np.linalg.norm(cX - cG, axis=-1).mean()),
-            "centred L2-V": float(100 * np.linalg.norm((X - cX) - (G - cG), axis=-1).mean())}
+    return {"Placement": float(100 * np.linalg.norm(cX - cG, axis=-1).mean()),
+            "Shape": float(100 * np.linalg.norm((X - cX) - (G - cG), axis=-1).mean())}
 
 
 def _method_rows(model, seqs) -> dict:
     from smf_lite.evaluation import evaluate_methods
 
     res = evaluate_methods({"m": model}, seqs, progress=False)["methods"]["m"]
-    row = dict(res["mean"])
-    parts = []
-    for s in seqs:
-        X = model.animate(s.rest_vertices, s.faces, np.asarray(s.keypoints, np.float32))
-        parts.append(_split_errors(X, np.asarray(s.vertices)))
-    row.update({k: float(np.mean([p[k] for p in parts])) for k in parts[0]})
-    return {k: v for k, v in row.items() if isinstance(v, (int, float))}
+    return {k: v for k, v in res["mean"].items() if isinstance(v, (int, float))}
 
 
 def _robustness(model, seqs, seed=0) -> dict:
@@ -198,7 +191,6 @@ def _seed_stats(values) -> dict:
 
 
 def run_evaluate(args):
-    from smf_lite.baselines import KeypointRig  # noqa: F401  (checked importable)
     from smf_lite.evaluation import _baseline_methods
 
     torch.set_num_threads(args.threads)
@@ -249,7 +241,7 @@ def _fmt(s) -> str:
 
 def _markdown(summary) -> str:
     n = len(summary["checkpoints"])
-    keys = ["L2-V", "L2-dV", "L2-J", "L2-N", "placement", "centred L2-V", "Vol mean",
+    keys = ["L2-V", "L2-dV", "L2-J", "L2-N", "Placement", "Shape", "Vol mean",
             "Vol worst", "Bone-len", "Foot slide"]
     lines = [f"Seed mean [min, max] over {n} checkpoint(s); keypoint rig beside it.", "",
              "| split | method | " + " | ".join(keys) + " |",
@@ -259,8 +251,8 @@ def _markdown(summary) -> str:
                      + " |")
         lines.append(f"| {split} | keypoint rig | "
                      + " | ".join(_fmt(s["keypoint_rig"].get(k)) for k in keys) + " |")
-    lines += ["", "Robustness on unseen motions (every change applied to the ground truth "
-              "too): L2-V cm, worst-frame volume ratio", "",
+    lines += ["", ("Robustness on unseen motions (every change applied to the ground truth "
+                   "too): L2-V cm, worst-frame volume ratio"), "",
               "| input | L2-V | Vol worst |", "|---|---|---|"]
     for name, r in summary["robustness_unseen_motion"].items():
         lines.append(f"| {name} | {_fmt(r['L2-V'])} | {_fmt(r['Vol worst'])} |")
@@ -332,6 +324,7 @@ def main(argv=None):
     e.add_argument("--threads", type=int, default=1)
     o = sub.add_parser("overfit")
     o.add_argument("--data", default="tiny")
+    o.add_argument("--out", default=None, help="also write <out>/overfit.json")
     o.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
     if args.cmd == "train":
@@ -340,7 +333,10 @@ def main(argv=None):
         run_evaluate(args)
     else:
         torch.set_num_threads(args.threads)
-        print(json.dumps(overfit(args.data), indent=1))
+        result = overfit(args.data)
+        print(json.dumps(result, indent=1))
+        if args.out:
+            atomic_write_text(Path(args.out) / "overfit.json", json.dumps(result, indent=1))
 
 
 if __name__ == "__main__":

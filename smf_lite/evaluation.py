@@ -70,8 +70,11 @@ SCHEMA = "smf_lite.evaluation/1"
 SCALE = 100.0  # the data are in metres: L2-V and L2-dV are reported in centimetres
 UNITS = {"L2-V": "cm", "L2-dV": "cm/frame", "L2-J": "Frobenius, dimensionless",
          "L2-N": "degrees"}
-QUALITY_METRICS = ("Vol mean", "Vol worst", "Bone-len", "Foot slide", "Accel", "Dyn-part")
+QUALITY_METRICS = ("Placement", "Shape", "Vol mean", "Vol worst", "Bone-len", "Foot slide",
+                   "Accel", "Dyn-part")
 QUALITY_UNITS = {
+    "Placement": "cm between predicted and true vertex centroids (global placement)",
+    "Shape": "cm, L2-V after moving both meshes to their centroids (local shape)",
     "Vol mean": "predicted / ground-truth enclosed volume, mean over frames (1 is right)",
     "Vol worst": "the same ratio in the worst frame (the lowest)",
     "Bone-len": "% mean relative bone-length error at the keypoints",
@@ -175,7 +178,10 @@ def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
                          f"{tuple(X.shape)} and {tuple(X_gt.shape)}")
     nan = float("nan")
     ratios = metrics.volume_ratios(X, X_gt, np.asarray(faces))
-    out = {"Vol mean": float(ratios.mean()), "Vol worst": float(ratios.min()),
+    cX, cG = X.mean(1, keepdim=True), X_gt.mean(1, keepdim=True)             # (T, 1, 3)
+    out = {"Placement": SCALE * float((cX - cG).norm(dim=-1).mean()),
+           "Shape": metrics.l2_v(X - cX, X_gt - cG, scale=SCALE),
+           "Vol mean": float(ratios.mean()), "Vol worst": float(ratios.min()),
            "Bone-len": nan, "Foot slide": nan, "Foot contacts": 0,
            "Accel": metrics.acceleration_error(X, X_gt, scale=SCALE) if len(X) > 2 else nan,
            "Dyn-part": nan}

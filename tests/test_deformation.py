@@ -163,7 +163,9 @@ def test_bone_swing_turns_the_reference_bone_onto_the_frame_bone():
     R = bone_swing(d_ref, d, eps=1e-6)
     torch.testing.assert_close(R @ R.transpose(-1, -2), torch.eye(3).expand_as(R),
                                atol=1e-5, rtol=0)
-    unit = lambda x: x / x.norm(dim=-1, keepdim=True)           # noqa: E731
+    def unit(x):
+        return x / x.norm(dim=-1, keepdim=True)
+
     torch.testing.assert_close((R @ unit(d_ref)[..., None])[..., 0], unit(d), atol=1e-5, rtol=0)
     # a zero-length bone (uniform attention) gives the identity
     torch.testing.assert_close(bone_swing(torch.zeros(6, 3), d), torch.eye(3).expand_as(R))

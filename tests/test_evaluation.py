@@ -324,10 +324,28 @@ def test_evaluate_command_line(tmp_path, capsys):
     assert rig["L2-V"] < 2.0 and math.isfinite(rig["Bone-len"]) and 0.5 < rig["Vol mean"] < 1.5
     printed = capsys.readouterr().out
     assert "| untrained_smf |" in printed and (tmp_path / "res.md").read_text().startswith("| method")
-    assert "| method | Vol mean |" in printed and "Vol mean" in (tmp_path / "res.md").read_text()
+    assert "| method | Placement | Shape | Vol mean |" in printed
+    assert "Vol mean" in (tmp_path / "res.md").read_text()
     with pytest.raises(SystemExit):
         main(["evaluate", "--checkpoint", str(tmp_path / "missing.pt"), "--preset", "tiny"])
     capsys.readouterr()
     with pytest.raises(SystemExit):
         main(["evaluate", "--preset", "tiny"])
     assert "give at least one --checkpoint CKPT or --baseline NAME" in capsys.readouterr().err
+
+
+def test_the_error_split_into_placement_and_shape():
+    """A prediction that is the ground truth moved by 3 cm has all its error in the
+    placement; one scaled about its centroid has all of it in the shape."""
+    import trimesh
+
+    from smf_lite.evaluation import quality_metrics
+
+    m = trimesh.creation.icosphere(subdivisions=2)
+    G = np.repeat(np.asarray(m.vertices)[None], 4, 0) + np.linspace(0, 1, 4)[:, None, None]
+    moved = quality_metrics(G + np.array([0.03, 0.0, 0.0]), G, m.faces)
+    assert moved["Placement"] == pytest.approx(3.0) and moved["Shape"] == pytest.approx(0.0)
+    c = G.mean(1, keepdims=True)
+    scaled = quality_metrics(c + 1.1 * (G - c), G, m.faces)
+    assert scaled["Placement"] == pytest.approx(0.0, abs=1e-9)
+    assert scaled["Shape"] == pytest.approx(10.0, rel=1e-6)   # unit sphere, 10% larger: 0.1 m
