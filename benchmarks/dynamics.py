@@ -1,7 +1,8 @@
 """Soft-tissue dynamics on the `tiny` preset: how large the offsets are, what they cost to
 build, and whether a per-frame function of the pose could explain them.
 
-    python benchmarks/dynamics.py [--data DIR] [--overhead] [--out benchmarks/results]
+    python benchmarks/dynamics.py [--data DIR] [--overhead [--repeats N] [--build-dir DIR]]
+                                  [--out benchmarks/results]
 
 1. Offsets per motion: for every sequence of a soft `tiny` dataset (``--data``, default the
    cached ``tiny``, built if missing) and for two jumps (``mocap_jump``,
@@ -13,8 +14,12 @@ build, and whether a per-frame function of the pose could explain them.
    the body's training clips (ridge strength by leave-one-clip-out), scored on held-out
    clips (the body's unseen-motion clips, and each training motion left out in turn): the
    fraction of the offsets' variance left unexplained, 1 - R^2.
-3. ``--overhead``: `tiny` built from an empty folder with ``dynamics="none"`` and ``"soft"``,
-   twice each, interleaved; wall and process CPU seconds (best of two).
+3. ``--overhead``: `tiny` built from an empty folder (under ``--build-dir``) with
+   ``dynamics="none"`` and ``"soft"``, ``--repeats`` times each (default 3), interleaved, in
+   this process (Anny's model loaded once, before the first build); the soft-tissue caches
+   (per-body parameters, the rig's tables) are emptied before every build, so each soft
+   build pays everything a fresh build pays for the dynamics. Wall and process CPU seconds,
+   best of the repeats; the overhead is soft / none - 1 (CPU: the machine may be shared).
 4. Learning mesh vs full resolution: one jump, offsets run on the learning mesh vs run at
    full resolution and carried over (relative difference on the soft vertices).
 
@@ -28,6 +33,7 @@ import json
 import sys
 import tempfile
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -98,7 +104,7 @@ def frame_only_oracle(ds, alphas=(1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1
         data = {s.id: (_features(s), (s.vertices - s.skinned_vertices).reshape(s.n_frames, -1)
                        .astype(np.float64)) for s in train + test}
 
-        def stack(seqs):
+        def stack(seqs, data=data):
             return (np.concatenate([data[s.id][0] for s in seqs]),
                     np.concatenate([data[s.id][1] for s in seqs]))
 
@@ -122,22 +128,28 @@ def frame_only_oracle(ds, alphas=(1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1
     return out
 
 
-def build_overhead(repeats: int = 2):
+def build_overhead(repeats: int = 3, build_dir=None):
+    from data_tools import build as build_module
+    from data_tools import dynamics
+    from data_tools.bodies import anny_model
     from data_tools.build import build, disk_size
     from data_tools.presets import get_preset
 
+    anny_model()  # loaded once for all builds, as any build loads it once
     res = {"none": [], "soft": []}
     sizes = {}
     for _ in range(repeats):
         for dyn in ("none", "soft"):
+            build_module._soft_tissue.cache_clear()  # per-body parameters
+            dynamics._rig_tables.cache_clear()  # the rig's phenotype-independent tables
             preset = dataclasses.replace(get_preset("tiny"), dynamics=dyn)
-            with tempfile.TemporaryDirectory(dir=ROOT.parent) as tmp:
+            with tempfile.TemporaryDirectory(dir=build_dir or ROOT.parent) as tmp:
                 w0, c0 = time.perf_counter(), time.process_time()
                 build(preset, out=tmp, progress=False)
                 res[dyn].append((time.perf_counter() - w0, time.process_time() - c0))
                 sizes[dyn] = disk_size(tmp)
     best = {k: (min(w for w, _ in v), min(c for _, c in v)) for k, v in res.items()}
-    return {"wall_s": {k: v[0] for k, v in best.items()}, "cpu_s": {k: v[1] for k, v in best.items()},
+    return {"repeats": repeats, "wall_s": {k: v[0] for k, v in best.items()}, "cpu_s": {k: v[1] for k, v in best.items()},
             "overhead_wall": best["soft"][0] / best["none"][0] - 1,
             "overhead_cpu": best["soft"][1] / best["none"][1] - 1,
             "size_mb": {k: v / 1e6 for k, v in sizes.items()}, "runs": res}
@@ -179,7 +191,8 @@ def figure(rows, path):
     for i, m in enumerate(motions):
         pts = [r for r in rows if r["motion"] == m]
         for r in pts:
-            ax.scatter(i + np.random.default_rng(hash(r["body"]) % 2**32).uniform(-0.15, 0.15),
+            jitter = np.random.default_rng(zlib.crc32(r["body"].encode()))  # same every run
+            ax.scatter(i + jitter.uniform(-0.15, 0.15),
                        r["peak_p95_cm"], s=18, c="tab:red" if r["split"] == "unseen_shape" else
                        ("tab:green" if r["split"] == "extra" else "tab:blue"), zorder=3)
         ax.boxplot([[r["peak_p95_cm"] for r in pts]], positions=[i], widths=0.5,
@@ -206,6 +219,9 @@ def main(argv=None):
     parser.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     parser.add_argument("--figure", default=str(ROOT / "docs" / "dynamics_offsets.png"))
     parser.add_argument("--overhead", action="store_true", help="also time tiny's build")
+    parser.add_argument("--repeats", type=int, default=3, help="builds of each kind for --overhead")
+    parser.add_argument("--build-dir", default=None,
+                        help="folder for --overhead's temporary builds (default: the repo's parent)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
 
@@ -236,7 +252,9 @@ def main(argv=None):
     result["learning_vs_full_relative_difference"] = learning_vs_full(model)
     print("learning mesh vs full resolution carried:", result["learning_vs_full_relative_difference"])
     if args.overhead:
-        result["build"] = build_overhead()
+        if args.repeats < 1:
+            raise SystemExit(f"--repeats must be >= 1, got {args.repeats}")
+        result["build"] = build_overhead(args.repeats, args.build_dir)
         b = result["build"]
         print(f"tiny build: none {b['wall_s']['none']:.1f} s wall / {b['cpu_s']['none']:.1f} s cpu, "
               f"soft {b['wall_s']['soft']:.1f} s / {b['cpu_s']['soft']:.1f} s: overhead "

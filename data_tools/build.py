@@ -169,8 +169,9 @@ def pose_learning(body: Body, motion, model=None, chunk: int = 120) -> np.ndarra
 
 def body_soft_tissue(body: Body, model=None):
     """The soft-tissue parameters of a body on its learning mesh (`data_tools.dynamics`,
-    default `SoftTissueConfig`), computed at full resolution and carried over; cached per
-    (mesh, phenotype)."""
+    default `SoftTissueConfig`), computed at the full-resolution vertices the mesh is
+    interpolated from and carried over (`data_tools.dynamics.learning_soft_tissue`); computed
+    once per (mesh, phenotype) and shared by all of the body's sequences."""
     from data_tools.bodies import anny_model
 
     model = anny_model() if model is None else model
@@ -179,11 +180,9 @@ def body_soft_tissue(body: Body, model=None):
 
 @functools.lru_cache(maxsize=32)
 def _soft_tissue(topology: str, phenotype: tuple, model):
-    from data_tools.dynamics import soft_tissue
+    from data_tools.dynamics import learning_soft_tissue
 
-    mesh = learning_mesh(topology)
-    full = soft_tissue(model, dict(phenotype))
-    return full.on_learning_mesh(mesh, mesh.from_full(rest_full(dict(phenotype), model)))
+    return learning_soft_tissue(model, learning_mesh(topology), dict(phenotype))
 
 
 def compute_sequence(spec: SequenceSpec, model=None) -> dict:

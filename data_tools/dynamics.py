@@ -61,11 +61,24 @@ The phenotype scales the gain by ``1 + weight_scale (weight - 0.5) + muscle_scal
 (muscle - 0.5)``. Parameters computed at full resolution are carried to a learning mesh
 by its barycentric correspondence (`SoftTissue.on_learning_mesh`), where the oscillators
 run (11x fewer vertices; `tests/test_dynamics.py` checks that this agrees with running at
-full resolution and carrying the offsets).
+full resolution and carrying the offsets). `learning_soft_tissue` gives the same carried
+parameters while computing only the full-resolution vertices the learning mesh reads (and
+the neighbours their smoothing reads): what a dataset build uses, once per body.
+
+Cost
+----
+A build pays, per body, one Anny forward pass and the parameters at about a quarter of the
+full-resolution vertices (the phenotype-independent tables of the rig: once per process),
+and per sequence the oscillators on the vertices with g > 0. These are vectorised over
+vertices and frames, with components first ((3, T, n) arrays, so that every elementwise
+operation runs on contiguous memory); only the recursion loops over frames, three in-place
+operations on (3, n) slices. Bone quaternions are computed only for the bones that move
+the flesh and their ancestors, and their hemisphere signs with one matrix product.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -196,6 +209,37 @@ def oscillator_coefficients(frequency_hz, damping, fps: float):
     return 2 * decay * np.cos(omega_d * h), -decay * decay, decay * np.sin(omega_d * h) / omega_d
 
 
+def _rotate(q, v, inverse: bool = False):
+    """``quaternion_rotate`` on component-first arrays (contiguous components are about
+    twice as fast): q a sequence (x, y, z, w) of equally shaped arrays, v a sequence
+    (a, b, c); returns the three rotated components. ``inverse`` rotates by the conjugate
+    (R^T v: the same formula with -w)."""
+    x, y, z, w = q
+    a, b, c = v
+    tx = y * c
+    tx -= z * b
+    tx *= 2  # t = 2 u x v
+    ty = z * a
+    ty -= x * c
+    ty *= 2
+    tz = x * b
+    tz -= y * a
+    tz *= 2
+    out = []
+    for vi, ti, (p, tq), (r, ts) in ((a, tx, (y, tz), (z, ty)), (b, ty, (z, tx), (x, tz)),
+                                     (c, tz, (x, ty), (y, tx))):
+        o = w * ti
+        if inverse:
+            np.subtract(vi, o, out=o)
+        else:
+            o += vi
+        cross = p * tq
+        cross -= r * ts
+        o += cross  # v + w t + u x t
+        out.append(o)
+    return out
+
+
 def quaternion_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Rotate vectors by unit quaternions (scalar last, scipy's order), broadcasting.
 
@@ -208,12 +252,9 @@ def quaternion_rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     -------
     (..., 3) array
     """
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    a, b, c = v[..., 0], v[..., 1], v[..., 2]
-    tx, ty, tz = 2 * (y * c - z * b), 2 * (z * a - x * c), 2 * (x * b - y * a)  # t = 2 u x v
-    return np.stack([a + w * tx + (y * tz - z * ty),  # v + w t + u x t
-                     b + w * ty + (z * tx - x * tz),
-                     c + w * tz + (x * ty - y * tx)], axis=-1)
+    q, v = np.asarray(q), np.asarray(v)
+    return np.stack(_rotate([q[..., i] for i in range(4)], [v[..., i] for i in range(3)]),
+                    axis=-1)
 
 
 def _conjugate(q):
@@ -243,34 +284,73 @@ def lag_response(paths, fps: float, frequency_hz, damping, frames=None) -> np.nd
     if s.ndim != 3 or s.shape[-1] != 3 or s.shape[0] < 1:
         raise ValueError(f"paths must have shape (T, n, 3), got {np.shape(paths)}")
     T, n = s.shape[:2]
-    a1, a2, b = (np.broadcast_to(c, (n,))[:, None]
-                 for c in oscillator_coefficients(frequency_hz, damping, fps))
     q = None
     if frames is not None:
         q = np.asarray(frames, dtype=np.float64)
         if q.shape != (T, n, 4):
             raise ValueError(f"frames must have shape ({T}, {n}, 4), got {q.shape}")
-    h = 1.0 / float(fps)
+        q = np.ascontiguousarray(q.transpose(2, 0, 1))
+    y = _lag(np.ascontiguousarray(s.transpose(2, 0, 1)), fps, frequency_hz, damping, q)
+    return np.ascontiguousarray(y.transpose(1, 2, 0))
+
+
+def _lag(s, fps, frequency_hz, damping, q=None):
+    """`lag_response` on component-first arrays: s (3, T, n), q (4, T, n) or None;
+    returns y (3, T, n).
+
+    Everything is vectorised over vertices and frames except the recursion itself, a loop
+    over frames of three in-place operations on (3, n) arrays."""
+    _, T, n = s.shape
+    a1, a2, b = (np.broadcast_to(c, (n,)) for c in
+                 oscillator_coefficients(frequency_hz, damping, fps))
     if T < 3:
-        return np.zeros_like(s)
-    step = np.diff(s, axis=0) / h  # (T-1, n, 3) velocity in each interval
+        return np.zeros(s.shape)
+    h = 1.0 / float(fps)
+    step = np.diff(s, axis=1)
+    step /= h  # (3, T-1, n) velocity in each interval
     if q is not None:
-        mid = q[:-1] + q[1:]  # (T-1, n, 4) the rotation half-way through each interval
-        mid /= np.sqrt(np.einsum("tnq,tnq->tn", mid, mid))[..., None]
-        step = quaternion_rotate(_conjugate(mid), step)  # u = R^T s'
-    jump = np.diff(step, axis=0)  # (T-2, n, 3): u[k] - u[k-1] at frames k = 1 .. T-2
-    z = np.zeros((T, n, 3))
-    for k in range(1, T - 1):
-        z[k + 1] = a1 * z[k] + a2 * z[k - 1] - b * jump[k - 1]
-    return z if q is None else quaternion_rotate(q, z)
+        mid = q[:, :-1] + q[:, 1:]  # (4, T-1, n) the rotation half-way through each interval
+        mid /= np.sqrt(np.einsum("qtn,qtn->tn", mid, mid))
+        step = _rotate(mid, step, inverse=True)  # u = R^T s'
+    drive = np.stack([np.diff(u, axis=0) for u in step])  # (3, T-2, n): u[k] - u[k-1], k = 1 .. T-2
+    drive *= b
+    z = np.zeros((3, T, n))
+    for k in range(1, T - 1):  # z[k+1] = a1 z[k] + a2 z[k-1] - b (u[k] - u[k-1])
+        zk = z[:, k + 1]
+        np.multiply(a1, z[:, k], out=zk)
+        zk += a2 * z[:, k - 1]
+        zk -= drive[:, k - 1]
+    return z if q is None else np.stack(_rotate(q, z))
 
 
 # ----------------------------------------------------------------------------- frames
 
 
+@functools.lru_cache(maxsize=8)
+def _edge_paths(parents: tuple) -> tuple:
+    """For `bone_quaternions`: the child bones c (parent p(c) >= 0 listed before c) and a
+    matrix M (len(c), nb) with M[i, j] = 1 when the edge p(c_i) -> c_i lies on the chain
+    from bone j up to the root."""
+    parents = np.asarray(parents, dtype=np.int64)
+    nb = len(parents)
+    is_edge = (parents >= 0) & (parents < np.arange(nb))
+    child = np.flatnonzero(is_edge)
+    row = {int(c): i for i, c in enumerate(child)}
+    M = np.zeros((len(child), nb))
+    for j in range(nb):
+        b = j
+        while is_edge[b]:
+            M[row[b], j] = 1.0
+            b = parents[b]
+    return child, M
+
+
 def bone_quaternions(rotations: np.ndarray, parents) -> np.ndarray:
     """Unit quaternions (T, nb, 4) (x, y, z, w) of bone rotations, each in its parent's
     hemisphere (so that blending neighbouring bones never averages q with -q).
+
+    A bone's sign is flipped once for each edge on its chain to the root where the child's
+    quaternion points away from its parent's (counted with one matrix product).
 
     Parameters
     ----------
@@ -282,13 +362,11 @@ def bone_quaternions(rotations: np.ndarray, parents) -> np.ndarray:
     if R.ndim != 4 or R.shape[-2:] != (3, 3):
         raise ValueError(f"rotations must have shape (T, nb, 3, 3), got {R.shape}")
     q = matrix_to_quaternion(R)  # (T, nb, 4)
+    child, M = _edge_paths(tuple(int(p) for p in parents))
     parents = np.asarray(parents, dtype=np.int64)
-    child = np.flatnonzero((parents >= 0) & (parents < np.arange(len(parents))))
     negative = np.einsum("tcq,tcq->tc", q[:, child], q[:, parents[child]]) < 0  # (T, c)
-    sign = np.ones(q.shape[:2])
-    for i, c in enumerate(child):  # parents first: a child takes its parent's sign
-        sign[:, c] = np.where(negative[:, i], -sign[:, parents[c]], sign[:, parents[c]])
-    return q * sign[..., None]
+    flips = negative.astype(np.float64) @ M  # (T, nb) flipped edges up to the root
+    return q * (1.0 - 2.0 * (flips % 2.0))[..., None]
 
 
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
@@ -303,17 +381,14 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     xy, yx = m[..., 0, 1], m[..., 1, 0]
     xz, zx = m[..., 0, 2], m[..., 2, 0]
     yz, zy = m[..., 1, 2], m[..., 2, 1]
-    q = np.empty(m.shape[:-2] + (4,))
-    rows = [  # (x, y, z, w) * 4 d for each choice of the largest component
-        (d * d * 4, xy + yx, xz + zx, zy - yz),
-        (xy + yx, d * d * 4, yz + zy, xz - zx),
-        (xz + zx, yz + zy, d * d * 4, yx - xy),
-        (zy - yz, xz - zx, yx - xy, d * d * 4),
-    ]
-    for k, row in enumerate(rows):
-        sel = best == k
-        for j in range(4):
-            q[..., j] = np.where(sel, row[j] / (4 * d), q[..., j] if k else 0.0)
+    dd = d * d * 4
+    rows = np.stack([  # (x, y, z, w) * 4 d for each choice of the largest component
+        np.stack([dd, xy + yx, xz + zx, zy - yz], -1),
+        np.stack([xy + yx, dd, yz + zy, xz - zx], -1),
+        np.stack([xz + zx, yz + zy, dd, yx - xy], -1),
+        np.stack([zy - yz, xz - zx, yx - xy, dd], -1),
+    ], -2)  # (..., 4 choices, 4)
+    q = np.take_along_axis(rows, best[..., None, None], -2)[..., 0, :] / (4 * d)[..., None]
     return q / np.sqrt(np.einsum("...q,...q->...", q, q))[..., None]
 
 
@@ -330,17 +405,23 @@ def vertex_frames(bone_quats: np.ndarray, skin_weights) -> np.ndarray:
     (T, n, 4) unit quaternions, continuous in time (q and -q chosen so that consecutive
     frames agree).
     """
+    return np.ascontiguousarray(_vertex_frames(bone_quats, skin_weights).transpose(1, 2, 0))
+
+
+def _vertex_frames(bone_quats, skin_weights):
+    """`vertex_frames` component-first: (4, T, n)."""
     T, nb, _ = bone_quats.shape
     W = skin_weights
     if W.shape[1] != nb:
         raise ValueError(f"skin_weights must have {nb} columns (bones), got shape {W.shape}")
-    flat = np.ascontiguousarray(bone_quats.transpose(1, 0, 2).reshape(nb, T * 4))
-    q = np.asarray(W @ flat).reshape(-1, T, 4).transpose(1, 0, 2)  # (T, n, 4)
-    q = q / np.maximum(np.sqrt(np.einsum("tnq,tnq->tn", q, q)), 1e-12)[..., None]
-    sign = np.ones(q.shape[:2])
-    dots = np.einsum("tnq,tnq->tn", q[1:], q[:-1])
+    flat = np.ascontiguousarray(bone_quats.transpose(1, 2, 0).reshape(nb, 4 * T))
+    q = np.ascontiguousarray(np.asarray(W @ flat).T).reshape(4, T, -1)  # (4, T, n)
+    q /= np.maximum(np.sqrt(np.einsum("qtn,qtn->tn", q, q)), 1e-12)
+    sign = np.ones(q.shape[1:])
+    dots = np.einsum("qtn,qtn->tn", q[:, 1:], q[:, :-1])
     sign[1:] = np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)
-    return q * sign[..., None]
+    q *= sign
+    return q
 
 
 # ----------------------------------------------------------------------------- the drive
@@ -362,7 +443,7 @@ def smooth_paths(paths: np.ndarray, fps: float, sigma_s: float) -> np.ndarray:
     sigma = sigma_s * fps
     if sigma <= 0 or x.shape[0] < 3:
         return x.copy()
-    pad = min(int(math.ceil(3 * sigma)), x.shape[0] - 1)
+    pad = min(math.ceil(3 * sigma), x.shape[0] - 1)
     kernel = np.exp(-0.5 * (np.arange(-pad, pad + 1) / sigma) ** 2)
     kernel /= kernel.sum()
     head = 2 * x[:1] - x[pad:0:-1]
@@ -478,15 +559,28 @@ class SoftTissue:
             skin_weights=carry(self.skin_weights), mass=vertex_areas(rest_vertices, mesh.faces),
             bone_distance=carry(self.bone_distance), config=self.config)
 
-    def _moving(self):
-        """Indices of the vertices with g > 0 (the others stay on the skin) and their
-        skinning weights as a sparse matrix (cached)."""
-        if getattr(self, "_moving_cache", None) is None:
+    def _moving(self, parents):
+        """Indices of the vertices with g > 0 (the others stay on the skin), the bones that
+        move them with all their ancestors (`bone_quaternions` needs the chain to the root),
+        the parents within that subset and the moving vertices' skinning weights on it as a
+        sparse matrix (cached per rig)."""
+        key = tuple(int(p) for p in parents)
+        cache = self.__dict__.setdefault("_moving_cache", {})
+        if key not in cache:
             import scipy.sparse
 
             moving = np.flatnonzero(self.gain > 0)
-            self._moving_cache = (moving, scipy.sparse.csr_matrix(self.skin_weights[moving]))
-        return self._moving_cache
+            W = self.skin_weights[moving]
+            used = set(np.flatnonzero(np.abs(W).sum(0) > 0).tolist())
+            for b in list(used):
+                while 0 <= key[b] < b:  # parents come before children
+                    b = key[b]
+                    used.add(b)
+            used = np.array(sorted(used), dtype=np.int64)
+            pos = {int(b): i for i, b in enumerate(used)}
+            sub = [pos[key[b]] if 0 <= key[b] < b else -1 for b in used]
+            cache[key] = (moving, used, sub, scipy.sparse.csr_matrix(W[:, used]))
+        return cache[key]
 
     def offsets(self, skinned, bone_rotations, fps: float, parents=None) -> np.ndarray:
         """Soft-tissue offsets x - s of a skinned sequence on this mesh.
@@ -504,7 +598,7 @@ class SoftTissue:
         -------
         (T, n, 3) float64 array
         """
-        s = np.asarray(skinned, dtype=np.float64)
+        s = np.asarray(skinned)
         if s.ndim != 3 or s.shape[1:] != (self.n_vertices, 3):
             raise ValueError(f"skinned must have shape (T, {self.n_vertices}, 3), got {s.shape}")
         T = s.shape[0]
@@ -512,29 +606,31 @@ class SoftTissue:
             raise ValueError(f"bone_rotations must have shape ({T}, {self.skin_weights.shape[1]}, 3, 3), "
                              f"got {np.shape(bone_rotations)}")
         if self.gain.max() == 0:
-            return np.zeros_like(s)
+            return np.zeros(s.shape)
         if parents is None:
             from data_tools.motions import reference_rig
 
             parents = reference_rig().parents
         cfg = self.config
-        moving, W = self._moving()
-        q = vertex_frames(bone_quaternions(bone_rotations, parents), W)
-        path = s[:, moving]
+        moving, bones, sub, W = self._moving(parents)
+        rotations = np.take(bone_rotations, bones, axis=1)  # the bones that move the flesh
+        q = _vertex_frames(bone_quaternions(rotations, sub), W)  # (4, T, m)
+        path = np.take(s, moving, axis=1).astype(np.float64)
         shift = cyclic_shift(path, cfg.cyclic_tolerance_m)
         warm = 0
         if shift is not None:  # play the previous cycle first
             warm = T - 1
             path = np.concatenate([path[:-1] - shift, path])
-            q = np.concatenate([q[:-1], q])
-        drive = smooth_paths(path, fps, cfg.drive_smoothing_s)
-        y = lag_response(drive, fps, self.frequency_hz[moving], self.damping[moving], q)[warm:]
-        g = self.gain[moving][None, :, None]
+            q = np.concatenate([q[:, :-1], q], axis=1)
+        drive = smooth_paths(path, fps, cfg.drive_smoothing_s)  # (T', m, 3)
+        drive = np.ascontiguousarray(drive.transpose(2, 0, 1))  # components first: (3, T', m)
+        y = _lag(drive, fps, self.frequency_hz[moving], self.damping[moving], q)[:, warm:]
+        g = self.gain[moving]
         if cfg.remove_mean:
-            wgt = (self.mass[moving] * self.gain[moving])[None, :, None]
-            y = y - (wgt * y).sum(1, keepdims=True) / wgt.sum()
-        out = np.zeros_like(s)
-        out[:, moving] = g * y
+            wgt = self.mass[moving] * g
+            y -= (y @ (wgt / wgt.sum()))[..., None]
+        out = np.zeros(s.shape)
+        out[:, moving] = (g * y).transpose(1, 2, 0)
         return out
 
 
@@ -568,21 +664,144 @@ def _segment_distance(P, A, B):
     return np.sqrt(best)
 
 
-def _neighbour_average(values, F, n, passes):
-    """``passes`` rounds of averaging each vertex with its mesh neighbours (itself included)."""
+def _adjacency(F, n):
+    """Row-normalised (n, n) CSR matrix averaging each vertex with its mesh neighbours
+    (itself included)."""
     import scipy.sparse
 
-    if passes == 0:
-        return values
     F = np.asarray(F, dtype=np.int64)
     i = np.concatenate([F[:, 0], F[:, 1], F[:, 2], np.arange(n)])
     j = np.concatenate([F[:, 1], F[:, 2], F[:, 0], np.arange(n)])
     A = scipy.sparse.coo_matrix((np.ones(i.size), (i, j)), shape=(n, n)).tocsr()
     A = ((A + A.T) > 0).astype(np.float64)
-    A = scipy.sparse.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A
-    for _ in range(passes):
-        values = A @ values
-    return values
+    return (scipy.sparse.diags(1.0 / np.asarray(A.sum(1)).ravel()) @ A).tocsr()
+
+
+_RIGID_BONES = ("neck", "head", "eye", "wrist", "finger", "metacarpal", "foot", "toe")
+_SMALL_BONES = ("finger", "toe", "metacarpal", "eye")  # inside rigid regions (gain 0) anyway
+
+
+@functools.lru_cache(maxsize=4)
+def _rig_tables(model) -> dict:
+    """What `soft_tissue` needs from Anny's model that does not depend on the phenotype
+    (computed once per model): faces, skinning weights, their sums over bone groups, the
+    skeleton's segments and the neighbour-averaging matrix."""
+    import scipy.sparse
+
+    labels = list(model.bone_labels)
+    parents = [int(p) for p in model.bone_parents]
+    F = model.faces.cpu().numpy().astype(np.int64)
+    if F.shape[1] != 3:
+        F = model.get_triangular_faces().cpu().numpy().astype(np.int64)
+    idx = model.vertex_bone_indices.cpu().numpy()
+    wts = model.vertex_bone_weights.double().cpu().numpy()
+    n, nb = idx.shape[0], len(labels)
+    skin = scipy.sparse.coo_matrix((wts.ravel(), (np.repeat(np.arange(n), idx.shape[1]),
+                                                  idx.ravel())), shape=(n, nb)).toarray()
+    skin /= skin.sum(1, keepdims=True)
+
+    def bones(*names):
+        return skin[:, [labels.index(b) for b in names]].sum(1)
+
+    # the skeleton: segments from each bone head to its children's heads
+    child = [c for c in range(1, nb) if 0 <= parents[c] < c and not labels[c].startswith(_SMALL_BONES)]
+    return {
+        "labels": labels, "faces": F, "skin": skin, "n": n,
+        "segments": ([parents[c] for c in child], child),
+        "adjacency": _adjacency(F, n),
+        "torso": bones("root", "pelvis.L", "pelvis.R", "spine05", "spine04", "spine03",
+                       "spine02", "spine01"),
+        "hips": bones("root", "pelvis.L", "pelvis.R", "spine05", "upperleg01.L", "upperleg01.R"),
+        "thigh": bones("upperleg01.L", "upperleg01.R", "upperleg02.L", "upperleg02.R"),
+        "upper_arms": bones("upperarm01.L", "upperarm01.R", "upperarm02.L", "upperarm02.R"),
+        "limbs": bones("lowerleg01.L", "lowerleg01.R", "lowerleg02.L", "lowerleg02.R",
+                       "lowerarm01.L", "lowerarm01.R", "lowerarm02.L", "lowerarm02.R"),
+        "rigid": skin[:, [i for i, b in enumerate(labels) if b.startswith(_RIGID_BONES)]].sum(1),
+    }
+
+
+def _rest_of(model, phenotype, config):
+    """Checked config, full phenotype, rest vertices (n_full, 3) and bone heads (nb, 3)."""
+    import torch
+
+    from data_tools.posing import _check_phenotype
+
+    config = SoftTissueConfig() if config is None else config
+    if not isinstance(config, SoftTissueConfig):
+        raise TypeError(f"config must be a SoftTissueConfig, got {type(config).__name__}")
+    validate_config(config)
+    pheno = {k: 0.5 for k in ("gender", "age", "muscle", "weight", "height", "proportions")}
+    pheno.update(_check_phenotype(phenotype))
+    with torch.no_grad():
+        out = model(phenotype_kwargs={k: torch.tensor([v], dtype=torch.float64)
+                                      for k, v in pheno.items()})
+    V = out["rest_vertices"][0].double().cpu().numpy()
+    heads = out["rest_bone_heads"][0].double().cpu().numpy()
+    return config, pheno, V, heads
+
+
+def _tissue_arrays(tables, V, heads, pheno, cfg, rows=None) -> dict:
+    """Per-vertex parameters (gain, frequency_hz, damping, regions, skin_weights,
+    bone_distance) of the full-resolution vertices ``rows`` (default all), each vertex
+    computed exactly as on the whole mesh (only the region smoothing looks at neighbours:
+    the rings it needs are computed too)."""
+    n = tables["n"]
+    rows = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
+    A = tables["adjacency"]
+    ring = rows  # the vertices the smoothing passes read, rows first
+    for _ in range(cfg.smoothing_passes):
+        ring = np.union1d(ring, A[ring].indices)
+    labels = tables["labels"]
+    Vr = V[ring]
+
+    # regions, before smoothing, on the ring
+    e = cfg.edge_m
+    H = {b: heads[labels.index(b)] for b in ("spine05", "spine02", "spine01", "upperleg01.L",
+                                            "upperleg01.R", "neck01")}
+    z_hip = 0.5 * (H["upperleg01.L"][2] + H["upperleg01.R"][2])
+    spine = np.stack([heads[labels.index(f"spine0{k}")] for k in (5, 4, 3, 2, 1)] + [H["neck01"]])
+    y_spine = np.interp(Vr[:, 2], spine[:, 2], spine[:, 1])  # the spine's depth at each height
+    x_mid = np.interp(Vr[:, 2], spine[:, 2], spine[:, 0])
+    front = _smoothstep((y_spine - Vr[:, 1] - cfg.front_margin_m) / e)  # bodies face -y
+    back = _smoothstep((Vr[:, 1] - y_spine - cfg.front_margin_m) / e)
+    lateral = _smoothstep((np.abs(Vr[:, 0] - x_mid) - 0.03) / e)  # away from the sternum
+    torso, hips, thigh = (tables[k][ring] for k in ("torso", "hips", "thigh"))
+    belly = torso * front * _window(Vr[:, 2], z_hip - 0.5 * e, H["spine02"][2], e)
+    chest = torso * front * lateral * _window(Vr[:, 2], H["spine02"][2] + e,
+                                              H["spine01"][2] + 0.5 * e, e)
+    buttocks = hips * back * _window(Vr[:, 2], z_hip - 2.5 * e, H["spine05"][2] + e, e)
+    thighs = np.clip(thigh - buttocks, 0.0, None)
+    upper_arms = tables["upper_arms"][ring]
+    rest_of_torso = np.clip(torso - belly - chest - buttocks, 0.0, None)
+    other = tables["limbs"][ring] + rest_of_torso
+    regions = np.stack([belly, chest, buttocks, thighs, upper_arms, other], axis=1)
+    total = regions.sum(1, keepdims=True)
+    regions = regions / np.maximum(total, 1.0)  # at most 1 in all
+
+    # smoothing, back to the rows: each pass keeps the vertices the next one reads
+    full = np.zeros((n, len(REGIONS)))
+    full[ring] = regions
+    for p in range(cfg.smoothing_passes, 0, -1):
+        keep = rows
+        for _ in range(p - 1):
+            keep = np.union1d(keep, A[keep].indices)
+        full[keep] = A[keep] @ full
+    regions = full[rows] * np.clip(1.0 - 2.0 * tables["rigid"][rows], 0.0, 1.0)[:, None]
+    # head, neck, hands, feet: rigid
+
+    a, b = tables["segments"]
+    dist = _segment_distance(V[rows], heads[a], heads[b])
+    rel = np.array([cfg.relative_gain[r] for r in REGIONS])
+    freq = np.array([cfg.frequency_hz[r] for r in REGIONS])
+    zeta = np.array([cfg.damping[r] for r in REGIONS])
+    wsum = regions.sum(1)
+    share = np.where(wsum[:, None] > 0, regions / np.maximum(wsum, 1e-12)[:, None], 0.0)
+    share[wsum == 0, REGIONS.index("other")] = 1.0  # rigid vertices: any valid oscillator
+    scale = 1 + cfg.weight_scale * (pheno["weight"] - 0.5) + cfg.muscle_scale * (pheno["muscle"] - 0.5)
+    depth = _smoothstep((dist - cfg.bone_clearance_m) / (cfg.soft_depth_m - cfg.bone_clearance_m))
+    gain = np.clip(cfg.gain_max * max(scale, 0.0) * depth * (regions @ rel), 0.0, 1.0)
+    return {"gain": gain, "frequency_hz": share @ freq, "damping": share @ zeta,
+            "regions": regions, "skin_weights": tables["skin"][rows], "bone_distance": dist}
 
 
 def soft_tissue(model, phenotype: dict | None = None,
@@ -600,87 +819,42 @@ def soft_tissue(model, phenotype: dict | None = None,
     -------
     SoftTissue on Anny's full-resolution mesh (n_full vertices)
     """
-    import torch
+    config, pheno, V, heads = _rest_of(model, phenotype, config)
+    tables = _rig_tables(model)
+    return SoftTissue(**_tissue_arrays(tables, V, heads, pheno, config),
+                      mass=vertex_areas(V, tables["faces"]), config=config)
 
-    from data_tools.posing import _check_phenotype
 
-    config = SoftTissueConfig() if config is None else config
-    if not isinstance(config, SoftTissueConfig):
-        raise TypeError(f"config must be a SoftTissueConfig, got {type(config).__name__}")
-    validate_config(config)
-    pheno = {k: 0.5 for k in ("gender", "age", "muscle", "weight", "height", "proportions")}
-    pheno.update(_check_phenotype(phenotype))
-    with torch.no_grad():
-        out = model(phenotype_kwargs={k: torch.tensor([v], dtype=torch.float64)
-                                      for k, v in pheno.items()})
-    V = out["rest_vertices"][0].double().cpu().numpy()
-    heads = out["rest_bone_heads"][0].double().cpu().numpy()
-    labels = list(model.bone_labels)
-    parents = [int(p) for p in model.bone_parents]
-    n, nb = V.shape[0], len(labels)
-    F = model.faces.cpu().numpy().astype(np.int64)
-    if F.shape[1] != 3:
-        F = model.get_triangular_faces().cpu().numpy().astype(np.int64)
+def learning_soft_tissue(model, mesh, phenotype: dict | None = None,
+                         config: SoftTissueConfig | None = None) -> SoftTissue:
+    """``soft_tissue(model, phenotype, config).on_learning_mesh(mesh, rest)`` (``rest`` the
+    body's rest mesh on ``mesh``), computed only at the full-resolution vertices the
+    learning mesh interpolates from (about a quarter of them): the same numbers, to float
+    round-off, 2-3x faster. What a dataset build uses, once per body.
 
-    # skinning weights (n, nb)
-    idx = model.vertex_bone_indices.cpu().numpy()
-    wts = model.vertex_bone_weights.double().cpu().numpy()
-    import scipy.sparse
+    Parameters
+    ----------
+    model : anny.Anny
+    mesh : data_tools.bodies.LearningMesh
+    phenotype : dict of str -> float, optional
+    config : SoftTissueConfig, optional
 
-    skin = scipy.sparse.coo_matrix((wts.ravel(), (np.repeat(np.arange(n), idx.shape[1]),
-                                                  idx.ravel())), shape=(n, nb)).toarray()
-    skin /= skin.sum(1, keepdims=True)
+    Returns
+    -------
+    SoftTissue on the learning mesh
+    """
+    config, pheno, V, heads = _rest_of(model, phenotype, config)
+    tables = _rig_tables(model)
+    if mesh.n_full_vertices != tables["n"]:
+        raise ValueError(f"mesh must map to {tables['n']} full-resolution vertices, "
+                         f"got {mesh.n_full_vertices}")
+    rows, where = np.unique(mesh.vertex_source, return_inverse=True)
+    arrays = _tissue_arrays(tables, V, heads, pheno, config, rows)
+    where = where.reshape(mesh.vertex_source.shape)
 
-    def bones(*names):
-        return skin[:, [labels.index(b) for b in names]].sum(1)
+    def carry(a):
+        return np.einsum("nk...,nk->n...", a[where], mesh.vertex_weights)
 
-    # distance to the skeleton: segments from each bone head to its children's heads
-    small = ("finger", "toe", "metacarpal", "eye")  # inside rigid regions (gain 0) anyway
-    child = [c for c in range(1, nb) if 0 <= parents[c] < c and not labels[c].startswith(small)]
-    dist = _segment_distance(V, heads[[parents[c] for c in child]], heads[child])
-
-    # regions
-    cfg, e = config, config.edge_m
-    H = {b: heads[labels.index(b)] for b in ("spine05", "spine02", "spine01", "upperleg01.L",
-                                            "upperleg01.R", "neck01")}
-    z_hip = 0.5 * (H["upperleg01.L"][2] + H["upperleg01.R"][2])
-    spine = np.stack([heads[labels.index(f"spine0{k}")] for k in (5, 4, 3, 2, 1)] + [H["neck01"]])
-    y_spine = np.interp(V[:, 2], spine[:, 2], spine[:, 1])  # the spine's depth at each height
-    x_mid = np.interp(V[:, 2], spine[:, 2], spine[:, 0])
-    front = _smoothstep((y_spine - V[:, 1] - cfg.front_margin_m) / e)  # bodies face -y
-    back = _smoothstep((V[:, 1] - y_spine - cfg.front_margin_m) / e)
-    lateral = _smoothstep((np.abs(V[:, 0] - x_mid) - 0.03) / e)  # away from the sternum
-    torso = bones("root", "pelvis.L", "pelvis.R", "spine05", "spine04", "spine03", "spine02",
-                  "spine01")
-    hips = bones("root", "pelvis.L", "pelvis.R", "spine05", "upperleg01.L", "upperleg01.R")
-    thigh = bones("upperleg01.L", "upperleg01.R", "upperleg02.L", "upperleg02.R")
-    belly = torso * front * _window(V[:, 2], z_hip - 0.5 * e, H["spine02"][2], e)
-    chest = torso * front * lateral * _window(V[:, 2], H["spine02"][2] + e,
-                                              H["spine01"][2] + 0.5 * e, e)
-    buttocks = hips * back * _window(V[:, 2], z_hip - 2.5 * e, H["spine05"][2] + e, e)
-    thighs = np.clip(thigh - buttocks, 0.0, None)
-    upper_arms = bones("upperarm01.L", "upperarm01.R", "upperarm02.L", "upperarm02.R")
-    limbs = bones("lowerleg01.L", "lowerleg01.R", "lowerleg02.L", "lowerleg02.R",
-                  "lowerarm01.L", "lowerarm01.R", "lowerarm02.L", "lowerarm02.R")
-    rest_of_torso = np.clip(torso - belly - chest - buttocks, 0.0, None)
-    other = limbs + rest_of_torso
-    regions = np.stack([belly, chest, buttocks, thighs, upper_arms, other], axis=1)
-    total = regions.sum(1, keepdims=True)
-    regions = regions / np.maximum(total, 1.0)  # at most 1 in all
-    regions = _neighbour_average(regions, F, n, cfg.smoothing_passes)
-    rigid_bones = ("neck", "head", "eye", "wrist", "finger", "metacarpal", "foot", "toe")
-    rigid = skin[:, [i for i, b in enumerate(labels) if b.startswith(rigid_bones)]].sum(1)
-    regions *= np.clip(1.0 - 2.0 * rigid, 0.0, 1.0)[:, None]  # head, neck, hands, feet: rigid
-
-    rel = np.array([cfg.relative_gain[r] for r in REGIONS])
-    freq = np.array([cfg.frequency_hz[r] for r in REGIONS])
-    zeta = np.array([cfg.damping[r] for r in REGIONS])
-    wsum = regions.sum(1)
-    share = np.where(wsum[:, None] > 0, regions / np.maximum(wsum, 1e-12)[:, None], 0.0)
-    share[wsum == 0, REGIONS.index("other")] = 1.0  # rigid vertices: any valid oscillator
-    scale = 1 + cfg.weight_scale * (pheno["weight"] - 0.5) + cfg.muscle_scale * (pheno["muscle"] - 0.5)
-    depth = _smoothstep((dist - cfg.bone_clearance_m) / (cfg.soft_depth_m - cfg.bone_clearance_m))
-    gain = np.clip(cfg.gain_max * max(scale, 0.0) * depth * (regions @ rel), 0.0, 1.0)
-    return SoftTissue(gain=gain, frequency_hz=share @ freq, damping=share @ zeta,
-                      regions=regions, skin_weights=skin, mass=vertex_areas(V, F),
-                      bone_distance=dist, config=config)
+    carried = {k: carry(v) for k, v in arrays.items()}
+    carried["gain"] = np.clip(carried["gain"], 0.0, 1.0)
+    return SoftTissue(**carried, mass=vertex_areas(mesh.from_full(V), mesh.faces), config=config)

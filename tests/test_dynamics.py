@@ -153,7 +153,7 @@ def test_phenotype_scales_the_gain(model):
 
 
 def test_vertices_on_the_bones_do_not_move_and_zero_gain_gives_the_skinned_mesh(model, body):
-    b, mesh, full, tissue = body
+    b, mesh, _, tissue = body
     clip = get_motion("mocap_jump", n_frames=60)
     s = _skinned(model, b, mesh, clip)
     off = tissue.offsets(s, clip.rotations, clip.fps)
@@ -222,6 +222,54 @@ def test_learning_mesh_agrees_with_full_resolution_carried_over(model, body):
     assert rel < 0.1, rel
 
 
+@pytest.mark.parametrize("passes", [1, 2])
+def test_learning_soft_tissue_equals_the_full_parameters_carried_over(model, body, passes):
+    from data_tools.bodies import rest_full
+
+    b, mesh, _, tissue = body
+    cfg = D.SoftTissueConfig(smoothing_passes=passes)
+    if passes != 1:  # the fixture has the default (one pass)
+        rest = mesh.from_full(rest_full(b.full_phenotype(), model))
+        tissue = D.soft_tissue(model, b.full_phenotype(), cfg).on_learning_mesh(mesh, rest)
+    fast = D.learning_soft_tissue(model, mesh, b.full_phenotype(), cfg)
+    for name in ("gain", "frequency_hz", "damping", "regions", "skin_weights", "mass",
+                 "bone_distance"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(tissue, name), rtol=1e-12,
+                                   atol=1e-15, err_msg=name)
+    assert (fast.gain > 0).sum() > 100
+
+
+def test_bone_quaternions_keep_each_bone_in_its_parents_hemisphere(model):
+    from scipy.spatial.transform import Rotation
+
+    parents = np.array([int(p) for p in model.bone_parents])
+    T, nb = 6, len(parents)
+    R = Rotation.random(T * nb, random_state=3).as_matrix().reshape(T, nb, 3, 3)
+    q = D.bone_quaternions(R, parents)
+    plain = D.matrix_to_quaternion(R)
+    np.testing.assert_allclose(np.abs(np.einsum("tbq,tbq->tb", q, plain)), 1.0, atol=1e-12)
+    np.testing.assert_allclose(Rotation.from_quat(q.reshape(-1, 4)).as_matrix(),
+                               R.reshape(-1, 3, 3), atol=1e-12)
+    child = np.flatnonzero((parents >= 0) & (parents < np.arange(nb)))
+    assert np.all(np.einsum("tcq,tcq->tc", q[:, child], q[:, parents[child]]) >= 0)
+
+
+def test_frames_from_the_bones_that_move_the_flesh_equal_those_from_all_bones(model, body):
+    import scipy.sparse
+
+    from data_tools.motions import reference_rig
+
+    _, _, _, tissue = body
+    parents = reference_rig().parents
+    moving, bones, sub, W = tissue._moving(parents)
+    assert len(bones) < len(parents)  # fingers, toes, face: not needed
+    clip = get_motion("mocap_jump", n_frames=30)
+    every = D.vertex_frames(D.bone_quaternions(clip.rotations, parents),
+                            scipy.sparse.csr_matrix(tissue.skin_weights[moving]))
+    some = D.vertex_frames(D.bone_quaternions(clip.rotations[:, bones], sub), W)
+    np.testing.assert_allclose(some, every, atol=1e-14)
+
+
 def test_cyclic_clips_are_warmed_up():
     T = 61
     t = np.arange(T) / FPS
@@ -270,3 +318,10 @@ def test_bad_arrays_raise_a_clear_error(body):
         dataclasses.replace(tissue, gain=tissue.gain + 1.0)
     with pytest.raises(ValueError, match="skinned must have shape"):
         tissue.offsets(np.zeros((5, 3, 3)), np.zeros((5, 104, 3, 3)), FPS)
+
+
+def test_learning_soft_tissue_refuses_a_mesh_of_another_model(model, body):
+    _, mesh, _, _ = body
+    other = dataclasses.replace(mesh, lift_source=mesh.lift_source[:10])
+    with pytest.raises(ValueError, match=r"mesh must map to \d+ full-resolution vertices, got 10"):
+        D.learning_soft_tissue(model, other)
