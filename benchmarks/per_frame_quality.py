@@ -285,7 +285,7 @@ def _plot_curves(paths, png):
 
 
 # ----------------------------------------------------------------------------- overfit
-OVERFIT = TrainingPreset("overfit", kinetic_steps=300, deformation_steps=1500, window=1,
+OVERFIT = TrainingPreset("overfit", kinetic_steps=300, deformation_steps=2500, window=1,
                          crops_per_batch=8, deformation_lr=3e-3)
 """One body, one sequence: long enough to show the model can fit it."""
 
