@@ -21,11 +21,16 @@ centroid c_k = mean_j gamma_k[j], so the displacement is
 ``(gamma_k - c_k) - (gamma_0 - c_0)``. The codes then describe articulation only and stay
 bounded on long walks; the global trajectory c_k is returned separately by
 :func:`keypoint_displacements` and used by the deformation model to place the mesh.
-With ``canonical_rotation=True`` each frame is also turned back by the rotation that best
-maps frame 0's centred keypoints onto it (Kabsch), so the codes see a character that
-turns on the spot like one that does not; the deformation model turns its Jacobians by
-the same rotation. Displacements are divided by a scalar ``scale`` (a buffer fitted once on the training
-data with :meth:`KineticAutoencoder.fit_scale`) so that the network sees numbers near 1.
+With ``canonical_rotation=True`` each frame is also turned back by R_k, the rotation that
+best maps a reference layout onto its centred keypoints (Kabsch): with
+``rotation_target="reference"`` (default) a layout fitted once on the training data (the
+``reference`` buffer, the mean centred first frame), with ``"first_frame"`` the clip's own
+frame 0. The displacement is then ``R_k^T (gamma_k - c_k) - R_0^T (gamma_0 - c_0)``, the
+codes see a character that turns like one that does not, and the deformation model turns
+its Jacobians by the same R_k; with the reference layout, turning the whole input by any
+rotation leaves the codes unchanged. Displacements are divided by a scalar ``scale`` (a
+buffer fitted once on the training data with :meth:`KineticAutoencoder.fit_scale`) so
+that the network sees numbers near 1.
 
 Long sequences (a choice beyond the paper): the autoencoder is trained on crops of at most
 128 frames. A sequence longer than ``max_context`` frames is encoded in overlapping chunks
