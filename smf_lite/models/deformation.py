@@ -1,6 +1,7 @@
-"""Per-frame deformation f_D: rest mesh + per-frame motion code -> per-face Jacobians.
+"""Per-frame deformation f_D: rest mesh + per-frame motion -> per-face Jacobians.
 
-Paper Sec. 3.3, Eq. 8:  J_k = J_0 + f_D(J_0, z_k, C).
+Paper Sec. 3.3, Eq. 8:  J_k = J_0 + f_D(J_0, z_k, C); here, by default (switches below),
+J_k = B_k Q_k (I + S_k) J_0 from each face's own keypoints.
 
 For every face f of the rest mesh X0 the network reads
 
@@ -14,18 +15,21 @@ For every face f of the rest mesh X0 the network reads
   let a small MLP vary its output sharply over the body (at joints): fitting one training
   walk for 600 steps reached 2.6 cm L2-V with L = 6, 5.7 cm with C alone and 6.2 cm with
   neither (L = 0, the PointNet only);
-* z_k, the frame's kinetic code (K*D numbers; or, with ``use_kinetic_codes=False``, the
-  raw scaled keypoint displacements, the NJF-style baseline), and optionally a
-  per-sequence context (the first frame's centred keypoints, see below).
+* the frame's motion: with ``keypoint_heads`` (default) the face's own attention-weighted
+  means of the frame's canonical keypoints (see "Reading the keypoints near a face");
+  with ``global_frame_input`` (the paper's route) also z_k, the frame's kinetic code (K*D
+  numbers; or, with ``use_kinetic_codes=False``, the raw scaled keypoint displacements,
+  the NJF-style baseline) and a per-sequence context (the first frame's centred
+  keypoints, see below). The offset head always reads the code and the context.
 
 The first layer of the MLP is linear in the concatenation [face part, frame part], so it
-is split into two Linear maps whose outputs are added by broadcasting:
+is split into Linear maps whose outputs are added by broadcasting:
 ``W [a_f; b_k] = W_face a_f + W_frame b_k`` -> (m, H) + (T, H) -> (T, m, H). The face part
-(features, PointNet, W_face) is computed once per mesh and forward pass, not once per
-frame. The output residual R (9 per face) is added to J_0 and the result projected onto
-the rest tangent plane, ``J_k = (J_0 + R) P``, so predicted and ground-truth Jacobians
-share the convention ``J n = 0``. The last layer starts at zero: an untrained f_D returns
-the rest pose.
+(features, PointNet, W_face, the attention weights) is computed once per mesh and forward
+pass, not once per frame. The output (:func:`jacobians_from_output`) is a residual or a
+rotation and a stretch, always multiplied by J_0 on the right, so predicted and
+ground-truth Jacobians share the convention ``J n = 0``. The last layer starts at zero:
+an untrained f_D returns the rest pose.
 
 Global position (a choice beyond the paper; the Poisson solve only fixes shape): the
 network also predicts a per-frame offset o_k (3 numbers) from the global PointNet feature
