@@ -42,6 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from smf_lite import metrics
+from smf_lite.evaluation import error_split
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.training import (
@@ -154,13 +155,6 @@ VARIANTS = {
         np.float32), gt),
     "2x slower": lambda kp, gt, rng: (_slower(kp), _slower(gt)),
 }
-
-
-def _split_errors(X, G) -> dict:
-    """Global placement vs local shape, cm (as ``smf_lite.evaluation.quality_metrics``)."""
-    cX, cG = X.mean(1, keepdims=True), G.mean(1, keepdims=True)
-    return {"Placement": float(100 * np.linalg.norm(cX - cG, axis=-1).mean()),
-            "Shape": float(100 * np.linalg.norm((X - cX) - (G - cG), axis=-1).mean())}
 
 
 def _method_rows(model, seqs) -> dict:
@@ -303,7 +297,7 @@ def overfit(data="tiny", sequence="mocap_walk", preset: TrainingPreset = OVERFIT
     X = model.animate(seq.rest_vertices, seq.faces, np.asarray(seq.keypoints, np.float32))
     return {"sequence": str(seq.id), "frames": int(seq.n_frames),
             "L2-V": metrics.l2_v(X, seq.vertices, scale=100),
-            **_split_errors(X, np.asarray(seq.vertices)),
+            **error_split(X, seq.vertices),
             "seconds": time.perf_counter() - t0}
 
 

@@ -21,6 +21,8 @@ import os
 
 import numpy as np
 
+from smf_lite.baselines import HUMANOID_BONES
+
 ASSET = os.path.join(os.path.dirname(__file__), "assets", "anny_keypoints.json")
 
 KEYPOINT_NAMES = (
@@ -30,16 +32,9 @@ KEYPOINT_NAMES = (
 )
 """Keypoint order (K = 23). ``.L`` is the body's own left (+x in Anny's rest frame)."""
 
-SKELETON = (
-    ("pelvis", "spine"), ("spine", "chest"), ("chest", "neck"), ("neck", "head"),
-    ("chest", "shoulder.L"), ("shoulder.L", "elbow.L"), ("elbow.L", "wrist.L"),
-    ("wrist.L", "hand.L"), ("pelvis", "hip.L"), ("hip.L", "knee.L"), ("knee.L", "ankle.L"),
-    ("ankle.L", "toe.L"), ("ankle.L", "heel.L"),
-    ("chest", "shoulder.R"), ("shoulder.R", "elbow.R"), ("elbow.R", "wrist.R"),
-    ("wrist.R", "hand.R"), ("pelvis", "hip.R"), ("hip.R", "knee.R"), ("knee.R", "ankle.R"),
-    ("ankle.R", "toe.R"), ("ankle.R", "heel.R"),
-)
-"""Pairs of keypoint names to draw as lines (a stick figure)."""
+SKELETON = HUMANOID_BONES
+"""Pairs of keypoint names to draw as lines (a stick figure): the bone tree of
+:data:`smf_lite.baselines.HUMANOID_BONES`, the keypoint rig's."""
 
 
 def skeleton_indices() -> np.ndarray:

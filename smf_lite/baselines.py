@@ -51,6 +51,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+
+from smf_lite.models.kinetic_codes import frame_rotations
 
 __all__ = [
     "HUMANOID_BONES",
@@ -222,14 +225,9 @@ def best_fit_rotations(rest_points: np.ndarray, points: np.ndarray) -> np.ndarra
     -------
     (T, 3, 3) proper rotations R minimising sum_j || R (p0_j - c0) - (p_j - c) ||^2.
     """
-    A = rest_points - rest_points.mean(0)                                # (K, 3)
-    Bc = points - points.mean(1, keepdims=True)                          # (T, K, 3)
-    H = np.einsum("ki,tkj->tij", A, Bc)                                  # (T, 3, 3)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(np.einsum("tji,tkj->tik", Vt, U)))         # det(V U^T)
-    D = np.zeros_like(H)
-    D[:, 0, 0], D[:, 1, 1], D[:, 2, 2] = 1.0, 1.0, np.where(d == 0, 1.0, d)
-    return np.einsum("tji,tjk,tlk->til", Vt, D, U)                       # V D U^T
+    R = frame_rotations(torch.as_tensor(np.asarray(points, dtype=np.float64)),
+                        torch.as_tensor(np.asarray(rest_points, dtype=np.float64)))
+    return R.numpy()
 
 
 def point_segment_distances(points: np.ndarray, heads: np.ndarray, tails: np.ndarray) -> np.ndarray:

@@ -52,6 +52,7 @@ __all__ = [
     "SCHEMA",
     "add_evaluate_arguments",
     "drift_statistics",
+    "error_split",
     "evaluate_methods",
     "load_results",
     "long_sequence_errors",
@@ -142,6 +143,20 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices,
     return out
 
 
+def error_split(predicted, ground_truth) -> dict:
+    """L2-V split into global placement and local shape, cm.
+
+    predicted, ground_truth : (T, n, 3) arrays or tensors, one topology. Returns
+    ``{"Placement": mean distance between the two vertex centroids, "Shape": L2-V after
+    moving both meshes to their centroids}``.
+    """
+    X = _as_tensor(predicted, "predicted")
+    X_gt = _as_tensor(ground_truth, "ground_truth")
+    cX, cG = X.mean(-2, keepdim=True), X_gt.mean(-2, keepdim=True)           # (T, 1, 3)
+    return {"Placement": SCALE * float((cX - cG).norm(dim=-1).mean()),
+            "Shape": metrics.l2_v(X - cX, X_gt - cG, scale=SCALE)}
+
+
 def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
                     keypoint_names=None, skinned=None, predicted_static=None) -> dict:
     """What the paper's averages hide: volume, limb length, feet, accelerations, dynamics.
@@ -178,9 +193,7 @@ def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
                          f"{tuple(X.shape)} and {tuple(X_gt.shape)}")
     nan = float("nan")
     ratios = metrics.volume_ratios(X, X_gt, np.asarray(faces))
-    cX, cG = X.mean(1, keepdim=True), X_gt.mean(1, keepdim=True)             # (T, 1, 3)
-    out = {"Placement": SCALE * float((cX - cG).norm(dim=-1).mean()),
-           "Shape": metrics.l2_v(X - cX, X_gt - cG, scale=SCALE),
+    out = {**error_split(X, X_gt),
            "Vol mean": float(ratios.mean()), "Vol worst": float(ratios.min()),
            "Bone-len": nan, "Foot slide": nan, "Foot contacts": 0,
            "Accel": metrics.acceleration_error(X, X_gt, scale=SCALE) if len(X) > 2 else nan,

@@ -50,7 +50,6 @@ from .deformation import (
 from .kinetic_codes import (
     KineticAutoencoder,
     KineticCodeConfig,
-    keypoint_displacements,
 )
 
 __all__ = ["SMF", "PreparedSequence", "SMFConfig"]
@@ -261,7 +260,7 @@ class SMF(nn.Module):
         else:
             per_frame = self.kinetic.displacements(keypoints[None])[0]           # (T, K*D)
         R = self.kinetic.rotations(keypoints)                                   # (T, D, D)
-        _, centroid = keypoint_displacements(keypoints, centre=True)            # (T, D)
+        centroid = keypoints.mean(dim=1)                                        # (T, D)
         rel = keypoints - centroid[:, None]                                     # (T, K, D)
         if R is not None:
             rel = rel @ R                                                       # rows: R_k^T x
