@@ -1,32 +1,28 @@
-"""Train every method of `smf_lite.ablations` on one dataset preset and produce the tables.
+"""Train every method of `smf_lite.ablations` with several seeds and rank them.
 
-    python benchmarks/ablation_table.py --preset small --out runs/ablations
+    python benchmarks/ablation_table.py --preset small --seeds 0 1 2 --out runs/ablations
 
-1. trains the six methods (`smf_lite.ablations.SWITCHES`) with shared early stages
-   (`train_methods`) and writes one checkpoint per method, ``OUT/<method>.pt``;
-2. runs the evaluation command on them, exactly as a user would::
+1. **Train** (per seed, `smf_lite.ablations.train_methods`): the methods that read the
+   same motion input share stages 1-2, a per-frame "trunk" that is exactly what
+   ``python -m smf_lite train --preset small --seed S [--no-kinetic-codes]
+   [--keypoint-dim 2]`` trains; each method with a correction then gets stage 3 (the
+   correction on the dynamic part, f_D frozen). Checkpoints: ``OUT/seed<S>/<method>.pt``;
+   every stage checkpoints under ``OUT/seed<S>/stages`` and an interrupted run resumes
+   (a trunk already trained by the ``train`` command can be reused by copying its
+   ``--work`` folder to ``OUT/seed<S>/stages/trunk_<codes|raw>_<3|2>d``).
+2. **Evaluate** every method and the keypoint rig (`smf_lite.baselines`, no training) on
+   the unseen-motion split: ``OUT/seed<S>/unseen_motion.json`` (L2-V, L2-dV, L2-J, L2-N
+   and the quality metrics, among them the acceleration error and the dynamic-part error).
+3. **Rank** (`smf_lite.ranking`): per method and metric the mean over seeds and the seeds'
+   range (``OUT/methods.md``); for each comparison of the paper the paired difference
+   over seeds and sequences with a 95% bootstrap interval and its verdict
+   (``OUT/ranking.md``, ``OUT/ranking.json``).
+4. **Long sequence:** smf_3d and per_frame_codes of the first seed on a 4,000-frame
+   sequence (``OUT/long.json``, ``OUT/drift.png``): L2-V's slope per 1,000 frames.
 
-       python -m smf_lite evaluate --checkpoint OUT/<method>.pt ... --split unseen-motion \\
-           --json OUT/unseen_motion.json --markdown OUT/unseen_motion.md
-       ... --split unseen-shape ...
-       ... --split long --long-frames 4000 --drift-plot OUT/drift.png
-
-3. prints the wall time of each part (``OUT/timings.json``);
-4. measures what the correction does (``OUT/correction_effect.json``): for each SMF method
-   beside its per-frame twin (same trunk, same stage-3 crops) the mean stage-3 loss over
-   the last 50 steps, and on the first unseen-motion sequence the mean norm of the
-   correctives beside f_D's Jacobian error.
-
-Interrupted runs resume (every stage checkpoints under ``OUT/stages``). Uses one torch
-thread by default: the machine this was written on has 2 cores shared with others.
-On two cores, train two groups of methods at once (groups that share no stage), then
-evaluate them all::
-
-    python benchmarks/ablation_table.py --no-eval --methods njf_per_frame smf_no_codes smf_2d &
-    python benchmarks/ablation_table.py --no-eval --methods per_frame_codes smf_3d \
-        smf_3d_state_feedback
-    wait
-    python benchmarks/ablation_table.py --skip-train
+``OUT/timings.json`` has the training time of every stage and the evaluation times.
+Two cores: train two seeds at once (``--seeds 0`` & ``--seeds 1``, ``--no-eval``), then
+``--skip-train`` with all seeds.
 """
 from __future__ import annotations
 
@@ -42,20 +38,37 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite.ablations import SWITCHES, StageSteps, train_methods
+from smf_lite.ablations import SWITCHES, train_methods
 from smf_lite.io import atomic_write_text
+from smf_lite.training import TRAINING_PRESETS
+
+METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "smf_2d", "smf_3d"]
+"""The rows of the table (``smf_3d_state_feedback`` is an instructor switch: --methods)."""
+
+RIG = "keypoint_rig"
+
+COMPARISONS = [
+    # (a, b, metrics): does a beat b?
+    ("smf_3d", "njf_per_frame", ("L2-V", "L2-dV", "L2-J", "L2-N")),
+    ("smf_3d", "per_frame_codes", ("L2-V", "L2-dV", "Accel", "Dyn-part")),
+    ("smf_3d", "smf_no_codes", ("L2-V", "L2-dV", "Dyn-part")),
+    ("smf_no_codes", "njf_per_frame", ("L2-V", "L2-dV", "Accel", "Dyn-part")),
+    ("per_frame_codes", "njf_per_frame", ("L2-V", "L2-dV")),
+    ("smf_2d", "smf_3d", ("L2-V", "Shape")),
+    ("smf_3d", RIG, ("L2-V", "L2-J", "L2-N")),
+]
+TABLE_METRICS = ("L2-V", "L2-dV", "L2-J", "L2-N", "Shape", "Accel", "Dyn-part", "Vol worst",
+                 "Bone-len")
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--preset", default="small", help="dataset preset (tiny, small, full)")
+    p.add_argument("--preset", default="small", choices=sorted(TRAINING_PRESETS),
+                   help="dataset preset and training budget")
     p.add_argument("--data", default=None, help="dataset folder (default: the preset's cache)")
     p.add_argument("--out", default="runs/ablations", help="output folder")
-    p.add_argument("--methods", nargs="+", default=list(SWITCHES), choices=list(SWITCHES))
-    p.add_argument("--kinetic-steps", type=int, default=StageSteps.kinetic)
-    p.add_argument("--deformation-steps", type=int, default=StageSteps.deformation)
-    p.add_argument("--end-to-end-steps", type=int, default=StageSteps.end_to_end)
-    p.add_argument("--end-to-end-frames", type=int, default=StageSteps.end_to_end_frames)
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--methods", nargs="+", default=METHODS, choices=list(SWITCHES))
     p.add_argument("--long-frames", type=int, default=4000)
     p.add_argument("--skip-train", action="store_true", help="evaluate existing checkpoints")
     p.add_argument("--no-eval", action="store_true", help="train and save checkpoints only")
@@ -64,101 +77,123 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
 
     from data_tools.dataset import load_dataset
-    from smf_lite.__main__ import main as smf_main
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    timings = {}
-    steps = StageSteps(kinetic=args.kinetic_steps, deformation=args.deformation_steps,
-                       end_to_end=args.end_to_end_steps, end_to_end_frames=args.end_to_end_frames)
+    preset = TRAINING_PRESETS[args.preset]
+    timings_path = out / "timings.json"
+    timings = json.loads(timings_path.read_text()) if timings_path.is_file() else {}
+    dataset = load_dataset(args.data or args.preset)
     if not args.skip_train:
-        dataset = load_dataset(args.data or args.preset)
         train = list(dataset.split("train"))
-        t0 = time.perf_counter()
-        models = train_methods(args.methods, train, steps=steps, out_dir=out / "stages")
-        timings["train_seconds"] = time.perf_counter() - t0
-        for name, (model, info) in models.items():
-            model.save(out / f"{name}.pt", extra={"method": name, "seconds": info["seconds"],
-                                                  "steps": dataclasses.asdict(steps),
-                                                  "preset": args.preset})
-            timings[f"train_{name}"] = info["seconds"]
-        print(f"trained {len(models)} methods in {timings['train_seconds'] / 60:.1f} min")
+        names = list(dataset.keypoint_names)
+        from smf_lite.models import SMFConfig
+
+        base = SMFConfig(n_keypoints=len(names), keypoint_names=names)
+        for seed in args.seeds:
+            folder = out / f"seed{seed}"
+            todo = [m for m in args.methods if not (folder / f"{m}.pt").is_file()]
+            if not todo:
+                continue
+            t0 = time.perf_counter()
+            models = train_methods(todo, train, base=base, preset=preset, seed=seed,
+                                   out_dir=folder / "stages", progress=False)
+            for name, (model, info) in models.items():
+                model.save(folder / f"{name}.pt", extra={
+                    "method": name, "seed": seed, "preset": args.preset,
+                    "seconds": info["seconds"], "training_preset": dataclasses.asdict(preset),
+                    "command": f"python benchmarks/ablation_table.py --seeds {seed}"})
+                timings[f"seed{seed}/{name}"] = info["seconds"]
+            timings[f"seed{seed}/train_wall_seconds"] = time.perf_counter() - t0
+            atomic_write_text(timings_path, json.dumps(timings, indent=1))
+            print(f"seed {seed}: trained {sorted(models)} in "
+                  f"{(time.perf_counter() - t0) / 60:.1f} min", flush=True)
     if args.no_eval:
         return 0
-    if args.skip_train:  # the training times the checkpoints recorded
-        from smf_lite.models import SMF
 
-        for name in args.methods:
-            _, extra = SMF.load(out / f"{name}.pt", return_extra=True)
-            timings[f"train_{name}"] = extra.get("seconds")
-            timings["steps"] = extra.get("steps")
-    else:
-        timings["steps"] = dataclasses.asdict(steps)
-
-    ckpts = [f"{n}={out / f'{n}.pt'}" for n in args.methods]
-    common = [a for c in ckpts for a in ("--checkpoint", c)] + ["--preset", args.preset,
-                                                                "--threads", str(args.threads)]
-    if args.data:
-        common += ["--data", args.data]
-    for split in ("unseen-motion", "unseen-shape"):
-        tag = split.replace("-", "_")
+    results = evaluate_seeds(out, args.methods, args.seeds, dataset, timings)
+    ranking = rank(results, args.methods)
+    atomic_write_text(out / "ranking.json", json.dumps(ranking, indent=1))
+    atomic_write_text(out / "ranking.md", ranking["markdown"])
+    atomic_write_text(out / "methods.md", ranking["methods_markdown"])
+    print(ranking["methods_markdown"], "\n\n", ranking["markdown"], flush=True)
+    if "smf_3d" in args.methods and args.long_frames > 0:
         t0 = time.perf_counter()
-        smf_main(["evaluate", *common, "--split", split, "--json", str(out / f"{tag}.json"),
-                  "--markdown", str(out / f"{tag}.md")])
-        timings[f"evaluate_{tag}_seconds"] = time.perf_counter() - t0
-    long_methods = [n for n in ("njf_per_frame", "per_frame_codes", "smf_3d") if n in args.methods]
-    t0 = time.perf_counter()
-    smf_main(["evaluate", *[a for n in long_methods for a in ("--checkpoint", f"{n}={out / f'{n}.pt'}")],
-              "--preset", args.preset, "--threads", str(args.threads), "--split", "long",
-              "--long-frames", str(args.long_frames), "--json", str(out / "long.json"),
-              "--drift-plot", str(out / "drift.png")])
-    timings["evaluate_long_seconds"] = time.perf_counter() - t0
-    effect = correction_effect(out, args.methods, args.data or args.preset)
-    atomic_write_text(out / "correction_effect.json", json.dumps(effect, indent=1))
-    print(json.dumps(effect, indent=1))
-    atomic_write_text(out / "timings.json", json.dumps(timings, indent=1))
-    print(json.dumps(timings, indent=1))
+        long_sequence(out, args, [m for m in ("per_frame_codes", "smf_3d") if m in args.methods])
+        timings["evaluate_long_seconds"] = time.perf_counter() - t0
+    atomic_write_text(timings_path, json.dumps(timings, indent=1))
     return 0
 
 
-TWINS = {"smf_no_codes": "njf_per_frame", "smf_3d": "per_frame_codes",
-         "smf_3d_state_feedback": "per_frame_codes"}
-"""SMF method -> the per-frame method trained from the same trunk on the same crops."""
-
-
-def correction_effect(out: Path, methods, data, last: int = 50) -> dict:
-    """Stage-3 loss of each SMF method beside its per-frame twin, and corrective sizes."""
-    from data_tools.dataset import load_dataset
+def evaluate_seeds(out: Path, methods, seeds, dataset, timings) -> dict:
+    """seed -> evaluate_methods results on the unseen-motion split (cached as JSON)."""
+    from smf_lite.baselines import KeypointRig
+    from smf_lite.evaluation import evaluate_methods, load_results, save_results
     from smf_lite.models import SMF
 
-    def final_loss(name):
-        path = out / "stages" / f"{name}_end_to_end_last.pt"
-        if not path.is_file():
-            return None
-        history = torch.load(path, weights_only=False)["history"]
-        return float(sum(h["loss"] for h in history[-last:]) / len(history[-last:]))
+    sequences = list(dataset.split("unseen_motion"))
+    results = {}
+    for seed in seeds:
+        path = out / f"seed{seed}" / "unseen_motion.json"
+        if path.is_file():
+            cached = load_results(path)
+            if set(methods) | {RIG} <= set(cached["methods"]):
+                results[seed] = cached
+                continue
+        models = {m: SMF.load(out / f"seed{seed}" / f"{m}.pt") for m in methods}
+        models[RIG] = KeypointRig(list(dataset.keypoint_names))
+        t0 = time.perf_counter()
+        res = evaluate_methods(models, sequences, progress=False)
+        res["split"] = "unseen_motion"
+        timings[f"seed{seed}/evaluate_seconds"] = time.perf_counter() - t0
+        save_results(res, path)
+        results[seed] = res
+    return results
 
-    def norm(J):  # mean Frobenius norm per face and frame
-        return float(J.flatten(-2).norm(dim=-1).mean())
 
-    seq = load_dataset(data).split("unseen_motion")[0]
-    report = {"last_steps": last, "sequence": seq.id, "methods": {}}
-    for name, twin in TWINS.items():
-        if name not in methods or twin not in methods:
+def rank(results: dict, methods) -> dict:
+    """Seed summaries per method and metric, and the paired comparisons."""
+    from smf_lite.ranking import comparison_table, paired_difference, seed_summary
+
+    names = [m for m in methods] + [RIG]
+    summary = {m: {k: seed_summary(results, m, k) for k in TABLE_METRICS} for m in names}
+    lines = ["| method | " + " | ".join(TABLE_METRICS) + " |",
+             "|---|" + "---|" * len(TABLE_METRICS)]
+    for m in names:
+        cells = [f"{s['mean']:.3f} [{s['min']:.3f}, {s['max']:.3f}]"
+                 for s in summary[m].values()]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    seeds = sorted(results)
+    table = "\n".join(lines) + (
+        f"\n\nMean over seeds {seeds} of the mean over the {len(next(iter(results.values()))['methods'][names[0]]['per_sequence'])} "
+        "unseen-motion sequences, [lowest, highest seed]. Units: L2-V, Shape, Dyn-part cm; "
+        "L2-dV cm/frame; Accel cm/frame^2 (30 frames/s); L2-J Frobenius; L2-N degrees; Vol "
+        f"worst a ratio (1 is right); Bone-len %. {RIG}: no training, the same every seed.")
+    comparisons = []
+    for a, b, metrics in COMPARISONS:
+        if a not in names or b not in names:
             continue
-        model = SMF.load(out / f"{name}.pt")
-        kp = seq.keypoints if model.config.keypoint_dim == 3 else seq.keypoints_2d
-        with torch.no_grad():
-            ctx = model.prepare(seq.rest_vertices, seq.faces)
-            posed, _ = model.posed_jacobians(ctx, model.check_keypoints(kp))
-            corrected = model.correction(posed, ctx.J0)
-            gt = ctx.solver.jacobians(torch.as_tensor(seq.vertices, dtype=torch.float32))
-        report["methods"][name] = {
-            "twin": twin, "loss": final_loss(name), "twin_loss": final_loss(twin),
-            "corrective_norm": norm(corrected.correctives),
-            "posed_jacobian_error": norm(posed - gt),
-            "corrected_jacobian_error": norm(corrected.jacobians - gt)}
-    return report
+        for k in metrics:
+            d = paired_difference(results, a, b, k)
+            comparisons.append({**d, "a_name": a, "b_name": b, "metric": k})
+    md = comparison_table(comparisons) + (
+        "\n\nA - B: mean paired difference over seeds and sequences; the interval: 95% "
+        "bootstrap over seeds and sequences (4,000 resamples); lower is better.")
+    return {"seeds": seeds, "summary": summary, "comparisons": comparisons,
+            "methods_markdown": table, "markdown": md}
+
+
+def long_sequence(out: Path, args, methods) -> None:
+    from smf_lite.__main__ import main as smf_main
+
+    seed = args.seeds[0]
+    specs = [a for m in methods for a in ("--checkpoint", f"{m}={out / f'seed{seed}' / f'{m}.pt'}")]
+    cmd = ["evaluate", *specs, "--preset", args.preset, "--threads", str(args.threads),
+           "--split", "long", "--long-frames", str(args.long_frames),
+           "--json", str(out / "long.json"), "--drift-plot", str(out / "drift.png")]
+    if args.data:
+        cmd += ["--data", args.data]
+    smf_main(cmd)
 
 
 if __name__ == "__main__":

@@ -57,6 +57,12 @@ def add_train_arguments(p):
                    help="NJF-style baseline: f_D reads raw keypoint displacements")
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
     p.add_argument("--deformation-steps", type=int, default=None, help="override stage-2 steps")
+    p.add_argument("--correction", action="store_true",
+                   help="the full model: after stages 1-2, stage 3 trains the temporal "
+                        "correction on the dynamic part (needs a dataset built with soft "
+                        "dynamics, the default)")
+    p.add_argument("--correction-steps", type=int, default=None,
+                   help="override stage-3 steps")
     p.add_argument("--threads", type=int, default=1, help="torch threads (shared CPUs: keep 1)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the initial weights and the training batches")
@@ -84,6 +90,11 @@ def run_train(args) -> Path:
     if args.deformation_steps is not None:
         preset = dataclasses.replace(preset, deformation_steps=args.deformation_steps)
     names = list(dataset.keypoint_names)
+    if args.correction_steps is not None:
+        preset = dataclasses.replace(preset, correction_steps=args.correction_steps)
+    if args.correction and train[0].skinned_vertices is None:
+        raise ValueError(f"--correction: the dataset at {dataset.root} has no skinned_vertices "
+                         "(it was built with --dynamics none); stage 3 learns the dynamic part")
     config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
                        keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes)
     torch.manual_seed(args.seed)
@@ -93,19 +104,25 @@ def run_train(args) -> Path:
     print(f"training on {len(train)} sequences of {dataset.root} "
           f"({sum(s.n_frames for s in train)} frames); stage checkpoints in {work}")
     result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,
-                       seed=args.seed)
+                       seed=args.seed, correction=args.correction)
+    model = result["model"]
     seconds = time.perf_counter() - t0
+    method = "per_frame_codes" if config.use_kinetic_codes else "njf_per_frame"
+    if args.correction:
+        method = ("smf_3d" if args.keypoint_dim == 3 else "smf_2d") if config.use_kinetic_codes \
+            else "smf_no_codes"
+    stages = ("kinetic", "deformation", "correction")
     extra = {
-        "method": "per_frame_codes" if config.use_kinetic_codes else "njf_per_frame",
+        "method": method,
         "command": "python -m smf_lite " + " ".join(sys.argv[1:]) if sys.argv else "",
         "preset": args.preset, "seed": args.seed, "dataset": str(dataset.root),
         "train_sequences": len(train), "training_preset": dataclasses.asdict(preset),
         "wall_seconds": seconds,
         "stage_seconds": {k: (v.elapsed if v is not None else 0.0)
-                          for k, v in result.items() if k in ("kinetic", "deformation")},
+                          for k, v in result.items() if k in stages},
         "torch_threads": torch.get_num_threads(), "smf_lite_version": __version__,
         "final_losses": {k: v.history[-1] for k, v in result.items()
-                         if k in ("kinetic", "deformation") and v is not None and v.history},
+                         if k in stages and v is not None and v.history},
     }
     model.save(out, extra=extra)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) after {seconds:.0f} s")

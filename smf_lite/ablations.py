@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -36,22 +37,17 @@ import torch
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.training import (
-    JACOBIAN_WEIGHT,
     TRAINING_PRESETS,
-    FrameWindows,
     TrainerConfig,
-    deformation_stage,
-    kinetic_code_stage,
-    train_on_crops,
+    TrainingPreset,
+    end_to_end_stage,
+    train_smf,
 )
 
 __all__ = [
     "ABLATIONS",
     "SWITCHES",
-    "CorrectionWindows",
-    "StageSteps",
     "ablation_config",
-    "end_to_end_stage",
     "train_methods",
 ]
 
@@ -99,85 +95,7 @@ ABLATIONS: dict[str, SMFConfig] = {name: ablation_config(name) for name in SWITC
 """Method name -> its SMFConfig on the default sizes."""
 
 
-# ----------------------------------------------------------------------------- stage 3
-
-
-class CorrectionWindows(FrameWindows):
-    """Random crops of ``frames`` consecutive frames (several windows), for stage 3.
-
-    A crop starts at frame 0 with probability ``p_start`` (the test-time situation: the
-    corrective state is zero at the sequence's first frame), else anywhere. Each batch is
-    ``(sequence_index, start, stop)``; one epoch = ``batches`` crops.
-    """
-
-    def __init__(self, lengths, frames: int, batches: int = 50, p_start: float = 0.5, seed=0):
-        if not isinstance(frames, int) or frames < 1:
-            raise ValueError(f"frames must be a positive int, got {frames!r}")
-        super().__init__(lengths, window=frames, batches=batches, seed=seed, p_start=p_start)
-        self.frames = frames
-
-
-def end_to_end_stage(model: SMF, sequences, config: TrainerConfig, frames: int = 64,
-                     jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(), prepared=None):
-    """Stage 3: f_D (with its PointNet) and, if present, the correction, end to end.
-
-    The kinetic codes stay frozen. Each step runs f_D, the temporal correction and the
-    Poisson solve on a crop of ``frames`` consecutive frames of one sequence (a few
-    windows, so the correction sees a previous window) and minimises the paper's loss,
-    vertex + ``jacobian_weight`` * Jacobian (Eq. 14). On a model without correction the
-    same loop is plain per-frame training on the same crops (the fair comparison).
-
-    Parameters
-    ----------
-    model : SMF
-    sequences : list of sequences (``vertices``, ``faces``, ``rest_vertices``,
-        ``keypoints`` / ``keypoints_2d``)
-    config : TrainerConfig
-    frames : int
-        Crop length (e.g. 2 windows of ``model.config.correction.window`` frames).
-    prepared : list of PreparedSequence, optional
-        Reuse what :meth:`SMF.prepare_training_sequences` returned.
-
-    Returns
-    -------
-    Trainer
-    """
-    model.freeze_kinetic_codes()
-    if prepared is None:
-        prepared = model.prepare_training_sequences(sequences)
-    data = CorrectionWindows([p.n_frames for p in prepared], frames=frames,
-                             batches=max(1, min(100, config.max_steps)), seed=config.seed)
-    return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
-
-
 # ----------------------------------------------------------------------------- all stages
-
-
-_SMALL = TRAINING_PRESETS["small"]
-
-
-@dataclasses.dataclass
-class StageSteps:
-    """Optimiser steps and settings per training stage (one budget for every method).
-
-    The defaults are the budget of ``benchmarks/ablation_table.py``: stages 1 and 2 take
-    their steps, learning rates and window from ``TRAINING_PRESETS["small"]`` (what
-    ``python -m smf_lite train --preset small`` runs; 4,000 autoencoder steps instead of
-    800 cut its held-out reconstruction error from 3.3 to 2.4 cm per keypoint), then 300
-    steps of stage 3 on two-window crops (about 40 min per group of methods on one core).
-    """
-
-    kinetic: int = _SMALL.kinetic_steps  # stage 1, the autoencoder
-    kinetic_lr: float = _SMALL.kinetic_lr  # stage 1 Adam learning rate
-    deformation: int = _SMALL.deformation_steps  # stage 2, f_D per frame on short windows
-    deformation_lr: float = _SMALL.deformation_lr  # stage 2 Adam learning rate
-    deformation_window: int = _SMALL.window  # frames per stage-2 crop
-    deformation_crops: int = _SMALL.crops_per_batch  # stage-2 crops per step
-    deformation_same_mesh: bool = _SMALL.same_mesh  # a step's crops come from one body
-    end_to_end: int = 300  # stage 3 (or, per-frame methods, more of stage 2 on the same crops)
-    end_to_end_lr: float = 1e-3  # stage 3 Adam learning rate
-    end_to_end_frames: int = 64  # frames per stage-3 step (two windows of W = 32)
-    seed: int = 0
 
 
 def _trunk_key(cfg: SMFConfig) -> tuple:
@@ -185,16 +103,20 @@ def _trunk_key(cfg: SMFConfig) -> tuple:
 
 
 def train_methods(names, sequences, base: SMFConfig | None = None,
-                  steps: StageSteps | None = None, out_dir=None, progress: bool = True,
-                  callbacks=()) -> dict:
+                  preset: TrainingPreset | None = None, seed: int = 0, out_dir=None,
+                  progress: bool = True, callbacks=()) -> dict:
     """Train several methods (keys of :data:`SWITCHES`) with shared early stages.
 
     Methods that read the same motion input (codes or raw displacements, D = 2 or 3)
-    share stage 1 and stage 2: both are trained once into a per-frame "trunk". Each method
-    then starts from the trunk's weights and gets ``steps.end_to_end`` more steps on crops
-    of ``steps.end_to_end_frames`` frames: end to end with the correction (stage 3) for the
-    SMF methods, per frame for the others. So every method sees the same data and the
-    same number of f_D updates; the only difference is the switch.
+    share stages 1 and 2: both are trained once into a per-frame "trunk", exactly what
+    ``python -m smf_lite train --seed SEED`` trains (:func:`smf_lite.training.train_smf`).
+    A method with a correction then gets stage 3 from the trunk's weights
+    (:func:`~smf_lite.training.end_to_end_stage`, ``preset.correction_steps`` steps on
+    crops of ``preset.correction_frames`` frames). On the dynamic part (the default
+    ``preset.correction_target``) f_D stays frozen, so a per-frame method *is* its trunk
+    and each SMF method differs from its per-frame twin by the correction alone; with
+    ``"vertices"`` (the paper's end-to-end loss) per-frame methods get the same stage-3
+    steps on the same crops, so every method gets the same number of f_D updates.
 
     Parameters
     ----------
@@ -205,9 +127,13 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
     sequences : list of training sequences
     base : SMFConfig, optional
         Sizes and keypoint layout shared by all methods.
-    steps : StageSteps, optional
+    preset : TrainingPreset, optional
+        The budget of every stage (default ``TRAINING_PRESETS["small"]``).
+    seed : int
+        Seeds initial weights and data order of every stage (the same for every method).
     out_dir : path, optional
-        Checkpoints of every stage (an interrupted run resumes).
+        Checkpoints of every stage (an interrupted run resumes): ``trunk_<kind>/`` holds a
+        trunk's stages as ``train --work`` does, ``<method>_correction_last.pt`` stage 3.
     progress : bool
     callbacks : list of Callback, passed to every stage
 
@@ -215,7 +141,7 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
     -------
     dict name -> (SMF in eval mode, info dict with ``seconds`` and ``history`` per stage)
     """
-    steps = steps or StageSteps()
+    preset = preset or TRAINING_PRESETS["small"]
     if isinstance(names, dict):  # your own variants: name -> SMFConfig
         configs = dict(names)
         for name, cfg in configs.items():
@@ -230,10 +156,7 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
     sequences = list(sequences)
     if not sequences:
         raise ValueError("train_methods needs at least one training sequence")
-
-    def tconfig(stage, n, lr):
-        return TrainerConfig(max_steps=n, lr=lr, name=stage, progress=progress, seed=steps.seed,
-                             out_dir=None if out_dir is None else str(out_dir))
+    out_dir = None if out_dir is None else Path(out_dir)
 
     trunks = {}
     for name in names:
@@ -243,29 +166,15 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
         codes, D = key
         tag = f"trunk_{'codes' if codes else 'raw'}_{D}d"
         cfg = dataclasses.replace(configs[name], use_correction=False, correction=None)
-        torch.manual_seed(steps.seed)
+        torch.manual_seed(seed)
         trunk = SMF(cfg)
-        info = {"seconds": {}, "history": {}}
-        kp = [np.asarray(s.keypoints if D == 3 else s.keypoints_2d, dtype=np.float32)
-              for s in sequences]
-        t0 = time.perf_counter()
-        if codes:
-            tr = kinetic_code_stage(trunk.kinetic, kp,
-                                    tconfig(f"{tag}_kinetic", steps.kinetic, steps.kinetic_lr),
-                                    callbacks=callbacks)
-            info["history"]["kinetic"] = tr.history
-        else:
-            trunk.kinetic.fit_scale(kp)  # raw displacements are still divided by the scale
-        info["seconds"]["kinetic"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        tr = deformation_stage(trunk, sequences,
-                               tconfig(f"{tag}_deformation", steps.deformation,
-                                       steps.deformation_lr),
-                               window=steps.deformation_window, callbacks=callbacks,
-                               crops_per_batch=steps.deformation_crops,
-                               same_mesh=steps.deformation_same_mesh)
-        info["history"]["deformation"] = tr.history
-        info["seconds"]["deformation"] = time.perf_counter() - t0
+        result = train_smf(trunk, sequences, preset,
+                           out_dir=None if out_dir is None else str(out_dir / tag),
+                           progress=progress, callbacks=callbacks, seed=seed)
+        info = {"seconds": {k: (result[k].elapsed if result[k] is not None else 0.0)
+                            for k in ("kinetic", "deformation")},
+                "history": {k: (result[k].history if result[k] is not None else [])
+                            for k in ("kinetic", "deformation")}}
         trunks[key] = (trunk.state_dict(), info, trunk.prepare_training_sequences(sequences))
 
     out = {}
@@ -274,20 +183,24 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
         # the trunk's prepared sequences hold its (frozen) codes: the same for every model
         # that starts from the trunk's weights
         state, trunk_info, prepared = trunks[_trunk_key(cfg)]
-        torch.manual_seed(steps.seed)
+        torch.manual_seed(seed)
         model = SMF(cfg)
         result = model.load_state_dict(state, strict=False)
         assert not result.unexpected_keys and all(
             k.startswith("correction.") for k in result.missing_keys), result
         t0 = time.perf_counter()
-        tr = end_to_end_stage(model, sequences,
-                              tconfig(f"{name}_end_to_end", steps.end_to_end, steps.end_to_end_lr),
-                              frames=steps.end_to_end_frames, callbacks=callbacks,
-                              prepared=prepared)
-        info = {"method": name, "seconds": {**trunk_info["seconds"],
-                                            "end_to_end": time.perf_counter() - t0},
-                "history": {**trunk_info["history"], "end_to_end": tr.history}}
+        history = []
+        if model.correction is not None or preset.correction_target == "vertices":
+            config = TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
+                                   name=f"{name}_correction", progress=progress, seed=seed,
+                                   out_dir=None if out_dir is None else str(out_dir))
+            history = end_to_end_stage(model, sequences, config,
+                                       frames=preset.correction_frames, callbacks=callbacks,
+                                       prepared=prepared,
+                                       target=preset.correction_target).history
+        info = {"method": name, "seed": seed,
+                "seconds": {**trunk_info["seconds"], "correction": time.perf_counter() - t0},
+                "history": {**trunk_info["history"], "correction": history}}
         model.eval()
         out[name] = (model, info)
     return out
-

@@ -13,8 +13,12 @@ The stages of SMF (paper Sec. 3):
 * stage 1, :func:`kinetic_code_stage`: the kinetic-code autoencoder alone (Eq. 6);
 * stage 2, :func:`deformation_stage`: the per-frame deformation f_D with the encoder
   frozen, loss = vertex + ``JACOBIAN_WEIGHT`` * Jacobian (Eq. 11, alpha = 0.05);
-* stage 3 (end to end with the temporal correction) reuses :class:`Trainer` with its own
-  step function (see ``smf_lite.models.correction``).
+* stage 3, :func:`end_to_end_stage`: the temporal correction on crops of several
+  windows; by default f_D stays frozen and the correction fits the ground truth's
+  dynamic part (what no per-frame function of the pose explains), or, as in the paper,
+  everything end to end on the vertices (``target="vertices"``).
+
+:func:`train_smf` runs them in order with the budget of a :class:`TrainingPreset`.
 
 The stage helpers take *sequences* duck-typed: any object with ``keypoints`` (T, K, D)
 (and, for stage 2, ``vertices`` (T, n, 3), ``rest_vertices`` (n, 3), ``faces`` (m, 3)).
@@ -35,8 +39,10 @@ from smf_lite.checkpoint import atomic_torch_save
 
 __all__ = [
     "JACOBIAN_WEIGHT",
+    "STAGE3_TARGETS",
     "TRAINING_PRESETS",
     "Callback",
+    "CorrectionWindows",
     "FrameWindows",
     "KeypointBatches",
     "LambdaCallback",
@@ -44,11 +50,14 @@ __all__ = [
     "TrainerConfig",
     "TrainingPreset",
     "deformation_stage",
+    "dynamic_part_loss",
+    "end_to_end_stage",
     "kinetic_code_stage",
     "plot_history",
     "train_on_crops",
     "train_smf",
     "vertex_jacobian_loss",
+    "with_correction",
 ]
 
 JACOBIAN_WEIGHT = 0.05  # alpha of the paper's loss: L = L_vertex + alpha * L_Jacobian (Eq. 11)
@@ -456,6 +465,129 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
     return trainer
 
 
+# ====================================================================== stage 3
+
+
+class CorrectionWindows(FrameWindows):
+    """Random crops of ``frames`` consecutive frames (several windows), for stage 3.
+
+    A crop starts at frame 0 with probability ``p_start`` (the test-time situation: the
+    corrective state is zero at the sequence's first frame), else anywhere. Each batch is
+    ``(sequence_index, start, stop)``; one epoch = ``batches`` crops.
+    """
+
+    def __init__(self, lengths, frames: int, batches: int = 50, p_start: float = 0.5, seed=0):
+        if not isinstance(frames, int) or frames < 1:
+            raise ValueError(f"frames must be a positive int, got {frames!r}")
+        super().__init__(lengths, window=frames, batches=batches, seed=seed, p_start=p_start)
+        self.frames = frames
+
+
+STAGE3_TARGETS = ("dynamic_part", "vertices")
+"""What stage 3 fits: the dynamic part (default) or, as in the paper, the vertices."""
+
+
+def dynamic_part_loss(model, p, start: int, stop: int, face_term,
+                      jacobian_weight: float = JACOBIAN_WEIGHT):
+    """Stage-3 loss on the dynamic part of frames [start, stop) of a prepared sequence.
+
+    The correction's own contribution, X - X_static (its output minus the same frames'
+    quasi-static prediction, a linear function of the correctives), is fitted to the
+    ground truth's dynamic part, X_gt - X_skinned, with the paper's vertex + Jacobian
+    loss. Returns (loss, logs)."""
+    if p.skinned is None:
+        raise ValueError("stage 3 with target='dynamic_part' needs sequences with "
+                         "skinned_vertices (a dataset built with --dynamics soft)")
+    X, J, X_static, J_static = model.forward_prepared(p, start, stop, face_term=face_term,
+                                                      return_static=True)
+    X_gt, X_sk = p.vertices[start:stop], p.skinned[start:stop]
+    solver = p.ctx.solver
+    J_dyn_gt = solver.jacobians(X_gt) - solver.jacobians(X_sk)
+    # in cm^2: the dynamic part is millimetres, so in m^2 its gradients (~1e-10) would sit
+    # below Adam's epsilon (1e-8) and the optimiser would barely move
+    loss, logs = vertex_jacobian_loss(DYNAMIC_LOSS_SCALE * (X - X_static),
+                                      DYNAMIC_LOSS_SCALE * (X_gt - X_sk),
+                                      DYNAMIC_LOSS_SCALE * (J - J_static),
+                                      DYNAMIC_LOSS_SCALE * J_dyn_gt, jacobian_weight)
+    return loss, logs
+
+
+DYNAMIC_LOSS_SCALE = 100.0
+"""Stage 3 on the dynamic part measures it in centimetres (see :func:`dynamic_part_loss`)."""
+
+DYNAMIC_JACOBIAN_WEIGHT = 0.0
+"""alpha of stage 3 on the dynamic part. The default correction's corrective is the
+gradient of a displacement field, so the vertex term already fits its Jacobians; the
+ground truth's Jacobian difference is dominated by face-level strain that no smooth
+displacement has (on one jump, fitting it raised the vertex error), so it is left out."""
+
+
+def end_to_end_stage(model, sequences, config: TrainerConfig, frames: int = 64,
+                     jacobian_weight: float | None = None, callbacks=(), prepared=None,
+                     target: str = "dynamic_part"):
+    """Stage 3: the temporal correction on crops of several windows.
+
+    The kinetic codes stay frozen. Each step runs f_D, the temporal correction and the
+    Poisson solve on a crop of ``frames`` consecutive frames of one sequence (a few
+    windows, so the correction sees a previous window).
+
+    ``target="dynamic_part"`` (default): f_D stays frozen too (the per-frame twin is the
+    stage-2 model itself) and only the correction is trained, on the ground truth's
+    dynamic part (:func:`dynamic_part_loss`): what no per-frame function of the pose can
+    explain. Fitting the vertices instead would also teach the correction f_D's own
+    per-frame errors wherever a window predicts them, which is not dynamics.
+    ``target="vertices"``: the paper's end-to-end training, f_D and the correction on the
+    vertex + ``jacobian_weight`` * Jacobian loss (Eq. 14); on a model without correction
+    the same loop is plain per-frame training on the same crops.
+
+    Parameters
+    ----------
+    model : SMF
+    sequences : list of sequences (``vertices``, ``faces``, ``rest_vertices``,
+        ``keypoints`` / ``keypoints_2d``)
+    config : TrainerConfig
+    frames : int
+        Crop length (e.g. 2 windows of ``model.config.correction.window`` frames).
+    prepared : list of PreparedSequence, optional
+        Reuse what :meth:`SMF.prepare_training_sequences` returned.
+
+    Returns
+    -------
+    Trainer
+    """
+    if target not in STAGE3_TARGETS:
+        raise ValueError(f"target must be one of {STAGE3_TARGETS}, got {target!r}")
+    if jacobian_weight is None:
+        jacobian_weight = DYNAMIC_JACOBIAN_WEIGHT if target == "dynamic_part" else JACOBIAN_WEIGHT
+    model.freeze_kinetic_codes()
+    if prepared is None:
+        prepared = model.prepare_training_sequences(sequences)
+    data = CorrectionWindows([p.n_frames for p in prepared], frames=frames,
+                             batches=max(1, min(100, config.max_steps)), seed=config.seed)
+    if target == "vertices":
+        return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
+    if model.correction is None:
+        raise ValueError("stage 3 with target='dynamic_part' trains the correction, but the "
+                         "model has none (use_correction=False)")
+    for p in model.deformation.parameters():
+        p.requires_grad_(False)
+
+    def step_fn(m, batch):
+        i, start, stop = batch
+        with torch.no_grad():
+            face_term = m.deformation.face_term(prepared[i].ctx)
+        return dynamic_part_loss(m, prepared[i], start, stop, face_term, jacobian_weight)
+
+    trainer = Trainer(config, model, step_fn, data,
+                      parameters=list(model.correction.parameters()), callbacks=callbacks)
+    try:
+        trainer.fit()
+    finally:
+        for p in model.deformation.parameters():
+            p.requires_grad_(True)
+    return trainer
+
+
 # ====================================================================== presets, pipeline
 @dataclass
 class TrainingPreset:
@@ -471,6 +603,10 @@ class TrainingPreset:
     window: int = 16               # frames per stage-2 crop
     crops_per_batch: int = 1       # stage-2 crops (from random sequences) per step
     same_mesh: bool = False        # the crops of a step come from one body (shared work)
+    correction_steps: int = 300    # stage 3 optimiser steps (models with a correction)
+    correction_lr: float = 3e-3
+    correction_frames: int = 64    # frames per stage-3 crop: two windows of W = 32
+    correction_target: str = "dynamic_part"  # what stage 3 fits (see end_to_end_stage)
 
 
 TRAINING_PRESETS = {
@@ -482,11 +618,15 @@ TRAINING_PRESETS = {
 
 
 def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, progress=True,
-              callbacks=(), seed: int = 0):
-    """Stage 1 then stage 2 on ``train_sequences`` (duck-typed, see module docstring).
+              callbacks=(), seed: int = 0, correction: bool = False):
+    """Stages 1 and 2 on ``train_sequences`` (duck-typed, see module docstring), then with
+    ``correction`` stage 3 (:func:`end_to_end_stage`, on the dynamic part).
 
-    With ``out_dir`` both stages checkpoint there and resume after an interruption.
-    Returns ``{"kinetic": Trainer or None, "deformation": Trainer, "seconds": float}``.
+    With ``out_dir`` every stage checkpoints there and resumes after an interruption.
+    With ``correction`` a model without one gets the default correction after stage 2
+    (a new :class:`~smf_lite.models.SMF` holding the per-frame weights).
+    Returns ``{"model": the trained SMF, "kinetic": Trainer or None, "deformation":
+    Trainer, "correction": Trainer or None, "seconds": float}``.
     """
     t0 = time.perf_counter()
     sequences = list(train_sequences)
@@ -510,5 +650,37 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
         window=preset.window, callbacks=callbacks, crops_per_batch=preset.crops_per_batch,
         same_mesh=preset.same_mesh)
+    tc = None
+    if correction:
+        if model.correction is None:
+            torch.manual_seed(seed)  # the correction's initial weights: from the seed alone
+            model = with_correction(model)
+        tc = end_to_end_stage(
+            model, sequences,
+            TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
+                          out_dir=out_dir, name="stage3_correction", progress=progress,
+                          seed=seed),
+            frames=preset.correction_frames, callbacks=callbacks,
+            target=preset.correction_target)
     model.eval()
-    return {"kinetic": kin, "deformation": fd, "seconds": time.perf_counter() - t0}
+    return {"model": model, "kinetic": kin, "deformation": fd, "correction": tc,
+            "seconds": time.perf_counter() - t0}
+
+
+def with_correction(model, correction=None):
+    """A new SMF: ``model``'s config with the temporal correction on (``correction``, a
+    CorrectionConfig, default the defaults) and ``model``'s weights; the correction starts
+    as built (its output layer at zero: the per-frame result, unchanged)."""
+    import dataclasses
+
+    from smf_lite.models import SMF
+    from smf_lite.models.correction import CorrectionConfig
+
+    config = dataclasses.replace(model.config, use_correction=True,
+                                 correction=correction or CorrectionConfig())
+    out = SMF(config)
+    result = out.load_state_dict(model.state_dict(), strict=False)
+    if result.unexpected_keys or not all(k.startswith("correction.")
+                                         for k in result.missing_keys):
+        raise ValueError(f"with_correction: the weights do not fit: {result}")
+    return out.to(next(model.parameters()).device)

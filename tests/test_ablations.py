@@ -7,22 +7,14 @@ import pytest
 import torch
 import trimesh
 
-from smf_lite.ablations import (
-    ABLATIONS,
-    SWITCHES,
-    CorrectionWindows,
-    StageSteps,
-    ablation_config,
-    end_to_end_stage,
-    train_methods,
-)
+from smf_lite.ablations import ABLATIONS, SWITCHES, ablation_config, train_methods
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
-from smf_lite.training import TrainerConfig
+from smf_lite.training import CorrectionWindows, TrainerConfig, TrainingPreset, end_to_end_stage
 
 K = 4
-SMALL_CORRECTION = CorrectionConfig(window=4, augment=8, width=8, heads=2, hidden=16)
+SMALL_CORRECTION = CorrectionConfig(window=4, augment=8, width=8, heads=2, hidden=16, leak=2.0)
 
 
 def _base():
@@ -77,13 +69,15 @@ class Seq:
     rest_vertices: np.ndarray
     keypoints: np.ndarray
     keypoints_2d: np.ndarray
+    skinned_vertices: np.ndarray
     motion: str = "bend"
     body: str = "cylinder"
 
 
 @pytest.fixture(scope="module")
 def sequences():
-    """A cylinder bending back and forth (a real, if simple, deforming mesh sequence)."""
+    """A cylinder bending back and forth (a real, if simple, deforming mesh sequence); its
+    tip also lags the bend's acceleration by two frames (a stand-in for soft tissue)."""
     m = trimesh.creation.cylinder(radius=0.1, height=1.0, sections=10)
     m = m.subdivide()
     V, F = np.asarray(m.vertices), np.asarray(m.faces)
@@ -97,35 +91,65 @@ def sequences():
         X[..., 0] = V[None, :, 0] * np.cos(a) + z[None] * np.sin(a) * 0.5
         idx = np.linspace(0, len(V) - 1, K).astype(int)
         kp = X[:, idx].astype(np.float32)
-        out.append(Seq(X.astype(np.float32), F, V.astype(np.float32), kp, kp[..., :2].copy()))
+        accel = np.gradient(np.gradient(angle))                       # (T,) per frame^2
+        lag = np.concatenate([np.zeros(2), accel[:-2]])
+        dynamic = X.copy()
+        dynamic[..., 1] -= 2.0 * lag[:, None] * z[None] ** 2           # the tip wobbles
+        out.append(Seq(dynamic.astype(np.float32), F, V.astype(np.float32), kp,
+                       kp[..., :2].copy(), X.astype(np.float32)))
     return out
 
 
-def test_end_to_end_stage_lowers_the_loss(sequences):
+@pytest.mark.parametrize("target", ["vertices", "dynamic_part"])
+def test_end_to_end_stage_lowers_the_loss(sequences, target):
     torch.manual_seed(0)
     model = SMF(ablation_config("smf_3d", _base()))
     model.kinetic.fit_scale([s.keypoints for s in sequences])
+    f_D = {k: v.clone() for k, v in model.deformation.state_dict().items()}
     tr = end_to_end_stage(model, sequences, TrainerConfig(max_steps=30, lr=3e-3, progress=False),
-                          frames=8)
+                          frames=8, target=target)
     losses = [h["loss"] for h in tr.history]
     assert len(losses) == 30
     assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
     # the correction was trained (its zero-initialised last layer moved)
     assert model.correction.dynamics.rest[-1].weight.abs().max() > 0
+    # on the dynamic part f_D stays as it was (and trainable again afterwards)
+    same = all(torch.equal(v, model.deformation.state_dict()[k]) for k, v in f_D.items())
+    assert same == (target == "dynamic_part")
+    assert all(p.requires_grad for p in model.deformation.parameters())
+
+
+def test_end_to_end_stage_bad_inputs(sequences):
+    model = SMF(ablation_config("per_frame_codes", _base()))
+    model.kinetic.fit_scale([s.keypoints for s in sequences])
+    cfg = TrainerConfig(max_steps=1, progress=False)
+    with pytest.raises(ValueError, match="target must be one of"):
+        end_to_end_stage(model, sequences, cfg, frames=8, target="dynamics")
+    with pytest.raises(ValueError, match="has none"):
+        end_to_end_stage(model, sequences, cfg, frames=8)
+    smf = SMF(ablation_config("smf_3d", _base()))
+    smf.kinetic.fit_scale([s.keypoints for s in sequences])
+    plain = [dataclasses.replace(s, skinned_vertices=None) for s in sequences]
+    with pytest.raises(ValueError, match="needs sequences with skinned_vertices"):
+        end_to_end_stage(smf, plain, cfg, frames=8)
 
 
 def test_train_methods_shares_the_trunk(sequences):
-    steps = StageSteps(kinetic=3, deformation=4, end_to_end=2, end_to_end_frames=8,
-                       deformation_window=4)
+    preset = TrainingPreset("test", kinetic_steps=3, deformation_steps=4, window=4,
+                            correction_steps=2, correction_frames=8)
     out = train_methods(["per_frame_codes", "smf_3d", "njf_per_frame"], sequences, base=_base(),
-                        steps=steps, progress=False)
+                        preset=preset, progress=False)
     assert set(out) == {"per_frame_codes", "smf_3d", "njf_per_frame"}
     codes, smf, njf = (out[n][0] for n in ("per_frame_codes", "smf_3d", "njf_per_frame"))
     # same stage-1 autoencoder for the two methods on codes
     for (k, a), (_, b) in zip(codes.kinetic.state_dict().items(), smf.kinetic.state_dict().items()):
         assert torch.equal(a, b), k
     assert smf.correction is not None and codes.correction is None and njf.correction is None
-    assert out["smf_3d"][1]["history"]["end_to_end"][-1]["step"] == 2
+    assert out["smf_3d"][1]["history"]["correction"][-1]["step"] == 2
+    assert out["per_frame_codes"][1]["history"]["correction"] == []  # f_D frozen: the trunk
+    for (k, a), (_, b) in zip(codes.deformation.state_dict().items(),
+                              smf.deformation.state_dict().items()):
+        assert torch.equal(a, b), k
     X = smf.animate(sequences[0].rest_vertices, sequences[0].faces, sequences[0].keypoints)
     assert X.shape == sequences[0].vertices.shape and np.isfinite(X).all()
     with pytest.raises(ValueError, match="unknown method"):
@@ -151,11 +175,11 @@ def test_checkpoint_round_trip_keeps_the_switches(tmp_path, sequences):
 def test_train_methods_accepts_own_configs(sequences):
     cfg = ablation_config("smf_3d", _base())
     flipped = dataclasses.replace(cfg, correction=dataclasses.replace(cfg.correction,
-                                                                      carry_state=True))
-    steps = StageSteps(kinetic=2, deformation=2, end_to_end=1, end_to_end_frames=8,
-                       deformation_window=4)
-    out = train_methods({"a": cfg, "b": flipped}, sequences, steps=steps, progress=False)
-    assert out["b"][0].config.correction.carry_state is True
-    assert out["a"][0].config.correction.carry_state is False
+                                                                      carry_state=False))
+    preset = TrainingPreset("test", kinetic_steps=2, deformation_steps=2, window=4,
+                            correction_steps=1, correction_frames=8)
+    out = train_methods({"a": cfg, "b": flipped}, sequences, preset=preset, progress=False)
+    assert out["b"][0].config.correction.carry_state is False
+    assert out["a"][0].config.correction.carry_state is True
     with pytest.raises(TypeError, match=r"names\['x'\] must be an SMFConfig"):
-        train_methods({"x": "smf_3d"}, sequences, steps=steps)
+        train_methods({"x": "smf_3d"}, sequences, preset=preset)

@@ -13,7 +13,8 @@ from smf_lite.models.correction import (
     window_bounds,
 )
 
-TINY = {"window": 4, "augment": 3, "width": 4, "heads": 2, "hidden": 8, "depth": 2, "time_features": 4}
+TINY = {"window": 4, "augment": 3, "width": 4, "heads": 2, "hidden": 8, "depth": 2, "time_features": 4,
+        "drive": False, "face_features": False, "leak": 0.0, "output": "jacobian"}  # the paper
 
 
 def _random_last_layer(model, scale=0.3, seed=0):
@@ -297,3 +298,94 @@ def test_gradcheck_sees_the_truncation():
         ok = torch.autograd.gradcheck(window1(model), (first,), eps=1e-6, atol=1e-7,
                                       fast_mode=True, raise_exception=False)
         assert ok is expected, detach
+
+
+# ----------------------------------------------------------------- smf_lite's additions
+
+FULL = dict(TINY, drive=True, face_features=True, leak=2.0, carry_state=True)
+
+
+def _smooth_clip(T, m, seed=0):
+    """Posed Jacobians, drive and face features that vary smoothly over T frames."""
+    g = torch.Generator().manual_seed(seed)
+    t = torch.arange(T, dtype=torch.float32)[:, None, None]
+    phase = torch.rand(1, m, 1, generator=g) * 6.28
+    J0 = torch.eye(3).expand(m, 3, 3).clone()
+    J = J0 + 0.2 * torch.sin(0.15 * t[..., None] + phase[..., None]) * torch.ones(3, 3)
+    drive = torch.cos(0.15 * t + phase) * torch.tensor([0.0, 0.0, 1.0])
+    features = torch.randn(m, 5, generator=g)
+    return J, J0, drive, features
+
+
+def test_leak_bounds_the_carried_state():
+    """d y / dt = c - lambda y: y tends to c / lambda, never beyond, over any length."""
+    cfg = CorrectionConfig(**dict(TINY, leak=2.0, carry_state=True))
+    model = TemporalCorrection(cfg)
+    c = torch.linspace(-1, 1, cfg.state_dim)
+    with torch.no_grad():
+        model.dynamics.rest[-1].weight.zero_()
+        model.dynamics.rest[-1].bias.copy_(c)
+    J, J0 = _posed(200, 2)
+    states = model(J, J0, return_states=True).states
+    limit = (c / cfg.leak).abs()
+    assert (states.abs() <= limit + 1e-5).all()
+    assert torch.allclose(states[-1, 0], c / cfg.leak, atol=1e-3)  # reached
+    undamped = TemporalCorrection(CorrectionConfig(**dict(TINY, leak=0.0, carry_state=True)))
+    undamped.load_state_dict(model.state_dict())
+    assert undamped(J, J0, return_states=True).states.abs().max() > 10 * limit.max()
+
+
+def test_corrective_is_continuous_across_window_borders():
+    """On a smooth clip the corrective's jump at a window border is no larger than its
+    largest step inside a window (carried, leaky state); the paper's reset is not."""
+    torch.manual_seed(3)
+    T, m = 40, 6
+    J, J0, drive, features = _smooth_clip(T, m)
+    model = TemporalCorrection(CorrectionConfig(**FULL), face_dim=5)
+    _random_last_layer(model, scale=0.5)
+    C = model(J, J0, drive=drive, face_features=features).correctives
+    steps = (C[1:] - C[:-1]).flatten(1).norm(dim=-1)  # step k -> k + 1
+    W = FULL["window"]
+    border = torch.zeros(T - 1, dtype=torch.bool)
+    border[W - 1::W] = True  # from the last frame of a window to the first of the next
+    assert steps[border].max() <= steps[~border].max()
+    reset = TemporalCorrection(CorrectionConfig(**dict(FULL, carry_state=False)), face_dim=5)
+    reset.load_state_dict(model.state_dict())
+    C = reset(J, J0, drive=drive, face_features=features).correctives
+    steps = (C[1:] - C[:-1]).flatten(1).norm(dim=-1)
+    assert steps[border].max() > 1.5 * steps[~border].max()
+
+
+def test_drive_and_face_features_are_read():
+    torch.manual_seed(4)
+    J, J0, drive, features = _smooth_clip(9, 4)
+    model = TemporalCorrection(CorrectionConfig(**FULL), face_dim=5)
+    _random_last_layer(model)
+    base = model(J, J0, drive=drive, face_features=features).correctives
+    assert not torch.allclose(model(J, J0, drive=-drive, face_features=features).correctives, base)
+    assert not torch.allclose(model(J, J0, drive=drive, face_features=-features).correctives, base)
+
+
+def test_missing_drive_or_features_are_named():
+    J, J0, drive, features = _smooth_clip(5, 3)
+    model = TemporalCorrection(CorrectionConfig(**FULL), face_dim=5)
+    with pytest.raises(ValueError, match="drive must have shape"):
+        model(J, J0, face_features=features)
+    with pytest.raises(ValueError, match="face_features must have shape"):
+        model(J, J0, drive=drive)
+    with pytest.raises(ValueError, match="face_dim"):
+        TemporalCorrection(CorrectionConfig(**FULL))
+    for bad in (-1.0, float("nan"), 4.0):  # window is 4
+        with pytest.raises(ValueError, match="leak"):
+            CorrectionConfig(**dict(TINY, leak=bad))
+
+
+def test_surface_acceleration_of_a_parabola():
+    from smf_lite.models.correction import DRIVE_SCALE, surface_acceleration
+
+    t = torch.arange(6, dtype=torch.float32)
+    V = torch.zeros(6, 3, 3)
+    V[:, :, 2] = 0.5 * 0.01 * t[:, None] ** 2  # 1 cm/frame^2 upwards, every vertex
+    a = surface_acceleration(V, torch.tensor([[0, 1, 2]]))
+    assert torch.allclose(a[..., 2], torch.full((6, 1), 0.01 * DRIVE_SCALE), atol=1e-4)
+    assert torch.count_nonzero(surface_acceleration(V[:2], torch.tensor([[0, 1, 2]]))) == 0

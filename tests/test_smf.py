@@ -278,3 +278,12 @@ def test_frame_rotations_onto_a_reference():
     torch.testing.assert_close(R[0], Q, atol=1e-5, rtol=0)
     turned = kp @ Q.T
     torch.testing.assert_close(frame_rotations(turned), frame_rotations(turned, turned[0]))
+
+
+def test_model_moves_between_devices_and_dtypes():
+    """nn.Module.to() works on the whole model (no method shadows nn.Module internals)."""
+    model = SMF(SMFConfig(n_keypoints=4))
+    model.to(torch.float64)
+    assert all(p.dtype == torch.float64 for p in model.parameters())
+    model.to("cpu", torch.float32)
+    assert all(p.dtype == torch.float32 for p in model.parameters())

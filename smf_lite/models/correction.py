@@ -65,12 +65,15 @@ from torchdiffeq import odeint
 
 __all__ = [
     "CorrectionConfig",
+    "acceleration",
     "CorrectionOutput",
     "CorrectiveDynamics",
+    "DRIVE_SCALE",
     "TemporalCorrection",
     "WindowEncoder",
     "euler_unrolled",
     "split_windows",
+    "surface_acceleration",
     "stitch_windows",
     "time_encoding",
     "window_bounds",
@@ -78,6 +81,9 @@ __all__ = [
 
 
 INTEGRATORS = ("odeint", "unrolled")
+OUTPUTS = ("jacobian", "displacement")
+DISPLACEMENT_SCALE = 0.01
+"""Metres per unit of the "displacement" output: W_p's numbers are centimetres."""
 
 
 @dataclass
@@ -92,9 +98,21 @@ class CorrectionConfig:
     depth: int = 2  # number of hidden layers of f_C
     time_features: int = 8  # sinusoidal features of t (positional encoding, f_C's t input)
     state_feedback: bool = False  # f_C reads its own state (Dupont's ANODE); False = Eq. 9
-    carry_state: bool = False  # False: every window's ODE starts at zero (Eqs. 10-11),
-    # bounded for any T; True: continue the previous window's last state (no jump at window
-    # borders, but the state can accumulate over thousands of frames)
+    carry_state: bool = True  # True: one trajectory through the sequence, each window
+    # continuing the previous window's last state (no jump at window borders; bounded by
+    # ``leak``); False: every window's ODE starts at zero (the literal Eqs. 10-11), a
+    # sawtooth that resets at every border
+    leak: float = 10.0  # lambda: the state also decays, d hat J^C / dt = f_C - lambda hat J^C
+    # (per window of time; 10 = 1/e in W/10 frames, soft tissue's own memory), so
+    # |hat J^C| <= max |f_C| / lambda for any sequence length; 0 = Eq. 9 as written
+    drive: bool = True  # E_P also reads each face's acceleration on f_D's own (uncorrected)
+    # surface, what drives secondary motion; False: the posed Jacobians only (the paper)
+    face_features: bool = True  # f_C also reads the face's rest-mesh features C (where on
+    # the body it is); False: J_0 only (the paper)
+    output: str = "displacement"  # what W_p reads off the state: "jacobian", a free 3x3
+    # corrective per face (the paper's Eq. 12); "displacement", a displacement per face
+    # (in cm), averaged onto the vertices, whose gradient is the corrective Jacobian: an
+    # integrable corrective, so the Poisson solve returns exactly that displacement
     detach_between_windows: bool = True  # truncate gradients at window borders
     fold_projection: bool = True  # Eq. 9 only: integrate W_p f_C (9 numbers per face)
     # instead of the 9 + A state; exactly equal (Euler steps and W_p are linear), about
@@ -116,6 +134,13 @@ class CorrectionConfig:
                 f"CorrectionConfig.heads must divide width, got width={self.width}, "
                 f"heads={self.heads}"
             )
+        if not isinstance(self.leak, (int, float)) or isinstance(self.leak, bool) \
+                or not math.isfinite(self.leak) or not 0 <= self.leak < self.window:
+            raise ValueError(f"CorrectionConfig.leak must be a number in [0, window), got "
+                             f"{self.leak!r}")
+        if self.output not in OUTPUTS:
+            raise ValueError(f"CorrectionConfig.output must be one of {OUTPUTS}, got "
+                             f"{self.output!r}")
         if self.integrator not in INTEGRATORS:
             raise ValueError(
                 f"CorrectionConfig.integrator must be one of {INTEGRATORS}, got {self.integrator!r}"
@@ -218,6 +243,35 @@ def time_encoding(t: torch.Tensor, n_features: int) -> torch.Tensor:
     return torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1)
 
 
+DRIVE_SCALE = 100.0
+"""Metres per frame^2 -> the units of the drive: cm per frame^2 (at 30 frames/s,
+1 cm/frame^2 = 9 m/s^2, about one g), so a landing reads about 1."""
+
+
+def acceleration(x: torch.Tensor) -> torch.Tensor:
+    """Second difference over time, x_{k+1} - 2 x_k + x_{k-1}, times :data:`DRIVE_SCALE`.
+
+    Parameters
+    ----------
+    x : (T, ...) tensor of positions (metres)
+
+    Returns
+    -------
+    (T, ...) tensor; the first and last frames take their neighbour's value; zeros if
+    T < 3 (no acceleration can be read).
+    """
+    if x.shape[0] < 3:
+        return torch.zeros_like(x)
+    a = x[2:] - 2 * x[1:-1] + x[:-2]
+    return torch.cat([a[:1], a, a[-1:]]) * DRIVE_SCALE
+
+
+def surface_acceleration(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """(T, n, 3) surface over time, (m, 3) faces -> (T, m, 3) :func:`acceleration` of the
+    face centroids."""
+    return acceleration(vertices[:, faces].mean(2))
+
+
 # ----------------------------------------------------------------------------- encoders
 
 
@@ -290,12 +344,15 @@ class CorrectiveDynamics(nn.Module):
     config : CorrectionConfig
     """
 
-    def __init__(self, config: CorrectionConfig):
+    def __init__(self, config: CorrectionConfig, face_dim: int = 0):
         super().__init__()
         self.config = config
         d, h = config.width, config.hidden
-        self.first_condition = nn.Linear(9 + 4 * d, h)  # J_0, E_P (face, global), E_C (face, global)
+        # J_0, [C], E_P (face, global), E_C (face, global)
+        self.first_condition = nn.Linear(9 + face_dim + 4 * d, h)
         self.first_time = nn.Linear(config.time_features, h, bias=False)
+        # with drive: the current frame's token (J_k and the face's acceleration)
+        self.first_frame = nn.Linear(12, h, bias=False) if config.drive else None
         self.first_state = (
             nn.Linear(config.state_dim, h, bias=False) if config.state_feedback else None
         )
@@ -306,14 +363,23 @@ class CorrectiveDynamics(nn.Module):
         self.rest = nn.Sequential(*layers)
         nn.init.zeros_(self.rest[-1].weight)
         nn.init.zeros_(self.rest[-1].bias)
+        if config.drive:  # the soft-tissue path: a per-face 3x3 gain on the face's drive,
+            # from its rest features only (where on the body: how much it lags), fed into
+            # the state by a fixed-size map; the gain starts at zero
+            self.gain = nn.Sequential(nn.Linear(9 + face_dim, 32), nn.SiLU(), nn.Linear(32, 9))
+            nn.init.zeros_(self.gain[-1].weight)
+            nn.init.zeros_(self.gain[-1].bias)
+            self.gain_in = nn.Linear(3, config.state_dim, bias=False)
+        else:
+            self.gain = self.gain_in = None
 
-    def condition(self, rest_jacobians: torch.Tensor, enc_pose: torch.Tensor,
+    def condition(self, rest: torch.Tensor, enc_pose: torch.Tensor,
                   enc_correctives: torch.Tensor) -> torch.Tensor:
         """First-layer term of the window's constant inputs.
 
         Parameters
         ----------
-        rest_jacobians : (m, 9) tensor, J_0 flattened
+        rest : (m, 9 + face_dim) tensor, J_0 flattened (and the face's rest features C)
         enc_pose : (m, 2 d) tensor, E_P of the current window
         enc_correctives : (m, 2 d) tensor, E_C of the previous window
 
@@ -321,9 +387,10 @@ class CorrectiveDynamics(nn.Module):
         -------
         (m, hidden) tensor
         """
-        return self.first_condition(torch.cat([rest_jacobians, enc_pose, enc_correctives], -1))
+        return self.first_condition(torch.cat([rest, enc_pose, enc_correctives], -1))
 
-    def forward(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    def forward(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor,
+                frame: torch.Tensor | None = None) -> torch.Tensor:
         """Evaluate f_C.
 
         Parameters
@@ -331,16 +398,20 @@ class CorrectiveDynamics(nn.Module):
         t : () tensor, time (fraction of a window)
         state : (m, 9 + A) tensor, hat J^C(t); read only when state_feedback is on
         context : (m, hidden) tensor from `condition`
+        frame : (m, 12) tensor, the token of the frame at time t (read with ``drive``)
 
         Returns
         -------
         (m, 9 + A) tensor, d hat J^C / dt
         """
-        return self.rest[-1](self.features(t, state, context))
+        return self.rest[-1](self.features(t, state, context, frame))
 
-    def features(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
+    def features(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor,
+                 frame: torch.Tensor | None = None) -> torch.Tensor:
         """Everything of f_C before its last (output) layer: (m, hidden)."""
         h = context + self.first_time(time_encoding(t.reshape(1), self.config.time_features))
+        if self.first_frame is not None:
+            h = h + self.first_frame(frame)
         if self.first_state is not None:
             h = h + self.first_state(state)
         for layer in self.rest[:-1]:
@@ -376,20 +447,39 @@ class _WindowField(nn.Module):
     valid only when f_C does not read its state (Eq. 9).
     """
 
-    def __init__(self, dynamics: CorrectiveDynamics, context: torch.Tensor, project=None):
+    def __init__(self, dynamics: CorrectiveDynamics, context: torch.Tensor, project=None,
+                 leak: float = 0.0, frames: torch.Tensor | None = None, window: int = 1,
+                 gains: torch.Tensor | None = None):
         super().__init__()
         self.dynamics = dynamics
         self.context = context
+        self.leak = leak  # the decay is linear, so it commutes with the folded W_p
+        # the window's per-frame tokens (w, m, 12) at times 0, 1/W, ...: f_C(t) reads frame t
+        self.frames, self.window = frames, window
+        self.gains = gains  # (m, 3, 3) per-face gains on the drive (tokens[..., 9:12])
         self.folded = None
+        gain_in = None if dynamics.gain_in is None else dynamics.gain_in.weight
         if project is not None:  # W_p (W_out h + b) = (W_p W_out) h + W_p b: a 9-row layer
             out = dynamics.rest[-1]
             self.folded = (project.weight @ out.weight, project.weight @ out.bias)
-
+            if gain_in is not None:
+                gain_in = project.weight @ gain_in
+        self.gain_map = gain_in  # drive -> rate of the (folded) state
     def forward(self, t, y):
+        frame = None
+        if self.frames is not None:  # Euler evaluates f at the grid's frames
+            i = int(round(float(t) * self.window))
+            frame = self.frames[min(max(i, 0), self.frames.shape[0] - 1)]
         if self.folded is None:
-            return self.dynamics(t, y, self.context)
-        weight, bias = self.folded
-        return nn.functional.linear(self.dynamics.features(t, y, self.context), weight, bias)
+            rate = self.dynamics(t, y, self.context, frame)
+        else:
+            weight, bias = self.folded
+            rate = nn.functional.linear(self.dynamics.features(t, y, self.context, frame),
+                                        weight, bias)
+        if self.gains is not None:
+            pushed = torch.einsum("mij,mj->mi", self.gains, frame[:, 9:12])     # (m, 3)
+            rate = rate + nn.functional.linear(pushed, self.gain_map)
+        return rate - self.leak * y if self.leak else rate
 
 
 # ----------------------------------------------------------------------------- module
@@ -415,19 +505,27 @@ class TemporalCorrection(nn.Module):
     Parameters
     ----------
     config : CorrectionConfig, optional
+    face_dim : int
+        Size of the rest-mesh face features C that f_C reads (``config.face_features``);
+        the model that owns the correction knows it (``DeformationConfig.feature_dim``).
     """
 
-    def __init__(self, config: CorrectionConfig | None = None):
+    def __init__(self, config: CorrectionConfig | None = None, face_dim: int = 0):
         super().__init__()
         if config is None:
             config = CorrectionConfig()
         if not isinstance(config, CorrectionConfig):
             raise TypeError(f"config must be a CorrectionConfig, got {type(config).__name__}")
+        if not isinstance(face_dim, int) or face_dim < 0 or (config.face_features and not face_dim):
+            raise ValueError(f"face_dim must be the size of the face features (an int >= 1 "
+                             f"with face_features on, else 0), got {face_dim!r}")
         self.config = config
-        self.encode_pose = WindowEncoder(9, config)  # E_P
+        self.face_dim = face_dim if config.face_features else 0
+        self.encode_pose = WindowEncoder(12 if config.drive else 9, config)  # E_P
         self.encode_correctives = WindowEncoder(9, config)  # E_C
-        self.dynamics = CorrectiveDynamics(config)  # f_C
-        self.project = nn.Linear(config.state_dim, 9, bias=False)  # W_p (Eq. 12)
+        self.dynamics = CorrectiveDynamics(config, self.face_dim)  # f_C
+        out = 9 if config.output == "jacobian" else 3
+        self.project = nn.Linear(config.state_dim, out, bias=False)  # W_p (Eq. 12)
 
     def _integrate(self, field, y0, times):
         if self.config.integrator == "odeint":
@@ -435,7 +533,8 @@ class TemporalCorrection(nn.Module):
         return euler_unrolled(field, y0, times)
 
     def forward(self, posed_jacobians: torch.Tensor, rest_jacobians: torch.Tensor,
-                return_states: bool = False) -> CorrectionOutput:
+                drive: torch.Tensor | None = None, face_features: torch.Tensor | None = None,
+                displacement_jacobians=None, return_states: bool = False) -> CorrectionOutput:
         """Correct a sequence of per-frame Jacobians, window by window.
 
         Parameters
@@ -444,6 +543,15 @@ class TemporalCorrection(nn.Module):
             J_k from the per-frame network f_D (Eq. 8).
         rest_jacobians : (m, 3, 3) tensor
             J_0 of the rest mesh (same frame convention as `posed_jacobians`).
+        drive : (T, m, 3) tensor, needed with ``config.drive``
+            Each face's acceleration on the uncorrected surface (see
+            :func:`surface_acceleration`), in the frame of `posed_jacobians`.
+        face_features : (m, face_dim) tensor, needed with ``config.face_features``
+            The rest mesh's per-face features C.
+        displacement_jacobians : callable, needed with ``config.output = "displacement"``
+            (w, m, 3) per-face displacements (metres) -> (w, m, 3, 3) Jacobians of that
+            displacement field on the mesh (the owner of the mesh provides it: average
+            onto the vertices, then J = G X; see ``SMF.correct``).
         return_states : bool
             Also return the augmented states (T, m, 9 + A); costs T m (9 + A) floats.
 
@@ -467,42 +575,66 @@ class TemporalCorrection(nn.Module):
             )
         if not torch.isfinite(J).all():
             raise ValueError("posed_jacobians contains NaN or inf")
-
         cfg = self.config
+        if cfg.drive and (not isinstance(drive, torch.Tensor) or drive.shape != (T, m, 3)):
+            raise ValueError(f"drive must have shape ({T}, {m}, 3) (the faces' surface "
+                             f"acceleration, CorrectionConfig.drive is on), got "
+                             f"{tuple(drive.shape) if isinstance(drive, torch.Tensor) else drive}")
+        if self.face_dim and (not isinstance(face_features, torch.Tensor)
+                              or face_features.shape != (m, self.face_dim)):
+            raise ValueError(
+                f"face_features must have shape ({m}, {self.face_dim}) (CorrectionConfig."
+                f"face_features is on), got {tuple(face_features.shape) if isinstance(face_features, torch.Tensor) else face_features}")
+
+        if cfg.output == "displacement" and displacement_jacobians is None:
+            raise ValueError("displacement_jacobians is needed with CorrectionConfig.output = "
+                             "'displacement' (per-face displacements -> their Jacobians)")
         W = cfg.window
         opts = {"dtype": J.dtype, "device": J.device}
-        J0_flat = J0.reshape(m, 9)
+        rest = J0.reshape(m, 9)
+        if self.face_dim:
+            rest = torch.cat([rest, face_features.to(rest)], -1)
         flat = J.reshape(T, m, 9)
+        tokens = torch.cat([flat, drive.to(flat)], -1) if cfg.drive else flat  # E_P's input
+        gains = self.dynamics.gain(rest).reshape(m, 3, 3) if cfg.drive else None
 
         folded = cfg.fold_projection and not cfg.state_feedback and not return_states
-        # hat J^C_0 = 0 (Eq. 11); folded, we carry W_p hat J^C (9 numbers) instead
-        state = torch.zeros(m, 9 if folded else cfg.state_dim, **opts)
+        # hat J^C_0 = 0 (Eq. 11); folded, we carry W_p hat J^C (9 or 3 numbers) instead
+        state = torch.zeros(m, self.project.out_features if folded else cfg.state_dim, **opts)
         prev_correctives = torch.zeros(W, m, 9, **opts)  # no previous window: zeros
         prev_times = (torch.arange(W, **opts) - W) / W  # in [-1, 0)
         outputs, correctives_all, states_all = [], [], []
-        for index, (s, e) in enumerate(window_bounds(T, W)):
+        bounds = window_bounds(T, W)
+        for index, (s, e) in enumerate(bounds):
             w = e - s
             times = torch.arange(w, **opts) / W  # (w,), in [0, 1)
-            enc_pose = self.encode_pose(flat[s:e].transpose(0, 1), times)  # (m, 2d)
+            enc_pose = self.encode_pose(tokens[s:e].transpose(0, 1), times)  # (m, 2d)
             enc_corr = self.encode_correctives(prev_correctives.transpose(0, 1), prev_times)
-            context = self.dynamics.condition(J0_flat, enc_pose, enc_corr)  # (m, hidden)
-            field = _WindowField(self.dynamics, context, self.project if folded else None)
-            if index > 0 and cfg.carry_state:
-                # one Euler step from the previous window's last frame into this window
-                grid = torch.cat([times.new_tensor([-1.0 / W]), times])
-                states = self._integrate(field, state, grid)[1:]  # (w, m, 9+A)
-            else:
-                states = self._integrate(field, torch.zeros_like(state), times)
+            context = self.dynamics.condition(rest, enc_pose, enc_corr)  # (m, hidden)
+            field = _WindowField(self.dynamics, context, self.project if folded else None,
+                                 leak=cfg.leak, frames=tokens[s:e] if cfg.drive else None,
+                                 window=W, gains=gains)
+            y0 = state if index > 0 and cfg.carry_state else torch.zeros_like(state)
+            # carried: one Euler step more, this window's field taking the state into the
+            # next window's first frame, so a border step is an ordinary step
+            bridge = cfg.carry_state and index + 1 < len(bounds)
+            grid = torch.arange(w + 1, **opts) / W if bridge else times
+            states = self._integrate(field, y0, grid)                  # (w [+1], m, 9+A)
+            state = states[-1]
+            states = states[:w]
             # Eq. 12, expressed in the rest frame: J^C_k = (W_p hat J^C_k) J_0 (with J_0 the
             # tangent projector this keeps J n = 0, the ground truth's convention)
-            projected = states if folded else self.project(states)  # (w, m, 9)
-            correctives = torch.einsum("wmij,mjk->wmik", projected.reshape(w, m, 3, 3), J0)
+            projected = states if folded else self.project(states)  # (w, m, 9 | 3)
+            if cfg.output == "jacobian":
+                correctives = torch.einsum("wmij,mjk->wmik", projected.reshape(w, m, 3, 3), J0)
+            else:  # the gradient of a displacement field: tangent by construction
+                correctives = displacement_jacobians(projected * DISPLACEMENT_SCALE)
             correctives = correctives.reshape(w, m, 9)  # (einsum: 4x faster than a 3x3 bmm)
             outputs.append(flat[s:e] + correctives)
             correctives_all.append(correctives)
             if return_states:
                 states_all.append(states)
-            state, prev_correctives = states[-1], correctives
+            prev_correctives = correctives
             prev_times = (torch.arange(w, **opts) - W) / W
             if cfg.detach_between_windows:
                 state, prev_correctives = state.detach(), prev_correctives.detach()

@@ -434,10 +434,10 @@ class KineticAutoencoder(nn.Module):
         z : (T, K*D) or (B, T, K*D) tensor; rows at padded frames are meaningless.
         """
         kp, single, mask = self._prepare(keypoints, lengths, padding_mask)
-        z = self._apply(self.encoder, self.displacements(kp), mask)   # (B, T, K*D)
+        z = self._run_stack(self.encoder, self.displacements(kp), mask)   # (B, T, K*D)
         return z[0] if single else z
 
-    def _apply(self, stack, x: torch.Tensor, mask) -> torch.Tensor:
+    def _run_stack(self, stack, x: torch.Tensor, mask) -> torch.Tensor:
         """Run the encoder or decoder stack, in chunks of ``max_context`` frames if longer."""
         L = self.config.max_context
         if L is None or x.shape[1] <= L:
@@ -457,14 +457,14 @@ class KineticAutoencoder(nn.Module):
         """
         single = codes.dim() == 2
         c = codes.unsqueeze(0) if single else codes
-        out = self._apply(self.decoder, c, padding_mask) * self.scale.to(c)  # (B, T, K*D)
+        out = self._run_stack(self.decoder, c, padding_mask) * self.scale.to(c)  # (B, T, K*D)
         out = out.unflatten(-1, (self.config.n_keypoints, self.config.keypoint_dim))
         return out[0] if single else out
 
     def forward(self, keypoints, lengths=None, padding_mask=None):
         """Encode then decode: returns (codes, reconstructed displacements)."""
         kp, single, mask = self._prepare(keypoints, lengths, padding_mask)
-        z = self._apply(self.encoder, self.displacements(kp), mask)
+        z = self._run_stack(self.encoder, self.displacements(kp), mask)
         rec = self.decode(z, mask)
         return (z[0], rec[0]) if single else (z, rec)
 

@@ -47,6 +47,7 @@ from .deformation import (
     area_weighted_centroid,
     prepare_mesh,
 )
+from .correction import acceleration, surface_acceleration
 from .kinetic_codes import (
     KineticAutoencoder,
     KineticCodeConfig,
@@ -149,6 +150,11 @@ _LEGACY_FIELDS = {
     ("deformation", "keypoint_swing"): False,
     # before the switch every face read the frame's whole input
     ("deformation", "global_frame_input"): True,
+    # before the switches the correction read the posed Jacobians and J_0 only, undamped
+    ("correction", "drive"): False,
+    ("correction", "face_features"): False,
+    ("correction", "leak"): 0.0,
+    ("correction", "output"): "jacobian",
 }
 """(sub-config, field) -> the value a checkpoint that does not name the field was trained
 with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
@@ -175,10 +181,37 @@ class PreparedSequence:
     anchor: torch.Tensor          # (T, 3)
     vertices: torch.Tensor        # (T, n, 3) ground truth
     rotations: torch.Tensor | None = None  # (T, 3, 3) R_k, or None (canonical_rotation off)
+    skinned: torch.Tensor | None = None    # (T, n, 3) the same motion without soft tissue
+    keypoint_acceleration: torch.Tensor | None = None  # (T, K, D), filled in when needed
 
     @property
     def n_frames(self) -> int:
         return int(self.keypoints.shape[0])
+
+
+def displacement_jacobians(ctx: MeshContext, face_displacements: torch.Tensor) -> torch.Tensor:
+    """(T, m, 3) per-face displacements -> (T, m, 3, 3) Jacobians of the displacement field.
+
+    Each vertex takes the area-weighted mean of its faces' displacements; the result is
+    the piecewise-linear field's gradient J = G X (tangent: ``J n = 0``), so the Poisson
+    solve of these Jacobians returns the vertex field itself (up to its mean)."""
+    S = getattr(ctx, "_face_to_vertex", None)
+    if S is None:  # (n, m) sparse averaging, once per mesh
+        F = ctx.faces
+        V = ctx.vertices
+        area = torch.linalg.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]).norm(dim=-1)
+        rows, cols = F.reshape(-1), torch.arange(F.shape[0]).repeat_interleave(3)
+        w = area.repeat_interleave(3)
+        total = torch.zeros(ctx.n_vertices).index_add_(0, rows, w).clamp_min(1e-20)
+        S = torch.sparse_coo_tensor(torch.stack([rows, cols]), w / total[rows],
+                                    (ctx.n_vertices, F.shape[0]),
+                                    check_invariants=True).coalesce()
+        ctx._face_to_vertex = S
+    T, m, _ = face_displacements.shape
+    S = S.to(face_displacements)
+    flat = face_displacements.permute(1, 0, 2).reshape(m, T * 3)              # (m, T*3)
+    X = (S @ flat).reshape(-1, T, 3).permute(1, 0, 2)                         # (T, n, 3)
+    return ctx.solver.jacobians(X)
 
 
 class SMF(nn.Module):
@@ -200,7 +233,8 @@ class SMF(nn.Module):
         if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
             from .correction import TemporalCorrection
 
-            self.correction = TemporalCorrection(config.correction)
+            self.correction = TemporalCorrection(config.correction,
+                                                 face_dim=config.deformation.feature_dim)
         else:
             self.correction = None
 
@@ -325,11 +359,52 @@ class SMF(nn.Module):
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
 
-    def correct(self, ctx: MeshContext, J_posed: torch.Tensor) -> torch.Tensor:
-        """Temporal correction of (T, m, 3, 3) posed Jacobians (identity when switched off)."""
+    def correct(self, ctx: MeshContext, J_posed: torch.Tensor, anchor: torch.Tensor,
+                offsets: torch.Tensor, rotations: torch.Tensor | None = None,
+                keypoint_acceleration: torch.Tensor | None = None,
+                return_output: bool = False):
+        """Temporal correction of (T, m, 3, 3) posed Jacobians (identity when switched off).
+
+        The correction works in the canonical frame of the keypoints (each frame turned
+        back by R_k^T, like f_D), so turning the input turns its correctives too. With
+        ``drive`` it reads how each face accelerates (:meth:`face_drive`).
+        ``keypoint_acceleration``: (T, K, D) :func:`~smf_lite.models.correction.acceleration`
+        of the keypoints, computed over the whole sequence when a crop is corrected.
+        ``return_output``: also return the :class:`CorrectionOutput` (canonical frame).
+        """
         if self.correction is None:
-            return J_posed
-        return self.correction(J_posed, ctx.J0.to(J_posed)).jacobians
+            return (J_posed, None) if return_output else J_posed
+        R = None if rotations is None else rotations.to(J_posed)
+        J_can = J_posed if R is None else R.transpose(-1, -2)[:, None] @ J_posed
+        drive = None
+        if self.correction.config.drive:
+            drive = self.face_drive(ctx, J_posed, anchor, offsets, keypoint_acceleration)
+            if R is not None:
+                drive = drive @ R                                             # R_k^T a
+        out = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
+                              face_features=ctx.features.to(J_posed),
+                              displacement_jacobians=lambda d: displacement_jacobians(ctx, d))
+        corr = out.correctives if R is None else R[:, None] @ out.correctives
+        J = J_posed + corr
+        return (J, out) if return_output else J
+
+    @torch.no_grad()
+    def face_drive(self, ctx: MeshContext, J_posed, anchor, offsets,
+                   keypoint_acceleration=None) -> torch.Tensor:
+        """(T, m, 3) acceleration of every face, in world axes: what drives soft tissue.
+
+        With 3D keypoints and f_D's per-face attention (``keypoint_heads``) it is the
+        acceleration of the keypoints each face attends to (the mean of its heads'
+        weights): the input's own, clean motion. Otherwise (2D keypoints) the
+        acceleration of the faces on f_D's uncorrected surface, the Poisson solve of
+        ``J_posed`` placed at ``anchor + offsets``. An input: nothing is trained through it.
+        """
+        if keypoint_acceleration is not None and self.config.keypoint_dim == 3 \
+                and self.config.deformation.keypoint_heads:
+            weights = self.deformation.face_term(ctx)[2].mean(1)                  # (m, K)
+            return torch.einsum("mk,tkd->tmd", weights, keypoint_acceleration.to(weights))
+        X_static = self.solve(ctx, J_posed.detach(), anchor, offsets.detach())
+        return surface_acceleration(X_static, ctx.faces)
 
     def solve(self, ctx: MeshContext, J: torch.Tensor, anchor: torch.Tensor,
               offsets: torch.Tensor) -> torch.Tensor:
@@ -345,9 +420,11 @@ class SMF(nn.Module):
         Returns X (T, n, 3) and the final Jacobians J (T, m, 3, 3).
         """
         keypoints = self.check_keypoints(keypoints)
-        J_posed, offsets = self.posed_jacobians(ctx, keypoints)
-        J = self.correct(ctx, J_posed)
-        return self.solve(ctx, J, self.anchor(ctx, keypoints), offsets), J
+        frame_inputs, centroid_motion, R = self.motion_inputs(keypoints)
+        J_posed, offsets = self.posed_jacobians(ctx, keypoints, frame_inputs, centroid_motion, R)
+        anchor = self.anchor(ctx, keypoints)
+        J = self.correct(ctx, J_posed, anchor, offsets, R, acceleration(keypoints))
+        return self.solve(ctx, J, anchor, offsets), J
 
     # ------------------------------------------------------------------ public API
     @torch.no_grad()
@@ -378,9 +455,10 @@ class SMF(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            J_posed, offsets = self.posed_jacobians(ctx, kp)
-            J = self.correct(ctx, J_posed)
+            frame_inputs, centroid_motion, R = self.motion_inputs(kp)
+            J_posed, offsets = self.posed_jacobians(ctx, kp, frame_inputs, centroid_motion, R)
             anchor = self.anchor(ctx, kp)
+            J = self.correct(ctx, J_posed, anchor, offsets, R, acceleration(kp))
             if fine_vertices is None and fine_faces is None and face_parent is None:
                 X = self.solve(ctx, J, anchor, offsets)
             else:
@@ -481,23 +559,40 @@ class SMF(nn.Module):
             if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != kp.shape[0]:
                 raise ValueError(f"sequence vertices {tuple(X.shape)} do not match "
                                  f"{kp.shape[0]} frames of a {ctx.n_vertices}-vertex mesh")
+            skinned = getattr(seq, "skinned_vertices", None)
+            if skinned is not None:
+                skinned = torch.as_tensor(np.asarray(skinned, dtype=np.float32))
+                if skinned.shape != X.shape:
+                    raise ValueError(f"sequence skinned_vertices {tuple(skinned.shape)} do not "
+                                     f"match its vertices {tuple(X.shape)}")
             out.append(PreparedSequence(ctx, kp, frame_inputs, centroid_motion,
-                                        self.anchor(ctx, kp), X, R))
+                                        self.anchor(ctx, kp), X, R, skinned))
         return out
 
     def forward_prepared(self, p: PreparedSequence, start: int, stop: int,
-                         with_correction: bool = True, face_term=None):
+                         with_correction: bool = True, face_term=None, return_static=False):
         """Frames [start, stop) of a prepared sequence -> (X (w, n, 3), J (w, m, 3, 3)).
 
         ``face_term``: optional ``self.deformation.face_term(p.ctx)``, shared by crops of
-        one mesh in a training step."""
+        one mesh in a training step. ``return_static``: also return the quasi-static
+        prediction (the same frames without the correction) and its Jacobians."""
         J_posed, offsets = self.deformation(p.ctx, p.frame_inputs[start:stop],
                                             p.centroid_motion[start:stop], face_term=face_term,
                                             reference=self.canonical_reference())
         R = None if p.rotations is None else p.rotations[start:stop]
         J_posed, offsets = self._turn(J_posed, offsets, R)
-        J = self.correct(p.ctx, J_posed) if with_correction else J_posed
-        return self.solve(p.ctx, J, p.anchor[start:stop], offsets), J
+        anchor = p.anchor[start:stop]
+        if with_correction and self.correction is not None:
+            if p.keypoint_acceleration is None:  # once per sequence, over all its frames
+                p.keypoint_acceleration = acceleration(p.keypoints)
+            J = self.correct(p.ctx, J_posed, anchor, offsets, R,
+                             p.keypoint_acceleration[start:stop])
+        else:
+            J = J_posed
+        X = self.solve(p.ctx, J, anchor, offsets)
+        if return_static:
+            return X, J, self.solve(p.ctx, J_posed, anchor, offsets), J_posed
+        return X, J
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path, extra: dict | None = None):
