@@ -41,6 +41,7 @@ sys.path.insert(0, str(ROOT))
 from smf_lite import metrics
 from smf_lite.ablations import ablation_config
 from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.correction import acceleration
 
 
 def _best_of(fn, repeats: int) -> float:
@@ -63,10 +64,11 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
     J, offsets = model.posed_jacobians(ctx, kp, *inputs)
     out["f_D"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    J = model.correct(ctx, J)
+    anchor = model.anchor(ctx, kp)
+    J = model.correct(ctx, J, anchor, offsets, inputs[2], acceleration(kp))
     out["correction"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    model.solve(ctx, J, model.anchor(ctx, kp), offsets)
+    model.solve(ctx, J, anchor, offsets)
     out["Poisson + placement"] = time.perf_counter() - t0
     return out
 
@@ -74,9 +76,11 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
 @torch.no_grad()
 def naive_loop(model: SMF, ctx, kp: torch.Tensor) -> torch.Tensor:
     """The per-frame loop: f_D one frame per call, one Poisson solve per frame."""
-    J, offsets = model.posed_jacobians(ctx, kp, chunk=1)
-    J = model.correct(ctx, J)  # the correction is window by window in any case
+    inputs = model.motion_inputs(kp)
+    J, offsets = model.posed_jacobians(ctx, kp, *inputs, chunk=1)
     anchor = model.anchor(ctx, kp)
+    # the correction is window by window in any case
+    J = model.correct(ctx, J, anchor, offsets, inputs[2], acceleration(kp))
     return torch.cat([model.solve(ctx, J[k:k + 1], anchor[k:k + 1], offsets[k:k + 1])
                       for k in range(kp.shape[0])])
 

@@ -11,19 +11,20 @@ name                        what it is                                          
 ``smf_no_codes``            raw displacements + ANODE correction                   Table 1
 ``smf_2d``                  full SMF from 2D keypoints                             Table 1
 ``smf_3d``                  full SMF from 3D keypoints                             Table 1
-``smf_3d_state_feedback``   full SMF, f_C also reads its state (Dupont's ANODE)    DESIGN
+``smf_3d_state_feedback``   full SMF, f_C also reads its state (Dupont's ANODE)    ours
 ==========================  ====================================================  =========
 
 :func:`ablation_config` applies a method's switches to any base :class:`SMFConfig`
 (sizes stay those of the base), :data:`ABLATIONS` holds them applied to the defaults.
 
-Training (:func:`train_methods`) follows the paper: stage 1, the kinetic-code autoencoder
-(`smf_lite.training.kinetic_code_stage`), then frozen; stage 2, f_D with the per-frame
-loss (`smf_lite.training.deformation_stage`); stage 3 for the methods with correction,
-:func:`end_to_end_stage`: f_D and the correction trained end to end on crops of several
-windows (vertex + 0.05 Jacobian loss, Eq. 14). Per-frame methods get the same stage-3
-steps on the same crops without the correction, so every method gets the same number of
-f_D updates. Methods that read the same motion input share stages 1 and 2.
+Training (:func:`train_methods`): stage 1, the kinetic-code autoencoder, then frozen;
+stage 2, f_D with the per-frame loss (both :func:`smf_lite.training.train_smf`, exactly
+what ``python -m smf_lite train`` runs); stage 3 for the methods with correction,
+:func:`smf_lite.training.end_to_end_stage`: the correction trained on the ground truth's
+dynamic part with f_D frozen. Methods that read the same motion input share stages 1 and
+2, so a method with correction differs from its per-frame twin by the correction alone.
+``TrainingPreset(correction_target="vertices")`` trains the paper's way instead (f_D and
+the correction end to end on the vertices, per-frame methods getting the same steps).
 """
 from __future__ import annotations
 

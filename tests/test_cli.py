@@ -93,3 +93,14 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
     assert (tmp_path / "demo" / "demo.png").stat().st_size > 1000
     z = np.load(tmp_path / "demo" / "demo.npz")
     assert z["vertices"].shape == z["ground_truth"].shape
+    # the full model: stages 1-2 resume from the same work folder, stage 3 trains the
+    # correction on top; its f_D is the per-frame model's
+    full = tmp_path / "full.pt"
+    assert main(["train", "--preset", "tiny", "--out", str(full), "--work", str(tmp_path / "tiny.work"),
+                 "--kinetic-steps", "3", "--deformation-steps", "3", "--correction",
+                 "--correction-steps", "2", "--quiet"]) == 0
+    model_full, extra = SMF.load(full, return_extra=True)
+    assert extra["method"] == "smf_3d" and model_full.correction is not None
+    assert "correction" in extra["stage_seconds"]
+    for k, v in model.deformation.state_dict().items():
+        assert torch.equal(v, model_full.deformation.state_dict()[k]), k

@@ -1,50 +1,59 @@
-"""Temporal correction with an augmented neural ODE (paper Sec. 3.4, Eqs. 10-13).
+"""Temporal correction with an augmented neural ODE (paper Sec. 3.4, Eqs. 9-13).
 
-The per-frame network f_D predicts posed Jacobians J_k one frame at a time. This module
-adds a corrective Jacobian J^C_k to each of them so that the motion is coherent in time:
+The per-frame network f_D predicts posed Jacobians J_k one frame at a time, a function of
+the current pose only. This module adds a corrective Jacobian J^C_k to each of them for
+what depends on the motion's history (in our data: soft tissue that lags and wobbles):
 
 1. The T frames are split into windows of W frames (`window_bounds`).
-2. E_P encodes the current window of posed Jacobians J_{k:k+W} (with positional time
-   encoding) into one vector per face; E_C does the same for the previous window's
-   correctives J^C_{k-W:k} (zeros for the first window).
+2. E_P encodes the current window's tokens (with positional time encoding) into one
+   vector per face; E_C does the same for the previous window's correctives J^C_{k-W:k}
+   (zeros for the first window).
 3. The augmented corrective state hat J^C in R^{9 + A} per face starts at zero (Eq. 11)
    and follows d hat J^C / dt = f_C(J_0, E_P, E_C, t) (Eq. 9), integrated with Euler's
-   method by `torchdiffeq.odeint` over the window's time points (Eq. 10).
-4. A learned linear map W_p (9 + A -> 9, no bias, so a zero state gives a zero
-   corrective) projects the state back to a 3x3 corrective (Eq. 12). It is applied in the
-   rest frame, J^C_k = (W_p hat J^C_k) J_0: with smf_lite's convention (J_0 = the rest
-   tangent projector P, ``J n = 0``) the corrective has no normal component, like the
-   ground truth; with J_0 = I (face-frame convention) this is W_p alone.
+   method by `torchdiffeq.odeint` at the window's frames (Eq. 10).
+4. A learned linear map W_p (no bias, so a zero state gives a zero corrective) reads the
+   corrective off the state (Eq. 12).
 5. The final Jacobians J_k + J^C_k go to the Poisson solve (done by the caller).
 
-Choices this implementation makes where the paper is silent (all in `CorrectionConfig`):
+Where this implementation goes beyond the paper (each a `CorrectionConfig` switch; the
+paper's reading is ``drive=False, face_features=False, carry_state=False, leak=0,
+output="jacobian"``). The paper's Jacobians carry no translation, so a landing, the whole
+body decelerating, is invisible to them; and a window that restarts at zero puts a jump in
+the corrective at every border. By default:
 
-- Encoders work **per face**: each face's W Jacobians are W tokens; one multi-head
-  self-attention layer mixes them over time, then one learned query token, shared by all
-  faces, pools them into a single vector (attention pooling). The cost is
-  O(m W^2 d) per window, linear in the number of faces m. Each face also receives the
-  mean of all faces' encodings (a global "whole-body motion" summary), so f_C sees the
-  motion of the rest of the body at no extra cost.
+- ``drive``: a face's token at frame k is its posed Jacobian J_k (9 numbers) and its
+  *drive* (3 numbers), the acceleration of what the face follows (``SMF.face_drive``: the
+  keypoints it attends to in f_D), in cm/frame^2 (:data:`DRIVE_SCALE`); f_C also reads the
+  token of the frame it steps from, and adds a per-face 3x3 gain times the drive (the gain
+  from the face's rest features: how much that part of the body lags), fed into the state
+  by a learned map. The rate can then follow the motion frame by frame.
+- ``face_features``: f_C reads the face's rest-mesh features C (where on the body it is).
+- ``carry_state`` with ``leak``: one trajectory through the sequence; each window takes
+  one more Euler step with its own field to bring the state into the next window's first
+  frame, so a border step is an ordinary step (no jump); the state also decays,
+  d hat J^C / dt = f_C - lambda hat J^C, so |hat J^C| <= max |f_C| / lambda on sequences of
+  any length (no drift), and it forgets in about W / lambda frames, like soft tissue.
+- ``output="displacement"``: W_p reads a displacement per face (in cm), averaged onto the
+  vertices by the caller (``displacement_jacobians``); the corrective is that field's
+  gradient, integrable by construction, so the Poisson solve returns the displacement
+  itself. With ``output="jacobian"`` W_p reads a free 3x3 per face, applied in the rest
+  frame, J^C_k = (W_p hat J^C_k) J_0 (J_0 is the tangent projector: ``J n = 0``).
+
+Other choices where the paper is silent:
+
+- Encoders work **per face**: each face's W tokens; one multi-head self-attention layer
+  mixes them over time, then one learned query token, shared by all faces, pools them
+  into a single vector (attention pooling). The cost is O(m W^2 d) per window, linear in
+  the number of faces m. Each face also receives the mean of all faces' encodings (a
+  global "whole-body motion" summary).
 - In the paper's Eq. 9 f_C does not read its own state: the A augmented dimensions are
   then only integrated and projected. ``state_feedback=True`` lets f_C read the state as
-  in Dupont et al.'s ANODE (dy/dt = f(t, y)); it is the ablation
-  ``smf_3d_state_feedback``.
-- Without state feedback, Euler's steps and W_p are linear, so W_p hat J^C is itself the
-  Euler integral of W_p f_C. ``fold_projection=True`` (default) integrates that 9-number
-  field instead of the 9 + A state: the same correctives, (9 + A) / 9 times less work in
-  f_C's last layer (the augmented dimensions only widen what is integrated). The full
-  augmented state is integrated whenever it is read (state feedback) or requested
-  (``return_states=True``). (With ``detach_between_windows`` the two differ only in the
-  truncated gradient of W_p: folded, the carried W_p hat J^C is detached as a whole.)
-- ``carry_state=False`` (default) reads Eqs. 10-11 window by window: every window's ODE
-  starts at zero at its first frame, and what the previous window did reaches f_C only
-  through E_C. The corrective is then bounded for any sequence length by construction
-  (no accumulation over thousands of frames), at the price of a zero corrective at each
-  window's first frame. ``carry_state=True`` runs one trajectory through the whole
-  sequence instead: zero only at the sequence's first frame, each later window starting
-  from the previous window's last state (one Euler step bridges the border), so nothing
-  jumps at window borders but the state can drift on sequences much longer than the
-  training crops.
+  in Dupont et al.'s ANODE (dy/dt = f(t, y)); it is the ablation ``smf_3d_state_feedback``.
+- Without state feedback, Euler's steps, the leak and W_p are linear, so W_p hat J^C is
+  itself the Euler integral of W_p f_C. ``fold_projection=True`` (default) integrates that
+  field (9 or 3 numbers) instead of the 9 + A state: the same correctives, much less work
+  in f_C's last layer. The full state is integrated whenever it is read (state feedback)
+  or requested (``return_states=True``).
 - Memory is bounded for any T: only the current window's states and the previous
   window's correctives are kept. With ``detach_between_windows=True`` the carried state
   and correctives are detached at each window boundary (truncated back-propagation
