@@ -159,8 +159,10 @@ ASSETS = Path(__file__).resolve().parent / "assets"
 def shipped_checkpoint(name: str = "smf_small") -> Path:
     """Path of a pretrained checkpoint shipped in ``smf_lite/assets`` (see the README).
 
-    ``"smf_small"``: f_D with kinetic codes; ``"smf_small_nocodes"``: the NJF-style baseline
-    (raw keypoint displacements), both trained by ``python -m smf_lite train --preset small``.
+    ``"smf_small"``: f_D with kinetic codes, per frame (the default of ``animate`` and
+    ``demo``); ``"smf_small_full"``: the same plus the temporal correction (``train
+    --correction``); ``"smf_small_nocodes"``: the NJF-style baseline (raw keypoint
+    displacements); all trained by ``python -m smf_lite train --preset small``.
     """
     path = ASSETS / f"{name}.pt"
     if not path.is_file():
