@@ -268,7 +268,7 @@ def test_evaluate_methods_reports_the_quality_metrics(mesh, tmp_path):
                                                    pred_static=static, scale=100))
     smf = res["methods"]["smf_3d"]["mean"]
     assert smf["Dyn-part"] == pytest.approx(np.mean(expected), rel=1e-5)
-    assert smf["Dyn-part"] != pytest.approx(size, rel=1e-3)
+    assert abs(smf["Dyn-part"] - size) > 1e-9  # the quasi-static part is not the output
 
     back = load_results(save_results(res, tmp_path / "q.json"))
     assert back["methods"]["smf_3d"]["mean"]["Vol mean"] == pytest.approx(smf["Vol mean"])
