@@ -32,7 +32,6 @@ import dataclasses
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from smf_lite.models import SMF, SMFConfig

@@ -20,7 +20,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-__all__ = ["paired_difference", "seed_summary", "comparison_table"]
+__all__ = ["comparison_table", "paired_difference", "seed_summary"]
 
 
 def _matrix(results_by_seed: Mapping, method: str, metric: str) -> np.ndarray:

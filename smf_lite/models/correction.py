@@ -73,17 +73,17 @@ from torch import nn
 from torchdiffeq import odeint
 
 __all__ = [
+    "DRIVE_SCALE",
     "CorrectionConfig",
-    "acceleration",
     "CorrectionOutput",
     "CorrectiveDynamics",
-    "DRIVE_SCALE",
     "TemporalCorrection",
     "WindowEncoder",
+    "acceleration",
     "euler_unrolled",
     "split_windows",
-    "surface_acceleration",
     "stitch_windows",
+    "surface_acceleration",
     "time_encoding",
     "window_bounds",
 ]
@@ -477,7 +477,7 @@ class _WindowField(nn.Module):
     def forward(self, t, y):
         frame = None
         if self.frames is not None:  # Euler evaluates f at the grid's frames
-            i = int(round(float(t) * self.window))
+            i = round(float(t) * self.window)
             frame = self.frames[min(max(i, 0), self.frames.shape[0] - 1)]
         if self.folded is None:
             rate = self.dynamics(t, y, self.context, frame)

@@ -40,6 +40,9 @@ import numpy as np
 import torch
 from torch import nn
 
+from smf_lite.geometry.mesh import face_areas
+
+from .correction import acceleration, surface_acceleration
 from .deformation import (
     DeformationConfig,
     DeformationNet,
@@ -47,7 +50,6 @@ from .deformation import (
     area_weighted_centroid,
     prepare_mesh,
 )
-from .correction import acceleration, surface_acceleration
 from .kinetic_codes import (
     KineticAutoencoder,
     KineticCodeConfig,
@@ -198,8 +200,7 @@ def displacement_jacobians(ctx: MeshContext, face_displacements: torch.Tensor) -
     S = getattr(ctx, "_face_to_vertex", None)
     if S is None:  # (n, m) sparse averaging, once per mesh
         F = ctx.faces
-        V = ctx.vertices
-        area = torch.linalg.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]).norm(dim=-1)
+        area = torch.as_tensor(face_areas(ctx.vertices.numpy(), F.numpy()), dtype=torch.float32)
         rows, cols = F.reshape(-1), torch.arange(F.shape[0]).repeat_interleave(3)
         w = area.repeat_interleave(3)
         total = torch.zeros(ctx.n_vertices).index_add_(0, rows, w).clamp_min(1e-20)
@@ -361,8 +362,7 @@ class SMF(nn.Module):
 
     def correct(self, ctx: MeshContext, J_posed: torch.Tensor, anchor: torch.Tensor,
                 offsets: torch.Tensor, rotations: torch.Tensor | None = None,
-                keypoint_acceleration: torch.Tensor | None = None,
-                return_output: bool = False):
+                keypoint_acceleration: torch.Tensor | None = None) -> torch.Tensor:
         """Temporal correction of (T, m, 3, 3) posed Jacobians (identity when switched off).
 
         The correction works in the canonical frame of the keypoints (each frame turned
@@ -370,10 +370,9 @@ class SMF(nn.Module):
         ``drive`` it reads how each face accelerates (:meth:`face_drive`).
         ``keypoint_acceleration``: (T, K, D) :func:`~smf_lite.models.correction.acceleration`
         of the keypoints, computed over the whole sequence when a crop is corrected.
-        ``return_output``: also return the :class:`CorrectionOutput` (canonical frame).
         """
         if self.correction is None:
-            return (J_posed, None) if return_output else J_posed
+            return J_posed
         R = None if rotations is None else rotations.to(J_posed)
         J_can = J_posed if R is None else R.transpose(-1, -2)[:, None] @ J_posed
         drive = None
@@ -385,8 +384,7 @@ class SMF(nn.Module):
                               face_features=ctx.features.to(J_posed),
                               displacement_jacobians=lambda d: displacement_jacobians(ctx, d))
         corr = out.correctives if R is None else R[:, None] @ out.correctives
-        J = J_posed + corr
-        return (J, out) if return_output else J
+        return J_posed + corr
 
     @torch.no_grad()
     def face_drive(self, ctx: MeshContext, J_posed, anchor, offsets,
