@@ -11,7 +11,7 @@ Measures, in one run, frames per second of
 * ``learning, per-frame`` the same model in a naive loop: f_D one frame per call and one
                           Poisson solve per frame;
 * ``full, direct``        everything on the full-resolution Anny body (27,420 faces);
-* ``full, via coarse``    DESIGN.md "Speed on a CPU": predict the Jacobians on the learning
+* ``full, via coarse``    the full-resolution trick: predict the Jacobians on the learning
                           mesh, give each full-resolution face its coarse parent's Jacobian
                           and solve Poisson on the full mesh (``animate(fine_...)``);
 

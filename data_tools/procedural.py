@@ -1,7 +1,7 @@
 """Procedural motions written directly as Anny bone rotations.
 
-The categories follow the AMASS subset the SMF paper trains on (DESIGN.md, "Data without
-licensed datasets"): ``CATEGORIES`` = walk, running, jumping_jacks, punching,
+The categories follow the AMASS motion categories the SMF paper trains and tests on
+(AMASS itself is licensed, so these are written from scratch): ``CATEGORIES`` = walk, running, jumping_jacks, punching,
 one_leg_jump, chicken_wings, shake_shoulders, knees, shake_arms, shake_hips,
 jiggle_on_toes. Each is a few sinusoids of joint angles; a seeded
 ``numpy.random.Generator`` varies its amplitude (x0.75..1.25), tempo (x0.8..1.25) and

@@ -1,6 +1,6 @@
 """Retarget DeepMimic clips onto the Anny rig by transferring global rotations.
 
-Route (DESIGN.md, "Retargeting DeepMimic clips onto Anny"): the two skeletons have
+Route: the two skeletons have
 different rest poses and local frames, so local rotations are not copied. Instead
 
 1. forward kinematics on the DeepMimic skeleton gives each link's *world* rotation

@@ -63,6 +63,9 @@ def add_train_arguments(p):
                         "dynamics, the default)")
     p.add_argument("--correction-steps", type=int, default=None,
                    help="override stage-3 steps")
+    p.add_argument("--start-from", default=None, metavar="CKPT",
+                   help="with --correction: a trained per-frame checkpoint whose stages 1-2 "
+                        "are kept; only stage 3 runs (e.g. smf_lite/assets/smf_small.pt)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (shared CPUs: keep 1)")
     p.add_argument("--seed", type=int, default=0,
                    help="seeds the initial weights and the training batches")
@@ -76,7 +79,7 @@ def run_train(args) -> Path:
 
     from smf_lite import __version__
     from smf_lite.models import SMF, SMFConfig
-    from smf_lite.training import TRAINING_PRESETS, train_smf
+    from smf_lite.training import TRAINING_PRESETS, train_correction, train_smf
 
     torch.set_num_threads(max(1, args.threads))
     t0 = time.perf_counter()
@@ -95,21 +98,39 @@ def run_train(args) -> Path:
     if args.correction and train[0].skinned_vertices is None:
         raise ValueError(f"--correction: the dataset at {dataset.root} has no skinned_vertices "
                          "(it was built with --dynamics none); stage 3 learns the dynamic part")
-    config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
-                       keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes)
-    torch.manual_seed(args.seed)
-    model = SMF(config)
     out = Path(args.out or f"runs/smf_{args.preset}.pt")
     work = Path(args.work) if args.work else out.with_suffix(".work")
     print(f"training on {len(train)} sequences of {dataset.root} "
           f"({sum(s.n_frames for s in train)} frames); stage checkpoints in {work}")
-    result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,
-                       seed=args.seed, correction=args.correction)
-    model = result["model"]
+    from smf_lite.meshio import InputError
+
+    if args.start_from:  # stages 1-2 are the checkpoint's; stage 3 only
+        if not args.correction:
+            raise InputError("--start-from: trains stage 3 on a per-frame checkpoint; add "
+                             "--correction")
+        model = _load_model(args.start_from, "--start-from")
+        if model.correction is not None:
+            raise InputError(f"--start-from: {args.start_from} already has a correction; "
+                             f"expected a per-frame checkpoint")
+        if list(model.config.keypoint_names) != names:
+            raise InputError(f"--start-from: {args.start_from} reads keypoints "
+                             f"{model.config.keypoint_names[:3]}...; the dataset has {names[:3]}...")
+        config = model.config
+        model, trainer = train_correction(model, train, preset, out_dir=str(work),
+                                          progress=not args.quiet, seed=args.seed)
+        result = {"kinetic": None, "deformation": None, "correction": trainer}
+    else:
+        config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
+                           keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes)
+        torch.manual_seed(args.seed)
+        model = SMF(config)
+        result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,
+                           seed=args.seed, correction=args.correction)
+        model = result["model"]
     seconds = time.perf_counter() - t0
     method = "per_frame_codes" if config.use_kinetic_codes else "njf_per_frame"
     if args.correction:
-        method = ("smf_3d" if args.keypoint_dim == 3 else "smf_2d") if config.use_kinetic_codes \
+        method = ("smf_3d" if config.keypoint_dim == 3 else "smf_2d") if config.use_kinetic_codes \
             else "smf_no_codes"
     stages = ("kinetic", "deformation", "correction")
     extra = {
@@ -189,20 +210,20 @@ def add_animate_arguments(p):
     p.add_argument("--threads", type=int, default=1, help="torch threads")
 
 
-def _load_model(path):
+def _load_model(path, flag: str = "--checkpoint"):
     from smf_lite.meshio import InputError
     from smf_lite.models import SMF
 
     path = Path(path)
     if not path.is_file():
-        raise InputError(f"--checkpoint {path}: no such file (a checkpoint written by "
+        raise InputError(f"{flag} {path}: no such file (a checkpoint written by "
                          "`python -m smf_lite train` is expected)")
     try:
         return SMF.load(path)
     except Exception as exc:  # torch and our loader raise several types for foreign files
         text = " ".join(str(exc).split())
         text = text[:120] + "..." if len(text) > 120 else text
-        raise InputError(f"--checkpoint {path}: not a readable smf_lite checkpoint (a file "
+        raise InputError(f"{flag} {path}: not a readable smf_lite checkpoint (a file "
                          f"written by `python -m smf_lite train` is expected; {text})") from exc
 
 

@@ -488,13 +488,16 @@ STAGE3_TARGETS = ("dynamic_part", "vertices")
 
 
 def dynamic_part_loss(model, p, start: int, stop: int, face_term,
-                      jacobian_weight: float = JACOBIAN_WEIGHT):
+                      jacobian_weight: float = JACOBIAN_WEIGHT, distance: bool = True):
     """Stage-3 loss on the dynamic part of frames [start, stop) of a prepared sequence.
 
     The correction's own contribution, X - X_static (its output minus the same frames'
     quasi-static prediction, a linear function of the correctives), is fitted to the
-    ground truth's dynamic part, X_gt - X_skinned, with the paper's vertex + Jacobian
-    loss. Returns (loss, logs)."""
+    ground truth's dynamic part, X_gt - X_skinned. With ``distance`` (default) the vertex
+    term is the mean distance in cm, the dynamic-part metric itself: over half of a body
+    has no dynamic part at all (bones, head, hands, feet), and a squared error, which
+    forgives many small errors, lets the correction stir them; the distance does not.
+    Without it, the paper's squared vertex + Jacobian loss. Returns (loss, logs)."""
     if p.skinned is None:
         raise ValueError("stage 3 with target='dynamic_part' needs sequences with "
                          "skinned_vertices (a dataset built with --dynamics soft)")
@@ -509,6 +512,13 @@ def dynamic_part_loss(model, p, start: int, stop: int, face_term,
                                       DYNAMIC_LOSS_SCALE * (X_gt - X_sk),
                                       DYNAMIC_LOSS_SCALE * (J - J_static),
                                       DYNAMIC_LOSS_SCALE * J_dyn_gt, jacobian_weight)
+    if distance:  # sqrt(|e|^2 + eps^2): the distance, with a finite gradient at zero
+        error = DYNAMIC_LOSS_SCALE * ((X - X_static) - (X_gt - X_sk))
+        loss = ((error ** 2).sum(-1) + 1e-6).sqrt().mean()
+        logs["distance"] = float(loss.detach())
+        if jacobian_weight:
+            loss = loss + jacobian_weight * (
+                (DYNAMIC_LOSS_SCALE * (J - J_static - J_dyn_gt)) ** 2).sum((-1, -2)).mean()
     return loss, logs
 
 
@@ -652,19 +662,31 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
         same_mesh=preset.same_mesh)
     tc = None
     if correction:
-        if model.correction is None:
-            torch.manual_seed(seed)  # the correction's initial weights: from the seed alone
-            model = with_correction(model)
-        tc = end_to_end_stage(
-            model, sequences,
-            TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
-                          out_dir=out_dir, name="stage3_correction", progress=progress,
-                          seed=seed),
-            frames=preset.correction_frames, callbacks=callbacks,
-            target=preset.correction_target)
+        model, tc = train_correction(model, sequences, preset, out_dir=out_dir,
+                                     progress=progress, callbacks=callbacks, seed=seed)
     model.eval()
     return {"model": model, "kinetic": kin, "deformation": fd, "correction": tc,
             "seconds": time.perf_counter() - t0}
+
+
+def train_correction(model, train_sequences, preset: TrainingPreset, out_dir=None,
+                     progress=True, callbacks=(), seed: int = 0):
+    """Stage 3 alone (:func:`end_to_end_stage`) on a trained per-frame model.
+
+    A model without a correction gets the default one first (:func:`with_correction`, its
+    initial weights from ``seed`` alone). Checkpoints as ``stage3_correction`` in
+    ``out_dir`` (resumes). Returns (the model in eval mode, the stage's Trainer)."""
+    if model.correction is None:
+        torch.manual_seed(seed)
+        model = with_correction(model)
+    trainer = end_to_end_stage(
+        model, list(train_sequences),
+        TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
+                      out_dir=out_dir, name="stage3_correction", progress=progress,
+                      seed=seed),
+        frames=preset.correction_frames, callbacks=callbacks, target=preset.correction_target)
+    model.eval()
+    return model, trainer
 
 
 def with_correction(model, correction=None):

@@ -1,4 +1,6 @@
 """Command line: train, animate, evaluate, demo (python -m smf_lite ...)."""
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -104,3 +106,18 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
     assert "correction" in extra["stage_seconds"]
     for k, v in model.deformation.state_dict().items():
         assert torch.equal(v, model_full.deformation.state_dict()[k]), k
+    # stage 3 alone on a trained per-frame checkpoint gives the same full model
+    started = tmp_path / "started.pt"
+    assert main(["train", "--preset", "tiny", "--out", str(started), "--start-from", str(ckpt),
+                 "--correction", "--correction-steps", "2", "--quiet"]) == 0
+    w, w2 = model_full.state_dict(), SMF.load(started).state_dict()
+    assert w.keys() == w2.keys() and all(torch.equal(w[k], w2[k]) for k in w)
+    capsys.readouterr()
+    for args, message in ((["--start-from", str(ckpt)], "add --correction"),
+                          (["--start-from", str(full), "--correction"], "already has a correction"),
+                          (["--start-from", str(tmp_path / "none.pt"), "--correction"],
+                           "--start-from .*none.pt: no such file")):
+        with pytest.raises(SystemExit):
+            main(["train", "--preset", "tiny", "--out", str(tmp_path / "x.pt"), "--quiet", *args])
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and re.search(message, err), err

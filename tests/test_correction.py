@@ -1,20 +1,25 @@
 """Tests for smf_lite.models.correction (ANODE temporal correction, paper Sec. 3.4)."""
 import itertools
+import math
 
 import pytest
 import torch
 
 from smf_lite.models.correction import (
+    DISPLACEMENT_SCALE,
     CorrectionConfig,
     TemporalCorrection,
     split_windows,
+    spring_coefficients,
+    spring_response,
     stitch_windows,
     time_encoding,
     window_bounds,
 )
 
 TINY = {"window": 4, "augment": 3, "width": 4, "heads": 2, "hidden": 8, "depth": 2, "time_features": 4,
-        "drive": False, "face_features": False, "leak": 0.0, "output": "jacobian"}  # the paper
+        "drive": False, "spring": False, "balance": False, "face_features": False, "leak": 0.0,
+         "output": "jacobian"}  # the paper
 
 
 def _random_last_layer(model, scale=0.3, seed=0):
@@ -389,3 +394,132 @@ def test_surface_acceleration_of_a_parabola():
     a = surface_acceleration(V, torch.tensor([[0, 1, 2]]))
     assert torch.allclose(a[..., 2], torch.full((6, 1), 0.01 * DRIVE_SCALE), atol=1e-4)
     assert torch.count_nonzero(surface_acceleration(V[:2], torch.tensor([[0, 1, 2]]))) == 0
+
+
+# ----------------------------------------------------------------- the spring
+
+
+def test_spring_impulse_response_is_the_analytic_damped_sine():
+    """One impulse at frame 0: u(k) = e^(-zeta omega k) sin(omega_d k) / omega_d, exactly."""
+    raw = torch.tensor([[0.0, 0.0], [1.5, -2.0], [-1.0, 1.0]], dtype=torch.float64)
+    a1, a2, b, omega, zeta = spring_coefficients(raw)
+    assert torch.allclose(omega[0], torch.tensor(0.84, dtype=torch.float64))
+    assert torch.allclose(zeta[0], torch.tensor(0.2, dtype=torch.float64))
+    T = 60
+    drive = torch.zeros(T, 3, 3, dtype=torch.float64)
+    drive[0] = 1.0
+    u, _ = spring_response(drive, (a1, a2, b))
+    k = torch.arange(T, dtype=torch.float64)[:, None]
+    omega_d = omega * torch.sqrt(1 - zeta ** 2)
+    analytic = torch.exp(-zeta * omega * k) * torch.sin(omega_d * k) / omega_d
+    assert torch.allclose(u[:, :, 0], analytic, rtol=1e-6, atol=1e-12)
+
+
+def test_spring_is_stable_for_any_parameters():
+    raw = torch.cartesian_prod(torch.linspace(-30, 30, 41), torch.linspace(-30, 30, 41))
+    a1, a2, b, omega, zeta = spring_coefficients(raw)
+    assert torch.isfinite(torch.stack([a1, a2, b])).all()
+    # roots of z^2 - a1 z - a2: modulus sqrt(-a2) = e^(-zeta omega) < 1
+    assert (a2 < 0).all() and (-a2 < 1).all()
+    assert (omega >= 0.2).all() and (omega <= math.pi / 2).all()
+    assert (zeta >= 0.05).all() and (zeta < 1).all()
+
+
+def _spring_model(carry_state=True, seed=0):
+    cfg = CorrectionConfig(**dict(FULL, spring=True, output="displacement", carry_state=carry_state))
+    model = TemporalCorrection(cfg, face_dim=5)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():  # a gain and a spring per face; f_C's own rate stays zero
+        last = model.dynamics.gain[-1]
+        last.weight.copy_(torch.randn(last.weight.shape, generator=g))
+        last.bias.copy_(torch.randn(last.bias.shape, generator=g))
+    return model
+
+
+def _recorded_displacements(model, J, J0, drive, features):
+    seen = []
+
+    def displacement_jacobians(d):  # any linear map of the displacement will do here
+        seen.append(d / DISPLACEMENT_SCALE)
+        return d[..., :, None] * torch.ones(3)
+
+    model(J, J0, drive=drive, face_features=features,
+          displacement_jacobians=displacement_jacobians)
+    return torch.cat(seen)
+
+
+def test_spring_runs_on_through_window_borders():
+    """Carried, the windows are invisible to the spring: its displacements equal one run
+    of the recursion over the whole clip; reset, each window starts at rest."""
+    T, m = 19, 4
+    J, J0, drive, features = _smooth_clip(T, m)
+    model = _spring_model()
+    with torch.no_grad():
+        u = _recorded_displacements(model, J, J0, drive, features)
+        rest = torch.cat([J0.reshape(m, 9), features], -1)
+        head = model.dynamics.gain(rest)
+        pushed = torch.einsum("mij,tmj->tmi", head[:, :9].reshape(m, 3, 3), drive)
+        whole, _ = spring_response(pushed, spring_coefficients(head[:, 9:11])[:3])
+    assert torch.allclose(u, whole, atol=1e-5)
+    assert u.abs().max() > 0.01
+    reset = _spring_model(carry_state=False)
+    with torch.no_grad():
+        u = _recorded_displacements(reset, J, J0, drive, features)
+    W = FULL["window"]
+    assert torch.all(u[::W] == 0) and u[1::W].abs().max() > 0
+
+
+def test_spring_needs_the_drive_and_a_displacement_map():
+    with pytest.raises(ValueError, match="spring needs drive=True"):
+        CorrectionConfig(drive=False, spring=True)
+    J, J0, drive, features = _smooth_clip(5, 3)
+    with pytest.raises(ValueError, match="displacement_jacobians is needed"):
+        _spring_model()(J, J0, drive=drive, face_features=features)
+
+
+# ----------------------------------------------------------------- balance
+
+
+def test_balance_keeps_the_centroid_and_shifts_in_proportion_to_softness():
+    """The balanced displacement has no area-weighted mean, and what was taken off each
+    face is its softness times one shared vector: rigid faces are not moved."""
+    T, m = 9, 5
+    J, J0, drive, features = _smooth_clip(T, m)
+    areas = torch.rand(m, generator=torch.Generator().manual_seed(1)) + 0.5
+    raw = _spring_model()
+    cfg = CorrectionConfig(**dict(FULL, spring=True, output="displacement", balance=True))
+    balanced = TemporalCorrection(cfg, face_dim=5)
+    missing = balanced.load_state_dict(raw.state_dict(), strict=False).missing_keys
+    assert missing and all(k.startswith("softness.") for k in missing)
+    with torch.no_grad():
+        balanced.softness[-1].bias.fill_(0.3)
+        d_raw = _recorded_displacements(raw, J, J0, drive, features)
+
+        def run(model):
+            seen = []
+
+            def dj(d):
+                seen.append(d / DISPLACEMENT_SCALE)
+                return d[..., :, None] * torch.ones(3)
+            model(J, J0, drive=drive, face_features=features, displacement_jacobians=dj,
+                  face_areas=areas)
+            return torch.cat(seen)
+        d_bal = run(balanced)
+        rest = torch.cat([J0.reshape(m, 9), features], -1)
+        softness = torch.sigmoid(balanced.softness(rest))[:, 0]
+    w = areas / areas.sum()
+    assert torch.allclose(torch.einsum("m,tmd->td", w, d_bal), torch.zeros(T, 3), atol=1e-5)
+    assert torch.einsum("m,tmd->td", w, d_raw).abs().max() > 1e-3  # there was a shift to take
+    shift = (d_raw - d_bal) / softness[None, :, None]               # the same for every face
+    assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-4)
+
+
+def test_balance_needs_areas_and_a_displacement():
+    with pytest.raises(ValueError, match="balance acts on a displacement"):
+        CorrectionConfig(balance=True, output="jacobian")
+    J, J0, drive, features = _smooth_clip(5, 3)
+    model = TemporalCorrection(CorrectionConfig(**dict(FULL, output="displacement",
+                                                       balance=True)), face_dim=5)
+    with pytest.raises(ValueError, match="face_areas must have shape"):
+        model(J, J0, drive=drive, face_features=features,
+              displacement_jacobians=lambda d: d[..., :, None] * torch.ones(3))

@@ -17,17 +17,26 @@ what depends on the motion's history (in our data: soft tissue that lags and wob
 
 Where this implementation goes beyond the paper (each a `CorrectionConfig` switch; the
 paper's reading is ``drive=False, face_features=False, carry_state=False, leak=0,
-output="jacobian"``). The paper's Jacobians carry no translation, so a landing, the whole
-body decelerating, is invisible to them; and a window that restarts at zero puts a jump in
-the corrective at every border. By default:
+output="jacobian", balance=False``). The paper's Jacobians carry no translation, so a
+landing, the whole body decelerating, is invisible to them; a window that restarts at
+zero puts a jump in the corrective at every border; and a correction that moves the soft
+parts also moves the centroid, which the placement puts back by shifting every face, the
+rigid head and feet too. By default:
 
 - ``drive``: a face's token at frame k is its posed Jacobian J_k (9 numbers) and its
-  *drive* (3 numbers), the acceleration of what the face follows (``SMF.face_drive``: the
-  keypoints it attends to in f_D), in cm/frame^2 (:data:`DRIVE_SCALE`); f_C also reads the
+  *drive* (3 numbers), the acceleration of the face (``SMF.face_drive``: on f_D's own
+  per-frame surface, ``drive_source="surface"``, or of the keypoints it attends to in f_D,
+  ``"keypoints"``), in cm/frame^2 (:data:`DRIVE_SCALE`); f_C also reads the
   token of the frame it steps from, and adds a per-face 3x3 gain times the drive (the gain
   from the face's rest features: how much that part of the body lags), fed into the state
   by a learned map. The rate can then follow the motion frame by frame.
 - ``face_features``: f_C reads the face's rest-mesh features C (where on the body it is).
+- ``balance``: the displacement's area-weighted mean (its net shift, which the placement
+  would take off every face alike) is removed in proportion to a learned per-face
+  softness s_f in (0, 1): d_f - s_f sum_g a_g d_g / sum_g a_g s_g. The soft parts take up
+  their own net displacement, and a face with s_f = 0 stays exactly where f_D put it, as
+  bones do under flesh. (The ground truth's soft tissue is built the same way: its
+  offsets have no mass-weighted mean and vanish on the bones.)
 - ``carry_state`` with ``leak``: one trajectory through the sequence; each window takes
   one more Euler step with its own field to bring the state into the next window's first
   frame, so a border step is an ordinary step (no jump); the state also decays,
@@ -38,6 +47,19 @@ the corrective at every border. By default:
   gradient, integrable by construction, so the Poisson solve returns the displacement
   itself. With ``output="jacobian"`` W_p reads a free 3x3 per face, applied in the rest
   frame, J^C_k = (W_p hat J^C_k) J_0 (J_0 is the tangent projector: ``J n = 0``).
+
+One more switch, off by default: ``spring``. f_C's state follows a first-order field, which
+can lag the drive but not ring, while soft tissue rings (it overshoots and swings back
+after a landing), a second-order response. With ``spring`` the augmented state also holds,
+per face, a damped spring, a displacement u (cm) and its velocity,
+u'' = -omega^2 u - 2 zeta omega u' + G a, driven by the face's drive a, with its natural
+frequency omega, damping zeta and 3x3 gain G from the face's rest features; u is added to
+W_p's displacement. The spring is linear, so it is stepped exactly, once per frame
+(`spring_coefficients`; Euler's step would be unstable for springs faster than 2 zeta
+radians per frame). It did not help on our data (dynamic-part error 0.107 cm on small's
+unseen motions, against 0.100 cm without it and 0.090 cm for no correction at all):
+``benchmarks/dynamic_ceiling.py`` measures why, the drive a correction can read explains
+too little of the ground truth's dynamic part.
 
 Other choices where the paper is silent:
 
@@ -82,6 +104,8 @@ __all__ = [
     "acceleration",
     "euler_unrolled",
     "split_windows",
+    "spring_coefficients",
+    "spring_response",
     "stitch_windows",
     "surface_acceleration",
     "time_encoding",
@@ -91,6 +115,7 @@ __all__ = [
 
 INTEGRATORS = ("odeint", "unrolled")
 OUTPUTS = ("jacobian", "displacement")
+DRIVE_SOURCES = ("surface", "keypoints")
 DISPLACEMENT_SCALE = 0.01
 """Metres per unit of the "displacement" output: W_p's numbers are centimetres."""
 
@@ -116,6 +141,19 @@ class CorrectionConfig:
     # |hat J^C| <= max |f_C| / lambda for any sequence length; 0 = Eq. 9 as written
     drive: bool = True  # E_P also reads each face's acceleration on f_D's own (uncorrected)
     # surface, what drives secondary motion; False: the posed Jacobians only (the paper)
+    spring: bool = False  # with drive: the augmented state also holds a damped spring per
+    # face, displacement u and velocity, driven by the face's drive, d^2u/dt^2 =
+    # -omega^2 u - 2 zeta omega du/dt + G a (omega, zeta and the 3x3 gain G from the face's
+    # rest features), stepped exactly at one step per frame (`spring_coefficients`); its
+    # u is added to W_p's displacement. An instructor switch: on small (seed 0, 300 steps)
+    # its dynamic-part error was 0.107 cm against 0.100 without and 0.090 for none at all
+    drive_source: str = "surface"  # what the drive is the acceleration of: "surface", each
+    # face on f_D's own (uncorrected) surface; "keypoints", the keypoints the face attends
+    # to in f_D (3D keypoints with keypoint heads only; otherwise the surface is used)
+    balance: bool = True  # the soft parts take up their own net displacement: the
+    # displacement's area-weighted mean is removed in proportion to a learned per-face
+    # softness, so that it does not move the centroid, which the placement would undo by
+    # moving every face, rigid ones too; False: the placement's uniform shift
     face_features: bool = True  # f_C also reads the face's rest-mesh features C (where on
     # the body it is); False: J_0 only (the paper)
     output: str = "displacement"  # what W_p reads off the state: "jacobian", a free 3x3
@@ -150,6 +188,15 @@ class CorrectionConfig:
         if self.output not in OUTPUTS:
             raise ValueError(f"CorrectionConfig.output must be one of {OUTPUTS}, got "
                              f"{self.output!r}")
+        if self.drive_source not in DRIVE_SOURCES:
+            raise ValueError(f"CorrectionConfig.drive_source must be one of {DRIVE_SOURCES}, "
+                             f"got {self.drive_source!r}")
+        if self.balance and self.output == "jacobian" and not self.spring:
+            raise ValueError("CorrectionConfig.balance acts on a displacement: it needs "
+                             "output='displacement' or spring=True, got output='jacobian'")
+        if self.spring and not self.drive:
+            raise ValueError("CorrectionConfig.spring needs drive=True (the spring is driven "
+                             "by the face's acceleration), got drive=False")
         if self.integrator not in INTEGRATORS:
             raise ValueError(
                 f"CorrectionConfig.integrator must be one of {INTEGRATORS}, got {self.integrator!r}"
@@ -373,12 +420,14 @@ class CorrectiveDynamics(nn.Module):
         nn.init.zeros_(self.rest[-1].weight)
         nn.init.zeros_(self.rest[-1].bias)
         if config.drive:  # the soft-tissue path: a per-face 3x3 gain on the face's drive,
-            # from its rest features only (where on the body: how much it lags), fed into
+            # from its rest features only (where on the body: how much it lags); with the
+            # spring also the spring's frequency and damping (2 more numbers), else fed into
             # the state by a fixed-size map; the gain starts at zero
-            self.gain = nn.Sequential(nn.Linear(9 + face_dim, 32), nn.SiLU(), nn.Linear(32, 9))
+            self.gain = nn.Sequential(nn.Linear(9 + face_dim, 32), nn.SiLU(),
+                                      nn.Linear(32, 11 if config.spring else 9))
             nn.init.zeros_(self.gain[-1].weight)
             nn.init.zeros_(self.gain[-1].bias)
-            self.gain_in = nn.Linear(3, config.state_dim, bias=False)
+            self.gain_in = None if config.spring else nn.Linear(3, config.state_dim, bias=False)
         else:
             self.gain = self.gain_in = None
 
@@ -426,6 +475,73 @@ class CorrectiveDynamics(nn.Module):
         for layer in self.rest[:-1]:
             h = layer(h)
         return h
+
+
+SPRING_FREQUENCY = (0.2, 0.84, math.pi / 2)
+"""The spring's natural frequency omega in radians per frame: (least, initial, most).
+0.84 rad/frame is 4 Hz at 30 frames/s, the middle of soft tissue's 2.5-6 Hz; the top, a
+quarter of the frame rate, keeps a spring well below what one frame per step can show."""
+SPRING_DAMPING = (0.05, 0.2, 0.9)
+"""The spring's damping ratio zeta: (least, initial, most). Below 1, so it can ring; above
+0, so every spring forgets (its state shrinks by e^(-zeta omega) < 1 per frame)."""
+
+
+def _bounded(raw: torch.Tensor, bounds) -> torch.Tensor:
+    """lo + (hi - lo) sigmoid(raw + z0), with z0 chosen so that raw = 0 gives ``initial``."""
+    lo, initial, hi = bounds
+    z0 = math.log((initial - lo) / (hi - initial))
+    return lo + (hi - lo) * torch.sigmoid(raw + z0)
+
+
+def spring_coefficients(raw: torch.Tensor):
+    """(..., 2) unconstrained numbers -> the exact one-frame step of a damped spring.
+
+    For u'' + 2 zeta omega u' + omega^2 u = a(t), time in frames, driven by impulses at
+    the frames (a[k]: the change of velocity at frame k, what the second difference of a
+    path that is linear between frames measures), the spring one frame later is, exactly,
+    u[k+1] = a1 u[k] + a2 u[k-1] + b a[k], with a1 = 2 e^(-zeta omega) cos(omega_d),
+    a2 = -e^(-2 zeta omega), b = e^(-zeta omega) sin(omega_d) / omega_d and
+    omega_d = omega sqrt(1 - zeta^2). Unlike Euler's step (unstable for omega > 2 zeta
+    per frame) it is stable for every omega and zeta, and rings at the right frequency.
+    omega and zeta are squashed into the ranges :data:`SPRING_FREQUENCY` and
+    :data:`SPRING_DAMPING`; raw = 0 gives their initial values.
+
+    Returns (a1, a2, b, omega, zeta), each of shape (...).
+    """
+    omega = _bounded(raw[..., 0], SPRING_FREQUENCY)
+    zeta = _bounded(raw[..., 1], SPRING_DAMPING)
+    omega_d = omega * torch.sqrt(1 - zeta ** 2)
+    decay = torch.exp(-zeta * omega)
+    return (2 * decay * torch.cos(omega_d), -decay ** 2, decay * torch.sin(omega_d) / omega_d,
+            omega, zeta)
+
+
+def spring_response(drive: torch.Tensor, coefficients, state=None):
+    """Run the damped springs of :func:`spring_coefficients` over w frames.
+
+    Parameters
+    ----------
+    drive : (w, m, 3) tensor, each face's gained drive G a (cm per frame^2)
+    coefficients : (a1, a2, b), each (m,)
+    state : (u[k-1], u[k-2], a[k-1]), each (m, 3), the springs just before the first frame
+        (None: at rest, no drive: u = 0 at the first frame)
+
+    Returns
+    -------
+    u : (w, m, 3) tensor, the springs' displacements at the w frames (cm)
+    state : the same triple just before the frame after the last
+    """
+    a1, a2, b = (c[:, None] for c in coefficients[:3])
+    if state is None:
+        zero = torch.zeros_like(drive[0])
+        state = (zero, zero, zero)
+    prev, prev2, pushed = state
+    us = []
+    for k in range(drive.shape[0]):
+        u = a1 * prev + a2 * prev2 + b * pushed
+        us.append(u)
+        prev, prev2, pushed = u, prev, drive[k]
+    return torch.stack(us), (prev, prev2, pushed)
 
 
 def euler_unrolled(field, y0: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
@@ -535,6 +651,10 @@ class TemporalCorrection(nn.Module):
         self.dynamics = CorrectiveDynamics(config, self.face_dim)  # f_C
         out = 9 if config.output == "jacobian" else 3
         self.project = nn.Linear(config.state_dim, out, bias=False)  # W_p (Eq. 12)
+        # with balance: each face's softness in (0, 1) from its rest features (J_0, C);
+        # it starts at 1/2 everywhere, a uniform shift, and learns where the body is soft
+        self.softness = (nn.Sequential(nn.Linear(9 + self.face_dim, 32), nn.SiLU(),
+                                       nn.Linear(32, 1)) if config.balance else None)
 
     def _integrate(self, field, y0, times):
         if self.config.integrator == "odeint":
@@ -543,7 +663,8 @@ class TemporalCorrection(nn.Module):
 
     def forward(self, posed_jacobians: torch.Tensor, rest_jacobians: torch.Tensor,
                 drive: torch.Tensor | None = None, face_features: torch.Tensor | None = None,
-                displacement_jacobians=None, return_states: bool = False) -> CorrectionOutput:
+                displacement_jacobians=None, face_areas: torch.Tensor | None = None,
+                return_states: bool = False) -> CorrectionOutput:
         """Correct a sequence of per-frame Jacobians, window by window.
 
         Parameters
@@ -561,6 +682,8 @@ class TemporalCorrection(nn.Module):
             (w, m, 3) per-face displacements (metres) -> (w, m, 3, 3) Jacobians of that
             displacement field on the mesh (the owner of the mesh provides it: average
             onto the vertices, then J = G X; see ``SMF.correct``).
+        face_areas : (m,) tensor, needed with ``config.balance``
+            The faces' areas (any unit), for the area-weighted mean of the displacement.
         return_states : bool
             Also return the augmented states (T, m, 9 + A); costs T m (9 + A) floats.
 
@@ -595,9 +718,13 @@ class TemporalCorrection(nn.Module):
                 f"face_features must have shape ({m}, {self.face_dim}) (CorrectionConfig."
                 f"face_features is on), got {tuple(face_features.shape) if isinstance(face_features, torch.Tensor) else face_features}")
 
-        if cfg.output == "displacement" and displacement_jacobians is None:
+        if (cfg.output == "displacement" or cfg.spring) and displacement_jacobians is None:
             raise ValueError("displacement_jacobians is needed with CorrectionConfig.output = "
-                             "'displacement' (per-face displacements -> their Jacobians)")
+                             "'displacement' or spring (per-face displacements -> their "
+                             "Jacobians)")
+        if cfg.balance and (not isinstance(face_areas, torch.Tensor) or face_areas.shape != (m,)):
+            raise ValueError(f"face_areas must have shape ({m},) (CorrectionConfig.balance is "
+                             f"on), got {tuple(face_areas.shape) if isinstance(face_areas, torch.Tensor) else face_areas}")
         W = cfg.window
         opts = {"dtype": J.dtype, "device": J.device}
         rest = J0.reshape(m, 9)
@@ -605,7 +732,17 @@ class TemporalCorrection(nn.Module):
             rest = torch.cat([rest, face_features.to(rest)], -1)
         flat = J.reshape(T, m, 9)
         tokens = torch.cat([flat, drive.to(flat)], -1) if cfg.drive else flat  # E_P's input
-        gains = self.dynamics.gain(rest).reshape(m, 3, 3) if cfg.drive else None
+        gains = spring = None
+        if cfg.drive:
+            head = self.dynamics.gain(rest)                           # (m, 9 [+ 2])
+            gains = head[:, :9].reshape(m, 3, 3)
+            if cfg.spring:
+                spring = spring_coefficients(head[:, 9:11])[:3]
+                pushed = torch.einsum("mij,tmj->tmi", gains, drive.to(flat))  # G a, (T, m, 3)
+        spring_state = None
+        if cfg.balance:  # (m,) softness and area weights of the balancing shift
+            softness = torch.sigmoid(self.softness(rest))[:, 0]
+            area = face_areas.to(flat) / face_areas.sum()
 
         folded = cfg.fold_projection and not cfg.state_feedback and not return_states
         # hat J^C_0 = 0 (Eq. 11); folded, we carry W_p hat J^C (9 or 3 numbers) instead
@@ -622,7 +759,7 @@ class TemporalCorrection(nn.Module):
             context = self.dynamics.condition(rest, enc_pose, enc_corr)  # (m, hidden)
             field = _WindowField(self.dynamics, context, self.project if folded else None,
                                  leak=cfg.leak, frames=tokens[s:e] if cfg.drive else None,
-                                 window=W, gains=gains)
+                                 window=W, gains=None if cfg.spring else gains)
             y0 = state if index > 0 and cfg.carry_state else torch.zeros_like(state)
             # carried: one Euler step more, this window's field taking the state into the
             # next window's first frame, so a border step is an ordinary step
@@ -634,10 +771,22 @@ class TemporalCorrection(nn.Module):
             # Eq. 12, expressed in the rest frame: J^C_k = (W_p hat J^C_k) J_0 (with J_0 the
             # tangent projector this keeps J n = 0, the ground truth's convention)
             projected = states if folded else self.project(states)  # (w, m, 9 | 3)
+            displacement = None if cfg.output == "jacobian" else projected
+            if spring is not None:  # the springs run on through the window (or restart)
+                u, spring_state = spring_response(
+                    pushed[s:e], spring,
+                    spring_state if index > 0 and cfg.carry_state else None)
+                displacement = u if displacement is None else displacement + u
             if cfg.output == "jacobian":
                 correctives = torch.einsum("wmij,mjk->wmik", projected.reshape(w, m, 3, 3), J0)
-            else:  # the gradient of a displacement field: tangent by construction
-                correctives = displacement_jacobians(projected * DISPLACEMENT_SCALE)
+            else:
+                correctives = 0
+            if displacement is not None and cfg.balance:  # sum_f area_f d_f = 0
+                net = torch.einsum("m,wmd->wd", area, displacement)
+                displacement = displacement - softness[None, :, None] * (
+                    net / (area * softness).sum())[:, None, :]
+            if displacement is not None:  # the gradient of a displacement field: tangent
+                correctives = correctives + displacement_jacobians(displacement * DISPLACEMENT_SCALE)
             correctives = correctives.reshape(w, m, 9)  # (einsum: 4x faster than a 3x3 bmm)
             outputs.append(flat[s:e] + correctives)
             correctives_all.append(correctives)
@@ -647,6 +796,8 @@ class TemporalCorrection(nn.Module):
             prev_times = (torch.arange(w, **opts) - W) / W
             if cfg.detach_between_windows:
                 state, prev_correctives = state.detach(), prev_correctives.detach()
+                if spring_state is not None:
+                    spring_state = tuple(x.detach() for x in spring_state)
 
         return CorrectionOutput(
             jacobians=stitch_windows(outputs).reshape(T, m, 3, 3),

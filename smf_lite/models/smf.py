@@ -157,6 +157,8 @@ _LEGACY_FIELDS = {
     ("correction", "face_features"): False,
     ("correction", "leak"): 0.0,
     ("correction", "output"): "jacobian",
+    ("correction", "drive_source"): "keypoints",
+    ("correction", "balance"): False,
 }
 """(sub-config, field) -> the value a checkpoint that does not name the field was trained
 with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
@@ -191,6 +193,16 @@ class PreparedSequence:
         return int(self.keypoints.shape[0])
 
 
+def mesh_face_areas(ctx: MeshContext) -> torch.Tensor:
+    """(m,) float32 face areas of the rest mesh (computed once per mesh context)."""
+    area = getattr(ctx, "_face_areas", None)
+    if area is None:
+        area = torch.as_tensor(face_areas(ctx.vertices.numpy(), ctx.faces.numpy()),
+                               dtype=torch.float32)
+        ctx._face_areas = area
+    return area
+
+
 def displacement_jacobians(ctx: MeshContext, face_displacements: torch.Tensor) -> torch.Tensor:
     """(T, m, 3) per-face displacements -> (T, m, 3, 3) Jacobians of the displacement field.
 
@@ -200,7 +212,7 @@ def displacement_jacobians(ctx: MeshContext, face_displacements: torch.Tensor) -
     S = getattr(ctx, "_face_to_vertex", None)
     if S is None:  # (n, m) sparse averaging, once per mesh
         F = ctx.faces
-        area = torch.as_tensor(face_areas(ctx.vertices.numpy(), F.numpy()), dtype=torch.float32)
+        area = mesh_face_areas(ctx)
         rows, cols = F.reshape(-1), torch.arange(F.shape[0]).repeat_interleave(3)
         w = area.repeat_interleave(3)
         total = torch.zeros(ctx.n_vertices).index_add_(0, rows, w).clamp_min(1e-20)
@@ -382,7 +394,8 @@ class SMF(nn.Module):
                 drive = drive @ R                                             # R_k^T a
         out = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
                               face_features=ctx.features.to(J_posed),
-                              displacement_jacobians=lambda d: displacement_jacobians(ctx, d))
+                              displacement_jacobians=lambda d: displacement_jacobians(ctx, d),
+                              face_areas=mesh_face_areas(ctx).to(J_posed))
         corr = out.correctives if R is None else R[:, None] @ out.correctives
         return J_posed + corr
 
@@ -391,14 +404,18 @@ class SMF(nn.Module):
                    keypoint_acceleration=None) -> torch.Tensor:
         """(T, m, 3) acceleration of every face, in world axes: what drives soft tissue.
 
-        With 3D keypoints and f_D's per-face attention (``keypoint_heads``) it is the
-        acceleration of the keypoints each face attends to (the mean of its heads'
-        weights): the input's own, clean motion. Otherwise (2D keypoints) the
-        acceleration of the faces on f_D's uncorrected surface, the Poisson solve of
-        ``J_posed`` placed at ``anchor + offsets``. An input: nothing is trained through it.
+        By default (``CorrectionConfig.drive_source = "surface"``) the acceleration of the
+        faces on f_D's uncorrected surface, the Poisson solve of ``J_posed`` placed at
+        ``anchor + offsets``: a face on the thigh swings with the thigh.
+        ``drive_source="keypoints"`` with 3D keypoints and f_D's per-face attention
+        (``keypoint_heads``): the acceleration of the keypoints each face attends to (the
+        mean of its heads' weights), the input's own motion, but a blend of joints that
+        follows a limb's swing less closely (``benchmarks/dynamic_ceiling.py`` compares
+        the two). An input: nothing is trained through it.
         """
         if keypoint_acceleration is not None and self.config.keypoint_dim == 3 \
-                and self.config.deformation.keypoint_heads:
+                and self.config.deformation.keypoint_heads \
+                and self.correction.config.drive_source == "keypoints":
             weights = self.deformation.face_term(ctx)[2].mean(1)                  # (m, K)
             return torch.einsum("mk,tkd->tmd", weights, keypoint_acceleration.to(weights))
         X_static = self.solve(ctx, J_posed.detach(), anchor, offsets.detach())
@@ -436,7 +453,8 @@ class SMF(nn.Module):
         faces : (m, 3) int array or tensor
         keypoints : (T, K, D) array or tensor, in ``config.keypoint_names`` order
         fine_vertices, fine_faces, face_parent : optional
-            Full-resolution trick (DESIGN.md "Speed on a CPU"): predict Jacobians on the
+            Full-resolution trick (faster on a CPU than solving everything at full
+            resolution; ``benchmarks/inference.py`` measures both): predict Jacobians on the
             given (coarse) mesh, give each fine face f the Jacobian of its coarse face
             ``face_parent[f]`` and solve Poisson on the fine mesh (n_fine, 3)/(m_fine, 3).
         context : optional MeshContext of (rest_vertices, faces) to skip :meth:`prepare`
