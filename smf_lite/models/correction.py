@@ -56,10 +56,11 @@ u'' = -omega^2 u - 2 zeta omega u' + G a, driven by the face's drive a, with its
 frequency omega, damping zeta and 3x3 gain G from the face's rest features; u is added to
 W_p's displacement. The spring is linear, so it is stepped exactly, once per frame
 (`spring_coefficients`; Euler's step would be unstable for springs faster than 2 zeta
-radians per frame). It did not help on our data (dynamic-part error 0.107 cm on small's
-unseen motions, against 0.100 cm without it and 0.090 cm for no correction at all):
-``benchmarks/dynamic_ceiling.py`` measures why, the drive a correction can read explains
-too little of the ground truth's dynamic part.
+radians per frame). It has not helped on our data (small's unseen motions, seed 0, 300
+steps: dynamic-part error 0.107 cm with it against 0.100 cm without, on the keypoints'
+drive with a squared-error stage 3; 0.0905 cm either way with today's defaults, against
+0.0904 cm for no correction at all). ``benchmarks/dynamic_ceiling.py`` measures how much
+of the dynamic part any linear spring could predict from the drives a correction reads.
 
 Other choices where the paper is silent:
 
@@ -145,8 +146,8 @@ class CorrectionConfig:
     # face, displacement u and velocity, driven by the face's drive, d^2u/dt^2 =
     # -omega^2 u - 2 zeta omega du/dt + G a (omega, zeta and the 3x3 gain G from the face's
     # rest features), stepped exactly at one step per frame (`spring_coefficients`); its
-    # u is added to W_p's displacement. An instructor switch: on small (seed 0, 300 steps)
-    # its dynamic-part error was 0.107 cm against 0.100 without and 0.090 for none at all
+    # u is added to W_p's displacement. An instructor switch; it has not helped on small
+    # (see the module docstring)
     drive_source: str = "surface"  # what the drive is the acceleration of: "surface", each
     # face on f_D's own (uncorrected) surface; "keypoints", the keypoints the face attends
     # to in f_D (3D keypoints with keypoint heads only; otherwise the surface is used)
@@ -652,7 +653,7 @@ class TemporalCorrection(nn.Module):
         out = 9 if config.output == "jacobian" else 3
         self.project = nn.Linear(config.state_dim, out, bias=False)  # W_p (Eq. 12)
         # with balance: each face's softness in (0, 1) from its rest features (J_0, C);
-        # it starts at 1/2 everywhere, a uniform shift, and learns where the body is soft
+        # it starts at about 1/2 everywhere, a uniform shift, and learns where the body is soft
         self.softness = (nn.Sequential(nn.Linear(9 + self.face_dim, 32), nn.SiLU(),
                                        nn.Linear(32, 1)) if config.balance else None)
 
