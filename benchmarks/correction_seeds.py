@@ -13,7 +13,9 @@ differences over seeds and sequences get 95% bootstrap intervals (``smf_lite.ran
 A trunk's own seed spread is not in here: ``benchmarks/ablation_table.py`` trains whole
 methods per seed.
 
-Writes ``OUT/seed<S>.pt`` (and its stage checkpoints under ``OUT/seed<S>.work``),
+The shipped run, ``--out runs/correction_seeds`` on small, is in
+``benchmarks/results/correction_seeds_small/`` (its JSON and markdown; the checkpoints are
+left out, seed 0's is ``smf_lite/assets/smf_small_full.pt``). Writes ``OUT/seed<S>.pt`` (and its stage checkpoints under ``OUT/seed<S>.work``),
 ``OUT/seed<S>/unseen_motion.json``, ``OUT/ranking.md`` and ``OUT/ranking.json``.
 Two cores: train two seeds at once (``--seeds 0`` & ``--seeds 1``), then ``--skip-train``
 with all seeds.
@@ -93,13 +95,13 @@ def main(argv=None) -> int:
                     "b_name": PER_FRAME, "metric": k} for k in RANKED]
     lines = ["| model | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
     for m, rows in summary.items():
-        lines.append(f"| {m} | " + " | ".join(f"{s['mean']:.3f} [{s['min']:.3f}, {s['max']:.3f}]"
+        lines.append(f"| {m} | " + " | ".join(f"{s['mean']:.4f} [{s['min']:.4f}, {s['max']:.4f}]"
                                                for s in rows.values()) + " |")
     md = ("\n".join(lines) + f"\n\nMean over stage-3 seeds {sorted(results)} of the mean over "
           f"the {len(sequences)} unseen-motion sequences [lowest, highest seed]; the per-frame "
           f"model is {Path(args.start_from).name}, the same for every seed. Units: L2-V, "
           "Shape, Dyn-part cm; L2-dV cm/frame; Accel cm/frame^2 (30 frames/s); Vol worst a "
-          "ratio.\n\n" + comparison_table(comparisons) +
+          "ratio.\n\n" + comparison_table(comparisons, digits=5) +
           "\n\nA - B: mean paired difference over seeds and sequences; the interval: 95% "
           "bootstrap over seeds and sequences; lower is better.\n")
     atomic_write_text(out / "ranking.md", md)
