@@ -110,7 +110,10 @@ def test_end_to_end_stage_lowers_the_loss(sequences, target):
                           frames=8, target=target)
     losses = [h["loss"] for h in tr.history]
     assert len(losses) == 30
-    assert np.mean(losses[-5:]) < 0.7 * np.mean(losses[:5])
+    # on the dynamic part the loss is a distance (cm), the square root of a squared error:
+    # 0.7 of a squared error is about 0.84 of a distance
+    bound = 0.7 if target == "vertices" else 0.85
+    assert np.mean(losses[-5:]) < bound * np.mean(losses[:5])
     # the correction was trained (its zero-initialised last layer moved)
     assert model.correction.dynamics.rest[-1].weight.abs().max() > 0
     # on the dynamic part f_D stays as it was (and trainable again afterwards)
