@@ -20,6 +20,8 @@ build, and whether a per-frame function of the pose could explain them.
    (per-body parameters, the rig's tables) are emptied before every build, so each soft
    build pays everything a fresh build pays for the dynamics. Wall and process CPU seconds,
    best of the repeats; the overhead is soft / none - 1 (CPU: the machine may be shared).
+   Then the same for the command a user runs, ``python -m data_tools build --preset tiny
+   --dynamics none|soft`` in a new process each time (imports and loading Anny included).
 4. Learning mesh vs full resolution: one jump, offsets run on the learning mesh vs run at
    full resolution and carried over (relative difference on the soft vertices).
 
@@ -152,7 +154,35 @@ def build_overhead(repeats: int = 3, build_dir=None):
     return {"repeats": repeats, "wall_s": {k: v[0] for k, v in best.items()}, "cpu_s": {k: v[1] for k, v in best.items()},
             "overhead_wall": best["soft"][0] / best["none"][0] - 1,
             "overhead_cpu": best["soft"][1] / best["none"][1] - 1,
-            "size_mb": {k: v / 1e6 for k, v in sizes.items()}, "runs": res}
+            "size_mb": {k: v / 1e6 for k, v in sizes.items()}, "runs": res,
+            "command": command_overhead(repeats, build_dir)}
+
+
+def command_overhead(repeats: int = 3, build_dir=None):
+    """What a user waits for: ``python -m data_tools build --preset tiny --dynamics X --out
+    DIR`` into an empty folder, a new process each time (imports and loading Anny's cached
+    model included, not its first build), interleaved; best wall and CPU seconds (the
+    child's user + system time) of the repeats."""
+    import resource
+    import subprocess
+
+    res = {"none": [], "soft": []}
+    for _ in range(repeats):
+        for dyn in ("none", "soft"):
+            with tempfile.TemporaryDirectory(dir=build_dir or ROOT.parent) as tmp:
+                before = resource.getrusage(resource.RUSAGE_CHILDREN)
+                w0 = time.perf_counter()
+                subprocess.run([sys.executable, "-m", "data_tools", "build", "--preset", "tiny",
+                                "--dynamics", dyn, "--out", tmp], cwd=ROOT, check=True,
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                wall = time.perf_counter() - w0
+                after = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+                res[dyn].append((wall, cpu))
+    best = {k: (min(w for w, _ in v), min(c for _, c in v)) for k, v in res.items()}
+    return {"wall_s": {k: v[0] for k, v in best.items()}, "cpu_s": {k: v[1] for k, v in best.items()},
+            "overhead_wall": best["soft"][0] / best["none"][0] - 1,
+            "overhead_cpu": best["soft"][1] / best["none"][1] - 1, "runs": res}
 
 
 def learning_vs_full(model):
@@ -260,6 +290,10 @@ def main(argv=None):
               f"soft {b['wall_s']['soft']:.1f} s / {b['cpu_s']['soft']:.1f} s: overhead "
               f"{100 * b['overhead_wall']:.1f}% wall, {100 * b['overhead_cpu']:.1f}% cpu; "
               f"size none {b['size_mb']['none']:.1f} MB, soft {b['size_mb']['soft']:.1f} MB")
+        c = b["command"]
+        print(f"tiny build command: none {c['wall_s']['none']:.1f} s wall / {c['cpu_s']['none']:.1f} s "
+              f"cpu, soft {c['wall_s']['soft']:.1f} s / {c['cpu_s']['soft']:.1f} s: overhead "
+              f"{100 * c['overhead_wall']:.1f}% wall, {100 * c['overhead_cpu']:.1f}% cpu")
     out = Path(args.out) / "dynamics_tiny.json"
     atomic_write(out, lambda fh: fh.write(json.dumps(result, indent=1).encode()))
     print(f"wrote {out} and {args.figure}")

@@ -225,13 +225,29 @@ def rest_full(phenotype: dict, model=None) -> np.ndarray:
     V : (n_full, 3) float64 array
         Rest vertices in metres, z up, facing -y, root at the origin.
     """
+    model = anny_model() if model is None else model
+    return rest_outputs(model, phenotype)[0].copy()
+
+
+def rest_outputs(model, phenotype: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Full-resolution rest vertices (n_full, 3) and bone heads (nb, 3), float64, read-only,
+    of one phenotype: one model evaluation per (model, phenotype), shared by the build's
+    rest meshes and the soft-tissue parameters (a build asks for each body's rest mesh
+    once per sequence)."""
+    return _rest_outputs(model, tuple(sorted((k, float(v)) for k, v in phenotype.items())))
+
+
+@functools.lru_cache(maxsize=64)
+def _rest_outputs(model, phenotype: tuple):
     import torch
 
-    model = anny_model() if model is None else model
-    kwargs = {k: torch.tensor([float(v)], dtype=torch.float64) for k, v in phenotype.items()}
+    kwargs = {k: torch.tensor([v], dtype=torch.float64) for k, v in phenotype}
     with torch.no_grad():
         out = model(phenotype_kwargs=kwargs)
-    return out["rest_vertices"][0].double().cpu().numpy()
+    arrays = tuple(out[k][0].double().cpu().numpy() for k in ("rest_vertices", "rest_bone_heads"))
+    for a in arrays:
+        a.flags.writeable = False
+    return arrays
 
 
 def full_faces(model=None) -> np.ndarray:

@@ -448,10 +448,12 @@ def smooth_paths(paths: np.ndarray, fps: float, sigma_s: float) -> np.ndarray:
     kernel /= kernel.sum()
     head = 2 * x[:1] - x[pad:0:-1]
     tail = 2 * x[-1:] - x[-2:-pad - 2:-1]
-    from scipy.ndimage import correlate1d
-
-    out = correlate1d(np.concatenate([head, x, tail]), kernel, axis=0, mode="nearest")
-    return out[pad:pad + x.shape[0]]
+    ext = np.concatenate([head, x, tail])
+    T = x.shape[0]
+    out = kernel[0] * ext[:T]  # a few shifted sums: twice as fast as scipy's correlate1d here
+    for j in range(1, kernel.size):
+        out += kernel[j] * ext[j:j + T]
+    return out
 
 
 def cyclic_shift(paths: np.ndarray, tolerance: float):
@@ -721,9 +723,9 @@ def _rig_tables(model) -> dict:
 
 
 def _rest_of(model, phenotype, config):
-    """Checked config, full phenotype, rest vertices (n_full, 3) and bone heads (nb, 3)."""
-    import torch
-
+    """Checked config, full phenotype, rest vertices (n_full, 3) and bone heads (nb, 3)
+    (read-only, shared with the build's rest meshes)."""
+    from data_tools.bodies import rest_outputs
     from data_tools.posing import _check_phenotype
 
     config = SoftTissueConfig() if config is None else config
@@ -732,11 +734,7 @@ def _rest_of(model, phenotype, config):
     validate_config(config)
     pheno = {k: 0.5 for k in ("gender", "age", "muscle", "weight", "height", "proportions")}
     pheno.update(_check_phenotype(phenotype))
-    with torch.no_grad():
-        out = model(phenotype_kwargs={k: torch.tensor([v], dtype=torch.float64)
-                                      for k, v in pheno.items()})
-    V = out["rest_vertices"][0].double().cpu().numpy()
-    heads = out["rest_bone_heads"][0].double().cpu().numpy()
+    V, heads = rest_outputs(model, pheno)
     return config, pheno, V, heads
 
 

@@ -210,8 +210,40 @@ def _running(t, amp, tempo, phase, rng, rig):
     return local, {}, hop, 1.1 * speed
 
 
+GRAVITY = 9.81
+"""m/s^2, for hops that fall as real ones do."""
+
+
+def ballistic_hops(theta, rate, height):
+    """Root height of hops in flight under gravity, one per half cycle of ``theta``.
+
+    Each hop is centred on theta = pi/2 (mod pi) and lasts the flight time of a body thrown
+    ``height`` high, sqrt(8 height / g) (at most 90% of the half cycle); the feet are on the
+    floor (height 0) in between. It lands at sqrt(2 g height) (1.2 m/s for 7 cm), where a
+    |sin theta| hop of the same height at 0.9 Hz lands at 0.4 m/s, too gently for the
+    flesh to bounce as it does in a real jumping jack.
+
+    Parameters
+    ----------
+    theta : (T,) array, the cycle phase (radians)
+    rate : float, d theta / dt (radians per second, > 0)
+    height : float, apex height (metres, >= 0)
+
+    Returns
+    -------
+    (T,) array, metres
+    """
+    half = np.pi / rate  # seconds per half cycle
+    flight = min(np.sqrt(8 * height / GRAVITY), 0.9 * half)
+    if flight == 0:
+        return np.zeros_like(np.asarray(theta, dtype=np.float64))
+    from_apex = (np.mod(theta, np.pi) / np.pi - 0.5) * half  # seconds from the apex
+    return height * np.clip(1 - (from_apex / (flight / 2)) ** 2, 0.0, None)
+
+
 def _jumping_jacks(t, amp, tempo, phase, rng, rig):
-    theta = 2 * np.pi * 0.9 * tempo * t + phase
+    rate = 2 * np.pi * 0.9 * tempo
+    theta = rate * t + phase
     open_ = 0.5 - 0.5 * np.cos(theta)  # 0 closed, 1 open
     local = {}
     for side in ("L", "R"):
@@ -219,8 +251,7 @@ def _jumping_jacks(t, amp, tempo, phase, rng, rig):
         local[f"upperleg01.{side}"] = _abduct(_rad(14) * amp * open_, side)
         local[f"foot.{side}"] = _abduct(-_rad(14) * amp * open_, side)
         local[f"lowerleg01.{side}"] = _knee(_rad(8) + _rad(10) * np.abs(np.sin(theta)))
-    hop = 0.07 * amp * np.abs(np.sin(theta))
-    return local, {}, hop, 0.0
+    return local, {}, ballistic_hops(theta, rate, 0.07 * amp), 0.0
 
 
 def _punching(t, amp, tempo, phase, rng, rig):

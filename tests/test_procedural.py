@@ -6,7 +6,7 @@ import pytest
 
 from data_tools.motions import get_motion, reference_rig
 from data_tools.posing import pose_body, rest_body
-from data_tools.procedural import CATEGORIES, contact_heights, generate
+from data_tools.procedural import CATEGORIES, GRAVITY, ballistic_hops, contact_heights, generate
 from data_tools.rig import posed_heads
 
 N = 60  # two seconds at 30 fps
@@ -116,3 +116,29 @@ def test_bad_inputs(rig):
         generate("walk", rig, 0)
     with pytest.raises(ValueError, match="fps must be > 0"):
         generate("walk", rig, 10, fps=-1)
+
+
+def test_a_ballistic_hop_falls_under_gravity_and_lands_at_its_speed():
+    rate, height, dt = 2 * np.pi * 0.9, 0.07, 1e-4
+    t = np.arange(0, 2 / 0.9, dt)  # two cycles, four hops
+    z = ballistic_hops(rate * t, rate, height)
+    assert z.max() == pytest.approx(height, rel=1e-6)
+    np.testing.assert_allclose(z[np.argmin(np.abs(rate * t - np.pi / 2))], height, rtol=1e-6)
+    air = z > 0
+    inside = air[:-2] & air[1:-1] & air[2:]
+    accel = (z[2:] - 2 * z[1:-1] + z[:-2])[inside] / dt**2
+    np.testing.assert_allclose(accel, -GRAVITY, rtol=1e-4)
+    flight = np.sqrt(8 * height / GRAVITY)
+    assert air.mean() == pytest.approx(flight * 2 * 0.9, abs=2e-3)  # two flights per cycle
+    last = np.flatnonzero(air[:-1] & ~air[1:])  # the last sample of each flight
+    landing = (z[last - 1] - z[last]) / dt
+    np.testing.assert_allclose(landing, np.sqrt(2 * GRAVITY * height), rtol=2e-3)
+    np.testing.assert_array_equal(ballistic_hops(rate * t, rate, 0.0), 0.0)
+
+
+def test_jumping_jacks_stand_on_the_floor_between_hops(rig):
+    m = generate("jumping_jacks", rig, N, seed=0)
+    lowest = contact_heights(rig, m.rotations.astype(float), m.root_translation.astype(float))
+    on_floor = np.abs(lowest) < 1e-6
+    assert 0.2 < on_floor.mean() < 0.8
+    assert lowest.max() > 0.04  # and leaves it
