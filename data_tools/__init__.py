@@ -11,7 +11,7 @@ _EXPORTS = {
     "load_dataset": "data_tools.dataset",
     "PRESETS": "data_tools.presets",
     "get_preset": "data_tools.presets",
-    "Motion": "data_tools.motions",
+    "Motion": "data_tools.motion",
     "list_motions": "data_tools.motions",
     "get_motion": "data_tools.motions",
     "long_sequence": "data_tools.motions",

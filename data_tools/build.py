@@ -129,7 +129,7 @@ def npz_is_complete(path, keys) -> bool:
 
 
 def make_motion(spec: SequenceSpec, model=None):
-    """The `data_tools.motions.Motion` of a planned sequence."""
+    """The `data_tools.motion.Motion` of a planned sequence."""
     from data_tools import motions
 
     if spec.source == "blend":

@@ -355,7 +355,7 @@ def bone_quaternions(rotations: np.ndarray, parents) -> np.ndarray:
     Parameters
     ----------
     rotations : (T, nb, 3, 3) array
-        World rotations of the bones (`data_tools.motions.Motion.rotations`).
+        World rotations of the bones (`data_tools.motion.Motion.rotations`).
     parents : (nb,) ints, parents before children, root -1 (or 0 for itself)
     """
     R = np.asarray(rotations, dtype=np.float64)
@@ -591,7 +591,7 @@ class SoftTissue:
         ----------
         skinned : (T, n, 3) array, metres
         bone_rotations : (T, nb, 3, 3) array
-            The motion's world bone rotations (`data_tools.motions.Motion.rotations`).
+            The motion's world bone rotations (`data_tools.motion.Motion.rotations`).
         fps : float
         parents : (nb,) ints, optional
             Bone parents (default Anny's rig, from `data_tools.motions.reference_rig`).

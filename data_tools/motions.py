@@ -1,7 +1,8 @@
-"""Motions on the Anny rig: the ``Motion`` record, a registry, looping and blending.
+"""Motions on the Anny rig: a registry, looping and blending.
 
 Every motion -- retargeted DeepMimic mocap (:mod:`data_tools.retarget`), procedural
-(:mod:`data_tools.procedural`) or a blend of both -- is a :class:`Motion`: per-frame world
+(:mod:`data_tools.procedural`) or a blend of both -- is a :class:`~data_tools.motion.Motion`
+(its own module, re-exported here): per-frame world
 rotations of Anny's 104 bones relative to their rest orientations plus the pelvis
 displacement, in the convention of :mod:`data_tools.rig` (Anny's frame: metres, z up,
 facing -y, left on +x). Motions are body independent; :func:`data_tools.posing.pose_body`
@@ -19,96 +20,23 @@ unless asked otherwise.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
 
+from data_tools import deepmimic
+from data_tools.motion import DEFAULT_FPS, Motion  # re-exported: the registry's record
+from data_tools.procedural import CATEGORIES, generate
+from data_tools.retarget import retarget_clip
 from data_tools.rig import (
     AnnyRig,
+    anny_rig,
     local_from_world,
     matrix_to_rotvec,
     rotvec_to_matrix,
     world_from_local,
 )
-
-DEFAULT_FPS = 30.0
-SOURCES = ("mocap", "procedural", "blend")
-
-
-@dataclass
-class Motion:
-    """A motion of the Anny rig (convention of :mod:`data_tools.rig`).
-
-    Attributes
-    ----------
-    name : str
-        Registry name, e.g. ``"mocap_walk"``.
-    category : str
-        Motion category, e.g. ``"walk"`` (unseen-motion splits hold out categories).
-    source : str
-        ``"mocap"``, ``"procedural"`` or ``"blend"``.
-    fps : float
-        Frames per second.
-    rotations : (T, nb, 3, 3) float32 array
-        World rotation of each bone relative to its rest orientation (Delta_c).
-    root_translation : (T, 3) float32 array
-        Displacement of the root (pelvis) head from its rest position, metres, for a body
-        of leg length ``leg_length``; :func:`data_tools.posing.pose_body` scales it by the
-        posed body's leg length over this one.
-    leg_length : float
-        Leg length (metres, :attr:`data_tools.rig.AnnyRig.leg_length`) of the body the
-        root motion was made for.
-    segments : list of (str, int, int)
-        For blends and loops: (motion name, first frame, end frame) of each piece.
-    """
-
-    name: str
-    category: str
-    source: str
-    fps: float
-    rotations: np.ndarray
-    root_translation: np.ndarray
-    leg_length: float
-    segments: list = field(default_factory=list)
-
-    def __post_init__(self):
-        if self.source not in SOURCES:
-            raise ValueError(f"source must be one of {SOURCES}; got {self.source!r}")
-        if not self.fps > 0:
-            raise ValueError(f"fps must be > 0; got {self.fps}")
-        R, t = np.asarray(self.rotations), np.asarray(self.root_translation)
-        if R.ndim != 4 or R.shape[-2:] != (3, 3):
-            raise ValueError(f"rotations must have shape (T, nb, 3, 3); got {R.shape}")
-        if t.shape != (R.shape[0], 3):
-            raise ValueError(f"root_translation must have shape ({R.shape[0]}, 3); got {t.shape}")
-        self.rotations = R.astype(np.float32, copy=False)
-        self.root_translation = t.astype(np.float32, copy=False)
-        if not self.segments:
-            self.segments = [(self.name, 0, R.shape[0])]
-
-    @property
-    def n_frames(self) -> int:
-        return self.rotations.shape[0]
-
-    @property
-    def duration(self) -> float:
-        """Seconds."""
-        return self.n_frames / self.fps
-
-    def frames(self, start: int, stop: int) -> Motion:
-        """The frames [start, stop) as a new Motion."""
-        if not 0 <= start < stop <= self.n_frames:
-            raise ValueError(
-                f"need 0 <= start < stop <= {self.n_frames}; got start={start}, stop={stop}"
-            )
-        return replace(
-            self,
-            rotations=self.rotations[start:stop],
-            root_translation=self.root_translation[start:stop],
-            segments=[],
-        )
-
 
 # --------------------------------------------------------------------------- reference rig
 
@@ -119,8 +47,6 @@ def reference_rig(model=None) -> AnnyRig:
     """Rest rig of Anny's default phenotype (every phenotype value 0.5), the body motions
     are made for. Builds ``anny.Anny()`` on first use unless ``model`` is given; cached."""
     if "rig" not in _RIG_CACHE:
-        from data_tools.rig import anny_rig
-
         if model is None:
             import anny
 
@@ -137,14 +63,11 @@ def list_motions(source: str | None = None) -> list[str]:
 
     Listing needs neither pybullet nor Anny.
     """
-    from data_tools.deepmimic import CLIP_NAMES
-    from data_tools.procedural import CATEGORIES
-
     if source not in (None, "mocap", "procedural"):
         raise ValueError(f"source must be None, 'mocap' or 'procedural'; got {source!r}")
     names = []
     if source in (None, "mocap"):
-        names += [f"mocap_{c}" for c in CLIP_NAMES]
+        names += [f"mocap_{c}" for c in deepmimic.CLIP_NAMES]
     if source in (None, "procedural"):
         names += [f"proc_{c}" for c in CATEGORIES]
     return names
@@ -152,9 +75,6 @@ def list_motions(source: str | None = None) -> list[str]:
 
 @lru_cache(maxsize=64)
 def _mocap(clip: str, fps: float) -> Motion:
-    from data_tools import deepmimic
-    from data_tools.retarget import retarget_clip
-
     motion = retarget_clip(deepmimic.load_clip(clip, fps=fps), reference_rig())
     motion = replace(motion, name=f"mocap_{clip}", segments=[])
     motion.rotations.setflags(write=False)  # shared by every caller of the cache
@@ -199,8 +119,6 @@ def get_motion(
         if n_frames < motion.n_frames:
             return motion.frames(0, n_frames)
         return concatenate([motion], n_frames, order=None, name=name, source="mocap")
-    from data_tools.procedural import generate
-
     return generate(name[len("proc_") :], rig, n_frames or 120, fps=fps, seed=seed)
 
 

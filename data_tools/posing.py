@@ -1,4 +1,4 @@
-"""Ground truth: Anny bodies posed by a :class:`~data_tools.motions.Motion` with Anny's own
+"""Ground truth: Anny bodies posed by a :class:`~data_tools.motion.Motion` with Anny's own
 linear-blend skinning.
 
 All outputs are float32 numpy arrays in Anny's frame: metres, z up, the body facing -y,
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from data_tools.motions import Motion
+from data_tools.motion import Motion
 from data_tools.rig import AnnyRig
 
 PHENOTYPE_KEYS = ("gender", "age", "muscle", "weight", "height", "proportions")
@@ -95,7 +95,7 @@ def _fk_heads(parents, heads, rotations, root):
 
 def _check_motion(model, motion) -> None:
     if not isinstance(motion, Motion):
-        raise TypeError(f"motion must be a data_tools.motions.Motion; got {type(motion).__name__}")
+        raise TypeError(f"motion must be a data_tools.motion.Motion; got {type(motion).__name__}")
     n_bones = len(model.bone_labels)
     if motion.rotations.shape[1] != n_bones:
         raise ValueError(

@@ -207,9 +207,9 @@ def _seed(*parts) -> int:
     return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
 
 
-_GENERATOR_FILES = ("bodies.py", "keypoints.py", "build.py", "motions.py", "retarget.py",
-                    "procedural.py", "deepmimic.py", "posing.py", "rig.py", "dynamics.py",
-                    "assets/anny_keypoints.json")
+_GENERATOR_FILES = ("bodies.py", "keypoints.py", "build.py", "motion.py", "motions.py",
+                    "retarget.py", "procedural.py", "deepmimic.py", "posing.py", "rig.py",
+                    "dynamics.py", "assets/anny_keypoints.json")
 
 
 def _code_fingerprint(source: bytes) -> bytes:

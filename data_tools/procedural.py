@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from data_tools.motions import Motion
+from data_tools.motion import Motion
 from data_tools.retarget import RetargetConfig, rest_alignment
 from data_tools.rig import AnnyRig, posed_heads
 

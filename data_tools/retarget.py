@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from data_tools import deepmimic
-from data_tools.motions import Motion
+from data_tools.motion import Motion
 from data_tools.rig import AnnyRig, matrix_to_rotvec, rotation_between, rotvec_to_matrix
 
 # Columns: DeepMimic's x (forward), y (up), z (right) written in Anny's frame.

@@ -82,7 +82,7 @@ def test_bad_inputs(model):
         pose_body(model, {"age": 1.5}, motion)
     with pytest.raises(TypeError, match="phenotype must be a dict"):
         pose_body(model, [0.5], motion)
-    with pytest.raises(TypeError, match="motion must be a data_tools.motions.Motion"):
+    with pytest.raises(TypeError, match="motion must be a data_tools.motion.Motion"):
         pose_body(model, {}, np.zeros((2, 104, 3, 3)))
     with pytest.raises(ValueError, match="batch must be a positive int"):
         pose_body(model, {}, motion, batch=0)
