@@ -9,7 +9,10 @@ writes, from the ``tiny`` dataset (built if missing):
 * ``sample_walk.npy``: a (90, 23, 3) float32 walk of the same body (metres, z up), in
   ``KEYPOINT_NAMES`` order: the keypoint format ``animate --keypoints`` reads;
 * ``sample_body_keypoints.json``: the body's keypoint annotation (faces per keypoint), the
-  format ``animate --annotation`` reads.
+  format ``animate --annotation`` reads;
+* ``sample_kick.npy``: a (90, 23, 3) float32 kick of another body (``f_average``), a motion
+  category every shipped checkpoint was trained without (held out of ``small``), for
+  notebook 06's characters.
 
 To make your own: export your character as OBJ/PLY/STL/OFF/GLB; give 23 keypoints per
 frame in the order ``python -m smf_lite animate --list-keypoints`` prints, as an array
@@ -31,7 +34,7 @@ def _obj_text(V, F) -> str:
 
 
 def write_samples(out, data="tiny") -> list[Path]:
-    """Write the three sample files into ``out``; returns their paths."""
+    """Write the four sample files into ``out``; returns their paths."""
     from smf_lite.io import atomic_write, atomic_write_text
     from smf_lite.keypoint_io import save_annotation
 
@@ -40,6 +43,8 @@ def write_samples(out, data="tiny") -> list[Path]:
 
     ds = load_dataset(data, build_if_missing=True)
     seq = next(s for s in ds.split("unseen_shape") if s.source == "mocap" and "walk" in s.motion)
+    kick = next(s for s in ds.split("unseen_motion") if s.motion == "mocap_kick"
+                and s.body == "f_average")
     out = Path(out)
     V = np.asarray(seq.rest_vertices, dtype=np.float64)
     F = np.asarray(seq.faces, dtype=np.int64)
@@ -49,7 +54,9 @@ def write_samples(out, data="tiny") -> list[Path]:
              save_annotation(out / "sample_body_keypoints.json",
                              {n: np.asarray(f, dtype=np.int64)
                               for n, f in zip(KEYPOINT_NAMES, seq.annotation.faces)},
-                             n_faces=len(F))]
+                             n_faces=len(F)),
+             atomic_write(out / "sample_kick.npy",
+                          lambda fh: np.save(fh, np.asarray(kick.keypoints, np.float32)))]
     return paths
 
 

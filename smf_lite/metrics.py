@@ -38,6 +38,16 @@ dynamic-part error   mean_k,v || (X_k - X^static_k) - (X^GT_k - S_k) ||  units
                      with S the ground truth without soft tissue
 ===================  ================================================  ==================
 
+And two that need no ground truth at all, for a character nobody has animated before:
+
+===================  ================================================  ==================
+rigid-fit residual   per frame, RMS distance of a vertex subset (a     units of X
+                     part that should stay rigid, e.g. a head) from
+                     its rest shape best moved onto it (Kabsch)
+folded faces         per frame, faces whose normal points against      count
+                     the mean normal of the faces around them
+===================  ================================================  ==================
+
 Like L2-dV, foot sliding and the acceleration error are per frame: state the frame rate
 (the smf_lite datasets are sampled at 30 frames/s).
 """
@@ -52,12 +62,14 @@ __all__ = [
     "dynamic_part_error",
     "enclosed_volume",
     "face_set_centroids",
+    "folded_faces",
     "foot_contacts",
     "foot_sliding",
     "l2_dv",
     "l2_j",
     "l2_n",
     "l2_v",
+    "rigid_fit_residual",
     "volume_ratios",
 ]
 
@@ -515,3 +527,77 @@ def dynamic_part_error(pred, gt, skinned, pred_static=None, scale: float = 1.0) 
     s = (s[None] if s.ndim == 2 else s).to(p.device)
     ref = (ref[None] if ref.ndim == 2 else ref).to(p.device)
     return float(((p - ref) - (g - s)).norm(dim=-1).mean()) * scale
+
+
+def rigid_fit_residual(vertices, rest, subset) -> np.ndarray:
+    """How far a part that should move rigidly is from moving rigidly, per frame.
+
+    For each frame, the rest positions of ``subset`` are moved onto the frame's by the best
+    rotation and translation (Kabsch, least squares, no scaling) and the RMS distance that
+    remains is reported: 0 for a part that only turned and moved, the size of the bend or
+    squash otherwise.
+
+    Parameters
+    ----------
+    vertices : (T, n, 3) or (n, 3) array or tensor
+    rest : (n, 3) array, the rest mesh
+    subset : (k,) int indices or (n,) bool mask, at least 3 vertices
+
+    Returns
+    -------
+    (T,) float64 array, units of the vertices.
+    """
+    X = _vertices(vertices, "vertices").numpy()
+    R0 = _vertices(rest, "rest").numpy()
+    if R0.shape != (1,) + X.shape[1:]:
+        raise ValueError(f"`rest` should have shape {X.shape[1:]}; got {R0.shape[1:]}")
+    idx = np.asarray(subset)
+    if idx.dtype == bool:
+        if idx.shape != (X.shape[1],):
+            raise ValueError(f"`subset` as a mask should have shape ({X.shape[1]},); got {idx.shape}")
+        idx = np.flatnonzero(idx)
+    if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer) or idx.size < 3:
+        raise ValueError(f"`subset` should hold at least 3 vertex indices; got shape {idx.shape}, "
+                         f"dtype {idx.dtype}")
+    if idx.min() < 0 or idx.max() >= X.shape[1]:
+        raise ValueError(f"`subset` indices should lie in [0, {X.shape[1]}); got "
+                         f"[{idx.min()}, {idx.max()}]")
+    A = R0[0, idx] - R0[0, idx].mean(0)                      # (k, 3)
+    B = X[:, idx] - X[:, idx].mean(1, keepdims=True)          # (T, k, 3)
+    U, _, Vt = np.linalg.svd(np.einsum("ki,tkj->tij", A, B))  # H = A^T B
+    d = np.sign(np.linalg.det(U @ Vt))                        # no reflections
+    D = np.ones((len(X), 3))
+    D[:, 2] = d
+    R = np.einsum("tij,tj,tjk->tik", U, D, Vt)                # A R ~ B
+    return np.sqrt(((A @ R - B) ** 2).sum(-1).mean(-1))
+
+
+def folded_faces(vertices, faces) -> np.ndarray:
+    """Faces folded over onto their neighbours, per frame.
+
+    A face is folded when its normal points against the area-weighted mean normal of all
+    faces that share a vertex with it (itself included): a crease sharper than a right
+    angle, or a triangle turned inside out. A smooth closed surface has none; compare with
+    the rest mesh's count, since sharp features of a model can already count.
+
+    Parameters
+    ----------
+    vertices : (T, n, 3) or (n, 3) array or tensor
+    faces : (m, 3) int array
+
+    Returns
+    -------
+    (T,) int64 array.
+    """
+    import scipy.sparse
+
+    X = _vertices(vertices, "vertices").numpy()
+    F = _faces(faces, X.shape[1])
+    T, n = X.shape[:2]
+    m = len(F)
+    N = np.cross(X[:, F[:, 1]] - X[:, F[:, 0]], X[:, F[:, 2]] - X[:, F[:, 0]])  # (T, m, 3)
+    A = scipy.sparse.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))),
+                                shape=(n, m))                                  # vertex x face
+    ring = ((A.T @ A) > 0).astype(np.float64)                       # faces sharing a vertex
+    mean = (ring @ N.transpose(1, 0, 2).reshape(m, -1)).reshape(m, T, 3).transpose(1, 0, 2)
+    return (np.einsum("tfi,tfi->tf", N, mean) < 0).sum(1).astype(np.int64)

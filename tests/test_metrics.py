@@ -11,12 +11,14 @@ from smf_lite.metrics import (
     dynamic_part_error,
     enclosed_volume,
     face_set_centroids,
+    folded_faces,
     foot_contacts,
     foot_sliding,
     l2_dv,
     l2_j,
     l2_n,
     l2_v,
+    rigid_fit_residual,
     volume_ratios,
 )
 
@@ -216,8 +218,43 @@ def test_dynamic_part_error():
          "same shape"),
         (foot_sliding, (np.zeros((3, 2, 2)), np.zeros((3, 2, 2))), r"\(T, P, 3\)"),
         (foot_contacts, (np.zeros((1, 2, 3)),), "T >= 2"),
+        (rigid_fit_residual, (np.zeros((2, 4, 3)), np.zeros((5, 3)), [0, 1, 2]),
+         r"`rest` should have shape \(4, 3\)"),
+        (rigid_fit_residual, (np.zeros((2, 4, 3)), np.zeros((4, 3)), [0, 1]), "at least 3"),
+        (rigid_fit_residual, (np.zeros((2, 4, 3)), np.zeros((4, 3)), [0, 1, 9]),
+         r"indices should lie in \[0, 4\)"),
+        (rigid_fit_residual, (np.zeros((2, 4, 3)), np.zeros((4, 3)), np.ones(3, bool)),
+         r"as a mask should have shape \(4,\)"),
+        (folded_faces, (V, F + 1), r"indices should lie in \[0, 4\)"),
     ],
 )
 def test_bad_inputs_beyond_the_paper(fn, args, message):
     with pytest.raises(ValueError, match=message):
         fn(*args)
+
+
+def test_rigid_fit_residual_is_zero_for_a_rigid_motion_and_measures_a_squash():
+    from scipy.spatial.transform import Rotation
+
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    V0 = np.asarray(sphere.vertices)
+    R = Rotation.from_euler("xyz", [30, -40, 75], degrees=True).as_matrix()
+    squash = V0 * [1.0, 1.0, 0.8]
+    X = np.stack([V0 @ R.T + [1.0, 2.0, -3.0], squash])
+    r = rigid_fit_residual(X, V0, np.arange(len(V0)))
+    assert r[0] < 1e-12
+    # the best rigid fit of a squash is the identity: the RMS of the z change remains
+    assert r[1] == pytest.approx(np.sqrt(((0.2 * V0[:, 2]) ** 2).mean()), rel=1e-9)
+    top = V0[:, 2] > 0.5  # a subset given as a mask moves with the rest of its frame
+    assert rigid_fit_residual(V0 @ R.T, V0, top)[0] < 1e-12
+
+
+def test_folded_faces_counts_a_vertex_pushed_through_the_surface():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    V0, F0 = np.asarray(sphere.vertices), np.asarray(sphere.faces)
+    pushed = V0.copy()
+    pushed[0] = -0.5 * V0[0]  # through the centre, to the other side
+    counts = folded_faces(np.stack([V0, 1.7 * V0, pushed]), F0)
+    around = np.flatnonzero((F0 == 0).any(1))
+    assert counts[0] == 0 and counts[1] == 0  # a sphere, and a bigger one
+    assert 1 <= counts[2] <= len(around)  # only faces around the pushed vertex
