@@ -7,7 +7,9 @@ notebooks' sliders are trame views. For each notebook it opens a fresh workspace
 for the kernel to be idle, runs all cells, saves the notebook and reads it back (a
 traceback in the page looks like any other output, so errors are read from the saved
 file), then drags a slider and checks, by a pixel difference of two screenshots of the
-3D view, that the view changed. Screenshots go to ``ci-artifacts/browser/`` (or
+3D view, that the view changed. A last test clicks on a character in the live keypoint
+picker of notebook 06 (`smf_lite.picker`) and checks that the click placed a keypoint
+(the panel's count and the view). Screenshots go to ``ci-artifacts/browser/`` (or
 ``$SMF_BROWSER_ARTIFACTS``). Kernels are shut down through the REST API and the server is
 stopped by its process id.
 
@@ -367,4 +369,65 @@ def test_live_notebook_runs_and_its_slider_moves_the_view(lab, browser, browser_
         timings["total"] = sum(v for k, v in timings.items() if k != "server start")
         (ARTIFACTS / f"{stem}_timings.json").write_text(json.dumps(timings, indent=1) + "\n")
         browser_timings[name] = {k: v for k, v in timings.items() if k != "server start"}
+        context.close()
+
+
+PICKER_NOTEBOOK = {
+    "cells": [{"cell_type": "code", "execution_count": None, "id": "picker", "metadata": {},
+               "outputs": [], "source": [
+                   "from data_tools.characters import CHIBI, build_figure\n",
+                   "from data_tools.keypoints import KEYPOINT_NAMES\n",
+                   "from smf_lite.picker import KeypointPicker\n",
+                   "from smf_lite.viz import notebook_views\n",
+                   "\n",
+                   "notebook_views()\n",
+                   "chibi = build_figure(CHIBI)\n",
+                   "picker = KeypointPicker(chibi.vertices, chibi.faces, KEYPOINT_NAMES)\n",
+                   "picker.view()\n"]}],
+    "metadata": {"kernelspec": {"display_name": "Python 3", "language": "python",
+                                "name": "python3"}},
+    "nbformat": 4, "nbformat_minor": 5,
+}
+
+
+def test_a_click_in_the_live_picker_places_a_keypoint(lab, browser, browser_timings):
+    """Notebook 06's keypoint picker: a left click on the character in the live view goes
+    through trame to VTK's point picking and back to Python, which places the keypoint:
+    the panel's count goes from 0 to 1 and a marker appears in the view."""
+    name = "picker_click.ipynb"
+    (lab.root / "notebooks" / name).write_text(json.dumps(PICKER_NOTEBOOK))
+    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+    page = context.new_page()
+    page.set_default_timeout(60_000)
+    t = time.perf_counter()
+    try:
+        page.goto(f"{lab.base}/lab/tree/notebooks/{name}?reset&token={lab.token}")
+        page.locator(".jp-Notebook .jp-CodeCell").first.wait_for()
+        page.wait_for_function(KERNEL_IDLE_JS, timeout=90_000)
+        page.evaluate(RUN_ALL_JS, RUN_ALL_TIMEOUT_S * 1000)
+        page.wait_for_function(KERNEL_IDLE_JS, timeout=60_000)
+        cell = page.locator(".jp-Notebook .jp-Cell").first
+        view = cell.locator("iframe").first
+        view.wait_for(timeout=30_000)
+        status = cell.locator(".widget-html").first
+        assert status.inner_text().startswith("0 of 23 placed"), status.inner_text()
+        _, before = _steady_view(view)
+        box = view.bounding_box()
+        page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not status.inner_text().startswith("1 of 23"):
+            time.sleep(0.3)
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        cell.screenshot(path=str(ARTIFACTS / "picker_after_click.png"))
+        assert status.inner_text().startswith("1 of 23 placed"), (
+            f"a click on the character did not place a keypoint: {status.inner_text()!r}")
+        after_png, after = _steady_view(view)
+        (ARTIFACTS / "picker_view_after_click.png").write_bytes(after_png)
+        assert _changed(before, after) > 0, "the placed keypoint is not drawn"
+    except BaseException:
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "picker_failure.png"))
+        raise
+    finally:
+        browser_timings["picker click"] = time.perf_counter() - t
         context.close()

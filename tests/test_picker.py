@@ -1,0 +1,102 @@
+"""Keypoints placed by clicks: a click on the surface becomes the joint inside the limb,
+the faces around it become the keypoint, and nothing is saved until every name is placed."""
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from smf_lite.keypoint_io import load_annotation
+from smf_lite.meshio import InputError, load_mesh
+from smf_lite.picker import KeypointPicker, faces_around, front_click, joint_under, ray_hits
+
+
+@pytest.fixture(scope="module")
+def limb():
+    """A capsule of radius 0.05 m along z, centred at z = 0.2 (0.5 m long), short edges."""
+    m = trimesh.creation.capsule(height=0.4, radius=0.05, count=[32, 32])
+    m.apply_translation([0.0, 0.0, 0.2] - m.bounds.mean(0))
+    V, F = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=0.012)
+    return np.asarray(V), np.asarray(F)
+
+
+def test_ray_hits_a_sphere_twice():
+    s = trimesh.creation.icosphere(subdivisions=4, radius=1.0)
+    t = ray_hits(s.vertices, s.faces, [0.0, -3.0, 0.0], [0.0, 1.0, 0.0])  # through vertices
+    np.testing.assert_allclose(t, [2.0, 4.0], atol=2e-3)
+    t = ray_hits(s.vertices, s.faces, [0.01, -3.0, 0.013], [0.0, 1.0, 0.0])
+    np.testing.assert_allclose(t, [2.0, 4.0], atol=2e-3)
+    assert ray_hits(s.vertices, s.faces, [0.0, -3.0, 2.0], [0.0, 1.0, 0.0]).size == 0
+
+
+def test_a_click_on_a_limb_becomes_its_axis(limb):
+    V, F = limb
+    click = front_click(V, F, [0.0, 0.0, 0.2])  # a front view, at mid height
+    np.testing.assert_allclose(click, [0.0, -0.05, 0.2], atol=2e-3)
+    np.testing.assert_allclose(joint_under(V, F, click), [0.0, 0.0, 0.2], atol=3e-3)
+    tip = V[np.argmax(V[:, 2])]  # the end cap: its centre
+    np.testing.assert_allclose(joint_under(V, F, tip), [0.0, 0.0, V[:, 2].max() - 0.05],
+                               atol=3e-3)
+
+
+def test_faces_around_the_axis_form_a_ring_centred_on_it(limb):
+    V, F = limb
+    faces = faces_around(V, F, [0.0, 0.0, 0.2], ring=0.02)
+    C = V[F[faces]].mean(1)
+    assert len(faces) > 20
+    np.testing.assert_allclose(C.mean(0), [0.0, 0.0, 0.2], atol=2e-3)
+    assert np.ptp(C[:, 2]) < 0.1 and np.ptp(C[:, 0]) > 0.08  # a band all around
+
+
+def test_clicks_place_names_in_order_and_save_only_when_complete(limb, tmp_path):
+    V, F = limb
+    names = ["bottom", "middle", "top"]
+    picker = KeypointPicker(V, F, names)
+    assert picker.current == "bottom" and picker.missing() == names
+    assert picker.pick(V[np.argmin(V[:, 2])]) == "bottom"
+    assert picker.current == "middle"
+    picker.current = "top"  # the user chose another name in the list
+    assert picker.pick(V[np.argmax(V[:, 2])]) == "top"
+    assert picker.current == "middle" and picker.missing() == ["middle"]
+    with pytest.raises(InputError, match=r"1 of the 3 keypoints are not placed yet: \['middle'\]"):
+        picker.save(tmp_path / "kp.json")
+    assert not (tmp_path / "kp.json").exists()
+    picker.pick(front_click(V, F, [0.0, 0.0, 0.2]))
+    assert picker.missing() == []
+    path = picker.save(tmp_path / "kp.json")
+    assert json.loads(path.read_text())["n_faces"] == len(F)
+    trimesh.Trimesh(V, F, process=False).export(tmp_path / "limb.obj")
+    rest = load_annotation(path, load_mesh(tmp_path / "limb.obj"), names)
+    np.testing.assert_allclose(rest[1], [0.0, 0.0, 0.2], atol=3e-3)
+    np.testing.assert_allclose(picker.keypoints(), rest, atol=1e-6)
+    assert rest[0][2] < V[:, 2].min() + 0.08 and rest[2][2] > V[:, 2].max() - 0.08  # the caps
+
+
+@pytest.mark.parametrize("args, message", [
+    ((np.zeros((3, 2)), [[0, 1, 2]], ["a"]), r"vertices should have shape \(n, 3\)"),
+    ((np.eye(3), np.zeros((0, 3), int), ["a"]), r"faces should have shape \(m, 3\) with m >= 1"),
+    ((np.eye(3), [[0, 1, 2]], ["a", "a"]), "names should be distinct"),
+])
+def test_bad_pickers(args, message):
+    with pytest.raises(ValueError, match=message):
+        KeypointPicker(*args)
+
+
+def test_bad_placements(limb):
+    picker = KeypointPicker(*limb, ["a"])
+    with pytest.raises(ValueError, match="name should be one of"):
+        picker.place("b", [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="surface_point should be 3 finite numbers"):
+        picker.place("a", [0.0, np.nan, 0.0])
+
+
+def test_the_scene_draws_the_character_and_the_placed_keypoints(limb):
+    V, F = limb
+    picker = KeypointPicker(V, F, ["a", "b"])
+    plotter = picker.scene(off_screen=True, window_size=(200, 300))
+    before = plotter.screenshot(return_img=True).astype(int)
+    picker.pick(front_click(V, F, [0.0, 0.0, 0.2]))  # redraws: a red marker appears
+    after = plotter.screenshot(return_img=True).astype(int)
+    plotter.close()
+    reddish = lambda img: (img[..., 0] > img[..., 1] + 30).sum()  # the marker, seen through the skin
+    assert reddish(before) == 0 and reddish(after) > 20
