@@ -143,11 +143,7 @@ def main(argv=None) -> int:
     report["prepare_seconds"]["full via coarse (fine solver)"] = time.perf_counter() - t0
 
     def via_coarse():
-        with torch.no_grad():
-            J, offsets = model.posed_jacobians(ctx, kp)
-            J = model.correct(ctx, J)
-            return model._solve_fine(ctx, J, model.anchor(ctx, kp), offsets, None, None, None,
-                                     fine=fine)
+        return model.animate(V, F, kp, context=ctx, fine=fine)
 
     runs = {
         "learning, windows": lambda: model.animate(V, F, kp, context=ctx),

@@ -64,11 +64,8 @@ def speed(model: SMF, seq, frames: int) -> dict:
     res["full_trick_prepare_s"] = time.perf_counter() - t0
     res["full_faces"] = len(Ff)
 
-    @torch.no_grad()
     def trick():
-        J, off = model.posed_jacobians(ctx, kp)
-        J = model.correct(ctx, J)
-        return model._solve_fine(ctx, J, model.anchor(ctx, kp), off, None, None, None, fine)
+        return model.animate(None, None, kp, context=ctx, fine=fine)
 
     model.eval()
     sec, X_trick = _timed(trick)

@@ -4,6 +4,7 @@ import pytest
 import torch
 import trimesh
 
+from smf_lite.geometry import fine_solve
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.deformation import DeformationConfig
 from smf_lite.models.kinetic_codes import KineticCodeConfig
@@ -122,7 +123,7 @@ def test_full_resolution_trick_is_exact_for_a_linear_deformation(mesh):
     J = (A @ ctx.J0).expand(T, -1, -1, -1)
     anchor, offsets = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]), torch.zeros(T, 3)
     Xc = model.solve(ctx, J, anchor, offsets)
-    Xf = model._solve_fine(ctx, J, anchor, offsets, Vf, Ff, parent)
+    Xf = fine_solve(model.fine_context(Vf, Ff, parent, ctx), J, Xc)
     expect = torch.as_tensor(Vf, dtype=torch.float32) @ A.T
     for k in range(T):
         got = Xf[k] - Xf[k].mean(0)

@@ -7,12 +7,14 @@ Public API::
     face_frames, rest_jacobians, restrict_jacobians, lift_jacobians, stretch_and_rotation,
     rotation_matrix
     PoissonSolver, PoissonSolve, pinned_laplacian
+    FineMesh, fine_solve (coarse Jacobians solved on a finer mesh)
     wave_kernel_signature, laplacian_eigenpairs, face_features
 
 Jacobian convention: ``J[f, i, j] = dX_i/dx_j`` (m,3,3), zero along the rest normal;
 see :mod:`smf_lite.geometry.frames`.
 """
 from .features import face_features, laplacian_eigenpairs, wave_kernel_signature
+from .fine import FineMesh, fine_solve
 from .frames import (
     face_frames,
     lift_jacobians,
@@ -33,6 +35,7 @@ from .mesh import (
 from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
 
 __all__ = [
+    "FineMesh",
     "PoissonSolve",
     "PoissonSolver",
     "connected_components",
@@ -42,6 +45,7 @@ __all__ = [
     "face_features",
     "face_frames",
     "face_normals",
+    "fine_solve",
     "gradient_operator",
     "laplacian",
     "laplacian_eigenpairs",

@@ -40,6 +40,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from smf_lite.geometry.fine import FineMesh, fine_solve
 from smf_lite.geometry.mesh import face_areas
 
 from .correction import acceleration, surface_acceleration
@@ -444,7 +445,8 @@ class SMF(nn.Module):
     # ------------------------------------------------------------------ public API
     @torch.no_grad()
     def animate(self, rest_vertices, faces, keypoints, *, fine_vertices=None, fine_faces=None,
-                face_parent=None, context: MeshContext | None = None):
+                face_parent=None, context: MeshContext | None = None,
+                fine: FineMesh | None = None):
         """Animate a rest mesh of any triangulation with a keypoint sequence.
 
         Parameters
@@ -456,8 +458,11 @@ class SMF(nn.Module):
             Full-resolution trick (faster on a CPU than solving everything at full
             resolution; ``benchmarks/inference.py`` measures both): predict Jacobians on the
             given (coarse) mesh, give each fine face f the Jacobian of its coarse face
-            ``face_parent[f]`` and solve Poisson on the fine mesh (n_fine, 3)/(m_fine, 3).
+            ``face_parent[f]`` and solve Poisson on the fine mesh (n_fine, 3)/(m_fine, 3)
+            (`smf_lite.geometry.fine_solve`).
         context : optional MeshContext of (rest_vertices, faces) to skip :meth:`prepare`
+        fine : optional `smf_lite.geometry.FineMesh` (:meth:`fine_context`) to skip
+            preparing the fine mesh; replaces the three fine arguments
 
         Returns
         -------
@@ -475,72 +480,23 @@ class SMF(nn.Module):
             J_posed, offsets = self.posed_jacobians(ctx, kp, frame_inputs, centroid_motion, R)
             anchor = self.anchor(ctx, kp)
             J = self.correct(ctx, J_posed, anchor, offsets, R, acceleration(kp))
-            if fine_vertices is None and fine_faces is None and face_parent is None:
-                X = self.solve(ctx, J, anchor, offsets)
-            else:
-                X = self._solve_fine(ctx, J, anchor, offsets, fine_vertices, fine_faces,
-                                     face_parent)
+            X = self.solve(ctx, J, anchor, offsets)
+            if fine is None and not (fine_vertices is None and fine_faces is None
+                                     and face_parent is None):
+                fine = self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
+            if fine is not None:
+                X = fine_solve(fine, J, X)
         finally:
             self.train(was_training)
         return X.numpy() if as_numpy else X
 
-    def fine_context(self, fine_vertices, fine_faces, face_parent, ctx: MeshContext):
-        """Cache for the full-resolution trick: fine solver, projectors, offsets."""
-        from smf_lite.geometry import PoissonSolver, face_frames, validate_mesh
-        from smf_lite.geometry.mesh import face_areas
-
+    def fine_context(self, fine_vertices, fine_faces, face_parent, ctx: MeshContext) -> FineMesh:
+        """The full-resolution trick's fine mesh, prepared once (`FineMesh.prepare`)."""
         if fine_vertices is None or fine_faces is None or face_parent is None:
             raise ValueError("the full-resolution trick needs fine_vertices, fine_faces and "
                              "face_parent together")
-        Vf, Ff = validate_mesh(fine_vertices, fine_faces, allow_nonmanifold=True)
-        parent = np.asarray(face_parent, dtype=np.int64)
-        if parent.shape != (Ff.shape[0],):
-            raise ValueError(f"face_parent should have shape ({Ff.shape[0]},), got {parent.shape}")
-        if parent.min() < 0 or parent.max() >= ctx.n_faces:
-            raise ValueError(f"face_parent values must index the {ctx.n_faces} coarse faces, "
-                             f"got range [{parent.min()}, {parent.max()}]")
-        solver = PoissonSolver(Vf, Ff)
-        Vt = torch.as_tensor(Vf)
-        P = solver.jacobians(Vt).to(torch.float32)                            # (mf, 3, 3)
-        fine_c = torch.as_tensor(Vf[Ff].mean(1), dtype=torch.float32)        # (mf, 3)
-        coarse_c = ctx.vertices[ctx.faces].mean(1)                             # (m, 3)
-        area = torch.as_tensor(face_areas(Vf, Ff), dtype=torch.float32)
-        return {"solver": solver, "P": P, "parent": torch.as_tensor(parent),
-                "lever": fine_c - coarse_c[parent], "area": area,
-                "faces": torch.as_tensor(Ff, dtype=torch.int64),
-                "coarse_frames": torch.as_tensor(
-                    face_frames(ctx.vertices.numpy(), ctx.faces.numpy()), dtype=torch.float32)}
-
-    def _solve_fine(self, ctx, J, anchor, offsets, fine_vertices, fine_faces, face_parent,
-                    fine=None):
-        fine = fine or self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
-        Xc = self.solve(ctx, J, anchor, offsets)                               # (T, n, 3)
-        # extend each coarse J to 3D: send the rest normal to the deformed unit normal
-        frames = fine["coarse_frames"]                                         # (m, 3, 3)
-        t1, t2, n0 = frames[..., 0], frames[..., 1], frames[..., 2]           # (m, 3) each
-        a1, a2 = J @ t1[..., None], J @ t2[..., None]                         # (T, m, 3, 1)
-        nd = torch.linalg.cross(a1[..., 0], a2[..., 0])                       # (T, m, 3)
-        s = nd.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-        nd = nd / s * s.sqrt()                                                # length ~ stretch
-        J_ext = J + nd[..., :, None] * n0[None, :, None, :]                   # (T, m, 3, 3)
-        Jf = J_ext[:, fine["parent"]] @ fine["P"]                             # (T, mf, 3, 3)
-        Xf = fine["solver"].solve(Jf)                                          # (T, nf, 3)
-        # place every fine component: its faces' centroids should sit where the coarse
-        # parent face, moved by J_ext, puts them (first order)
-        Fc = ctx.faces
-        cc = Xc[:, Fc].mean(2)                                                 # (T, m, 3)
-        target = cc[:, fine["parent"]] + (J_ext[:, fine["parent"]]
-                                          @ fine["lever"][None, :, :, None])[..., 0]
-        got = Xf[:, fine["faces"]].mean(2)                                     # (T, mf, 3)
-        labels = torch.as_tensor(fine["solver"].component_labels)
-        face_label = labels[fine["faces"][:, 0]]                               # (mf,)
-        C = fine["solver"].n_components
-        w = fine["area"]
-        diff = (target - got) * w[None, :, None]
-        shift = torch.zeros(J.shape[0], C, 3).index_add_(1, face_label, diff)
-        wsum = torch.zeros(C).index_add_(0, face_label, w)
-        shift = shift / wsum[None, :, None]
-        return Xf + shift[:, labels]
+        return FineMesh.prepare(fine_vertices, fine_faces, face_parent, ctx.vertices.numpy(),
+                                ctx.faces.numpy())
 
     # ------------------------------------------------------------------ training support
     def freeze_kinetic_codes(self) -> None:
