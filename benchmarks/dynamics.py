@@ -17,8 +17,8 @@ build, and whether a per-frame function of the pose could explain them.
 3. ``--overhead``: `tiny` built from an empty folder (under ``--build-dir``) with
    ``dynamics="none"`` and ``"soft"``, ``--repeats`` times each (default 3), interleaved, in
    this process (Anny's model loaded once, before the first build); the soft-tissue caches
-   (per-body parameters, the rig's tables) are emptied before every build, so each soft
-   build pays everything a fresh build pays for the dynamics. Wall and process CPU seconds,
+   (per-body parameters, the rig's tables) and the rest-mesh cache are emptied before every
+   build, so each build pays everything a fresh build pays. Wall and process CPU seconds,
    best of the repeats; the overhead is soft / none - 1 (CPU: the machine may be shared).
    Then the same for the command a user runs, ``python -m data_tools build --preset tiny
    --dynamics none|soft`` in a new process each time (imports and loading Anny included).
@@ -131,8 +131,8 @@ def frame_only_oracle(ds, alphas=(1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 1e2, 1e3, 1
 
 
 def build_overhead(repeats: int = 3, build_dir=None):
+    from data_tools import bodies, dynamics
     from data_tools import build as build_module
-    from data_tools import dynamics
     from data_tools.bodies import anny_model
     from data_tools.build import build, disk_size
     from data_tools.presets import get_preset
@@ -144,6 +144,7 @@ def build_overhead(repeats: int = 3, build_dir=None):
         for dyn in ("none", "soft"):
             build_module._soft_tissue.cache_clear()  # per-body parameters
             dynamics._rig_tables.cache_clear()  # the rig's phenotype-independent tables
+            bodies._rest_outputs.cache_clear()  # rest meshes: a fresh build evaluates each once
             preset = dataclasses.replace(get_preset("tiny"), dynamics=dyn)
             with tempfile.TemporaryDirectory(dir=build_dir or ROOT.parent) as tmp:
                 w0, c0 = time.perf_counter(), time.process_time()

@@ -58,8 +58,9 @@ class Sequence:
     """One sequence of a dataset: a body performing a motion.
 
     Metadata (from the manifest): ``id``, ``body``, ``motion``, ``category``, ``source``
-    (``"mocap"``, ``"procedural"``, ``"blend"``), ``split``, ``n_frames``, ``fps``,
-    ``topology``, ``dynamics`` (``"soft"`` or ``"none"``), ``path``.
+    (``"mocap"``, ``"procedural"``, ``"blend"``), ``split``, ``n_frames``, ``fps``, ``seed``
+    (the motion's, `data_tools.motions.get_motion`), ``topology``, ``dynamics`` (``"soft"``
+    or ``"none"``), ``path``.
 
     Arrays (loaded on first use, learning resolution):
 
@@ -90,6 +91,7 @@ class Sequence:
         self.split = entry["split"]
         self.n_frames = int(entry["frames"])
         self.fps = float(entry["fps"])
+        self.seed = int(entry.get("seed", 0))
         self.topology = entry["topology"]
         self.dynamics = entry.get("dynamics", "none")
         self.path = dataset.root / entry["file"]

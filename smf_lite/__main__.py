@@ -26,6 +26,8 @@ from smf_lite.io import atomic_savefig, atomic_savez
 
 SHIPPED_CHECKPOINT = ASSETS / "smf_small.pt"
 """The pretrained checkpoint shipped with the package (see README: how it was trained)."""
+SHIPPED_2D_CHECKPOINT = ASSETS / "smf_small_2d.pt"
+"""The shipped checkpoint that reads 2D keypoints (``animate --video``'s default)."""
 
 
 def _load_dataset(data, preset, build_if_missing=False):
@@ -157,6 +159,7 @@ examples:
   python -m smf_lite animate --mesh me.obj --keypoints walk.npy --out me.glb
   python -m smf_lite animate --mesh hero.glb --up y --units cm --keypoints kp.npy --out hero.mp4
   python -m smf_lite animate --list-keypoints                 # the 23 names, in order
+  python -m smf_lite animate --mesh me.obj --video dance.mp4 --out me.gif   # the video extra
 
 --out picks the format by its suffix: .npz (vertices (T, N, 3) in the mesh file's units,
 axes and vertex order, faces, fps), .glb (morph-target animation, y up, metres), .mp4, .gif.
@@ -176,13 +179,18 @@ SAMPLE_ANNOTATION = ASSETS / "sample_body_keypoints.json"
 
 
 def add_animate_arguments(p):
-    p.add_argument("--checkpoint", default=str(SHIPPED_CHECKPOINT), metavar="CKPT",
-                   help="trained model (default: the shipped checkpoint)")
+    p.add_argument("--checkpoint", default=None, metavar="CKPT",
+                   help="trained model (default: the shipped smf_small.pt, with --video "
+                        "smf_small_2d.pt)")
     p.add_argument("--mesh", default=None, metavar="REST",
                    help="the character's rest mesh: .obj .ply .stl .off .glb .gltf")
     p.add_argument("--keypoints", default=None, metavar="KP.npy",
                    help="(T, K, D) keypoints in the checkpoint's order (see --list-keypoints);"
                         " .npy, .npz or .json")
+    p.add_argument("--video", default=None, metavar="IN.mp4",
+                   help="a video of a person instead of --keypoints: MediaPipe's 2D keypoints "
+                        "(the video extra) animate with a 2D checkpoint (default "
+                        "smf_lite/assets/smf_small_2d.pt)")
     p.add_argument("--sample", action="store_true",
                    help="use the shipped sample character and walk (smf_lite/assets)")
     p.add_argument("--annotation", default=None, metavar="KP.json",
@@ -241,6 +249,10 @@ def run_animate(args):
     from smf_lite.meshio import InputError, load_mesh
 
     torch.set_num_threads(max(1, args.threads))
+    if args.video is not None and (args.keypoints is not None or args.sample):
+        raise InputError("--video: give either --video or --keypoints/--sample, not both")
+    if args.checkpoint is None:
+        args.checkpoint = str(SHIPPED_2D_CHECKPOINT if args.video else SHIPPED_CHECKPOINT)
     model = _load_model(args.checkpoint)
     names = list(model.config.keypoint_names or [])
     if args.list_keypoints:
@@ -251,7 +263,7 @@ def run_animate(args):
         if args.mesh or args.keypoints:
             raise InputError("--sample: give either --sample or --mesh/--keypoints, not both")
         args.mesh, args.keypoints = str(SAMPLE_MESH), str(SAMPLE_KEYPOINTS)
-    for flag, value in (("--mesh", args.mesh), ("--keypoints", args.keypoints),
+    for flag, value in (("--mesh", args.mesh), ("--keypoints", args.keypoints or args.video),
                         ("--out", args.out)):
         if value is None:
             raise InputError(f"{flag} is required (or --sample for the shipped mesh and "
@@ -273,9 +285,19 @@ def run_animate(args):
         raise InputError(f"--mesh {args.mesh}: {len(mesh.vertices)} vertices; this checkpoint's "
                          f"shape features need at least {need} (subdivide the mesh, e.g. "
                          "trimesh `subdivide()`)")
-    kp, warnings = load_keypoints(args.keypoints, names=names or None,
-                                  dim=model.config.keypoint_dim, units=args.units, up=args.up)
-    _warn(warnings)
+    if args.video is not None:
+        if model.config.keypoint_dim != 2:
+            raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
+                             "reads 3D; use a checkpoint trained with --keypoint-dim 2")
+        from smf_lite.video import video_keypoints
+
+        kp = video_keypoints(args.video, names)
+        print(f"{Path(args.video).name}: {len(kp)} frames of 2D keypoints from MediaPipe")
+    else:
+        kp, warnings = load_keypoints(args.keypoints, names=names or None,
+                                      dim=model.config.keypoint_dim, units=args.units,
+                                      up=args.up)
+        _warn(warnings)
     if args.annotation:
         if model.config.keypoint_dim != 3:
             raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")

@@ -162,7 +162,9 @@ def shipped_checkpoint(name: str = "smf_small") -> Path:
     ``"smf_small"``: f_D with kinetic codes, per frame (the default of ``animate`` and
     ``demo``); ``"smf_small_full"``: the same plus the temporal correction (``train
     --correction``); ``"smf_small_nocodes"``: the NJF-style baseline (raw keypoint
-    displacements); all trained by ``python -m smf_lite train --preset small``.
+    displacements); ``"smf_small_2d"``: f_D with kinetic codes reading 2D keypoints
+    (``--keypoint-dim 2``, the model of ``animate --video``); all trained by ``python -m
+    smf_lite train --preset small``.
     """
     path = ASSETS / f"{name}.pt"
     if not path.is_file():

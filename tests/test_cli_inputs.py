@@ -167,6 +167,12 @@ def test_bad_input_gives_one_clear_line(case, tmp_path, capsys):
     (["animate", "--sample"], ["--out is required"]),
     (["animate", "--sample", "--mesh", str(SAMPLE_MESH), "--out", "o.npz"],
      ["--sample", "not both"]),
+    (["animate", "--video", "v.mp4", "--keypoints", str(SAMPLE_KEYPOINTS), "--mesh",
+      str(SAMPLE_MESH), "--out", "o.npz"], ["--video", "not both"]),
+    (["animate", "--video", "v.mp4", "--checkpoint", str(SAMPLE_MESH.parent / "smf_small.pt"),
+      "--mesh", str(SAMPLE_MESH), "--out", "o.npz"], ["--video gives 2D keypoints", "reads 3D"]),
+    (["animate", "--video", "nothing.mp4", "--mesh", str(SAMPLE_MESH), "--out", "o.npz"],
+     ["--video", "nothing.mp4", "no such file"]),
 ])
 def test_missing_or_conflicting_arguments(argv, expected, capsys):
     code, lines = _run(argv, capsys)

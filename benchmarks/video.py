@@ -1,0 +1,118 @@
+"""The video path on videos the repo renders itself: keypoint error in pixels, then the 2D
+model's animation against the ground truth.
+
+    python benchmarks/video.py [--data tiny] [--checkpoint smf_lite/assets/smf_small_2d.pt]
+                               [--out benchmarks/results]
+
+For three sequences of the dataset (a kick and shaking arms of ``f_average``, motion
+categories no shipped checkpoint saw, and the child's walk, a body none saw), the body is
+posed at full resolution and rendered through the sequence's own camera
+(`data_tools.camera_video`, 512 x 512 pixels), written as an MP4 file and read back
+(what a user gives ``animate --video``); `smf_lite.video.video_keypoints` turns it into
+keypoints, scored against the sequence's projected keypoints (``keypoints_2d``): RMS
+pixel distance over frames and keypoints. Then the 2D checkpoint animates the
+sequence's rest mesh from the video's keypoints and, for comparison, from the true
+projected keypoints, and the 3D checkpoint from the true 3D keypoints: L2-V in cm
+against the ground-truth vertices, as placed by each model (the 2D one puts the mesh's
+centroid at the rest centroid plus a learned offset: it cannot see how far the body
+moved towards the camera), and with each frame's vertex mean moved onto the ground
+truth's (the shape alone).
+
+Writes ``<out>/video_<data>.json`` and prints a table. Needs the ``video`` extra.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+CASES = (("unseen_motion", "f_average", "mocap_kick"),
+         ("unseen_motion", "f_average", "proc_shake_arms"),
+         ("unseen_shape", "child", "mocap_walk"))
+
+
+def _centred(X, gt):
+    """X moved, frame by frame, so that its vertex mean is the ground truth's: the shape
+    error without the placement (a single view does not say how far away the body is)."""
+    X = np.asarray(X, dtype=np.float64)
+    return X - X.mean(1, keepdims=True) + np.asarray(gt, dtype=np.float64).mean(1, keepdims=True)
+
+
+def main(argv=None):
+    import torch
+
+    from data_tools.camera_video import sequence_video
+    from data_tools.dataset import load_dataset
+    from smf_lite.export import write_mp4
+    from smf_lite.io import atomic_write
+    from smf_lite.metrics import l2_v
+    from smf_lite.models import SMF
+    from smf_lite.video import video_keypoints
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", default="tiny", help="dataset preset or folder")
+    p.add_argument("--checkpoint", default=str(ROOT / "smf_lite/assets/smf_small_2d.pt"))
+    p.add_argument("--checkpoint-3d", default=str(ROOT / "smf_lite/assets/smf_small.pt"))
+    p.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+
+    ds = load_dataset(args.data, build_if_missing=True)
+    model2d, model3d = SMF.load(args.checkpoint), SMF.load(args.checkpoint_3d)
+    if model2d.config.keypoint_dim != 2:
+        raise SystemExit(f"--checkpoint {args.checkpoint}: a 2D checkpoint is needed, this one "
+                         f"reads {model2d.config.keypoint_dim}D keypoints")
+    names = model2d.config.keypoint_names
+    rows = []
+    for split, body, motion in CASES:
+        seq = next(s for s in ds.split(split) if s.body == body and s.motion == motion)
+        t0 = time.perf_counter()
+        frames = sequence_video(seq)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = Path(tmp) / "video.mp4"
+            write_mp4(path, frames, fps=seq.fps)
+            t1 = time.perf_counter()
+            kp = video_keypoints(path, names)
+            t2 = time.perf_counter()
+        gt2d = np.asarray(seq.keypoints_2d, dtype=np.float64)
+        err = np.linalg.norm(kp - gt2d, axis=-1)                                # (T, K)
+        rest, faces = seq.rest_vertices, seq.faces
+        X_video = model2d.animate(rest, faces, kp)
+        X_true2d = model2d.animate(rest, faces, gt2d.astype(np.float32))
+        X_3d = model3d.animate(rest, faces, np.asarray(seq.keypoints, dtype=np.float32))
+        gt = np.asarray(seq.vertices)
+        row = {"sequence": seq.id, "split": split, "body": body, "motion": motion,
+               "frames": int(seq.n_frames), "image_px": [int(seq.camera.width),
+                                                         int(seq.camera.height)],
+               "rms_px": float(np.sqrt((err ** 2).mean())),
+               "rms_px_per_keypoint": dict(zip(names, np.sqrt((err ** 2).mean(0)).tolist())),
+               "l2v_cm": {"2d_from_video": l2_v(X_video, gt, 100.0),
+                          "2d_from_true_2d": l2_v(X_true2d, gt, 100.0),
+                          "3d_from_true_3d": l2_v(X_3d, gt, 100.0)},
+               "l2v_centred_cm": {"2d_from_video": l2_v(_centred(X_video, gt), gt, 100.0),
+                                  "2d_from_true_2d": l2_v(_centred(X_true2d, gt), gt, 100.0),
+                                  "3d_from_true_3d": l2_v(_centred(X_3d, gt), gt, 100.0)},
+               "seconds": {"render": t1 - t0, "keypoints": t2 - t1}}
+        rows.append(row)
+        for key in ("l2v_cm", "l2v_centred_cm"):
+            r = row[key]
+            print(f"{seq.id}: keypoints {row['rms_px']:.2f} px RMS; {key}: 2D from video "
+                  f"{r['2d_from_video']:.2f}, 2D from true 2D {r['2d_from_true_2d']:.2f}, "
+                  f"3D {r['3d_from_true_3d']:.2f}", flush=True)
+    out = Path(args.out) / f"video_{Path(str(args.data)).name}.json"
+    result = {"checkpoint_2d": Path(args.checkpoint).name, "checkpoint_3d":
+              Path(args.checkpoint_3d).name, "dataset": str(ds.root), "cases": rows}
+    atomic_write(out, lambda fh: fh.write(json.dumps(result, indent=1).encode()))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,143 @@
+"""The video path: MediaPipe landmarks to our 23 keypoints (mapping, sides, gaps,
+smoothing), clear errors, and, with the video extra, keypoints within a few pixels of the
+truth on a video the repo renders itself."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from smf_lite.meshio import InputError
+from smf_lite.video import (
+    CHEST_AT,
+    NECK_AT,
+    SPINE_AT,
+    fill_missing,
+    fix_left_right,
+    landmarks_to_keypoints,
+    read_video,
+    smooth,
+)
+
+NAMES = ("pelvis", "spine", "chest", "neck", "head", "shoulder.L", "elbow.L", "wrist.L",
+         "hand.L", "hip.L", "knee.L", "ankle.L", "toe.L", "heel.L", "shoulder.R", "elbow.R",
+         "wrist.R", "hand.R", "hip.R", "knee.R", "ankle.R", "toe.R", "heel.R")
+
+
+def _walking_landmarks(T=40, seed=0):
+    """Landmarks of a figure whose legs swing: left and right clearly apart."""
+    rng = np.random.default_rng(seed)
+    base = rng.uniform(100, 400, size=(33, 2))
+    t = np.arange(T)[:, None, None]
+    L = np.broadcast_to(base, (T, 33, 2)).copy()
+    L[:, [23, 25, 27, 29, 31], 0] = 300 + 20 * np.sin(0.2 * t[:, :, 0])  # left leg, right side
+    L[:, [24, 26, 28, 30, 32], 0] = 200 - 20 * np.sin(0.2 * t[:, :, 0])  # right leg
+    return L
+
+
+def test_mapping_follows_the_documented_landmarks():
+    L = _walking_landmarks()
+    K = landmarks_to_keypoints(L, NAMES)
+    i = NAMES.index
+    np.testing.assert_allclose(K[:, i("knee.L")], L[:, 25])
+    np.testing.assert_allclose(K[:, i("toe.R")], L[:, 32])
+    np.testing.assert_allclose(K[:, i("hand.L")], 0.5 * (L[:, 19] + L[:, 17]))
+    pelvis, shoulders, head = 0.5 * (L[:, 23] + L[:, 24]), 0.5 * (L[:, 11] + L[:, 12]), \
+        0.5 * (L[:, 7] + L[:, 8])
+    np.testing.assert_allclose(K[:, i("pelvis")], pelvis)
+    neck = shoulders + NECK_AT * (head - shoulders)
+    np.testing.assert_allclose(K[:, i("neck")], neck)
+    np.testing.assert_allclose(K[:, i("chest")], pelvis + CHEST_AT * (neck - pelvis))
+    with pytest.raises(ValueError, match="keypoint 'tail' has no MediaPipe landmark"):
+        landmarks_to_keypoints(L, ["tail"])
+    with pytest.raises(ValueError, match=r"landmarks should have shape \(T, 33, 2\)"):
+        landmarks_to_keypoints(L[:, :20], NAMES)
+
+
+def test_derived_keypoints_sit_where_the_dataset_bodies_have_them():
+    from data_tools.dataset import load_dataset
+    from data_tools.keypoints import KEYPOINT_NAMES, keypoints_from_faces
+
+    i = KEYPOINT_NAMES.index
+    ds = load_dataset("tiny", build_if_missing=True, progress=False)
+    seen = {}
+    for s in ds:
+        if s.body in seen:
+            continue
+        K = keypoints_from_faces(np.asarray(s.rest_vertices, float)[None], s.faces,
+                                 s.annotation)[0]
+        pelvis, neck, head = K[i("pelvis")], K[i("neck")], K[i("head")]
+        shoulders = 0.5 * (K[i("shoulder.L")] + K[i("shoulder.R")])
+        d, e = neck - pelvis, head - shoulders
+        seen[s.body] = ((K[i("spine")] - pelvis) @ d / (d @ d),
+                        (K[i("chest")] - pelvis) @ d / (d @ d),
+                        (neck - shoulders) @ e / (e @ e))
+    fractions = np.array(list(seen.values()))
+    assert len(fractions) >= 3
+    np.testing.assert_allclose(np.median(fractions, 0), [SPINE_AT, CHEST_AT, NECK_AT], atol=0.03)
+
+
+def test_swapped_legs_are_put_back_on_their_side():
+    L = _walking_landmarks()
+    swapped = L.copy()
+    left, right = [23, 25, 27, 29, 31], [24, 26, 28, 30, 32]
+    swapped[12:18, left + right] = L[12:18, right + left]  # seen from behind for 6 frames
+    np.testing.assert_allclose(fix_left_right(swapped), L)
+    np.testing.assert_allclose(fix_left_right(L), L)  # nothing to fix
+
+
+def test_frames_without_a_person_are_filled_from_their_neighbours():
+    L = _walking_landmarks(T=10)
+    gaps = L.copy()
+    gaps[[0, 4, 5]] = np.nan
+    filled = fill_missing(gaps)
+    np.testing.assert_allclose(filled[0], L[1])  # before the first: held
+    np.testing.assert_allclose(filled[4], L[3] + (L[6] - L[3]) / 3)
+    with pytest.raises(InputError, match="found no person in any frame"):
+        fill_missing(np.full((5, 33, 2), np.nan))
+
+
+def test_smoothing_keeps_a_quadratic_and_short_clips():
+    t = np.arange(30.0)[:, None, None]
+    K = np.broadcast_to(0.5 * t**2 - 3 * t, (30, 2, 2))
+    np.testing.assert_allclose(smooth(K), K, atol=1e-9)
+    np.testing.assert_allclose(smooth(K[:2]), K[:2])  # too short to filter: unchanged
+
+
+def test_bad_video_files(tmp_path):
+    with pytest.raises(InputError, match=r"--video .*nothing\.mp4: no such file"):
+        read_video(tmp_path / "nothing.mp4")
+    bad = tmp_path / "notes.mp4"
+    bad.write_text("not a video")
+    with pytest.raises(InputError, match=r"--video .*notes\.mp4: not a video imageio can read"):
+        read_video(bad)
+
+
+@pytest.mark.slow
+def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
+    pytest.importorskip("mediapipe", reason="the video extra")
+    from data_tools.camera_video import sequence_video
+    from data_tools.dataset import load_dataset
+    from smf_lite.export import write_mp4
+    from smf_lite.video import video_keypoints
+
+    ds = load_dataset("tiny", build_if_missing=True, progress=False)
+    seq = next(s for s in ds.split("unseen_motion")
+               if s.body == "f_average" and s.motion == "mocap_kick")
+    frames = sequence_video(seq)
+    assert frames.shape == (seq.n_frames, 512, 512, 3)
+    path = write_mp4(tmp_path / "kick.mp4", frames, fps=seq.fps)
+    kp = video_keypoints(path, NAMES)
+    from data_tools.keypoints import KEYPOINT_NAMES
+
+    truth = np.asarray(seq.keypoints_2d)[:, [KEYPOINT_NAMES.index(n) for n in NAMES]]
+    rms = np.sqrt((np.linalg.norm(kp - truth, axis=-1) ** 2).mean())
+    assert rms < 12.0, rms  # benchmarks/video.py reports the figure (9.2 px)
+    # the same file through the command line, with the shipped 2D checkpoint
+    from smf_lite.__main__ import main
+
+    out = tmp_path / "kick.npz"
+    main(["animate", "--mesh", str(Path(__file__).parents[1] / "smf_lite/assets/sample_body.obj"),
+          "--video", str(path), "--out", str(out), "--no-preview"])
+    with np.load(out) as f:
+        assert f["vertices"].shape[:2] == (seq.n_frames, 1229)
+        assert np.isfinite(f["vertices"]).all()
