@@ -193,9 +193,11 @@ def add_animate_arguments(p):
                         "smf_lite/assets/smf_small_2d.pt)")
     p.add_argument("--sample", action="store_true",
                    help="use the shipped sample character and walk (smf_lite/assets)")
-    p.add_argument("--annotation", default=None, metavar="KP.json",
-                   help="the character's rest keypoints (faces or points per name); the "
-                        "motion is scaled, turned about the vertical and moved to fit them")
+    p.add_argument("--annotation", default=None, metavar="KP.json|auto",
+                   help="the character's rest keypoints (faces or points per name), or "
+                        "'auto' to place them from the sample body's (humanoids in an "
+                        "A-pose); the motion is scaled, turned about the vertical and moved "
+                        "to fit them")
     p.add_argument("--out", default=None, metavar="OUT.npz|.glb|.mp4|.gif",
                    help="output file; its suffix picks the format")
     p.add_argument("--units", default="auto", choices=["auto", "m", "cm", "mm"],
@@ -301,9 +303,19 @@ def run_animate(args):
     if args.annotation:
         if model.config.keypoint_dim != 3:
             raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")
-        rest = load_annotation(args.annotation, mesh, names)
+        if args.annotation == "auto":
+            from smf_lite.picker import KeypointPicker
+
+            sample = load_mesh(SAMPLE_MESH)
+            picker = KeypointPicker(mesh.vertices, mesh.faces, names)
+            picker.place_automatically(sample.vertices,
+                                       load_annotation(SAMPLE_ANNOTATION, sample, names))
+            rest, source = picker.keypoints(), "keypoints placed from the sample body's"
+        else:
+            rest, source = load_annotation(args.annotation, mesh, names), \
+                Path(args.annotation).name
         kp, fit = fit_motion_to_rest(kp, rest)
-        print(f"fitted the motion to {Path(args.annotation).name}: scale {fit['scale']:.3f}, "
+        print(f"fitted the motion to {source}: scale {fit['scale']:.3f}, "
               f"turned {fit['yaw_degrees']:.1f} deg about z")
     t0 = time.perf_counter()
     area = args.accessory_area if args.accessories == "bind" else 0.0

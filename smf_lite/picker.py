@@ -107,6 +107,23 @@ def front_click(vertices, faces, point, direction=(0.0, 1.0, 0.0)) -> np.ndarray
     return None if t.size == 0 else start + t[0] * d
 
 
+def _inside(vertices, faces, point) -> bool:
+    """Whether a point is inside a closed mesh (odd number of crossings along +x)."""
+    return ray_hits(vertices, faces, point, (1.0, 0.0, 0.0)).size % 2 == 1
+
+
+def automatic_joints(vertices, reference_vertices, reference_joints) -> np.ndarray:
+    """Joints of a humanoid guessed from a reference body's: the reference's bounding box
+    is stretched onto this mesh's (per axis: width, depth, height; both z up and facing
+    -y, in an A-pose), and its joints go along. Proportions unlike the reference's (a
+    large head, short legs) put some joints off their limb; correct those by clicking."""
+    V = np.asarray(vertices, dtype=np.float64)
+    R = np.asarray(reference_vertices, dtype=np.float64)
+    lo, hi, rlo, rhi = V.min(0), V.max(0), R.min(0), R.max(0)
+    scale = (hi - lo) / np.maximum(rhi - rlo, 1e-12)
+    return lo + (np.asarray(reference_joints, dtype=np.float64) - rlo) * scale
+
+
 class KeypointPicker:
     """Keypoints placed on a character one click at a time.
 
@@ -133,6 +150,24 @@ class KeypointPicker:
         self.joints: dict[str, np.ndarray] = {}   # name -> (3,) the joint it was placed at
         self.current = self.names[0]
         self._on_change = []
+
+    def place_automatically(self, reference_vertices, reference_joints) -> None:
+        """Place every name at the mesh point nearest its `automatic_joints` guess: the
+        joint under the closest surface point. ``reference_joints`` (K, 3) in ``names``
+        order."""
+        guess = automatic_joints(self.vertices, reference_vertices, reference_joints)
+        C = self.vertices[self.faces].mean(1)
+        for name, g in zip(self.names, guess):
+            surface = C[np.argmin(np.linalg.norm(C - g, axis=1))]
+            joint = joint_under(self.vertices, self.faces, surface)
+            # of the guess and the joint under the skin nearest to it, keep the one inside:
+            # the guess itself when it already lies in the body (a torso), else the joint
+            self.joints[name] = g if _inside(self.vertices, self.faces, g) else joint
+            self.placed[name] = faces_around(self.vertices, self.faces, self.joints[name],
+                                             self.ring)
+        rest = self.missing()
+        self.current = rest[0] if rest else self.names[0]
+        self._changed()
 
     def missing(self) -> list[str]:
         """Names not placed yet, in asking order."""

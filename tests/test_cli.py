@@ -121,3 +121,20 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
             main(["train", "--preset", "tiny", "--out", str(tmp_path / "x.pt"), "--quiet", *args])
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and re.search(message, err), err
+
+
+def test_animate_places_the_keypoints_automatically(tmp_path, capsys):
+    """--annotation auto on the sample body, whose keypoints are the reference: the walk
+    (of the same body) fits them at scale 1 and no turn."""
+    from smf_lite.checkpoint import ASSETS
+
+    out = tmp_path / "walk.npz"
+    assert main(["animate", "--mesh", str(ASSETS / "sample_body.obj"), "--keypoints",
+                 str(ASSETS / "sample_walk.npy"), "--annotation", "auto", "--out", str(out),
+                 "--no-preview"]) == 0
+    text = capsys.readouterr().out
+    found = re.search(r"placed from the sample body's: scale ([0-9.]+), turned (-?[0-9.]+) deg",
+                      text)
+    assert found, text
+    assert abs(float(found.group(1)) - 1.0) < 0.05 and abs(float(found.group(2))) < 5
+    assert np.load(out)["vertices"].shape == (90, 1229, 3)

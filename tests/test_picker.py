@@ -100,3 +100,20 @@ def test_the_scene_draws_the_character_and_the_placed_keypoints(limb):
     plotter.close()
     reddish = lambda img: (img[..., 0] > img[..., 1] + 30).sum()  # the marker, seen through the skin
     assert reddish(before) == 0 and reddish(after) > 20
+
+
+def test_automatic_placement_carries_a_reference_by_its_bounding_box(limb):
+    from smf_lite.picker import _inside, automatic_joints
+
+    V, F = limb
+    reference_joints = np.array([[0.0, 0.0, 0.2], [0.0, 0.0, V[:, 2].max() - 0.05]])
+    stretched = V * [1.5, 1.5, 2.0] + [1.0, 0.0, 0.0]           # wider, taller, moved
+    guess = automatic_joints(stretched, V, reference_joints)
+    np.testing.assert_allclose(guess, reference_joints * [1.5, 1.5, 2.0] + [1.0, 0.0, 0.0],
+                               atol=1e-9)
+    assert _inside(stretched, F, guess[0]) and not _inside(stretched, F, [2.0, 0.0, 0.2])
+    picker = KeypointPicker(stretched, F, ["middle", "top"])
+    picker.place_automatically(V, reference_joints)
+    assert picker.missing() == []
+    np.testing.assert_allclose(picker.joints["middle"], guess[0])  # inside: kept as guessed
+    np.testing.assert_allclose(picker.keypoints()[0], guess[0], atol=5e-3)
