@@ -50,8 +50,8 @@ class Figure:
         Capsule radii (m): ``torso``, ``neck``, ``upper_arm``, ``forearm``, ``thigh``,
         ``shin``, ``foot``, and the sphere radii ``head`` and ``hand``.
     hole_radius : float
-        Radius (m) of a hole through the torso along y, centred above the spine keypoint;
-        0 for none.
+        Radius (m) of a hole through the torso along y, its lower edge 3 cm above the spine
+        keypoint (which stays inside the body); 0 for none.
     eye_radius : float
         Radius (m) of two eye spheres, separate components 1 cm in front of the head; 0 for
         none.
@@ -162,7 +162,7 @@ def figure_distance(fig: Figure, points) -> np.ndarray:
     for p in parts[1:]:
         d = _smooth_min(d, p, fig.blend)
     if fig.hole_radius > 0:
-        c = J["spine"] + [0.0, 0.0, fig.hole_radius]
+        c = J["spine"] + [0.0, 0.0, fig.hole_radius + 0.03]
         hole = np.linalg.norm((P - c)[:, [0, 2]], axis=1) - fig.hole_radius
         d = -_smooth_min(-d, hole, 0.5 * fig.blend)  # smooth subtraction
     return d

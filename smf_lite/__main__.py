@@ -291,10 +291,13 @@ def run_animate(args):
         if model.config.keypoint_dim != 2:
             raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
                              "reads 3D; use a checkpoint trained with --keypoint-dim 2")
-        from smf_lite.video import video_keypoints
+        from smf_lite.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
 
-        kp = video_keypoints(args.video, names)
-        print(f"{Path(args.video).name}: {len(kp)} frames of 2D keypoints from MediaPipe")
+        frames, video_fps = read_video(args.video)
+        _warn([w for w in [frame_size_warning(frames)] if w])
+        kp = video_keypoints(frames, names, fps=video_fps)
+        print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
+              f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe)")
     else:
         kp, warnings = load_keypoints(args.keypoints, names=names or None,
                                       dim=model.config.keypoint_dim, units=args.units,

@@ -45,7 +45,8 @@ rigid-fit residual   per frame, RMS distance of a vertex subset (a     units of 
                      part that should stay rigid, e.g. a head) from
                      its rest shape best moved onto it (Kabsch)
 folded faces         per frame, faces whose normal points against      count
-                     the mean normal of the faces around them
+                     the mean normal of the faces around them (turned
+                     inside out)
 ===================  ================================================  ==================
 
 Like L2-dV, foot sliding and the acceleration error are per frame: state the frame rate
@@ -576,9 +577,10 @@ def folded_faces(vertices, faces) -> np.ndarray:
     """Faces folded over onto their neighbours, per frame.
 
     A face is folded when its normal points against the area-weighted mean normal of all
-    faces that share a vertex with it (itself included): a crease sharper than a right
-    angle, or a triangle turned inside out. A smooth closed surface has none; compare with
-    the rest mesh's count, since sharp features of a model can already count.
+    faces that share a vertex with it (itself included): a triangle turned inside out
+    against its neighbourhood. A crease between two intact sheets is not counted, however
+    sharp (the face's own side outweighs the rest of its ring). A smooth closed surface has
+    none; compare with the rest mesh's count, since thin features can already count.
 
     Parameters
     ----------

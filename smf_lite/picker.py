@@ -146,25 +146,33 @@ class KeypointPicker:
         if len(set(self.names)) != len(self.names) or not self.names:
             raise ValueError(f"names should be distinct and not empty, got {self.names}")
         self.ring = float(ring)
+        # the joint search needs outward normals: a mesh wound inwards (negative enclosed
+        # volume) is searched with its faces turned (the annotation's indices are the same)
+        from smf_lite.metrics import enclosed_volume
+
+        volume = float(enclosed_volume(self.vertices, self.faces)[0])
+        self._outward = self.faces if volume >= 0 else self.faces[:, ::-1].copy()
         self.placed: dict[str, np.ndarray] = {}   # name -> face indices
         self.joints: dict[str, np.ndarray] = {}   # name -> (3,) the joint it was placed at
         self.current = self.names[0]
         self._on_change = []
 
     def place_automatically(self, reference_vertices, reference_joints) -> None:
-        """Place every name at the mesh point nearest its `automatic_joints` guess: the
-        joint under the closest surface point. ``reference_joints`` (K, 3) in ``names``
-        order."""
-        guess = automatic_joints(self.vertices, reference_vertices, reference_joints)
+        """Place every name from its `automatic_joints` guess: the guess itself when it lies
+        inside the body, else the joint under the face centroid nearest to it.
+        ``reference_joints`` (K, 3) in ``names`` order."""
+        J = np.asarray(reference_joints, dtype=np.float64)
+        if J.shape != (len(self.names), 3):
+            raise ValueError(f"reference_joints should have shape ({len(self.names)}, 3), "
+                             f"got {J.shape}")
+        guess = automatic_joints(self.vertices, reference_vertices, J)
         C = self.vertices[self.faces].mean(1)
         for name, g in zip(self.names, guess):
-            surface = C[np.argmin(np.linalg.norm(C - g, axis=1))]
-            joint = joint_under(self.vertices, self.faces, surface)
-            # of the guess and the joint under the skin nearest to it, keep the one inside:
-            # the guess itself when it already lies in the body (a torso), else the joint
-            self.joints[name] = g if _inside(self.vertices, self.faces, g) else joint
-            self.placed[name] = faces_around(self.vertices, self.faces, self.joints[name],
-                                             self.ring)
+            if not _inside(self.vertices, self.faces, g):
+                g = joint_under(self.vertices, self._outward,
+                                C[np.argmin(np.linalg.norm(C - g, axis=1))])
+            self.joints[name] = g
+            self.placed[name] = faces_around(self.vertices, self.faces, g, self.ring)
         rest = self.missing()
         self.current = rest[0] if rest else self.names[0]
         self._changed()
@@ -189,7 +197,7 @@ class KeypointPicker:
         p = np.asarray(surface_point, dtype=np.float64)
         if p.shape != (3,) or not np.isfinite(p).all():
             raise ValueError(f"surface_point should be 3 finite numbers, got {surface_point!r}")
-        joint = joint_under(self.vertices, self.faces, p)
+        joint = joint_under(self.vertices, self._outward, p)
         self.joints[name] = joint
         self.placed[name] = faces_around(self.vertices, self.faces, joint, self.ring)
         return self.placed[name]
@@ -237,7 +245,6 @@ class KeypointPicker:
         plotter.add_mesh(to_polydata(self.vertices, self.faces), color="lightsteelblue",
                          smooth_shading=True, pickable=True, opacity=0.55, name="character")
         plotter.camera_position = default_camera(self.vertices)
-        self._markers = None
 
         def redraw():
             K = self.keypoints()
@@ -256,7 +263,7 @@ class KeypointPicker:
             if point is not None:
                 self.pick(point)
 
-        self._on_change.append(redraw)
+        self._on_change = [redraw]  # one view at a time: a new scene replaces the last
         plotter.enable_surface_point_picking(callback=clicked, show_message=False,
                                              show_point=False, left_clicking=True)
         redraw()
@@ -271,7 +278,7 @@ class KeypointPicker:
             plotter = self.scene(off_screen=True)
             image = plotter.screenshot(return_img=True)
             plotter.close()
-            self._on_change.clear()
+            self._on_change = []
             show_images([image], [f"{len(self.placed)} of {len(self.names)} keypoints placed"],
                         width=4)
             return None
@@ -290,7 +297,9 @@ class KeypointPicker:
                             f"{', '.join(self.missing()) or 'none'}")
 
         def chosen(change):
-            self.current = change["new"]
+            if change["new"] != self.current:
+                self.current = change["new"]
+                self._changed()  # the view's "click: ..." line follows the list
 
         names.observe(chosen, names="value")
         self._on_change.append(sync)

@@ -7,12 +7,13 @@ The chain (`video_keypoints`):
 
 1. **Landmarks.** MediaPipe Pose (model complexity 1, video mode: it tracks from frame to
    frame) gives 33 landmarks per frame, in normalised image coordinates, turned into
-   pixels. A frame where no person is found takes its neighbours' landmarks (linear
-   interpolation in time; an error if no frame has a person).
+   pixels.
 2. **Left and right.** Seen from behind, MediaPipe often swaps the legs (or arms) for a
    few frames. Each chain (arm: shoulder, elbow, wrist, hand; leg: hip, knee, ankle,
-   heel, foot) keeps, frame by frame, the assignment closer to the previous frame's, so
-   the sides stay those of the first frame.
+   heel, foot) keeps, frame by frame, the assignment closer to the last frame that had a
+   person, so the sides stay those of the first one. Then a frame where nobody was found
+   takes its neighbours' landmarks (linear interpolation in time; an error if no frame
+   has a person).
 3. **Names** (`LANDMARKS`): MediaPipe's own left is the person's left, our ``.L``.
    Shoulders, elbows, wrists, hips, knees, ankles and heels map one to one, ``toe`` is
    the foot index landmark, ``hand`` the mean of the index and pinky knuckles, ``pelvis``
@@ -22,15 +23,19 @@ The chain (`video_keypoints`):
    the dataset's bodies put them (a test checks it).
 4. **Smoothing.** Savitzky-Golay in time (scipy, window 7 frames, order 2): it removes
    the landmark jitter and keeps the timing of fast moves.
+5. **Frame rate.** The keypoints are resampled (linearly) to `MODEL_FPS`, the rate the
+   models were trained at, so a 25 or 60 frames/s video plays at its own speed.
 
 The result is (T, 23, 2) pixels (u right, v down, origin at the top-left corner), the
 keypoint format of a checkpoint trained with ``--keypoint-dim 2``. Such a model learned
-the dataset's camera (512 x 512 pixels, focal length 800 pixels, the body seen from the
-front and a little to the side, see ``data_tools.keypoints.default_camera``), so a video
-should look like that: a whole body, upright, filling most of a square frame.
+the dataset's camera (`MODEL_IMAGE_SIZE` pixels square, focal length 800 pixels, the body
+seen from the front and a little to the side, see ``data_tools.keypoints.default_camera``),
+so a video should look like that: a whole body, upright, filling most of a square frame
+(`frame_size_warning` says when it does not).
 """
 from __future__ import annotations
 
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +69,11 @@ SPINE_AT = 0.21
 """Spine keypoint: this fraction of the way from the pelvis to the neck."""
 CHEST_AT = 0.66
 """Chest keypoint: this fraction of the way from the pelvis to the neck."""
+
+MODEL_FPS = 30.0
+"""Frames per second of the datasets the shipped checkpoints were trained on."""
+MODEL_IMAGE_SIZE = (512, 512)
+"""(width, height) in pixels of the dataset camera the 2D checkpoints learned."""
 
 _CHAINS = (("shoulder", "elbow", "wrist", "index", "pinky"),
            ("hip", "knee", "ankle", "heel", "foot_index"))
@@ -115,12 +125,12 @@ def pose_landmarks(frames) -> np.ndarray:
     return out
 
 
-def fill_missing(landmarks) -> np.ndarray:
+def fill_missing(landmarks, *, name: str = "--video") -> np.ndarray:
     """Frames without a person take their neighbours' landmarks (linear in time)."""
     L = np.array(landmarks, dtype=np.float64)
     found = np.isfinite(L).all(axis=(1, 2))
     if not found.any():
-        raise InputError("--video: MediaPipe found no person in any frame")
+        raise InputError(f"{name}: MediaPipe found no person in any frame")
     t = np.arange(len(L))
     flat = L.reshape(len(L), -1)
     for j in range(flat.shape[1]):
@@ -129,19 +139,47 @@ def fill_missing(landmarks) -> np.ndarray:
 
 
 def fix_left_right(landmarks) -> np.ndarray:
-    """Keep each arm and leg on the side it had in the first frame (module docstring)."""
+    """Keep each arm and leg on the side it had in the first frame with a person, each
+    frame compared with the last one that had a person (module docstring); frames without
+    one (NaN) are left as they are."""
     L = np.array(landmarks, dtype=np.float64)
+    found = np.flatnonzero(np.isfinite(L).all(axis=(1, 2)))
     for chain in _CHAINS:
         left = [_MP[f"left_{c}"] for c in chain]
         right = [_MP[f"right_{c}"] for c in chain]
-        for t in range(1, len(L)):
-            keep = (np.linalg.norm(L[t, left] - L[t - 1, left])
-                    + np.linalg.norm(L[t, right] - L[t - 1, right]))
-            swap = (np.linalg.norm(L[t, right] - L[t - 1, left])
-                    + np.linalg.norm(L[t, left] - L[t - 1, right]))
+        for before, t in itertools.pairwise(found):
+            keep = (np.linalg.norm(L[t, left] - L[before, left])
+                    + np.linalg.norm(L[t, right] - L[before, right]))
+            swap = (np.linalg.norm(L[t, right] - L[before, left])
+                    + np.linalg.norm(L[t, left] - L[before, right]))
             if swap < keep:
                 L[t, left + right] = L[t, right + left]
     return L
+
+
+def resample(keypoints, fps: float, target_fps: float = MODEL_FPS) -> np.ndarray:
+    """(T, ...) keypoints at ``fps`` -> the same motion at ``target_fps`` (linear in time,
+    the last frame kept inside the clip)."""
+    K = np.asarray(keypoints, dtype=np.float64)
+    if not (np.isfinite(fps) and fps > 0 and np.isfinite(target_fps) and target_fps > 0):
+        raise ValueError(f"fps and target_fps should be positive, got {fps} and {target_fps}")
+    if abs(fps - target_fps) < 1e-9 or len(K) < 2:
+        return K
+    t_in = np.arange(len(K)) / fps
+    t_out = np.arange(int(np.floor(t_in[-1] * target_fps + 1e-9)) + 1) / target_fps
+    flat = K.reshape(len(K), -1)
+    out = np.stack([np.interp(t_out, t_in, flat[:, j]) for j in range(flat.shape[1])], 1)
+    return out.reshape((len(t_out),) + K.shape[1:])
+
+
+def frame_size_warning(frames) -> str | None:
+    """A line saying how the frames differ from the camera the 2D models learned, or None."""
+    H, W = np.shape(frames)[1:3]
+    if (W, H) == MODEL_IMAGE_SIZE:
+        return None
+    return (f"the video is {W} x {H} pixels; the 2D checkpoints learned a "
+            f"{MODEL_IMAGE_SIZE[0]} x {MODEL_IMAGE_SIZE[1]} camera (focal length 800 px), "
+            "so expect the motion's size and placement to be off")
 
 
 def landmarks_to_keypoints(landmarks, names) -> np.ndarray:
@@ -183,9 +221,16 @@ def smooth(keypoints, window: int = 7, order: int = 2) -> np.ndarray:
     return savgol_filter(K, w, order, axis=0)
 
 
-def video_keypoints(video, names) -> np.ndarray:
-    """(T, K, 2) float32 pixel keypoints in ``names`` order from a video file or a
-    (T, H, W, 3) uint8 frame array (module docstring)."""
-    frames = read_video(video)[0] if isinstance(video, (str, Path)) else np.asarray(video)
-    L = fix_left_right(fill_missing(pose_landmarks(frames)))
-    return smooth(landmarks_to_keypoints(L, names)).astype(np.float32)
+def video_keypoints(video, names, fps: float | None = None) -> np.ndarray:
+    """(T', K, 2) float32 pixel keypoints in ``names`` order at `MODEL_FPS` from a video
+    file (its own frame rate) or a (T, H, W, 3) uint8 frame array (at ``fps``, default
+    `MODEL_FPS`); module docstring."""
+    _require_mediapipe()
+    if isinstance(video, (str, Path)):
+        frames, file_fps = read_video(video)
+        fps = file_fps if fps is None else fps
+    else:
+        frames = np.asarray(video)
+    L = fill_missing(fix_left_right(pose_landmarks(frames)))
+    K = smooth(landmarks_to_keypoints(L, names))
+    return resample(K, MODEL_FPS if fps is None else fps).astype(np.float32)

@@ -48,6 +48,22 @@ def test_annotation_places_every_keypoint_near_its_skeleton_point(built):
             assert np.linalg.norm(C[faces] - p, axis=1).max() <= d.min() + 0.02 + 1e-12
 
 
+def test_limb_keypoints_sit_on_their_joints_and_the_spine_inside_hole_man(built):
+    """Independent of the annotation rule: the face rings of the limb joints are centred
+    on the skeleton, and every skeleton point lies inside the body (the spine below the
+    hole, not on its edge)."""
+    from data_tools.characters import figure_distance
+
+    for name, c in built.items():
+        C = c.vertices[c.faces].mean(1)
+        for k in ("elbow.L", "wrist.R", "knee.L", "ankle.R"):
+            centre = C[c.annotation[k]].mean(0)
+            assert np.linalg.norm(centre - c.skeleton[KEYPOINT_NAMES.index(k)]) < 0.03, (name, k)
+        depth = figure_distance(FIGURES[name], c.skeleton)
+        assert depth.max() < 0, (name, KEYPOINT_NAMES[int(depth.argmax())], depth.max())
+        assert depth[KEYPOINT_NAMES.index("spine")] < -0.02, name
+
+
 def test_skeleton_mirrors_the_left_side():
     K = dict(zip(KEYPOINT_NAMES, HOLE_MAN.skeleton()))
     for k in KEYPOINT_NAMES:

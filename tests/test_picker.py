@@ -117,3 +117,32 @@ def test_automatic_placement_carries_a_reference_by_its_bounding_box(limb):
     assert picker.missing() == []
     np.testing.assert_allclose(picker.joints["middle"], guess[0])  # inside: kept as guessed
     np.testing.assert_allclose(picker.keypoints()[0], guess[0], atol=5e-3)
+
+
+def test_an_inward_wound_mesh_finds_the_same_joints(limb):
+    V, F = limb
+    click = front_click(V, F, [0.0, 0.0, 0.2])
+    outward = KeypointPicker(V, F, ["a"])
+    inward = KeypointPicker(V, F[:, ::-1], ["a"])
+    np.testing.assert_allclose(inward.place("a", click), outward.place("a", click))
+    np.testing.assert_allclose(inward.joints["a"], [0.0, 0.0, 0.2], atol=3e-3)
+
+
+def test_a_guess_outside_the_body_moves_to_the_joint_under_the_nearest_skin(limb):
+    V, F = limb
+    picker = KeypointPicker(V, F, ["beside"])
+    outside = np.array([[0.1, 0.0, 0.2]])  # 5 cm beside the limb, at mid height
+    picker.place_automatically(V, outside)  # the reference is the limb itself
+    np.testing.assert_allclose(picker.joints["beside"], [0.0, 0.0, 0.2], atol=5e-3)
+    with pytest.raises(ValueError, match=r"reference_joints should have shape \(1, 3\)"):
+        picker.place_automatically(V, np.zeros((2, 3)))
+
+
+def test_a_new_view_replaces_the_last_ones_callbacks(limb):
+    V, F = limb
+    picker = KeypointPicker(V, F, ["a", "b"])
+    for _ in range(3):
+        picker.scene(off_screen=True, window_size=(100, 100)).close()
+    assert len(picker._on_change) == 1
+    picker.view()  # static in the test suite: a picture, no callbacks left behind
+    assert picker._on_change == []

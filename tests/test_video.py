@@ -141,3 +141,37 @@ def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
     with np.load(out) as f:
         assert f["vertices"].shape[:2] == (seq.n_frames, 1229)
         assert np.isfinite(f["vertices"]).all()
+
+
+def test_sides_are_fixed_across_frames_without_a_person():
+    L = _walking_landmarks(T=30)
+    seen = L.copy()
+    left, right = [23, 25, 27, 29, 31], [24, 26, 28, 30, 32]
+    seen[15:, left + right] = L[15:, right + left]  # swapped from frame 15 on ...
+    seen[10:15] = np.nan  # ... after five frames without a person
+    fixed = fill_missing(fix_left_right(seen))
+    np.testing.assert_allclose(fixed[15:], L[15:])
+    assert np.abs(fixed[10:15] - L[10:15]).max() < 10  # the gap interpolated on its side
+
+
+def test_resampling_keeps_the_timing():
+    from smf_lite.video import resample
+
+    t = np.arange(50) / 25.0  # 2 s at 25 frames/s
+    K = np.stack([np.sin(t), t], -1)[:, None, :]
+    out = resample(K, 25.0, 30.0)
+    t30 = np.arange(len(out)) / 30.0
+    assert len(out) == 59 and t30[-1] <= t[-1]
+    np.testing.assert_allclose(out[:, 0, 1], t30, atol=1e-12)
+    np.testing.assert_allclose(out[:, 0, 0], np.sin(t30), atol=2e-3)
+    np.testing.assert_array_equal(resample(K, 30.0, 30.0), K)
+    with pytest.raises(ValueError, match="fps and target_fps should be positive"):
+        resample(K, 0.0)
+
+
+def test_frame_size_warning():
+    from smf_lite.video import frame_size_warning
+
+    assert frame_size_warning(np.zeros((2, 512, 512, 3), np.uint8)) is None
+    line = frame_size_warning(np.zeros((2, 1080, 1920, 3), np.uint8))
+    assert "1920 x 1080" in line and "512 x 512" in line

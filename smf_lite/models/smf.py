@@ -473,6 +473,15 @@ class SMF(nn.Module):
         kp = self.check_keypoints(keypoints if not isinstance(keypoints, (list, tuple))
                                   else np.asarray(keypoints, dtype=np.float32))
         ctx = context if context is not None else self.prepare(rest_vertices, faces)
+        given = not (fine_vertices is None and fine_faces is None and face_parent is None)
+        if fine is not None and given:
+            raise ValueError("animate: give fine (a prepared FineMesh) or fine_vertices, "
+                             "fine_faces and face_parent, not both")
+        if fine is None and given:
+            fine = self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
+        if fine is not None and tuple(fine.coarse_faces.shape) != (ctx.n_faces, 3):
+            raise ValueError(f"animate: fine was prepared for a coarse mesh of "
+                             f"{fine.coarse_faces.shape[0]} faces, this mesh has {ctx.n_faces}")
         was_training = self.training
         self.eval()
         try:
@@ -481,9 +490,6 @@ class SMF(nn.Module):
             anchor = self.anchor(ctx, kp)
             J = self.correct(ctx, J_posed, anchor, offsets, R, acceleration(kp))
             X = self.solve(ctx, J, anchor, offsets)
-            if fine is None and not (fine_vertices is None and fine_faces is None
-                                     and face_parent is None):
-                fine = self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
             if fine is not None:
                 X = fine_solve(fine, J, X)
         finally:
