@@ -45,7 +45,8 @@ def render_through_camera(vertices, faces, camera, *, color=(0.85, 0.7, 0.6),
 
 def sequence_video(seq, model=None) -> np.ndarray:
     """The frames of one dataset sequence seen through its own camera, the body posed at
-    full resolution (skinned, without soft tissue: the keypoints follow the skeleton)."""
+    full resolution (skinned, without soft tissue: the keypoints follow the skeleton), all
+    frames at once: meant for short clips (a 4,000-frame blend would not fit in memory)."""
     import dataclasses
 
     from data_tools.bodies import anny_model, full_faces, get_body

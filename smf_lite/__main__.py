@@ -196,8 +196,8 @@ def add_animate_arguments(p):
     p.add_argument("--annotation", default=None, metavar="KP.json|auto",
                    help="the character's rest keypoints (faces or points per name), or "
                         "'auto' to place them from the sample body's (humanoids in an "
-                        "A-pose); the motion is scaled, turned about the vertical and moved "
-                        "to fit them")
+                        "A-pose, facing -y once loaded); the motion is scaled, turned about "
+                        "the vertical and moved to fit them")
     p.add_argument("--out", default=None, metavar="OUT.npz|.glb|.mp4|.gif",
                    help="output file; its suffix picks the format")
     p.add_argument("--units", default="auto", choices=["auto", "m", "cm", "mm"],
