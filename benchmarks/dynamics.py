@@ -151,12 +151,17 @@ def build_overhead(repeats: int = 3, build_dir=None):
                 build(preset, out=tmp, progress=False)
                 res[dyn].append((time.perf_counter() - w0, time.process_time() - c0))
                 sizes[dyn] = disk_size(tmp)
-    best = {k: (min(w for w, _ in v), min(c for _, c in v)) for k, v in res.items()}
-    return {"repeats": repeats, "wall_s": {k: v[0] for k, v in best.items()}, "cpu_s": {k: v[1] for k, v in best.items()},
-            "overhead_wall": best["soft"][0] / best["none"][0] - 1,
-            "overhead_cpu": best["soft"][1] / best["none"][1] - 1,
-            "size_mb": {k: v / 1e6 for k, v in sizes.items()}, "runs": res,
+    return {"repeats": repeats, **_best(res),
+            "size_mb": {k: v / 1e6 for k, v in sizes.items()},
             "command": command_overhead(repeats, build_dir)}
+
+
+def _best(res):
+    """Best wall and CPU seconds of each kind's (wall, cpu) runs, and soft / none - 1."""
+    best = {k: (min(w for w, _ in v), min(c for _, c in v)) for k, v in res.items()}
+    return {"wall_s": {k: v[0] for k, v in best.items()}, "cpu_s": {k: v[1] for k, v in best.items()},
+            "overhead_wall": best["soft"][0] / best["none"][0] - 1,
+            "overhead_cpu": best["soft"][1] / best["none"][1] - 1, "runs": res}
 
 
 def command_overhead(repeats: int = 3, build_dir=None):
@@ -180,10 +185,7 @@ def command_overhead(repeats: int = 3, build_dir=None):
                 after = resource.getrusage(resource.RUSAGE_CHILDREN)
                 cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
                 res[dyn].append((wall, cpu))
-    best = {k: (min(w for w, _ in v), min(c for _, c in v)) for k, v in res.items()}
-    return {"wall_s": {k: v[0] for k, v in best.items()}, "cpu_s": {k: v[1] for k, v in best.items()},
-            "overhead_wall": best["soft"][0] / best["none"][0] - 1,
-            "overhead_cpu": best["soft"][1] / best["none"][1] - 1, "runs": res}
+    return _best(res)
 
 
 def learning_vs_full(model):

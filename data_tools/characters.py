@@ -168,13 +168,12 @@ def figure_distance(fig: Figure, points) -> np.ndarray:
     return d
 
 
-def _annotation(V, F, skeleton, ring: float = 0.02) -> dict:
-    C = V[F].mean(1)
-    out = {}
-    for name, p in zip(KEYPOINT_NAMES, skeleton):
-        d = np.linalg.norm(C - p, axis=1)
-        out[name] = np.flatnonzero(d <= d.min() + ring).astype(np.int64)
-    return out
+def _annotation(V, F, skeleton) -> dict:
+    """Each keypoint's faces: the ring around its skeleton point (`smf_lite.picker.faces_around`,
+    the rule the keypoint picker uses for a click)."""
+    from smf_lite.picker import faces_around
+
+    return {name: faces_around(V, F, p) for name, p in zip(KEYPOINT_NAMES, skeleton)}
 
 
 def build_figure(fig: Figure) -> Character:
@@ -261,13 +260,13 @@ def write_character(fig: Figure, out) -> list[Path]:
     from smf_lite.io import atomic_write_text
     from smf_lite.keypoint_io import save_annotation
 
+    from .samples import obj_text
+
     c = build_figure(fig)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    lines = [f"# smf_lite figure {c.name}: metres, z up, facing -y"]
-    lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in c.vertices]
-    lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in c.faces]
-    return [atomic_write_text(out / f"{c.name}.obj", "\n".join(lines) + "\n"),
+    return [atomic_write_text(out / f"{c.name}.obj",
+                              obj_text(c.vertices, c.faces, f"smf_lite figure {c.name}")),
             save_annotation(out / f"{c.name}_keypoints.json", c.annotation, n_faces=len(c.faces))]
 
 

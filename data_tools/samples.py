@@ -26,8 +26,9 @@ from pathlib import Path
 import numpy as np
 
 
-def _obj_text(V, F) -> str:
-    lines = ["# smf_lite sample character: metres, z up, facing -y"]
+def obj_text(V, F, header: str = "smf_lite sample character") -> str:
+    """A triangle mesh as OBJ text (1-based faces), with a comment line naming its frame."""
+    lines = [f"# {header}: metres, z up, facing -y"]
     lines += [f"v {x:.6f} {y:.6f} {z:.6f}" for x, y, z in V]
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F]
     return "\n".join(lines) + "\n"
@@ -48,7 +49,7 @@ def write_samples(out, data="tiny") -> list[Path]:
     out = Path(out)
     V = np.asarray(seq.rest_vertices, dtype=np.float64)
     F = np.asarray(seq.faces, dtype=np.int64)
-    paths = [atomic_write_text(out / "sample_body.obj", _obj_text(V, F)),
+    paths = [atomic_write_text(out / "sample_body.obj", obj_text(V, F)),
              atomic_write(out / "sample_walk.npy",
                           lambda fh: np.save(fh, np.asarray(seq.keypoints, np.float32))),
              save_annotation(out / "sample_body_keypoints.json",
