@@ -41,7 +41,6 @@ sys.path.insert(0, str(ROOT))
 from smf_lite import metrics
 from smf_lite.ablations import ablation_config
 from smf_lite.models import SMF, SMFConfig
-from smf_lite.models.correction import acceleration
 
 
 def _best_of(fn, repeats: int) -> float:
@@ -58,14 +57,15 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
     """Seconds spent in each stage of one batched forward pass."""
     out = {}
     t0 = time.perf_counter()
-    inputs = model.motion_inputs(kp)  # codes (or displacements), centroid motion, ...
+    motion = model.motion_inputs(kp)  # codes (or displacements), centroid motion, ...
     out["kinetic codes"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    J, offsets = model.posed_jacobians(ctx, kp, *inputs)
+    J, offsets = model.posed_jacobians(ctx, motion)
     out["f_D"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     anchor = model.anchor(ctx, kp)
-    J = model.correct(ctx, J, anchor, offsets, inputs[2], acceleration(kp))
+    if model.correction is not None:
+        J = model.correct(ctx, J, anchor, offsets, motion)
     out["correction"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     model.solve(ctx, J, anchor, offsets)
@@ -76,11 +76,11 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
 @torch.no_grad()
 def naive_loop(model: SMF, ctx, kp: torch.Tensor) -> torch.Tensor:
     """The per-frame loop: f_D one frame per call, one Poisson solve per frame."""
-    inputs = model.motion_inputs(kp)
-    J, offsets = model.posed_jacobians(ctx, kp, *inputs, chunk=1)
+    motion = model.motion_inputs(kp)
+    J, offsets = model.posed_jacobians(ctx, motion, chunk=1)
     anchor = model.anchor(ctx, kp)
-    # the correction is window by window in any case
-    J = model.correct(ctx, J, anchor, offsets, inputs[2], acceleration(kp))
+    if model.correction is not None:  # the correction is window by window in any case
+        J = model.correct(ctx, J, anchor, offsets, motion)
     return torch.cat([model.solve(ctx, J[k:k + 1], anchor[k:k + 1], offsets[k:k + 1])
                       for k in range(kp.shape[0])])
 

@@ -246,25 +246,12 @@ def _static_prediction(model, sequence, keypoints, predicted, contexts: dict):
     the posed Jacobians before the correction. None for a method of unknown kind."""
     if getattr(model, "per_frame", False):
         return predicted
-    if not all(hasattr(model, a) for a in ("posed_jacobians", "solve", "anchor", "prepare")):
+    if not hasattr(model, "prepare"):
         return None
     if getattr(model, "correction", None) is None:
         return predicted
-    cfg = getattr(model.config, "deformation", None)
-    key = (_mesh_key(sequence.rest_vertices, sequence.faces), repr(cfg))
-    if key not in contexts:
-        contexts[key] = model.prepare(sequence.rest_vertices, sequence.faces)
-    ctx = contexts[key]
-    was_training = model.training
-    model.eval()
-    try:
-        with torch.no_grad():
-            kp = model.check_keypoints(torch.as_tensor(np.asarray(keypoints, dtype=np.float32)))
-            J, offsets = model.posed_jacobians(ctx, kp)
-            X = model.solve(ctx, J, model.anchor(ctx, kp), offsets)
-    finally:
-        model.train(was_training)
-    return X.detach().cpu().numpy()
+    return model.animate(sequence.rest_vertices, sequence.faces, keypoints,
+                         context=_context(model, sequence, contexts), correction=False)
 
 
 _SOLVERS: dict = {}
@@ -293,11 +280,17 @@ def _animate(model, sequence, keypoints, contexts: dict):
         return model.animate_sequence(sequence, keypoints)
     if not hasattr(model, "prepare"):
         return model.animate(sequence.rest_vertices, sequence.faces, keypoints)
+    return model.animate(sequence.rest_vertices, sequence.faces, keypoints,
+                         context=_context(model, sequence, contexts))
+
+
+def _context(model, sequence, contexts: dict):
+    """The model's context of the sequence's rest mesh, prepared once per mesh and config."""
     cfg = getattr(model.config, "deformation", None)
     key = (_mesh_key(sequence.rest_vertices, sequence.faces), repr(cfg))
     if key not in contexts:
         contexts[key] = model.prepare(sequence.rest_vertices, sequence.faces)
-    return model.animate(sequence.rest_vertices, sequence.faces, keypoints, context=contexts[key])
+    return contexts[key]
 
 
 def _keypoints_for(sequence, keypoint_dim: int):

@@ -447,7 +447,7 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
         p = prepared[i]
         if id(p.ctx) not in face_terms:  # once per mesh and step
             face_terms[id(p.ctx)] = m.deformation.face_term(p.ctx)
-        X, J = m.forward_prepared(p, start, stop, face_term=face_terms[id(p.ctx)])
+        X, J = m(p.ctx, p.motion.crop(start, stop), face_term=face_terms[id(p.ctx)])
         X_gt = p.vertices[start:stop]
         J_gt = p.ctx.solver.jacobians(X_gt)           # (w, m, 3, 3), cheap: a gather + matmul
         return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight)
@@ -501,8 +501,8 @@ def dynamic_part_loss(model, p, start: int, stop: int, face_term,
     if p.skinned is None:
         raise ValueError("stage 3 with target='dynamic_part' needs sequences with "
                          "skinned_vertices (a dataset built with --dynamics soft)")
-    X, J, X_static, J_static = model.forward_prepared(p, start, stop, face_term=face_term,
-                                                      return_static=True)
+    X, J, X_static, J_static = model(p.ctx, p.motion.crop(start, stop), face_term=face_term,
+                                     return_static=True)
     X_gt, X_sk = p.vertices[start:stop], p.skinned[start:stop]
     solver = p.ctx.solver
     J_dyn_gt = solver.jacobians(X_gt) - solver.jacobians(X_sk)

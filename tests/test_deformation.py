@@ -96,7 +96,7 @@ def test_face_term_is_computed_once_for_all_chunks(ctx):
     model.deformation.pointnet.register_forward_hook(lambda *a: calls.append(1))
     kp = torch.randn(10, 4, 3)
     c = model.prepare(ctx.vertices.numpy(), ctx.faces.numpy())
-    J, off = model.posed_jacobians(c, kp)
+    J, off = model.posed_jacobians(c, model.motion_inputs(kp))
     assert J.shape == (10, c.n_faces, 3, 3) and off.shape == (10, 3)
     assert len(calls) == 1
 

@@ -100,7 +100,7 @@ def test_forward_matches_animate_and_is_differentiable(mesh):
     model = _model(randomise=True)
     ctx = model.prepare(V, F)
     kp = torch.from_numpy(_keypoints())
-    X, J = model(ctx, kp)
+    X, J = model(ctx, model.motion_inputs(kp))
     assert J.shape == (6, len(F), 3, 3)
     X.pow(2).sum().backward()
     assert model.deformation.head.weight.grad.abs().sum() > 0

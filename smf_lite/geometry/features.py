@@ -59,6 +59,11 @@ def laplacian_eigenpairs(V, F, k: int = 64) -> tuple[np.ndarray, np.ndarray]:
     evecs : (n, k) ndarray, M-orthonormal columns
     """
     V, F = validate_mesh(V, F, allow_nonmanifold=True)
+    return _laplacian_eigenpairs(V, F, k)
+
+
+def _laplacian_eigenpairs(V: np.ndarray, F: np.ndarray, k: int):
+    """:func:`laplacian_eigenpairs` of a mesh already validated (float64 V, int64 F)."""
     n = V.shape[0]
     k = int(min(k, n - 1))
     if k < 1:
@@ -100,13 +105,18 @@ def wave_kernel_signature(
     wks : (n, n_wks) float64 ndarray
         Dimensionless (computed on the unit-area copy); columns ordered by energy.
     """
+    V, F = validate_mesh(V, F, allow_nonmanifold=True)
+    return _wave_kernel_signature(V, F, n_wks, n_eigen, wks_variance)
+
+
+def _wave_kernel_signature(V, F, n_wks: int, n_eigen: int, wks_variance: float) -> np.ndarray:
+    """:func:`wave_kernel_signature` of a mesh already validated."""
     if n_wks < 1:
         raise ValueError(f"`n_wks` should be >= 1, got {n_wks}")
     if wks_variance <= 0:
         raise ValueError(f"`wks_variance` should be > 0, got {wks_variance}")
-    V, F = validate_mesh(V, F, allow_nonmanifold=True)
     V = (V - V.mean(axis=0)) / np.sqrt(face_areas(V, F).sum())  # unit total area
-    evals, evecs = laplacian_eigenpairs(V, F, n_eigen)
+    evals, evecs = _laplacian_eigenpairs(V, F, n_eigen)
     keep = evals > 1e-6 * evals.max()  # drop the per-component constants
     if keep.sum() < 2:
         raise ValueError(
@@ -146,11 +156,16 @@ def face_features(V, F, n_wks: int = 16, n_eigen: int = 64, wks_variance: float 
         columns 6: the WKS averaged over the face's three corners.
     """
     V, F = validate_mesh(V, F, allow_nonmanifold=True)
+    return _face_features(V, F, n_wks, n_eigen, wks_variance)
+
+
+def _face_features(V, F, n_wks: int = 16, n_eigen: int = 64, wks_variance: float = 6.0):
+    """:func:`face_features` of a mesh already validated (the mesh context's path)."""
     lo, hi = V.min(axis=0), V.max(axis=0)
     centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))
     cols = [(face_centroids(V, F) - centre) / diag, face_normals(V, F)]
     if n_wks > 0:
-        wks = wave_kernel_signature(V, F, n_wks, n_eigen, wks_variance)  # (n, E)
+        wks = _wave_kernel_signature(V, F, n_wks, n_eigen, wks_variance)  # (n, E)
         cols.append(wks[F].mean(axis=1))  # (m, E)
     elif n_wks < 0:
         raise ValueError(f"`n_wks` should be >= 0, got {n_wks}")

@@ -145,7 +145,7 @@ class PoissonSolver:
             raise ValueError("`backend`='cholespy' but the cholespy package is not installed")
         V, F = validate_mesh(V, F, allow_nonmanifold=True)
         self.n_vertices, self.n_faces = V.shape[0], F.shape[0]
-        self.faces = F
+        self.vertices, self.faces = V, F  # the validated rest mesh (float64, int64)
         self.n_components, self.component_labels = connected_components(F, self.n_vertices)
         if pins is None:
             _, self.pins = np.unique(self.component_labels, return_index=True)  # first vertex

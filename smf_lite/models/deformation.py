@@ -70,7 +70,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from smf_lite.geometry import PoissonSolver, face_features, validate_mesh
+from smf_lite.geometry import PoissonSolver
+from smf_lite.geometry.features import _face_features
 from smf_lite.geometry.mesh import face_areas
 
 __all__ = [
@@ -280,12 +281,12 @@ class MeshContext:
     """
 
     def __init__(self, vertices, faces, n_wks: int = 16, n_eigen: int = 64):
-        V, F = validate_mesh(vertices, faces, allow_nonmanifold=True)
+        self.solver = PoissonSolver(vertices, faces)  # validates the mesh, the one check
+        V, F = self.solver.vertices, self.solver.faces
         self.n_vertices, self.n_faces = V.shape[0], F.shape[0]
-        self.solver = PoissonSolver(V, F)
         self.faces = torch.as_tensor(F, dtype=torch.int64)
         self.vertices = torch.as_tensor(V, dtype=torch.float32)
-        self.features = torch.as_tensor(face_features(V, F, n_wks=n_wks, n_eigen=n_eigen))
+        self.features = torch.as_tensor(_face_features(V, F, n_wks=n_wks, n_eigen=n_eigen))
         J0 = self.solver.jacobians(torch.as_tensor(V))                 # (m, 3, 3), float64
         self.J0 = J0.to(torch.float32)
         a = face_areas(V, F) / 3.0

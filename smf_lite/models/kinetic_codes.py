@@ -403,20 +403,29 @@ class KineticAutoencoder(nn.Module):
         return float(self.scale)
 
     # ------------------------------------------------------------------ model
-    def _delta(self, keypoints: torch.Tensor) -> torch.Tensor:
-        """gamma^delta in the canonical frame: R_k^T (gamma_k - c_k) - R_0^T (gamma_0 - c_0)."""
+    def _delta(self, keypoints: torch.Tensor, rotations=None) -> torch.Tensor:
+        """gamma^delta in the canonical frame: R_k^T (gamma_k - c_k) - R_0^T (gamma_0 - c_0).
+
+        ``rotations``: the (..., T, D, D) :meth:`rotations` of these keypoints when already
+        fitted (None: fitted here)."""
         if not self.config.centre_keypoints:
             return keypoint_displacements(keypoints, centre=False)[0]
         rel = keypoints - keypoints.mean(-2, keepdim=True)          # (..., T, K, D)
-        R = self.rotations(keypoints)
+        R = self.rotations(keypoints) if rotations is None else rotations
         if R is not None:
             rel = rel @ R                                           # rows: R_k^T x
         return rel - rel[..., :1, :, :]
 
-    def displacements(self, keypoints: torch.Tensor) -> torch.Tensor:
-        """gamma^delta of (B, T, K, D) keypoints, divided by ``scale``: (B, T, K*D)."""
-        delta = self._delta(keypoints)
+    def displacements(self, keypoints: torch.Tensor, rotations=None) -> torch.Tensor:
+        """gamma^delta of (..., T, K, D) keypoints, divided by ``scale``: (..., T, K*D).
+        ``rotations`` as in :meth:`_delta`."""
+        delta = self._delta(keypoints, rotations)
         return delta.flatten(-2) / self.scale.to(delta)
+
+    def codes(self, displacements: torch.Tensor) -> torch.Tensor:
+        """Kinetic codes of one sequence's scaled :meth:`displacements` (T, K*D) -> (T, K*D).
+        The inputs are trusted (:meth:`encode` is the checked entry point)."""
+        return self._run_stack(self.encoder, displacements[None], None)[0]
 
     def encode(self, keypoints, lengths=None, padding_mask=None) -> torch.Tensor:
         """Kinetic codes z (Eq. 4).

@@ -56,7 +56,7 @@ from .kinetic_codes import (
     KineticCodeConfig,
 )
 
-__all__ = ["SMF", "PreparedSequence", "SMFConfig"]
+__all__ = ["SMF", "MotionInputs", "PreparedSequence", "SMFConfig"]
 
 
 def _correction_config_class():
@@ -176,22 +176,42 @@ def _flatten(d: dict, prefix="") -> dict:
 
 
 @dataclass
-class PreparedSequence:
-    """One training sequence with everything time-independent precomputed (stage 2/3)."""
+class MotionInputs:
+    """What f_D and the correction read of a (T, K, D) keypoint sequence, computed once.
 
-    ctx: MeshContext
-    keypoints: torch.Tensor       # (T, K, D)
-    frame_inputs: torch.Tensor    # (T, frame_dim), codes (+ context); frozen encoder
-    centroid_motion: torch.Tensor  # (T, D), scaled c_k - c_0
-    anchor: torch.Tensor          # (T, 3)
-    vertices: torch.Tensor        # (T, n, 3) ground truth
-    rotations: torch.Tensor | None = None  # (T, 3, 3) R_k, or None (canonical_rotation off)
-    skinned: torch.Tensor | None = None    # (T, n, 3) the same motion without soft tissue
-    keypoint_acceleration: torch.Tensor | None = None  # (T, K, D), filled in when needed
+    :meth:`SMF.motion_inputs` makes it from whole sequences; :meth:`crop` keeps frames
+    [start, stop) and still carries what was computed over the whole sequence (frame 0's
+    context in ``frame_inputs``, the acceleration at the crop's borders).
+    """
+
+    keypoints: torch.Tensor          # (T, K, D)
+    frame_inputs: torch.Tensor       # (T, frame_dim): codes (or raw displacements) + context
+    centroid_motion: torch.Tensor    # (T, D), (c_k - c_0) / scale, turned by R_k^T
+    rotations: torch.Tensor | None   # (T, 3, 3) R_k canonical -> world, or None (switched off)
+    acceleration: torch.Tensor       # (T, K, D) the keypoints' acceleration (`acceleration`)
 
     @property
     def n_frames(self) -> int:
         return int(self.keypoints.shape[0])
+
+    def crop(self, start: int, stop: int) -> MotionInputs:
+        return MotionInputs(*(None if x is None else x[start:stop]
+                              for x in (self.keypoints, self.frame_inputs, self.centroid_motion,
+                                        self.rotations, self.acceleration)))
+
+
+@dataclass
+class PreparedSequence:
+    """One training sequence with everything time-independent precomputed (stages 2-3)."""
+
+    ctx: MeshContext
+    motion: MotionInputs          # frozen encoder: the codes do not change during training
+    vertices: torch.Tensor        # (T, n, 3) ground truth
+    skinned: torch.Tensor | None = None    # (T, n, 3) the same motion without soft tissue
+
+    @property
+    def n_frames(self) -> int:
+        return self.motion.n_frames
 
 
 def mesh_face_areas(ctx: MeshContext) -> torch.Tensor:
@@ -288,26 +308,20 @@ class SMF(nn.Module):
                              f"keypoint {bad[1]})")
         return keypoints.to(torch.float32)
 
-    def motion_inputs(self, keypoints: torch.Tensor):
-        """Per-frame inputs of f_D from (T, K, D) keypoints.
+    def motion_inputs(self, keypoints: torch.Tensor) -> MotionInputs:
+        """Everything f_D and the correction read of validated (T, K, D) keypoints.
 
-        Returns
-        -------
-        frame_inputs : (T, frame_dim) tensor
-            kinetic codes z_k (or scaled raw displacements), then the first-frame context.
-        centroid_motion : (T, D) tensor, (c_k - c_0) / scale (turned by R_k^T)
-        rotations : (T, 3, 3) tensor R_k, canonical frame -> world (the Kabsch rotation of
-            the reference layout, or of frame 0, onto frame k), or None when
-            ``canonical_rotation`` is off. f_D works in the canonical frame; its Jacobians
-            and offsets are turned forward by R_k (:meth:`posed_jacobians`).
+        The rotations R_k (canonical frame -> world: the Kabsch rotation of the reference
+        layout, or of frame 0, onto frame k; None when ``canonical_rotation`` is off) are
+        fitted once and used by the codes, the frame context and the centroid motion. f_D
+        works in the canonical frame; its Jacobians and offsets are turned forward by R_k.
         """
         cfg = self.config
         scale = self.kinetic.scale.to(keypoints)
-        if cfg.use_kinetic_codes:
-            per_frame = self.kinetic.encode(keypoints)                          # (T, K*D)
-        else:
-            per_frame = self.kinetic.displacements(keypoints[None])[0]           # (T, K*D)
         R = self.kinetic.rotations(keypoints)                                   # (T, D, D)
+        per_frame = self.kinetic.displacements(keypoints, R)                    # (T, K*D)
+        if cfg.use_kinetic_codes:
+            per_frame = self.kinetic.codes(per_frame)                           # (T, K*D)
         centroid = keypoints.mean(dim=1)                                        # (T, D)
         rel = keypoints - centroid[:, None]                                     # (T, K, D)
         if R is not None:
@@ -320,7 +334,7 @@ class SMF(nn.Module):
         motion = (centroid - centroid[:1]) / scale                              # (T, D)
         if R is not None:
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
-        return torch.cat(parts, -1), motion, R
+        return MotionInputs(keypoints, torch.cat(parts, -1), motion, R, acceleration(keypoints))
 
     def canonical_reference(self) -> torch.Tensor:
         """(K, D) reference layout in the units of f_D's canonical keypoints (/ scale)."""
@@ -335,62 +349,43 @@ class SMF(nn.Module):
         return rest.to(keypoints).expand(T, 3)
 
     # ------------------------------------------------------------------ the model
-    @staticmethod
-    def _turn(J, offsets, R):
-        """Turn canonical-frame Jacobians (T, m, 3, 3) and offsets (T, 3) by R_k."""
-        if R is None:
-            return J, offsets
-        R = R.to(J)
-        return R[:, None] @ J, (R @ offsets[..., None])[..., 0]
+    def posed_jacobians(self, ctx: MeshContext, motion: MotionInputs, face_term=None,
+                        chunk: int | None = None):
+        """Per-frame posed Jacobians J_k (Eq. 8), turned forward by R_k, and offsets o_k.
 
-    def posed_jacobians(self, ctx: MeshContext, keypoints, frame_inputs=None,
-                        centroid_motion=None, rotations=None, chunk: int | None = None):
-        """Per-frame posed Jacobians J_k (Eq. 8) for a whole sequence, and offsets o_k.
-
-        Parameters
-        ----------
-        ctx : MeshContext from :meth:`prepare`
-        keypoints : (T, K, D) tensor
-        frame_inputs, centroid_motion, rotations : optional precomputed :meth:`motion_inputs`
-        chunk : frames per f_D call (default ``config.chunk_frames``; the face term of the
-            first layer is computed once for all chunks)
-
-        Returns
-        -------
-        J_posed : (T, m, 3, 3) tensor; offsets : (T, 3) tensor
+        ``face_term``: optional ``self.deformation.face_term(ctx)`` (the time-independent
+        first layer, shared by crops of one mesh); ``chunk``: frames per f_D call (default
+        ``config.chunk_frames``; bounds memory, the result does not depend on it).
+        Returns J_posed (T, m, 3, 3) and offsets (T, 3).
         """
-        if frame_inputs is None:
-            frame_inputs, centroid_motion, rotations = self.motion_inputs(keypoints)
         chunk = chunk or self.config.chunk_frames
-        face_term = self.deformation.face_term(ctx)
+        if face_term is None:
+            face_term = self.deformation.face_term(ctx)
         Js, offs = [], []
-        for s in range(0, frame_inputs.shape[0], chunk):
-            J, o = self.deformation(ctx, frame_inputs[s:s + chunk],
-                                    centroid_motion[s:s + chunk], face_term=face_term,
-                                    reference=self.canonical_reference())
-            J, o = self._turn(J, o, None if rotations is None else rotations[s:s + chunk])
+        for s in range(0, motion.n_frames, chunk):
+            part = motion.crop(s, s + chunk)
+            J, o = self.deformation(ctx, part.frame_inputs, part.centroid_motion,
+                                    face_term=face_term, reference=self.canonical_reference())
+            if part.rotations is not None:
+                R = part.rotations.to(J)
+                J, o = R[:, None] @ J, (R @ o[..., None])[..., 0]
             Js.append(J)
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
 
     def correct(self, ctx: MeshContext, J_posed: torch.Tensor, anchor: torch.Tensor,
-                offsets: torch.Tensor, rotations: torch.Tensor | None = None,
-                keypoint_acceleration: torch.Tensor | None = None) -> torch.Tensor:
-        """Temporal correction of (T, m, 3, 3) posed Jacobians (identity when switched off).
+                offsets: torch.Tensor, motion: MotionInputs) -> torch.Tensor:
+        """Temporal correction of (T, m, 3, 3) posed Jacobians (Sec. 3.4).
 
         The correction works in the canonical frame of the keypoints (each frame turned
         back by R_k^T, like f_D), so turning the input turns its correctives too. With
         ``drive`` it reads how each face accelerates (:meth:`face_drive`).
-        ``keypoint_acceleration``: (T, K, D) :func:`~smf_lite.models.correction.acceleration`
-        of the keypoints, computed over the whole sequence when a crop is corrected.
         """
-        if self.correction is None:
-            return J_posed
-        R = None if rotations is None else rotations.to(J_posed)
+        R = None if motion.rotations is None else motion.rotations.to(J_posed)
         J_can = J_posed if R is None else R.transpose(-1, -2)[:, None] @ J_posed
         drive = None
         if self.correction.config.drive:
-            drive = self.face_drive(ctx, J_posed, anchor, offsets, keypoint_acceleration)
+            drive = self.face_drive(ctx, J_posed, anchor, offsets, motion.acceleration)
             if R is not None:
                 drive = drive @ R                                             # R_k^T a
         out = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
@@ -430,23 +425,39 @@ class SMF(nn.Module):
         X = X - area_weighted_centroid(X, ctx.vertex_weights)[:, None, :]
         return X + (anchor + offsets)[:, None, :]
 
-    def forward(self, ctx: MeshContext, keypoints: torch.Tensor):
-        """codes -> J_posed -> [correction] -> Poisson -> X.
+    def forward(self, ctx: MeshContext, motion: MotionInputs, *, correction: bool = True,
+                face_term=None, return_static: bool = False):
+        """The model, top to bottom: keypoint inputs -> f_D -> [correction] -> Poisson -> X.
 
-        Returns X (T, n, 3) and the final Jacobians J (T, m, 3, 3).
+        Parameters
+        ----------
+        ctx : MeshContext from :meth:`prepare`
+        motion : MotionInputs from :meth:`motion_inputs` (or a :meth:`MotionInputs.crop`)
+        correction : False skips the temporal correction (the per-frame model alone)
+        face_term : optional ``self.deformation.face_term(ctx)`` to share across crops
+        return_static : also return the quasi-static prediction (the same frames without
+            the correction) and its Jacobians
+
+        Returns
+        -------
+        X (T, n, 3) and J (T, m, 3, 3) [, X_static, J_posed]
         """
-        keypoints = self.check_keypoints(keypoints)
-        frame_inputs, centroid_motion, R = self.motion_inputs(keypoints)
-        J_posed, offsets = self.posed_jacobians(ctx, keypoints, frame_inputs, centroid_motion, R)
-        anchor = self.anchor(ctx, keypoints)
-        J = self.correct(ctx, J_posed, anchor, offsets, R, acceleration(keypoints))
-        return self.solve(ctx, J, anchor, offsets), J
+        J_posed, offsets = self.posed_jacobians(ctx, motion, face_term)      # f_D, per frame
+        anchor = self.anchor(ctx, motion.keypoints)                          # (T, 3)
+        J = J_posed
+        if correction and self.correction is not None:
+            J = self.correct(ctx, J_posed, anchor, offsets, motion)          # + J^C
+        X = self.solve(ctx, J, anchor, offsets)                              # Poisson, placed
+        if return_static:
+            X_static = X if J is J_posed else self.solve(ctx, J_posed, anchor, offsets)
+            return X, J, X_static, J_posed
+        return X, J
 
     # ------------------------------------------------------------------ public API
     @torch.no_grad()
     def animate(self, rest_vertices, faces, keypoints, *, fine_vertices=None, fine_faces=None,
                 face_parent=None, context: MeshContext | None = None,
-                fine: FineMesh | None = None):
+                fine: FineMesh | None = None, correction: bool = True):
         """Animate a rest mesh of any triangulation with a keypoint sequence.
 
         Parameters
@@ -463,6 +474,7 @@ class SMF(nn.Module):
         context : optional MeshContext of (rest_vertices, faces) to skip :meth:`prepare`
         fine : optional `smf_lite.geometry.FineMesh` (:meth:`fine_context`) to skip
             preparing the fine mesh; replaces the three fine arguments
+        correction : False skips the temporal correction (what f_D alone predicts)
 
         Returns
         -------
@@ -485,11 +497,7 @@ class SMF(nn.Module):
         was_training = self.training
         self.eval()
         try:
-            frame_inputs, centroid_motion, R = self.motion_inputs(kp)
-            J_posed, offsets = self.posed_jacobians(ctx, kp, frame_inputs, centroid_motion, R)
-            anchor = self.anchor(ctx, kp)
-            J = self.correct(ctx, J_posed, anchor, offsets, R, acceleration(kp))
-            X = self.solve(ctx, J, anchor, offsets)
+            X, J = self(ctx, self.motion_inputs(kp), correction=correction)
             if fine is not None:
                 X = fine_solve(fine, J, X)
         finally:
@@ -532,7 +540,6 @@ class SMF(nn.Module):
             ctx = contexts[key]
             kp = self.check_keypoints(np.asarray(seq.keypoints if self.config.keypoint_dim == 3
                                                  else seq.keypoints_2d, dtype=np.float32))
-            frame_inputs, centroid_motion, R = self.motion_inputs(kp)
             X = torch.as_tensor(np.asarray(seq.vertices, dtype=np.float32))
             if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != kp.shape[0]:
                 raise ValueError(f"sequence vertices {tuple(X.shape)} do not match "
@@ -543,34 +550,8 @@ class SMF(nn.Module):
                 if skinned.shape != X.shape:
                     raise ValueError(f"sequence skinned_vertices {tuple(skinned.shape)} do not "
                                      f"match its vertices {tuple(X.shape)}")
-            out.append(PreparedSequence(ctx, kp, frame_inputs, centroid_motion,
-                                        self.anchor(ctx, kp), X, R, skinned))
+            out.append(PreparedSequence(ctx, self.motion_inputs(kp), X, skinned))
         return out
-
-    def forward_prepared(self, p: PreparedSequence, start: int, stop: int,
-                         with_correction: bool = True, face_term=None, return_static=False):
-        """Frames [start, stop) of a prepared sequence -> (X (w, n, 3), J (w, m, 3, 3)).
-
-        ``face_term``: optional ``self.deformation.face_term(p.ctx)``, shared by crops of
-        one mesh in a training step. ``return_static``: also return the quasi-static
-        prediction (the same frames without the correction) and its Jacobians."""
-        J_posed, offsets = self.deformation(p.ctx, p.frame_inputs[start:stop],
-                                            p.centroid_motion[start:stop], face_term=face_term,
-                                            reference=self.canonical_reference())
-        R = None if p.rotations is None else p.rotations[start:stop]
-        J_posed, offsets = self._turn(J_posed, offsets, R)
-        anchor = p.anchor[start:stop]
-        if with_correction and self.correction is not None:
-            if p.keypoint_acceleration is None:  # once per sequence, over all its frames
-                p.keypoint_acceleration = acceleration(p.keypoints)
-            J = self.correct(p.ctx, J_posed, anchor, offsets, R,
-                             p.keypoint_acceleration[start:stop])
-        else:
-            J = J_posed
-        X = self.solve(p.ctx, J, anchor, offsets)
-        if return_static:
-            return X, J, self.solve(p.ctx, J_posed, anchor, offsets), J_posed
-        return X, J
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path, extra: dict | None = None):
