@@ -128,8 +128,9 @@ def main(argv=None) -> int:
 def evaluate_seeds(out: Path, methods, seeds, dataset, timings) -> dict:
     """seed -> evaluate_methods results on the unseen-motion split (cached as JSON)."""
     from smf_lite.baselines import KeypointRig
-    from smf_lite.evaluation import evaluate_methods, load_results, save_results
+    from smf_lite.evaluation import evaluate_methods
     from smf_lite.models import SMF
+    from smf_lite.results import load_results, save_results
 
     sequences = list(dataset.split("unseen_motion"))
     results = {}

@@ -32,14 +32,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from smf_lite.baselines import KeypointRig, KeypointRigConfig, StandingStill
-from smf_lite.evaluation import (
-    evaluate_methods,
-    markdown_table,
-    quality_table,
-    save_results,
-)
+from smf_lite.evaluation import evaluate_methods
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.models import SMF
+from smf_lite.results import markdown_table, quality_table, save_results
 
 SPLITS = ("unseen_motion", "unseen_shape")
 

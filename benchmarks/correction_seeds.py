@@ -53,9 +53,10 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads)
 
     from data_tools.dataset import load_dataset
-    from smf_lite.evaluation import evaluate_methods, load_results, save_results
+    from smf_lite.evaluation import evaluate_methods
     from smf_lite.models import SMF
     from smf_lite.ranking import comparison_table, paired_difference, seed_summary
+    from smf_lite.results import load_results, save_results
     from smf_lite.training import TRAINING_PRESETS, train_correction
 
     out = Path(args.out)

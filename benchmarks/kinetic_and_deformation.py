@@ -29,9 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from smf_lite import metrics
-from smf_lite.evaluation import evaluate_methods, markdown_table
+from smf_lite.evaluation import evaluate_methods
 from smf_lite.models import SMF
 from smf_lite.models.kinetic_codes import reconstruction_table
+from smf_lite.results import markdown_table
 
 
 def _timed(fn, repeat=3):

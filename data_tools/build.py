@@ -417,3 +417,31 @@ def disk_size(out) -> int:
     files += [b["file"] for b in manifest["bodies"].values()]
     files += [s["file"] for s in manifest["sequences"]]
     return sum((out / f).stat().st_size for f in files if (out / f).exists())
+
+
+def cached_long_sequence(preset_name: str, n_frames: int, data=None):
+    """A long sequence for the drift test: an ``n_frames`` blend of the preset's training
+    motions on its first training body, posed once and cached under the dataset's parent
+    folder (``long/``; minutes to pose). ``data``: the dataset folder, else the preset's.
+
+    Returns a sequence record (``vertices``, ``faces``, ``rest_vertices``, ``keypoints``,
+    ``keypoints_2d``, ``fps``, ``motion``, ``body``)."""
+    import types
+
+    preset = dataclasses.replace(get_preset(preset_name), long_sequences=1,
+                                 long_frames=int(n_frames))
+    spec = next(s for s in plan_sequences(preset) if s.split == "long")
+    root = default_data_dir(preset_name) if data is None else Path(data).expanduser()
+    cache = root.parent / "long" / f"{spec.id}.npz"
+    if cache.is_file():
+        arrays = dict(np.load(cache))
+    else:
+        print(f"posing a {spec.n_frames}-frame long sequence (cached at {cache}) ...")
+        arrays = compute_sequence(spec)
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        write_npz_atomic(cache, arrays)
+    return types.SimpleNamespace(
+        vertices=arrays["vertices"], faces=arrays["faces"],
+        rest_vertices=arrays["rest_vertices"], keypoints=arrays["keypoints"],
+        keypoints_2d=arrays["keypoints_2d"], fps=float(arrays["fps"]),
+        motion=spec.motion, body=spec.body.name)

@@ -7,8 +7,9 @@
     python -m smf_lite evaluate --checkpoint CKPT --split unseen-motion|unseen-shape [--json OUT]
     python -m smf_lite demo [--out DIR]
 
-``train`` and ``demo`` read a dataset through ``data_tools`` (imported here, at call time,
-never by the models); ``evaluate`` is :mod:`smf_lite.evaluation`.
+``train``, ``demo`` and ``evaluate`` read a dataset through ``data_tools``, imported here,
+at call time: this is the one module of ``smf_lite`` that imports ``data_tools``
+(``evaluate``'s table is :mod:`smf_lite.evaluation`, handed the dataset from here).
 """
 from __future__ import annotations
 
@@ -501,8 +502,11 @@ def main(argv=None) -> int:
         ev = _Parser(prog=prog, description="L2-V, L2-dV, L2-J, L2-N per motion and method")
         add_evaluate_arguments(ev)
         args = ev.parse_args(argv[1:])
+        from data_tools.build import cached_long_sequence
+
         try:
-            run_evaluate(args)
+            run_evaluate(args, lambda: _load_dataset(args.data, args.preset),
+                         lambda: cached_long_sequence(args.preset, args.long_frames, args.data))
         except (ValueError, FileNotFoundError) as exc:
             _fail(prog, exc)
         except OSError as exc:  # data_tools' DatasetFileError: a dataset not built

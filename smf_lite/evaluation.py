@@ -9,16 +9,15 @@ The paper (Sec. 4.2, Tables 1-2) reports, per unseen motion and per method,
 
 all computed here by :mod:`smf_lite.metrics` (see there for the exact definitions and
 units). :func:`evaluate_methods` runs any number of trained models ("methods") over a list
-of sequences and averages per motion category (over bodies and clips);
-:func:`markdown_table` prints it like the paper's tables; :func:`save_results` writes a
-JSON file whose layout :func:`validate_results` checks. :func:`drift_statistics` fits a
+of sequences and averages per motion category (over bodies and clips); the results'
+tables and JSON file are :mod:`smf_lite.results`. :func:`drift_statistics` fits a
 least-squares line to per-frame L2-V over a long sequence (the paper's Fig. 8) and
 :func:`plot_drift` draws it.
 
 Sequences are duck-typed (``vertices`` (T, n, 3), ``faces`` (m, 3), ``rest_vertices``
 (n, 3), ``keypoints`` (T, K, 3), ``keypoints_2d`` (T, K, 2), ``motion``, ``body``); this
-module never imports ``data_tools``. Only :func:`run_evaluate` (the command line) loads a
-dataset, through ``data_tools``, at call time.
+module never imports ``data_tools``: the command line (``smf_lite.__main__``) loads the
+dataset and hands it to :func:`run_evaluate`.
 
 Beyond the paper's four, every method also gets the :data:`QUALITY_METRICS` (see
 :func:`quality_metrics`): volume ratio (mean and worst frame), bone-length error at the
@@ -33,8 +32,6 @@ keypoints)`` when it needs more of the sequence (the baselines of
 """
 from __future__ import annotations
 
-import json
-import math
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -45,46 +42,30 @@ import torch
 from smf_lite import metrics
 from smf_lite.geometry import PoissonSolver
 from smf_lite.io import atomic_savefig, atomic_write_text
+from smf_lite.results import (
+    METRICS,
+    QUALITY_METRICS,
+    QUALITY_UNITS,
+    SCHEMA,
+    UNITS,
+    markdown_table,
+    quality_table,
+    save_results,
+)
 
 __all__ = [
-    "METRICS",
-    "QUALITY_METRICS",
-    "SCHEMA",
     "add_evaluate_arguments",
     "drift_statistics",
     "error_split",
     "evaluate_methods",
-    "load_results",
     "long_sequence_errors",
-    "markdown_table",
     "plot_drift",
     "quality_metrics",
-    "quality_table",
     "run_evaluate",
-    "save_results",
     "sequence_metrics",
-    "validate_results",
 ]
 
-METRICS = ("L2-V", "L2-dV", "L2-J", "L2-N")
-SCHEMA = "smf_lite.evaluation/1"
 SCALE = 100.0  # the data are in metres: L2-V and L2-dV are reported in centimetres
-UNITS = {"L2-V": "cm", "L2-dV": "cm/frame", "L2-J": "Frobenius, dimensionless",
-         "L2-N": "degrees"}
-QUALITY_METRICS = ("Placement", "Shape", "Vol mean", "Vol worst", "Bone-len", "Foot slide",
-                   "Accel", "Dyn-part")
-QUALITY_UNITS = {
-    "Placement": "cm between predicted and true vertex centroids (global placement)",
-    "Shape": "cm, L2-V after moving both meshes to their centroids (local shape)",
-    "Vol mean": "predicted / ground-truth enclosed volume, mean over frames (1 is right)",
-    "Vol worst": "the same ratio in the worst frame (the lowest)",
-    "Bone-len": "% mean relative bone-length error at the keypoints",
-    "Foot slide": "cm/frame the predicted toes and heels slide where the ground truth's "
-                  "are planted",
-    "Accel": "cm/frame^2 (the smf_lite datasets: 30 frames/s)",
-    "Dyn-part": "cm, (predicted - its quasi-static part) vs (ground truth - skinned); "
-                "needs skinned_vertices",
-}
 FOOT_KEYPOINTS = ("toe.L", "heel.L", "toe.R", "heel.R")  # the foot points of foot sliding
 
 
@@ -405,204 +386,6 @@ def _average_by(rows, key) -> dict:
     return {g: _average(groups[g]) for g in sorted(groups)}
 
 
-# ----------------------------------------------------------------------------- tables
-
-
-def markdown_table(results: dict, metrics=METRICS, digits: int = 3, motions=None) -> str:
-    """The results as a markdown table like the paper's Tables 1-2.
-
-    One row per method; for each motion (and a final ``mean`` group) one column per
-    metric. The best (lowest) value of each column is in bold.
-
-    Parameters
-    ----------
-    results : dict from :func:`evaluate_methods` / :func:`load_results`
-    metrics : sequence of metric names
-    digits : int
-        Decimals printed.
-    motions : list of str, optional
-        Column groups to show (default: all motions in the results, sorted).
-
-    Returns
-    -------
-    str
-    """
-    validate_results(results)
-    methods = results["methods"]
-    if motions is None:
-        motions = sorted({mo for m in methods.values() for mo in m["per_motion"]})
-    groups = [*motions, "mean"]
-    units = results.get("units", {})
-    header = ["method"] + [f"{g} {k}" for g in groups for k in metrics]
-    rows = []
-    for name, m in methods.items():
-        cells = []
-        for g in groups:
-            vals = m["mean"] if g == "mean" else m["per_motion"].get(g, {})
-            cells += [vals.get(k, float("nan")) for k in metrics]
-        rows.append((name, cells))
-    best = [np.nanmin([r[1][i] for r in rows]) if any(np.isfinite(r[1][i]) for r in rows)
-            else float("nan") for i in range(len(header) - 1)]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for name, cells in rows:
-        text = []
-        for i, v in enumerate(cells):
-            s = "n/a" if not np.isfinite(v) else f"{v:.{digits}f}"
-            if np.isfinite(v) and len(rows) > 1 and v == best[i]:
-                s = f"**{s}**"
-            text.append(s)
-        lines.append("| " + " | ".join([name, *text]) + " |")
-    unit_note = ", ".join(f"{k} in {units[k]}" for k in metrics if units.get(k))
-    if unit_note:
-        lines.append("")
-        lines.append(f"Units: {unit_note}. Lower is better; best per column in bold.")
-    return "\n".join(lines)
-
-
-def quality_table(results: dict, digits: int = 2, metrics=QUALITY_METRICS) -> str:
-    """The :data:`QUALITY_METRICS` as a markdown table: one row per method, the mean
-    over all sequences (the worst frame for ``Vol worst``).
-
-    Best per column in bold: the volume ratios closest to 1, the lowest otherwise. A
-    results file written before these metrics existed gives ``n/a`` cells.
-
-    Parameters
-    ----------
-    results : dict from :func:`evaluate_methods` / :func:`load_results`
-    digits : int
-    metrics : sequence of names among :data:`QUALITY_METRICS`
-
-    Returns
-    -------
-    str
-    """
-    validate_results(results)
-    unknown = [k for k in metrics if k not in QUALITY_METRICS]
-    if unknown:
-        raise ValueError(f"metrics must be among {list(QUALITY_METRICS)}, got {unknown}")
-    rows = [(name, [float(m["mean"].get(k, float("nan"))) for k in metrics])
-            for name, m in results["methods"].items()]
-
-    def badness(k, v):  # lower is better
-        return abs(math.log(v)) if k.startswith("Vol") and v > 0 else v
-
-    best = []
-    for i, k in enumerate(metrics):
-        vals = [badness(k, r[1][i]) for r in rows if np.isfinite(r[1][i])]
-        best.append(min(vals) if vals else float("nan"))
-    lines = ["| method | " + " | ".join(metrics) + " |", "|" + "---|" * (len(metrics) + 1)]
-    for name, cells in rows:
-        text = []
-        for i, (k, v) in enumerate(zip(metrics, cells)):
-            s = "n/a" if not np.isfinite(v) else f"{v:.{digits}f}"
-            if np.isfinite(v) and len(rows) > 1 and badness(k, v) == best[i]:
-                s = f"**{s}**"
-            text.append(s)
-        lines.append("| " + " | ".join([name, *text]) + " |")
-    units = {**QUALITY_UNITS, **results.get("quality_units", {})}
-    lines.append("")
-    lines.append("Units: " + "; ".join(f"{k}: {units[k]}" for k in metrics) + ". Best per "
-                 "column in bold (volume ratios: closest to 1; else lowest). n/a: the "
-                 "sequences lack the input (keypoint annotation, skinned_vertices).")
-    return "\n".join(lines)
-
-
-# ----------------------------------------------------------------------------- JSON
-
-
-def _clean(obj):
-    """NaN/inf -> None so that the file is strict JSON."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _clean(obj.item())
-    return obj
-
-
-def save_results(results: dict, path) -> Path:
-    """Write results as strict JSON (NaN as null), atomically. Returns the path."""
-    validate_results(results)
-    return atomic_write_text(path, json.dumps(_clean(results), indent=1, allow_nan=False))
-
-
-def load_results(path) -> dict:
-    """Read a file written by :func:`save_results` and check its layout."""
-    with open(path) as fh:
-        obj = json.load(fh)
-    validate_results(obj, allow_null=True)
-    return _unclean_results(obj)
-
-
-def _unclean_results(obj):
-    out = dict(obj)
-    out["methods"] = {
-        name: {
-            **m,
-            "per_motion": {mo: {k: (float("nan") if v is None else v) for k, v in d.items()}
-                           for mo, d in m["per_motion"].items()},
-            "mean": {k: (float("nan") if v is None else v) for k, v in m["mean"].items()},
-        }
-        for name, m in obj["methods"].items()
-    }
-    return out
-
-
-def validate_results(results, allow_null: bool = False) -> None:
-    """Check the results layout; raise ValueError naming the first thing that is wrong.
-
-    Layout::
-
-        {"schema": "smf_lite.evaluation/1", "metrics": ["L2-V", ...], "units": {...},
-         "split": str (optional), "long_sequence": {...} (optional),
-         "methods": {name: {"per_motion": {motion: {metric: float}},
-                            "mean": {metric: float},
-                            "per_sequence": [{"motion", "body", "frames", metric...}],
-                            "frames_per_second": float}}}
-    """
-    def number(v, where):
-        if v is None and allow_null:
-            return
-        if not isinstance(v, (int, float)) or isinstance(v, bool):
-            raise TypeError(f"{where} must be a number, got {v!r}")
-
-    if not isinstance(results, dict):
-        raise TypeError(f"results must be a dict, got {type(results).__name__}")
-    if results.get("schema") != SCHEMA:
-        raise ValueError(f"results['schema'] must be {SCHEMA!r}, got {results.get('schema')!r}")
-    if list(results.get("metrics", [])) != list(METRICS):
-        raise ValueError(f"results['metrics'] must be {list(METRICS)}, got {results.get('metrics')!r}")
-    methods = results.get("methods")
-    if not isinstance(methods, dict) or (not methods and "long_sequence" not in results):
-        raise ValueError("results['methods'] must be a non-empty dict")
-    for name, m in methods.items():
-        for key in ("per_motion", "mean", "per_sequence"):
-            if key not in m:
-                raise ValueError(f"results['methods'][{name!r}] lacks {key!r}")
-        for motion, vals in m["per_motion"].items():
-            for k in METRICS:
-                if k not in vals:
-                    raise ValueError(f"results['methods'][{name!r}]['per_motion'][{motion!r}] lacks {k!r}")
-                number(vals[k], f"results['methods'][{name!r}]['per_motion'][{motion!r}][{k!r}]")
-        for k in METRICS:
-            if k not in m["mean"]:
-                raise ValueError(f"results['methods'][{name!r}]['mean'] lacks {k!r}")
-            number(m["mean"][k], f"results['methods'][{name!r}]['mean'][{k!r}]")
-        for k in results.get("quality_metrics", []):  # optional: absent in older files
-            if k not in QUALITY_METRICS:
-                raise ValueError(f"results['quality_metrics'] has unknown {k!r}; known: "
-                                 f"{list(QUALITY_METRICS)}")
-            if k in m["mean"]:
-                number(m["mean"][k], f"results['methods'][{name!r}]['mean'][{k!r}]")
-        for i, row in enumerate(m["per_sequence"]):
-            for k in ("motion", "body", "frames", *METRICS):
-                if k not in row:
-                    raise ValueError(f"results['methods'][{name!r}]['per_sequence'][{i}] lacks {k!r}")
-
-
 # ----------------------------------------------------------------------------- drift
 
 
@@ -761,17 +544,8 @@ def _baseline_methods(names, keypoint_names) -> dict:
     return {name: make[name]() for name in dict.fromkeys(names)}
 
 
-def _dataset_keypoint_names(args) -> list:
-    from data_tools.dataset import load_dataset
-
-    return list(load_dataset(args.data if args.data is not None else args.preset).keypoint_names)
-
-
-def _load_split(args, split: str):
-    from data_tools.dataset import load_dataset  # the command line is the one place that
-    # reads a dataset: the library itself never imports data_tools
-
-    dataset = load_dataset(args.data if args.data is not None else args.preset)
+def _split(dataset, split: str) -> list:
+    """The sequences of a split named with a dash or an underscore (``unseen-motion``)."""
     for name in (split, split.replace("-", "_")):
         try:
             seqs = list(dataset.split(name))
@@ -782,21 +556,34 @@ def _load_split(args, split: str):
     return []
 
 
-def run_evaluate(args) -> dict:
-    """``python -m smf_lite evaluate``: print (and write) the table; returns the results."""
+def run_evaluate(args, load_dataset, make_long_sequence=None) -> dict:
+    """``python -m smf_lite evaluate``: print (and write) the table; returns the results.
+
+    ``load_dataset``: a callable returning the dataset ``args`` name (with
+    ``keypoint_names`` and ``split(name)``), called once, when needed;
+    ``make_long_sequence``: a callable returning a sequence of ``args.long_frames``
+    frames, used by ``--long`` when the dataset has none. The command line
+    (``smf_lite.__main__``) gives both, from ``data_tools``."""
     torch.set_num_threads(max(1, int(args.threads)))
     if not args.checkpoint and not args.baseline:
         raise ValueError("give at least one --checkpoint CKPT or --baseline NAME")
     methods = _load_methods(args.checkpoint or [])
+    loaded = []
+
+    def dataset():
+        if not loaded:
+            loaded.append(load_dataset())
+        return loaded[0]
+
     if args.baseline:
-        for name, method in _baseline_methods(args.baseline, _dataset_keypoint_names(args)).items():
+        for name, method in _baseline_methods(args.baseline, list(dataset().keypoint_names)).items():
             if name in methods:
                 raise ValueError(f"--baseline {name}: a checkpoint already has that method name")
             methods[name] = method
     t0 = time.perf_counter()
     results = {"schema": SCHEMA, "metrics": list(METRICS), "units": _units(), "methods": {}}
     if args.split != "long":
-        sequences = _load_split(args, args.split)
+        sequences = _split(dataset(), args.split)
         if args.max_sequences is not None:
             sequences = sequences[: args.max_sequences]
         if not sequences:
@@ -809,8 +596,11 @@ def run_evaluate(args) -> dict:
         print()
         print(quality_table(results))
     if args.long or args.split == "long":
-        long_seqs = [s for s in _load_split(args, "long") if len(s.vertices) >= args.long_frames]
-        seq = long_seqs[0] if long_seqs else _make_long_sequence(args)
+        long_seqs = [s for s in _split(dataset(), "long") if len(s.vertices) >= args.long_frames]
+        if not long_seqs and make_long_sequence is None:
+            raise ValueError(f"--long: the dataset has no sequence of {args.long_frames} "
+                             f"frames or more")
+        seq = long_seqs[0] if long_seqs else make_long_sequence()
         drift, errors = {}, {}
         for name, model in methods.items():
             e = long_sequence_errors(model, seq)
@@ -845,31 +635,3 @@ def run_evaluate(args) -> dict:
         atomic_write_text(args.markdown, text)
         print(f"wrote {args.markdown}")
     return results
-
-
-def _make_long_sequence(args):
-    """A ``--long-frames`` blend of the preset's training motions on its first training
-    body, posed by data_tools and cached next to the dataset (built once, minutes)."""
-    import dataclasses
-    import types
-
-    from data_tools import build as data_build
-    from data_tools import presets
-    from data_tools.dataset import resolve_dir
-
-    preset = dataclasses.replace(presets.get_preset(args.preset), long_sequences=1,
-                                 long_frames=int(args.long_frames))
-    spec = next(s for s in presets.plan_sequences(preset) if s.split == "long")
-    cache = Path(resolve_dir(args.data or args.preset)).parent / "long" / f"{spec.id}.npz"
-    if cache.is_file():
-        arrays = dict(np.load(cache))
-    else:
-        print(f"posing a {spec.n_frames}-frame long sequence (cached at {cache}) ...")
-        arrays = data_build.compute_sequence(spec)
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        data_build.write_npz_atomic(cache, arrays)
-    return types.SimpleNamespace(
-        vertices=arrays["vertices"], faces=arrays["faces"],
-        rest_vertices=arrays["rest_vertices"], keypoints=arrays["keypoints"],
-        keypoints_2d=arrays["keypoints_2d"], fps=float(arrays["fps"]),
-        motion=spec.motion, body=spec.body.name)

@@ -175,7 +175,8 @@ def test_standing_still_moves_with_the_keypoint_centroid(body):
 
 
 def test_evaluate_methods_lists_the_rig_as_a_method(body):
-    from smf_lite.evaluation import evaluate_methods, quality_table
+    from smf_lite.evaluation import evaluate_methods
+    from smf_lite.results import quality_table
 
     @dataclass
     class Seq:

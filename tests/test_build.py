@@ -156,3 +156,16 @@ def test_cli_dynamics_option(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["build", "--preset", "tiny", "--dynamics", "wobbly", "--out", str(tmp_path)])
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_cached_long_sequence_is_posed_once_and_read_back(tmp_path, capsys):
+    data = tmp_path / "tiny"
+    first = Bd.cached_long_sequence("tiny", 40, data=data)
+    assert "posing a 40-frame long sequence" in capsys.readouterr().out
+    cached = list((tmp_path / "long").glob("*.npz"))
+    assert len(cached) == 1 and not list((tmp_path / "long").glob("*.tmp*"))
+    again = Bd.cached_long_sequence("tiny", 40, data=data)
+    assert capsys.readouterr().out == ""  # read from the cache
+    assert first.vertices.shape[0] == 40 and first.keypoints.shape[:2] == (40, 23)
+    np.testing.assert_array_equal(first.vertices, again.vertices)
+    assert again.motion == first.motion and again.body == first.body

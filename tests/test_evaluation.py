@@ -10,23 +10,25 @@ import trimesh
 
 from smf_lite import metrics
 from smf_lite.evaluation import (
-    METRICS,
-    QUALITY_METRICS,
-    SCHEMA,
     drift_statistics,
     evaluate_methods,
-    load_results,
     long_sequence_errors,
-    markdown_table,
     plot_drift,
     quality_metrics,
-    quality_table,
-    save_results,
     sequence_metrics,
-    validate_results,
 )
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.deformation import DeformationConfig
+from smf_lite.results import (
+    METRICS,
+    QUALITY_METRICS,
+    SCHEMA,
+    load_results,
+    markdown_table,
+    quality_table,
+    save_results,
+    validate_results,
+)
 
 K = 4
 
@@ -113,54 +115,6 @@ def test_evaluate_methods_schema_and_grouping(mesh, tmp_path):
     assert back["methods"]["per_frame"]["mean"] == pytest.approx(  # NaN: what Seq lacks
         res["methods"]["per_frame"]["mean"], nan_ok=True)
     assert not list((tmp_path / "out").glob(".*tmp"))  # atomic write left no temp file
-
-
-def test_nan_round_trips_as_null(tmp_path):
-    res = {"schema": SCHEMA, "metrics": list(METRICS), "units": {},
-           "methods": {"a": {"per_motion": {"m": {k: 1.0 for k in METRICS}},
-                             "mean": {**{k: 1.0 for k in METRICS}, "L2-dV": float("nan")},
-                             "per_sequence": []}}}
-    path = save_results(res, tmp_path / "r.json")
-    assert json.loads(path.read_text())["methods"]["a"]["mean"]["L2-dV"] is None
-    assert math.isnan(load_results(path)["methods"]["a"]["mean"]["L2-dV"])
-
-
-def test_validate_results_names_what_is_wrong():
-    good = {"schema": SCHEMA, "metrics": list(METRICS), "units": {},
-            "methods": {"a": {"per_motion": {"m": {k: 1.0 for k in METRICS}},
-                              "mean": {k: 1.0 for k in METRICS}, "per_sequence": []}}}
-    validate_results(good)
-    with pytest.raises(ValueError, match="schema"):
-        validate_results({**good, "schema": "other"})
-    bad = json.loads(json.dumps(good))
-    del bad["methods"]["a"]["per_motion"]["m"]["L2-N"]
-    with pytest.raises(ValueError, match=r"\['m'\] lacks 'L2-N'"):
-        validate_results(bad)
-    bad = json.loads(json.dumps(good))
-    bad["methods"]["a"]["mean"]["L2-V"] = "low"
-    with pytest.raises(TypeError, match="must be a number"):
-        validate_results(bad)
-    with pytest.raises(TypeError, match="must be a dict"):
-        validate_results([])
-
-
-def test_markdown_table_layout_and_bold_best():
-    def method(v):
-        return {"per_motion": {"walk": {k: v for k in METRICS}, "jump": {k: v + 1 for k in METRICS}},
-                "mean": {k: v + 0.5 for k in METRICS}, "per_sequence": []}
-
-    res = {"schema": SCHEMA, "metrics": list(METRICS), "units": {"L2-V": "cm"},
-           "methods": {"worse": method(2.0), "better": method(1.0)}}
-    table = markdown_table(res, digits=2)
-    lines = table.splitlines()
-    header = [c.strip() for c in lines[0].strip("|").split("|")]
-    assert header[0] == "method" and len(header) == 1 + 3 * 4
-    assert header[1:5] == [f"jump {k}" for k in METRICS] and header[-1] == "mean L2-N"
-    assert lines[1].count("---") == len(header)
-    worse, better = lines[2], lines[3]
-    assert worse.startswith("| worse | 3.00 |") and "**" not in worse
-    assert better.startswith("| better | **2.00** |") and better.count("**") == 2 * 12
-    assert "L2-V in cm" in table
 
 
 def test_drift_statistics_on_a_known_line():
@@ -294,7 +248,7 @@ def test_results_without_quality_metrics_still_load(mesh, tmp_path):
 
 
 def _clean_copy(results):
-    from smf_lite.evaluation import _clean
+    from smf_lite.results import _clean
 
     return _clean(results)
 
