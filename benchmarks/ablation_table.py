@@ -40,7 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from smf_lite.ablations import SWITCHES, train_methods
 from smf_lite.io import atomic_write_text
-from smf_lite.training import TRAINING_PRESETS
+from smf_lite.stages import TRAINING_PRESETS
 
 METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "smf_2d", "smf_3d"]
 """The rows of the table (``smf_3d_state_feedback`` is an instructor switch: --methods)."""

@@ -6,7 +6,7 @@
     python benchmarks/per_frame_quality.py overfit
 
 ``train`` runs exactly what ``python -m smf_lite train --preset small --seed S`` runs
-(``smf_lite.training.train_smf`` with ``TRAINING_PRESETS["small"]``) and also records
+(``smf_lite.stages.train_smf`` with ``TRAINING_PRESETS["small"]``) and also records
 learning curves: every ``--every`` steps of stage 2, L2-V on a fixed subset of training and
 of unseen-motion sequences (every ``--every`` steps of stage 1, the autoencoder's
 reconstruction error on both). It writes ``<out>/seed<S>.pt`` and ``<out>/curves_seed<S>.json``.
@@ -45,12 +45,8 @@ from smf_lite import metrics
 from smf_lite.evaluation import error_split
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.models import SMF, SMFConfig
-from smf_lite.training import (
-    TRAINING_PRESETS,
-    Callback,
-    TrainingPreset,
-    train_smf,
-)
+from smf_lite.stages import TRAINING_PRESETS, TrainingPreset, train_smf
+from smf_lite.trainer import Callback
 
 SPLITS = ("train", "unseen_motion", "unseen_shape")
 TRAIN_STRIDE = 8  # every 8th training sequence is scored (22 of 176 on small)
@@ -279,7 +275,8 @@ def _plot_curves(paths, png):
 
 
 # ----------------------------------------------------------------------------- overfit
-OVERFIT = TrainingPreset("overfit", kinetic_steps=300, deformation_steps=2500, window=1,
+OVERFIT = TrainingPreset("overfit", kinetic_steps=300, deformation_steps=2500,
+                         deformation_crop_frames=1,
                          crops_per_batch=8, deformation_lr=3e-3)
 """One body, one sequence: long enough to show the model can fit it."""
 

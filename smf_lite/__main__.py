@@ -46,8 +46,9 @@ def _load_dataset(data, preset, build_if_missing=False):
 
 # ----------------------------------------------------------------------------- train
 def add_train_arguments(p):
-    p.add_argument("--preset", choices=["tiny", "small"], default="tiny",
-                   help="dataset preset and matching training length")
+    p.add_argument("--preset", choices=["tiny", "small", "full"], default="tiny",
+                   help="dataset preset and matching training length (full: about 5 GB, "
+                        "built with python -m data_tools build --preset full)")
     p.add_argument("--data", default=None, metavar="DIR",
                    help="dataset folder (default: the cache folder of --preset, built if missing)")
     p.add_argument("--out", default=None, metavar="CKPT",
@@ -75,6 +76,41 @@ def add_train_arguments(p):
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
+def _process_group() -> tuple[int, int]:
+    """Under ``torchrun`` (WORLD_SIZE > 1): join the process group (gloo: the stages train
+    on CPU tensors) and return (rank, world size); else (0, 1)."""
+    import os
+
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group("gloo")
+    return dist.get_rank(), world
+
+
+def _leave_process_group() -> None:
+    import torch.distributed as dist
+
+    if dist.is_available() and dist.is_initialized():
+        dist.destroy_process_group()
+
+
+def _weight_spread(model) -> float:
+    """Largest |weight - rank 0's weight| over all processes (0 when they agree)."""
+    import torch
+    import torch.distributed as dist
+
+    flat = torch.cat([v.detach().double().flatten() for v in model.state_dict().values()])
+    ref = flat.clone()
+    dist.broadcast(ref, src=0)
+    gap = (flat - ref).abs().max()
+    dist.all_reduce(gap, op=dist.ReduceOp.MAX)
+    return float(gap)
+
+
 def run_train(args) -> Path:
     import dataclasses
 
@@ -82,11 +118,21 @@ def run_train(args) -> Path:
 
     from smf_lite import __version__
     from smf_lite.models import SMF, SMFConfig
-    from smf_lite.training import TRAINING_PRESETS, train_correction, train_smf
+    from smf_lite.stages import TRAINING_PRESETS, train_correction, train_smf
 
     torch.set_num_threads(max(1, args.threads))
     t0 = time.perf_counter()
-    dataset = _load_dataset(args.data, args.preset, build_if_missing=args.data is None)
+    rank, world = _process_group()
+    if world > 1 and rank != 0:  # rank 0 builds a missing dataset, the others then read it
+        import torch.distributed as dist
+
+        dist.barrier()
+    dataset = _load_dataset(args.data, args.preset,
+                            build_if_missing=args.data is None and rank == 0)
+    if world > 1 and rank == 0:
+        import torch.distributed as dist
+
+        dist.barrier()
     train = list(dataset.split("train"))
     if not train:
         raise ValueError(f"the dataset at {dataset.root} has no training sequences")
@@ -98,13 +144,17 @@ def run_train(args) -> Path:
     names = list(dataset.keypoint_names)
     if args.correction_steps is not None:
         preset = dataclasses.replace(preset, correction_steps=args.correction_steps)
+    if world > 1 and preset.correction_crops_per_batch % world:  # one stage-3 crop each
+        preset = dataclasses.replace(preset, correction_crops_per_batch=world)
     if args.correction and train[0].skinned_vertices is None:
         raise ValueError(f"--correction: the dataset at {dataset.root} has no skinned_vertices "
                          "(it was built with --dynamics none); stage 3 learns the dynamic part")
     out = Path(args.out or f"runs/smf_{args.preset}.pt")
     work = Path(args.work) if args.work else out.with_suffix(".work")
-    print(f"training on {len(train)} sequences of {dataset.root} "
-          f"({sum(s.n_frames for s in train)} frames); stage checkpoints in {work}")
+    if rank == 0:
+        print(f"training on {len(train)} sequences of {dataset.root} "
+              f"({sum(s.n_frames for s in train)} frames) in {world} process(es); stage "
+              f"checkpoints in {work}")
     from smf_lite.meshio import InputError
 
     if args.start_from:  # stages 1-2 are the checkpoint's; stage 3 only
@@ -147,7 +197,12 @@ def run_train(args) -> Path:
         "torch_threads": torch.get_num_threads(), "smf_lite_version": __version__,
         "final_losses": {k: v.history[-1] for k, v in result.items()
                          if k in stages and v is not None and v.history},
+        "processes": world,
     }
+    if world > 1:  # every process must end with the same weights
+        extra["weight_spread_over_processes"] = _weight_spread(model)
+        if rank != 0:
+            return out
     model.save(out, extra=extra)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) after {seconds:.0f} s")
     return out
@@ -516,6 +571,7 @@ def main(argv=None) -> int:
     run = {"train": run_train, "animate": run_animate, "demo": run_demo}[args.command]
     try:
         result = run(args)
+        _leave_process_group()
     except (ValueError, FileNotFoundError) as exc:
         _fail(f"{parser.prog} {args.command}", exc)
     except OSError as exc:

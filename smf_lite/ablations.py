@@ -18,9 +18,9 @@ name                        what it is                                          
 (sizes stay those of the base), :data:`ABLATIONS` holds them applied to the defaults.
 
 Training (:func:`train_methods`): stage 1, the kinetic-code autoencoder, then frozen;
-stage 2, f_D with the per-frame loss (both :func:`smf_lite.training.train_smf`, exactly
+stage 2, f_D with the per-frame loss (both :func:`smf_lite.stages.train_smf`, exactly
 what ``python -m smf_lite train`` runs); stage 3 for the methods with correction,
-:func:`smf_lite.training.end_to_end_stage`: the correction trained on the ground truth's
+:func:`smf_lite.stages.end_to_end_stage`: the correction trained on the ground truth's
 dynamic part with f_D frozen. Methods that read the same motion input share stages 1 and
 2, so a method with correction differs from its per-frame twin by the correction alone.
 ``TrainingPreset(correction_target="vertices")`` trains the paper's way instead (f_D and
@@ -36,13 +36,14 @@ import torch
 
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
-from smf_lite.training import (
+from smf_lite.stages import (
     TRAINING_PRESETS,
-    TrainerConfig,
     TrainingPreset,
     end_to_end_stage,
+    prepare_sequences,
     train_smf,
 )
+from smf_lite.trainer import TrainerConfig
 
 __all__ = [
     "ABLATIONS",
@@ -109,10 +110,10 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
 
     Methods that read the same motion input (codes or raw displacements, D = 2 or 3)
     share stages 1 and 2: both are trained once into a per-frame "trunk", exactly what
-    ``python -m smf_lite train --seed SEED`` trains (:func:`smf_lite.training.train_smf`).
+    ``python -m smf_lite train --seed SEED`` trains (:func:`smf_lite.stages.train_smf`).
     A method with a correction then gets stage 3 from the trunk's weights
-    (:func:`~smf_lite.training.end_to_end_stage`, ``preset.correction_steps`` steps on
-    crops of ``preset.correction_frames`` frames). On the dynamic part (the default
+    (:func:`~smf_lite.stages.end_to_end_stage`, ``preset.correction_steps`` steps on
+    crops of ``preset.correction_crop_frames`` frames). On the dynamic part (the default
     ``preset.correction_target``) f_D stays frozen, so a per-frame method *is* its trunk
     and each SMF method differs from its per-frame twin by the correction alone; with
     ``"vertices"`` (the paper's end-to-end loss) per-frame methods get the same stage-3
@@ -175,7 +176,7 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
                             for k in ("kinetic", "deformation")},
                 "history": {k: (result[k].history if result[k] is not None else [])
                             for k in ("kinetic", "deformation")}}
-        trunks[key] = (trunk.state_dict(), info, trunk.prepare_training_sequences(sequences))
+        trunks[key] = (trunk.state_dict(), info, prepare_sequences(trunk, sequences))
 
     out = {}
     for name in names:
@@ -195,9 +196,11 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
                                    name=f"{name}_correction", progress=progress, seed=seed,
                                    out_dir=None if out_dir is None else str(out_dir))
             history = end_to_end_stage(model, sequences, config,
-                                       frames=preset.correction_frames, callbacks=callbacks,
-                                       prepared=prepared,
-                                       target=preset.correction_target).history
+                                       crop_frames=preset.correction_crop_frames,
+                                       callbacks=callbacks,
+                                       prepared=prepared, target=preset.correction_target,
+                                       crops_per_batch=preset.correction_crops_per_batch
+                                       ).history
         info = {"method": name, "seed": seed,
                 "seconds": {**trunk_info["seconds"], "correction": time.perf_counter() - t0},
                 "history": {**trunk_info["history"], "correction": history}}

@@ -4,17 +4,22 @@ A checkpoint is one ``torch.save`` file holding plain data only (it loads with
 ``weights_only=True``)::
 
     {
-      "format": "smf_lite.checkpoint/1",
+      "format": "smf_lite.checkpoint/2",
       "package_version": "0.1.0",          # smf_lite.__version__ that wrote it
       "model": "SMF",                       # class name, informative
-      "config": {...},                      # the model config as nested dicts
+      "config": {...},                      # the model config as nested dicts, with the
+                                            # keypoint layout: "n_keypoints" K,
+                                            # "keypoint_dim" D, "keypoint_names" (or None)
       "state_dict": {...},                  # the weights
-      "keypoints": {"names": [...] or None, "n_keypoints": K, "keypoint_dim": D},
       "extra": {...},                       # free: training stage, wall time, history
     }
 
 Files are written atomically (a temporary file in the same folder, then ``os.replace``),
 so an interrupted save never leaves a half-written checkpoint behind.
+
+Format 1 (before the configs had one place per value) stored the keypoint layout twice and
+copies of it in the parts' configs; :func:`upgrade_checkpoint` rewrites such a file as
+format 2 with the same weights (``python -m smf_lite.checkpoint OLD.pt NEW.pt``).
 """
 from __future__ import annotations
 
@@ -32,9 +37,11 @@ __all__ = [
     "load_checkpoint",
     "save_checkpoint",
     "shipped_checkpoint",
+    "upgrade_checkpoint",
 ]
 
-FORMAT = "smf_lite.checkpoint/1"
+FORMAT = "smf_lite.checkpoint/2"
+FORMAT_1 = "smf_lite.checkpoint/1"
 
 
 def _package_version() -> str:
@@ -48,8 +55,8 @@ def atomic_torch_save(obj, path) -> Path:
     return atomic_write(path, lambda fh: torch.save(obj, fh))
 
 
-def save_checkpoint(path, model: torch.nn.Module, config: dict, *, n_keypoints: int,
-                    keypoint_dim: int, keypoint_names=None, extra: dict | None = None) -> Path:
+def save_checkpoint(path, model: torch.nn.Module, config: dict,
+                    extra: dict | None = None) -> Path:
     """Write a model checkpoint atomically.
 
     Parameters
@@ -59,29 +66,27 @@ def save_checkpoint(path, model: torch.nn.Module, config: dict, *, n_keypoints: 
     model : torch.nn.Module
         Its ``state_dict()`` is stored.
     config : dict
-        The model config as plain nested dicts (e.g. ``dataclasses.asdict(cfg)``).
-    n_keypoints, keypoint_dim : int
-        K and D of the keypoint layout the model was trained with.
-    keypoint_names : sequence of str, optional
-        The documented keypoint order (length K).
+        The model config as plain nested dicts, with the keypoint layout: ``n_keypoints``
+        (K), ``keypoint_dim`` (D) and optionally ``keypoint_names`` (length K).
     extra : dict, optional
         Anything else made of plain data (training time, command, history).
     """
-    if keypoint_names is not None:
-        keypoint_names = [str(n) for n in keypoint_names]
-        if len(keypoint_names) != n_keypoints:
-            raise ValueError(
-                f"keypoint_names has {len(keypoint_names)} names, expected n_keypoints = "
-                f"{n_keypoints}"
-            )
+    for key in ("n_keypoints", "keypoint_dim"):
+        if not isinstance(config.get(key), int):
+            raise TypeError(f"config[{key!r}] must be an int (the keypoint layout), got "
+                             f"{config.get(key)!r}")
+    names = config.get("keypoint_names")
+    if names is not None:
+        names = [str(n) for n in names]
+        if len(names) != config["n_keypoints"]:
+            raise ValueError(f"config['keypoint_names'] has {len(names)} names, expected "
+                             f"n_keypoints = {config['n_keypoints']}")
     payload = {
         "format": FORMAT,
         "package_version": _package_version(),
         "model": type(model).__name__,
-        "config": dict(config),
+        "config": {**config, "keypoint_names": names},
         "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        "keypoints": {"names": keypoint_names, "n_keypoints": int(n_keypoints),
-                      "keypoint_dim": int(keypoint_dim)},
         "extra": dict(extra or {}),
     }
     return atomic_torch_save(payload, path)
@@ -116,13 +121,19 @@ def load_checkpoint(path, *, n_keypoints: int | None = None, keypoint_dim: int |
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for a damaged file
         raise ValueError(f"could not read checkpoint {path}: {exc}") from exc
+    if isinstance(payload, dict) and payload.get("format") == FORMAT_1:
+        raise ValueError(f"{path} is a format-1 checkpoint (an older smf_lite); rewrite it "
+                         f"with `python -m smf_lite.checkpoint {path} NEW.pt`")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(f"{path} is not an smf_lite checkpoint (format {FORMAT!r} expected, "
                          f"got {got!r})")
-    for key in ("config", "state_dict", "keypoints"):
+    for key in ("config", "state_dict"):
         if key not in payload:
             raise ValueError(f"checkpoint {path} lacks the {key!r} entry")
+    for key in ("n_keypoints", "keypoint_dim"):
+        if key not in payload["config"]:
+            raise ValueError(f"checkpoint {path} lacks the config's {key!r} (keypoint layout)")
     check_keypoint_layout(payload, n_keypoints=n_keypoints, keypoint_dim=keypoint_dim,
                           keypoint_names=keypoint_names, source=str(path))
     return payload
@@ -131,7 +142,9 @@ def load_checkpoint(path, *, n_keypoints: int | None = None, keypoint_dim: int |
 def check_keypoint_layout(payload: dict, *, n_keypoints=None, keypoint_dim=None,
                           keypoint_names=None, source: str = "checkpoint") -> None:
     """Raise ValueError if a checkpoint's keypoint layout differs from the given one."""
-    layout = payload["keypoints"]
+    config = payload["config"]
+    layout = {"n_keypoints": config["n_keypoints"], "keypoint_dim": config["keypoint_dim"],
+              "names": config.get("keypoint_names")}
     if n_keypoints is not None and int(n_keypoints) != layout["n_keypoints"]:
         raise ValueError(
             f"{source} was trained with K = {layout['n_keypoints']} keypoints, but the data "
@@ -171,3 +184,56 @@ def shipped_checkpoint(name: str = "smf_small") -> Path:
         have = sorted(p.stem for p in ASSETS.glob("*.pt")) if ASSETS.is_dir() else []
         raise FileNotFoundError(f"no shipped checkpoint {name!r} in {ASSETS} (have: {have})")
     return path
+
+
+def upgrade_checkpoint(src, dst) -> Path:
+    """Rewrite a format-1 checkpoint as format 2, with the same weights (atomically).
+
+    The keypoint layout is kept once (in the config); the copies of it in the parts'
+    configs and the speed-only switches (``chunk_frames``, the correction's
+    ``fold_projection`` and ``integrator``) are dropped, and ``canonical_rotation``
+    moves into the kinetic codes' config. A file older than one of today's fields cannot
+    say how it was trained on it: retrain it (``python -m smf_lite train``)."""
+    src = Path(src)
+    payload = torch.load(src, map_location="cpu", weights_only=True)
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT_1:
+        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
+        raise ValueError(f"{src}: format {FORMAT_1!r} expected, got {got!r}")
+    config = {k: (dict(v) if isinstance(v, dict) else v) for k, v in payload["config"].items()}
+    layout = payload["keypoints"]
+    config.update(n_keypoints=layout["n_keypoints"], keypoint_dim=layout["keypoint_dim"],
+                  keypoint_names=layout["names"])
+    kinetic, deformation = config.get("kinetic") or {}, config.get("deformation") or {}
+    for name in ("n_keypoints", "keypoint_dim"):
+        kinetic.pop(name, None)
+    for name in ("code_size", "keypoint_dim", "use_kinetic_codes"):
+        deformation.pop(name, None)
+    kinetic["canonical_rotation"] = bool(config.pop("canonical_rotation", True)
+                                         and kinetic.get("canonical_rotation", True))
+    config.pop("chunk_frames", None)
+    for name in ("fold_projection", "integrator"):  # speed only: arguments of the module now
+        (config.get("correction") or {}).pop(name, None)
+    if not config.get("use_correction"):
+        config["correction"] = None
+    from smf_lite.models import SMF, SMFConfig  # checks the config and the weights
+
+    try:
+        SMF(SMFConfig.from_dict(config)).load_state_dict(payload["state_dict"])
+    except (TypeError, ValueError, KeyError, RuntimeError) as exc:
+        raise ValueError(f"{src} predates today's model fields and cannot be upgraded "
+                         f"({str(exc).splitlines()[0]}); retrain it with "
+                         f"`python -m smf_lite train`") from exc
+    out = {**{k: v for k, v in payload.items() if k != "keypoints"}, "format": FORMAT,
+           "config": config}
+    return atomic_torch_save(out, dst)
+
+
+if __name__ == "__main__":
+    import sys
+
+    if len(sys.argv) != 3:
+        sys.exit("usage: python -m smf_lite.checkpoint OLD.pt NEW.pt  (format 1 -> 2)")
+    try:
+        print(f"wrote {upgrade_checkpoint(sys.argv[1], sys.argv[2])}")
+    except (OSError, ValueError) as exc:
+        sys.exit(f"python -m smf_lite.checkpoint: error: {exc}")

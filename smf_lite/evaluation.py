@@ -40,7 +40,7 @@ import numpy as np
 import torch
 
 from smf_lite import metrics
-from smf_lite.geometry import PoissonSolver
+from smf_lite.geometry import JacobianOperator
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.results import (
     METRICS,
@@ -110,8 +110,8 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices,
         )
     F = np.asarray(faces)
     V0 = np.asarray(rest_vertices, dtype=np.float64)
-    solver = _solver_cache(V0, F)  # only its gradient operator is used: J = G X
-    J, J_gt = solver.jacobians(X), solver.jacobians(X_gt)
+    G = _jacobian_operator(V0, F)
+    J, J_gt = G(X), G(X_gt)
     out = {
         "L2-V": metrics.l2_v(X, X_gt, scale=SCALE),
         "L2-dV": metrics.l2_dv(X, X_gt, scale=SCALE) if X.shape[0] > 1 else float("nan"),
@@ -235,7 +235,7 @@ def _static_prediction(model, sequence, keypoints, predicted, contexts: dict):
                          context=_context(model, sequence, contexts), correction=False)
 
 
-_SOLVERS: dict = {}
+_OPERATORS: dict = {}
 
 
 def _mesh_key(V, F) -> tuple:
@@ -243,14 +243,14 @@ def _mesh_key(V, F) -> tuple:
     return (V.shape, F.shape, hash(V.tobytes()), hash(F.tobytes()))
 
 
-def _solver_cache(V, F) -> PoissonSolver:
-    """One PoissonSolver per rest mesh (the last few kept): many sequences share a body."""
+def _jacobian_operator(V, F) -> JacobianOperator:
+    """One J = G X operator per rest mesh (the last few kept): many sequences share a body."""
     key = _mesh_key(V, F)
-    if key not in _SOLVERS:
-        if len(_SOLVERS) >= 8:
-            _SOLVERS.pop(next(iter(_SOLVERS)))
-        _SOLVERS[key] = PoissonSolver(V, F)
-    return _SOLVERS[key]
+    if key not in _OPERATORS:
+        if len(_OPERATORS) >= 8:
+            _OPERATORS.pop(next(iter(_OPERATORS)))
+        _OPERATORS[key] = JacobianOperator(V, F)
+    return _OPERATORS[key]
 
 
 def _animate(model, sequence, keypoints, contexts: dict):

@@ -11,7 +11,8 @@ from smf_lite.ablations import ABLATIONS, SWITCHES, ablation_config, train_metho
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
-from smf_lite.training import CorrectionWindows, TrainerConfig, TrainingPreset, end_to_end_stage
+from smf_lite.stages import CorrectionCrops, TrainingPreset, end_to_end_stage
+from smf_lite.trainer import TrainerConfig
 
 K = 4
 SMALL_CORRECTION = CorrectionConfig(window=4, augment=8, width=8, heads=2, hidden=16, leak=2.0)
@@ -49,7 +50,7 @@ def test_every_method_is_the_base_with_its_switches():
 
 
 def test_correction_windows_crops():
-    crops = list(CorrectionWindows([10, 50], frames=16, batches=200, p_start=0.5, seed=0))
+    crops = list(CorrectionCrops([10, 50], crop_frames=16, batches=200, p_start=0.5, seed=0))
     assert len(crops) == 200
     for i, start, stop in crops:
         T = [10, 50][i]
@@ -57,9 +58,9 @@ def test_correction_windows_crops():
     starts = [s for i, s, _ in crops if i == 1]
     assert 0.3 < np.mean([s == 0 for s in starts]) < 0.8  # about p_start, plus chance zeros
     with pytest.raises(ValueError, match="frames"):
-        CorrectionWindows([10], frames=0)
+        CorrectionCrops([10], crop_frames=0)
     with pytest.raises(ValueError, match="p_start"):
-        CorrectionWindows([10], frames=4, p_start=2.0)
+        CorrectionCrops([10], crop_frames=4, p_start=2.0)
 
 
 @dataclass
@@ -107,7 +108,7 @@ def test_end_to_end_stage_lowers_the_loss(sequences, target):
     model.kinetic.fit_scale([s.keypoints for s in sequences])
     f_D = {k: v.clone() for k, v in model.deformation.state_dict().items()}
     tr = end_to_end_stage(model, sequences, TrainerConfig(max_steps=30, lr=3e-3, progress=False),
-                          frames=8, target=target)
+                          crop_frames=8, target=target)
     losses = [h["loss"] for h in tr.history]
     assert len(losses) == 30
     # on the dynamic part the loss is a distance (cm), the square root of a squared error:
@@ -127,19 +128,19 @@ def test_end_to_end_stage_bad_inputs(sequences):
     model.kinetic.fit_scale([s.keypoints for s in sequences])
     cfg = TrainerConfig(max_steps=1, progress=False)
     with pytest.raises(ValueError, match="target must be one of"):
-        end_to_end_stage(model, sequences, cfg, frames=8, target="dynamics")
+        end_to_end_stage(model, sequences, cfg, crop_frames=8, target="dynamics")
     with pytest.raises(ValueError, match="has none"):
-        end_to_end_stage(model, sequences, cfg, frames=8)
+        end_to_end_stage(model, sequences, cfg, crop_frames=8)
     smf = SMF(ablation_config("smf_3d", _base()))
     smf.kinetic.fit_scale([s.keypoints for s in sequences])
     plain = [dataclasses.replace(s, skinned_vertices=None) for s in sequences]
     with pytest.raises(ValueError, match="needs sequences with skinned_vertices"):
-        end_to_end_stage(smf, plain, cfg, frames=8)
+        end_to_end_stage(smf, plain, cfg, crop_frames=8)
 
 
 def test_train_methods_shares_the_trunk(sequences):
-    preset = TrainingPreset("test", kinetic_steps=3, deformation_steps=4, window=4,
-                            correction_steps=2, correction_frames=8)
+    preset = TrainingPreset("test", kinetic_steps=3, deformation_steps=4, deformation_crop_frames=4,
+                            correction_steps=2, correction_crop_frames=8)
     out = train_methods(["per_frame_codes", "smf_3d", "njf_per_frame"], sequences, base=_base(),
                         preset=preset, progress=False)
     assert set(out) == {"per_frame_codes", "smf_3d", "njf_per_frame"}
@@ -179,8 +180,8 @@ def test_train_methods_accepts_own_configs(sequences):
     cfg = ablation_config("smf_3d", _base())
     flipped = dataclasses.replace(cfg, correction=dataclasses.replace(cfg.correction,
                                                                       carry_state=False))
-    preset = TrainingPreset("test", kinetic_steps=2, deformation_steps=2, window=4,
-                            correction_steps=1, correction_frames=8)
+    preset = TrainingPreset("test", kinetic_steps=2, deformation_steps=2, deformation_crop_frames=4,
+                            correction_steps=1, correction_crop_frames=8)
     out = train_methods({"a": cfg, "b": flipped}, sequences, preset=preset, progress=False)
     assert out["b"][0].config.correction.carry_state is False
     assert out["a"][0].config.correction.carry_state is True

@@ -247,9 +247,9 @@ def test_correctives_stay_tangent_when_J0_is_a_projector():
 @pytest.mark.parametrize("feedback", [False, True])
 def test_unrolled_integrator_equals_odeint(feedback):
     torch.manual_seed(9)
-    a = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback, integrator="odeint"))
+    a = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback), integrator="odeint")
     _random_last_layer(a)
-    b = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback, integrator="unrolled"))
+    b = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback), integrator="unrolled")
     b.load_state_dict(a.state_dict())
     J, J0 = _posed(11, 4)
     J.requires_grad_(True)
@@ -259,7 +259,7 @@ def test_unrolled_integrator_equals_odeint(feedback):
     gb = torch.autograd.grad(out_b.jacobians.square().sum(), J)[0]
     assert torch.allclose(ga, gb, atol=1e-5)
     with pytest.raises(ValueError, match="integrator"):
-        CorrectionConfig(integrator="rk4")
+        TemporalCorrection(CorrectionConfig(**TINY), integrator="rk4")
 
 
 @pytest.mark.parametrize("carry", [True, False])
@@ -270,9 +270,9 @@ def test_folded_projection_equals_the_augmented_integral(carry):
     differentiates W_p through the carried, detached state.)"""
     torch.manual_seed(10)
     cfg = dict(TINY, augment=16, carry_state=carry, detach_between_windows=False)
-    full = TemporalCorrection(CorrectionConfig(**cfg, fold_projection=False))
+    full = TemporalCorrection(CorrectionConfig(**cfg), fold_projection=False)
     _random_last_layer(full)
-    folded = TemporalCorrection(CorrectionConfig(**cfg, fold_projection=True))
+    folded = TemporalCorrection(CorrectionConfig(**cfg), fold_projection=True)
     folded.load_state_dict(full.state_dict())
     J, J0 = _posed(10, 4)
     a, b = full(J, J0), folded(J, J0)

@@ -17,7 +17,7 @@ def ctx():
 def _net(randomise=False, **kw):
     kw.setdefault("keypoint_swing", False)   # the swing needs a reference layout: see below
     torch.manual_seed(0)
-    net = DeformationNet(DeformationConfig(code_size=12, n_wks=8, n_eigen=24, hidden=32, **kw))
+    net = DeformationNet(DeformationConfig(n_wks=8, n_eigen=24, hidden=32, **kw), n_keypoints=4)
     if randomise:  # the head starts at zero; give it weights so the residual is not zero
         torch.nn.init.normal_(net.head.weight, std=0.1)
         torch.nn.init.normal_(net.offset[-1].weight, std=0.1)
@@ -37,7 +37,7 @@ def test_context_holds_features_rest_jacobians_and_weights(ctx):
 
 def test_untrained_network_returns_the_rest_jacobians(ctx):
     net = _net()
-    J, off = net(ctx, torch.randn(5, net.config.frame_dim), torch.randn(5, 3))
+    J, off = net(ctx, torch.randn(5, net.frame_dim), torch.randn(5, 3))
     assert J.shape == (5, ctx.n_faces, 3, 3) and off.shape == (5, 3)
     torch.testing.assert_close(J, ctx.J0.expand_as(J))
     assert torch.all(off == 0)
@@ -48,7 +48,7 @@ def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
     net = _net(randomise=True, jacobian_form="residual", keypoint_heads=0,
                global_frame_input=True)
     T = 3
-    frame_inputs = torch.randn(T, net.config.frame_dim)
+    frame_inputs = torch.randn(T, net.frame_dim)
     with torch.no_grad():
         J, _ = net(ctx, frame_inputs, torch.zeros(T, 3))
         per_face, _ = net.pointnet(ctx.features)
@@ -72,7 +72,7 @@ def test_split_first_layer_equals_one_linear_on_the_concatenation(ctx):
 def test_predicted_jacobians_are_tangent(ctx, L):
     net = _net(randomise=True, centroid_frequencies=L)
     with torch.no_grad():
-        J, _ = net(ctx, torch.randn(4, net.config.frame_dim), torch.zeros(4, 3))
+        J, _ = net(ctx, torch.randn(4, net.frame_dim), torch.zeros(4, 3))
     n = ctx.features[:, 3:6]
     assert (J @ n[None, :, :, None]).abs().max() < 1e-5
 
@@ -90,13 +90,12 @@ def test_pointnet_global_feature_is_order_invariant(ctx):
 def test_face_term_is_computed_once_for_all_chunks(ctx):
     from smf_lite.models import SMF, SMFConfig
 
-    model = SMF(SMFConfig(n_keypoints=4, deformation=DeformationConfig(n_wks=8, n_eigen=24),
-                          chunk_frames=4))
+    model = SMF(SMFConfig(n_keypoints=4, deformation=DeformationConfig(n_wks=8, n_eigen=24)))
     calls = []
     model.deformation.pointnet.register_forward_hook(lambda *a: calls.append(1))
     kp = torch.randn(10, 4, 3)
     c = model.prepare(ctx.vertices.numpy(), ctx.faces.numpy())
-    J, off = model.posed_jacobians(c, model.motion_inputs(kp))
+    J, off = model.posed_jacobians(c, model.motion_inputs(kp), chunk=4)
     assert J.shape == (10, c.n_faces, 3, 3) and off.shape == (10, 3)
     assert len(calls) == 1
 
@@ -145,7 +144,7 @@ def test_each_face_reads_its_own_mix_of_the_keypoints(ctx):
         bias = torch.full((2, 4), -30.0)
         bias[:, 1] = 30.0                                            # every face reads keypoint 1
         net.attend.bias.copy_(bias.flatten())
-        x = torch.randn(1, net.config.frame_dim)
+        x = torch.randn(1, net.frame_dim)
         y = x.clone()
         y[0, -12:-9] += 1.0                                          # move keypoint 0 only
         z = x.clone()
@@ -175,7 +174,7 @@ def test_keypoint_swing_needs_two_heads_and_the_reference(ctx):
     with pytest.raises(ValueError, match="keypoint_heads"):
         DeformationConfig(keypoint_swing=True, keypoint_heads=1)
     net = _net(keypoint_heads=2, keypoint_swing=True)
-    x = torch.randn(2, net.config.frame_dim)
+    x = torch.randn(2, net.frame_dim)
     with pytest.raises(ValueError, match="reference"):
         net(ctx, x, torch.zeros(2, 3))
     J, _ = net(ctx, x, torch.zeros(2, 3), reference=torch.randn(4, 3))

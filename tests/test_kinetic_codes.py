@@ -14,7 +14,8 @@ from smf_lite.models.kinetic_codes import (
     pad_sequences,
     reconstruction_loss,
 )
-from smf_lite.training import TrainerConfig, kinetic_code_stage
+from smf_lite.stages import kinetic_code_stage
+from smf_lite.trainer import TrainerConfig
 
 
 def _motion(T, K=5, D=3, seed=0, freq=1.0):
@@ -68,7 +69,7 @@ def test_rotation_is_recovered_and_removed(D):
 @pytest.mark.parametrize("D", [2, 3])
 def test_padding_does_not_change_codes(D):
     torch.manual_seed(0)
-    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, keypoint_dim=D)).eval()
+    model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5, keypoint_dim=D).eval()
     seqs = [_motion(T, D=D, seed=T) for T in (23, 9, 16)]
     batch, lengths = pad_sequences(seqs)
     # garbage in the padded frames must not leak into valid ones
@@ -87,7 +88,7 @@ def test_padding_does_not_change_codes(D):
 def test_attention_sees_the_whole_sequence():
     """A change in the last frame changes the code of the first frames (full context)."""
     torch.manual_seed(0)
-    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5)).eval()
+    model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5).eval()
     kp = _motion(12)
     kp2 = kp.clone()
     kp2[-1, 2] += 0.3  # one keypoint (a uniform shift would be centred away)
@@ -108,8 +109,8 @@ def test_long_sequences_are_encoded_in_chunks_of_max_context():
     interior equals encoding those frames alone, no code depends on frames more than
     one chunk away, and ``max_context=None`` attends over everything."""
     torch.manual_seed(0)
-    chunked = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, max_context=32)).eval()
-    whole = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, max_context=None)).eval()
+    chunked = KineticAutoencoder(KineticCodeConfig(max_context=32), n_keypoints=5).eval()
+    whole = KineticAutoencoder(KineticCodeConfig(max_context=None), n_keypoints=5).eval()
     whole.load_state_dict(chunked.state_dict())
     kp = _motion(100)
     kp2 = kp.clone()
@@ -130,7 +131,7 @@ def test_long_sequences_are_encoded_in_chunks_of_max_context():
 def test_reconstruction_error_falls_during_training():
     torch.manual_seed(0)
     seqs = [_motion(40, seed=s, freq=f) for s, f in [(0, 0.7), (1, 1.0), (2, 1.4)]]
-    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5))
+    model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5)
     model.fit_scale(seqs)
     with torch.no_grad():
         before = float(np.mean([model.loss(s) for s in seqs]))
@@ -146,7 +147,7 @@ def test_reconstruction_error_falls_during_training():
 
 def test_scale_is_rms_displacement():
     seqs = [_motion(30, seed=1)]
-    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5))
+    model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5)
     s = model.fit_scale(seqs)
     delta, _, _ = keypoint_displacements(seqs[0].double(), rotation=True)
     assert s == pytest.approx(float(delta.pow(2).mean().sqrt()), rel=1e-5)
@@ -161,7 +162,7 @@ def test_reconstruction_loss_is_eq6_per_frame():
 
 
 def test_bad_inputs_give_clear_errors():
-    model = KineticAutoencoder(KineticCodeConfig(n_keypoints=5, keypoint_dim=3))
+    model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5, keypoint_dim=3)
     with pytest.raises(ValueError, match="expected K = 5"):
         model.encode(torch.zeros(10, 4, 3))
     with pytest.raises(ValueError, match="expected D = 3"):
@@ -178,7 +179,7 @@ def test_bad_inputs_give_clear_errors():
         model.encode(torch.zeros(2, 10, 5, 3), lengths=[10, 11])
     with pytest.raises(ValueError, match="divisible"):
         KineticCodeConfig(d_model=30, n_heads=4)
-    with pytest.raises(ValueError, match="keypoint_dim"):
-        KineticCodeConfig(keypoint_dim=4)
+    with pytest.raises(ValueError, match="keypoint_dim must be 2 or 3"):
+        KineticAutoencoder(KineticCodeConfig(), n_keypoints=5, keypoint_dim=4)
     with pytest.raises(ValueError, match="max_context"):
         KineticCodeConfig(max_context=4)

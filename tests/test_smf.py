@@ -60,27 +60,27 @@ def test_untrained_model_moves_the_rest_mesh_with_the_keypoints(mesh):
     R = frame_rotations(torch.from_numpy(kp)).numpy()              # (T, 3, 3)
     np.testing.assert_allclose(X - centroid[:, None], rest[None] @ R.transpose(0, 2, 1),
                                atol=1e-5)
-    plain = _model(canonical_rotation=False).animate(V, F, kp)    # switch off: no turn
+    plain = _model(kinetic=KineticCodeConfig(canonical_rotation=False)).animate(V, F, kp)  # off
     np.testing.assert_allclose(plain - centroid[:, None], np.broadcast_to(rest, X.shape),
                                atol=1e-5)
 
 
-@pytest.mark.parametrize("legacy", [False, True])
-def test_a_walk_anywhere_moves_the_mesh_by_the_same_amount(mesh, legacy):
+@pytest.mark.parametrize("reads_motion", [False, True])
+def test_a_walk_anywhere_moves_the_mesh_by_the_same_amount(mesh, reads_motion):
     """3D keypoints: adding a trajectory t_k (a 50 m walk) to every keypoint of frame k
-    moves frame k's mesh by exactly t_k, as the offsets read the pose only. The legacy
-    offset head (reading c_k - c_0) extrapolates instead."""
+    moves frame k's mesh by exactly t_k, as the offsets read the pose only. An offset head
+    that reads c_k - c_0 too extrapolates instead."""
     V, F = mesh
     torch.manual_seed(0)
     model = SMF(SMFConfig(n_keypoints=K, deformation=DeformationConfig(
-        n_wks=8, n_eigen=24, hidden=32, offset_reads_centroid_motion=legacy or None))).eval()
+        n_wks=8, n_eigen=24, hidden=32, offset_reads_centroid_motion=reads_motion or None))).eval()
     torch.nn.init.normal_(model.deformation.head.weight, std=0.05)
     torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.05)
     kp = _keypoints(T=8)
     walk = np.zeros((8, 1, 3), np.float32)
     walk[:, 0, 0] = np.linspace(0.0, 50.0, 8)
     gap = model.animate(V, F, kp + walk) - model.animate(V, F, kp) - walk
-    if legacy:
+    if reads_motion:
         assert np.abs(gap).max() > 1e-3
     else:
         np.testing.assert_allclose(gap, 0.0, atol=2e-4)
@@ -218,19 +218,27 @@ def test_two_triangulations_of_one_body_get_the_same_motion():
     assert gap < 0.25 * motion and gap < error, (gap, motion, error)
 
 
-def test_config_dict_round_trip_and_legacy_fields():
+def test_config_dict_round_trip_one_place_per_value():
     cfg = SMFConfig(n_keypoints=K, keypoint_names=list("abcd"))
     d = cfg.to_dict()
     assert SMFConfig.from_dict(d).to_dict() == d
-    del d["deformation"]["centroid_frequencies"]  # a checkpoint from before the switch
-    assert SMFConfig.from_dict(d).deformation.centroid_frequencies == 0
-    del d["deformation"]["offset_reads_centroid_motion"], d["kinetic"]["max_context"]
-    old = SMFConfig.from_dict(d)  # before the long-sequence switches: the old behaviour
-    assert old.deformation.reads_centroid_motion and old.kinetic.max_context is None
-    assert not cfg.deformation.reads_centroid_motion and cfg.kinetic.max_context == 128
-    assert SMFConfig(n_keypoints=K, keypoint_dim=2).deformation.reads_centroid_motion
+    # the keypoint layout is in SMFConfig only; the parts' modules are handed it
+    assert "n_keypoints" not in d["kinetic"] and "code_size" not in d["deformation"]
+    model = SMF(cfg)
+    assert model.kinetic.code_size == model.deformation.code_size == K * 3
+    assert not model.deformation.reads_centroid_motion and cfg.kinetic.max_context == 128
+    assert SMF(SMFConfig(n_keypoints=K, keypoint_dim=2)).deformation.reads_centroid_motion
+    # a switch set by the user is the one used (no copy overwrites it)
+    off = SMF(SMFConfig(n_keypoints=K, kinetic=KineticCodeConfig(canonical_rotation=False)))
+    assert off.kinetic.rotations(torch.randn(5, K, 3)) is None
+    assert SMF(SMFConfig(n_keypoints=K, keypoint_dim=2)).kinetic.rotations(
+        torch.randn(5, K, 2)) is None  # no rotation to factor out of an image
     with pytest.raises(ValueError, match="unknown SMFConfig fields"):
-        SMFConfig.from_dict({**cfg.to_dict(), "colour": 1})
+        SMFConfig.from_dict({**d, "colour": 1})
+    with pytest.raises(ValueError, match=r"unknown DeformationConfig fields \['code_size'\]"):
+        SMFConfig.from_dict({**d, "deformation": {**d["deformation"], "code_size": 12}})
+    with pytest.raises(ValueError, match="keypoint_swing=True needs 3D"):
+        SMFConfig(keypoint_dim=2, deformation=DeformationConfig(keypoint_swing=True))
 
 
 @pytest.mark.parametrize("degrees", [30.0, 90.0, 180.0, -135.0])

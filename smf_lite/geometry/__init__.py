@@ -6,6 +6,7 @@ Public API::
     gradient_operator, mass_matrix, laplacian
     face_frames, rest_jacobians, restrict_jacobians, lift_jacobians, stretch_and_rotation,
     rotation_matrix
+    JacobianOperator (J = G X per face, shared by metrics, losses and the solver)
     PoissonSolver, PoissonSolve, pinned_laplacian
     FineMesh, fine_solve (coarse Jacobians solved on a finer mesh)
     wave_kernel_signature, laplacian_eigenpairs, face_features
@@ -24,6 +25,7 @@ from .frames import (
     stretch_and_rotation,
 )
 from .grad import gradient_operator, laplacian, mass_matrix
+from .jacobians import JacobianOperator
 from .mesh import (
     connected_components,
     edge_face_counts,
@@ -36,6 +38,7 @@ from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
 
 __all__ = [
     "FineMesh",
+    "JacobianOperator",
     "PoissonSolve",
     "PoissonSolver",
     "connected_components",

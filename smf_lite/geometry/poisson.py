@@ -33,6 +33,7 @@ import scipy.sparse as sp
 import torch
 
 from .grad import gradient_operator, laplacian
+from .jacobians import JacobianOperator
 from .mesh import connected_components, face_areas, validate_mesh
 
 try:  # pragma: no cover - exercised implicitly
@@ -187,10 +188,8 @@ class PoissonSolver:
         self.pin_weight = float(self.L.diagonal().mean())
         A = pinned_laplacian(self.L, self.pins, self.pin_weight)
 
-        # Per-face inverse rest edge matrix for jacobians(): J_f = [x1-x0, x2-x0] @ E_f^+.
-        v0, v1, v2 = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-        E = np.stack([v1 - v0, v2 - v0], axis=2)  # (m,3,2) rest edges as columns
-        self._edge_pinv = np.linalg.pinv(E)  # (m,2,3); E^+ n = 0
+        # J = G X, per face from the rest edges (smf_lite.geometry.jacobians)
+        self.jacobian = JacobianOperator.of_valid_mesh(V, F)
 
         self.backend = "cholespy" if (backend != "scipy" and cholespy is not None) else "scipy"
         if self.backend == "cholespy":
@@ -316,12 +315,7 @@ class PoissonSolver:
         J : (m,3,3) or (B,m,3,3) tensor, dtype/device of X (float64 for numpy input)
             ``J[f, i, j] = dX_i/dx_j``; ``J[f] @ n_f = 0`` for the rest normal n_f.
         """
-        X = self._as_vertices(X, "X")
-        F = self._cached("faces", self.faces, torch.int64, X.device)
-        P = self._cached("edge_pinv", self._edge_pinv, X.dtype, X.device)  # (m,2,3)
-        x0, x1, x2 = X[..., F[:, 0], :], X[..., F[:, 1], :], X[..., F[:, 2], :]
-        D = torch.stack([x1 - x0, x2 - x0], dim=-1)  # (..., m, 3, 2) deformed edges
-        return D @ P  # (..., m, 3, 3)
+        return self.jacobian(self._as_vertices(X, "X"))
 
     def solve(self, J, like=None) -> torch.Tensor:
         """Vertices whose Jacobians best match J (area-weighted least squares).

@@ -2,9 +2,10 @@
 
 (The temporal correction lives in :mod:`smf_lite.models.correction`.)
 """
+from .config import SMFConfig
 from .deformation import DeformationConfig, DeformationNet, MeshContext, prepare_mesh
 from .kinetic_codes import KineticAutoencoder, KineticCodeConfig, keypoint_displacements
-from .smf import SMF, SMFConfig
+from .smf import SMF, MotionInputs
 
 __all__ = [
     "SMF",
@@ -13,6 +14,7 @@ __all__ = [
     "KineticAutoencoder",
     "KineticCodeConfig",
     "MeshContext",
+    "MotionInputs",
     "SMFConfig",
     "keypoint_displacements",
     "prepare_mesh",

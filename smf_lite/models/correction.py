@@ -73,7 +73,7 @@ Other choices where the paper is silent:
   then only integrated and projected. ``state_feedback=True`` lets f_C read the state as
   in Dupont et al.'s ANODE (dy/dt = f(t, y)); it is the ablation ``smf_3d_state_feedback``.
 - Without state feedback, Euler's steps, the leak and W_p are linear, so W_p hat J^C is
-  itself the Euler integral of W_p f_C. ``fold_projection=True`` (default) integrates that
+  itself the Euler integral of W_p f_C. ``TemporalCorrection(fold_projection=True)`` (default) integrates that
   field (9 or 3 numbers) instead of the 9 + A state: the same correctives, much less work
   in f_C's last layer. The full state is integrated whenever it is read (state feedback)
   or requested (``return_states=True``).
@@ -162,14 +162,6 @@ class CorrectionConfig:
     # (in cm), averaged onto the vertices, whose gradient is the corrective Jacobian: an
     # integrable corrective, so the Poisson solve returns exactly that displacement
     detach_between_windows: bool = True  # truncate gradients at window borders
-    fold_projection: bool = True  # Eq. 9 only: integrate W_p f_C (9 numbers per face)
-    # instead of the 9 + A state; exactly equal (Euler steps and W_p are linear), about
-    # (9 + A) / 9 times less work in f_C's last layer. Ignored with state_feedback or when
-    # the states are requested.
-    integrator: str = "odeint"  # "odeint": torchdiffeq.odeint(method="euler"); "unrolled":
-    # the same Euler steps written out, equal to float precision and about 2x faster to
-    # train (torchdiffeq's solution buffer costs O(W^2) copies in the backward pass)
-
     def __post_init__(self):
         for name in ("window", "width", "heads", "hidden", "depth", "time_features"):
             value = getattr(self, name)
@@ -198,10 +190,6 @@ class CorrectionConfig:
         if self.spring and not self.drive:
             raise ValueError("CorrectionConfig.spring needs drive=True (the spring is driven "
                              "by the face's acceleration), got drive=False")
-        if self.integrator not in INTEGRATORS:
-            raise ValueError(
-                f"CorrectionConfig.integrator must be one of {INTEGRATORS}, got {self.integrator!r}"
-            )
         if self.time_features % 2 != 0:
             raise ValueError(
                 f"CorrectionConfig.time_features must be even (sin and cos pairs), "
@@ -636,10 +624,21 @@ class TemporalCorrection(nn.Module):
         the model that owns the correction knows it (``DeformationConfig.feature_dim``).
     """
 
-    def __init__(self, config: CorrectionConfig | None = None, face_dim: int = 0):
+    def __init__(self, config: CorrectionConfig | None = None, face_dim: int = 0, *,
+                 fold_projection: bool = True, integrator: str = "odeint"):
         super().__init__()
         if config is None:
             config = CorrectionConfig()
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+        # two ways to compute the same thing (speed only, not part of the model's config):
+        # fold_projection: without state feedback, integrate W_p f_C (9 or 3 numbers per
+        # face) instead of the 9 + A state, exactly equal (Euler steps, the leak and W_p
+        # are linear) and about (9 + A) / 9 times less work in f_C's last layer;
+        # integrator: "odeint" (torchdiffeq.odeint, method="euler") or "unrolled" (the
+        # same Euler steps written out, equal to float precision, about 2x faster to train:
+        # torchdiffeq's solution buffer costs O(W^2) copies in the backward pass)
+        self.fold_projection, self.integrator = bool(fold_projection), integrator
         if not isinstance(config, CorrectionConfig):
             raise TypeError(f"config must be a CorrectionConfig, got {type(config).__name__}")
         if not isinstance(face_dim, int) or face_dim < 0 or (config.face_features and not face_dim):
@@ -658,7 +657,7 @@ class TemporalCorrection(nn.Module):
                                        nn.Linear(32, 1)) if config.balance else None)
 
     def _integrate(self, field, y0, times):
-        if self.config.integrator == "odeint":
+        if self.integrator == "odeint":
             return odeint(field, y0, times, method="euler")
         return euler_unrolled(field, y0, times)
 
@@ -745,7 +744,7 @@ class TemporalCorrection(nn.Module):
             softness = torch.sigmoid(self.softness(rest))[:, 0]
             area = face_areas.to(flat) / face_areas.sum()
 
-        folded = cfg.fold_projection and not cfg.state_feedback and not return_states
+        folded = self.fold_projection and not cfg.state_feedback and not return_states
         # hat J^C_0 = 0 (Eq. 11); folded, we carry W_p hat J^C (9 or 3 numbers) instead
         state = torch.zeros(m, self.project.out_features if folded else cfg.state_dim, **opts)
         prev_correctives = torch.zeros(W, m, 9, **opts)  # no previous window: zeros

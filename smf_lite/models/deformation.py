@@ -38,8 +38,8 @@ and the motion inputs; the mesh is then placed with its area-weighted centroid a
 pose-dependent gap and is predicted from the pose alone, so a character that walks 20 m
 gets the same offsets as one walking on the spot; with 2D keypoints it carries the whole
 translation and also reads the scaled 2D centroid motion c_k - c_0
-(``offset_reads_centroid_motion``, default: only for D = 2; checkpoints written before the
-switch read it for D = 3 too, which made the placement extrapolate on long walks).
+(``offset_reads_centroid_motion``, default: only for D = 2; reading it for D = 3 too makes
+the placement extrapolate on long walks, ``tests/test_smf.py`` shows it).
 
 Reading the keypoints near a face (a choice beyond the paper, switch ``keypoint_heads``):
 the paper's first layer adds one linear map of the frame's code to every face, so every
@@ -157,9 +157,6 @@ def bone_swing(d_ref: torch.Tensor, d: torch.Tensor, eps: float = 0.05) -> torch
 class DeformationConfig:
     """Hyperparameters of f_D and its per-face PointNet."""
 
-    code_size: int = 69             # K*D of the per-frame input (set by SMFConfig)
-    keypoint_dim: int = 3           # D (the offset head reads the D-dim centroid motion)
-    use_kinetic_codes: bool = True  # False: raw keypoint displacements (NJF-style baseline)
     use_first_frame: bool = True    # add the centred first-frame keypoints to the input
     n_wks: int = 16                 # E, Wave Kernel Signature energies in C
     n_eigen: int = 64               # Laplacian eigenpairs behind the WKS
@@ -185,15 +182,12 @@ class DeformationConfig:
     # times a symmetric stretch S, both in the rest frame (limbs stay rigid, no shrinking)
 
     def __post_init__(self):
-        for name in ("code_size", "pointnet_width", "pointnet_out", "hidden", "offset_hidden"):
+        for name in ("pointnet_width", "pointnet_out", "hidden", "offset_hidden"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ValueError(f"DeformationConfig.{name} must be a positive int, got {v!r}")
         if self.n_layers < 2:
             raise ValueError(f"DeformationConfig.n_layers must be >= 2, got {self.n_layers}")
-        if self.keypoint_dim not in (2, 3):
-            raise ValueError(
-                f"DeformationConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim}")
         if not isinstance(self.keypoint_heads, int) or self.keypoint_heads < 0:
             raise ValueError(f"DeformationConfig.keypoint_heads must be an int >= 0, got "
                              f"{self.keypoint_heads!r}")
@@ -203,13 +197,9 @@ class DeformationConfig:
         if self.keypoint_swing not in (None, True, False):
             raise ValueError(f"DeformationConfig.keypoint_swing must be None, True or False, "
                              f"got {self.keypoint_swing!r}")
-        if self.keypoint_swing and (self.keypoint_heads < 2 or self.keypoint_dim != 3):
-            raise ValueError(f"DeformationConfig.keypoint_swing=True needs keypoint_heads >= 2 "
-                             f"and 3D keypoints, got keypoint_heads={self.keypoint_heads}, "
-                             f"keypoint_dim={self.keypoint_dim}")
-        if self.code_size % self.keypoint_dim:
-            raise ValueError(f"DeformationConfig.code_size ({self.code_size}) must be K * D "
-                             f"with D = keypoint_dim = {self.keypoint_dim}")
+        if self.keypoint_swing and self.keypoint_heads < 2:
+            raise ValueError(f"DeformationConfig.keypoint_swing=True needs keypoint_heads >= 2, "
+                             f"got keypoint_heads={self.keypoint_heads}")
         if self.n_wks < 0:
             raise ValueError(f"DeformationConfig.n_wks must be >= 0, got {self.n_wks}")
         if self.jacobian_form not in JACOBIAN_FORMS:
@@ -225,39 +215,11 @@ class DeformationConfig:
         return 6 + self.n_wks
 
     @property
-    def reads_centroid_motion(self) -> bool:
-        """Whether the offset head reads c_k - c_0 (``offset_reads_centroid_motion``,
-        None meaning: only for 2D keypoints)."""
-        if self.offset_reads_centroid_motion is None:
-            return self.keypoint_dim == 2
-        return self.offset_reads_centroid_motion
-
-    @property
     def face_dim(self) -> int:
         """Face-part input of the first layer: J0 (9), PointNet (2P), and with
         ``centroid_frequencies`` L > 0 also C and the centroid's 6L Fourier features."""
         L = self.centroid_frequencies
         return 9 + 2 * self.pointnet_out + (self.feature_dim + 6 * L if L > 0 else 0)
-
-    @property
-    def swing(self) -> bool:
-        """Whether faces are turned by their bone's swing (``keypoint_swing``; None: for 3D
-        keypoints with at least two heads)."""
-        if self.keypoint_swing is None:
-            return self.keypoint_dim == 3 and self.keypoint_heads >= 2
-        return self.keypoint_swing
-
-    @property
-    def n_keypoints(self) -> int:
-        """K, keypoints per frame (code_size = K * D)."""
-        return self.code_size // self.keypoint_dim
-
-    @property
-    def frame_dim(self) -> int:
-        """Per-frame input size: code (K*D) + first-frame context (K*D, optional) + the
-        frame's canonical centred keypoints (K*D, with ``keypoint_heads``; last)."""
-        blocks = 1 + int(self.use_first_frame) + int(self.keypoint_heads > 0)
-        return self.code_size * blocks
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -335,31 +297,48 @@ class PerFacePointNet(nn.Module):
 class DeformationNet(nn.Module):
     """f_D of Eq. 8 with the split first layer; see the module docstring."""
 
-    def __init__(self, config: DeformationConfig):
+    def __init__(self, config: DeformationConfig, n_keypoints: int = 23, keypoint_dim: int = 3):
         super().__init__()
         if not isinstance(config, DeformationConfig):
             raise TypeError(f"config must be a DeformationConfig, got {type(config).__name__}")
+        if keypoint_dim not in (2, 3):
+            raise ValueError(f"keypoint_dim must be 2 or 3, got {keypoint_dim!r}")
+        if config.keypoint_swing and keypoint_dim != 3:
+            raise ValueError("DeformationConfig.keypoint_swing=True needs 3D keypoints, got "
+                             f"keypoint_dim={keypoint_dim}")
         self.config = c = config
+        self.n_keypoints, self.keypoint_dim = K, D = n_keypoints, keypoint_dim
+        self.code_size = K * D
+        # the offset head reads c_k - c_0 (None: only for 2D keypoints, so that 3D offsets
+        # do not depend on where the body is)
+        self.reads_centroid_motion = (D == 2 if c.offset_reads_centroid_motion is None
+                                      else c.offset_reads_centroid_motion)
+        # faces turned by their bone's swing (None: 3D keypoints with at least two heads)
+        self.swing = (D == 3 and c.keypoint_heads >= 2 if c.keypoint_swing is None
+                      else c.keypoint_swing)
+        # per-frame input: code (K*D) + first-frame context (K*D, optional) + the frame's
+        # canonical centred keypoints (K*D, with keypoint_heads; last)
+        self.frame_dim = self.code_size * (1 + int(c.use_first_frame) + int(c.keypoint_heads > 0))
         self.pointnet = PerFacePointNet(c.feature_dim, c.pointnet_width, c.pointnet_out)
         self.face_layer = nn.Linear(c.face_dim, c.hidden)            # W_face (bias here)
         if c.global_frame_input:
-            self.frame_layer = nn.Linear(c.frame_dim, c.hidden, bias=False)  # W_frame
+            self.frame_layer = nn.Linear(self.frame_dim, c.hidden, bias=False)  # W_frame
         layers = []
         for _ in range(c.n_layers - 2):
             layers += [nn.Linear(c.hidden, c.hidden), nn.ReLU()]
         if c.keypoint_heads:  # per-face attention over keypoints (time-independent weights)
-            self.attend = nn.Linear(c.face_dim, c.keypoint_heads * c.n_keypoints)
-            if c.swing:  # uniform attention at the start: no bone, no swing
+            self.attend = nn.Linear(c.face_dim, c.keypoint_heads * K)
+            if self.swing:  # uniform attention at the start: no bone, no swing
                 nn.init.zeros_(self.attend.weight)
                 nn.init.zeros_(self.attend.bias)
-            self.local_layer = nn.Linear(c.keypoint_heads * c.keypoint_dim, c.hidden, bias=False)
+            self.local_layer = nn.Linear(c.keypoint_heads * D, c.hidden, bias=False)
         self.trunk = nn.Sequential(*layers)
         self.head = nn.Linear(c.hidden, JACOBIAN_FORMS[c.jacobian_form])
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
-        motion_dim = c.keypoint_dim if c.reads_centroid_motion else 0
+        motion_dim = D if self.reads_centroid_motion else 0
         self.offset = nn.Sequential(
-            nn.Linear(c.pointnet_out + c.frame_dim + motion_dim, c.offset_hidden), nn.ReLU(),
+            nn.Linear(c.pointnet_out + self.frame_dim + motion_dim, c.offset_hidden), nn.ReLU(),
             nn.Linear(c.offset_hidden, 3))
         nn.init.zeros_(self.offset[-1].weight)
         nn.init.zeros_(self.offset[-1].bias)
@@ -412,19 +391,19 @@ class DeformationNet(nn.Module):
         if c.global_frame_input:
             pre = pre + self.frame_layer(frame_inputs).unsqueeze(1)           # + (T, 1, H)
         if A is not None:  # each face reads its own mix of the frame's keypoints, per head
-            P = frame_inputs[:, -c.code_size:].unflatten(-1, (c.n_keypoints, c.keypoint_dim))
+            P = frame_inputs[:, -self.code_size:].unflatten(-1, (self.n_keypoints, self.keypoint_dim))
             near = torch.einsum("mhk,tkd->tmhd", A, P)                        # (T, m, heads, D)
             pre = pre + self.local_layer(near.flatten(2))                     # (T, m, H)
         h = torch.relu(pre)                                                   # (T, m, H)
         out = self.head(self.trunk(h))                                       # (T, m, 9|12)
         J = jacobians_from_output(out, ctx.J0.to(out), self.config.jacobian_form)  # (T,m,3,3)
-        if c.swing:
+        if self.swing:
             if reference is None:
                 raise ValueError("keypoint_swing needs the reference layout (reference=...)")
             rest = torch.einsum("mhk,kd->mhd", A, reference.to(A))            # (m, heads, D)
             J = bone_swing(rest[:, 1] - rest[:, 0], near[..., 1, :] - near[..., 0, :]) @ J
         parts = [g.expand(T, -1), frame_inputs]
-        if self.config.reads_centroid_motion:
+        if self.reads_centroid_motion:
             parts.append(centroid_motion)
         o_in = torch.cat(parts, dim=-1)
         return J, self.offset(o_in)                                          # (T, 3)

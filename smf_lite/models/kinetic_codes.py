@@ -67,8 +67,6 @@ ROTATION_TARGETS = ("first_frame", "reference")
 class KineticCodeConfig:
     """Hyperparameters of the kinetic-code autoencoder."""
 
-    n_keypoints: int = 23          # K, keypoints per frame (must match the data)
-    keypoint_dim: int = 3          # D, 3 for 3D keypoints, 2 for image keypoints
     d_model: int = 64              # width of the attention layers
     n_heads: int = 4               # attention heads (d_model must be divisible by it)
     n_layers: int = 2              # self-attention layers in the encoder and in the decoder
@@ -76,6 +74,7 @@ class KineticCodeConfig:
     dropout: float = 0.0           # small data: dropout hurt more than it helped here
     centre_keypoints: bool = True  # take keypoints relative to their per-frame centroid
     canonical_rotation: bool = True  # also turn each frame back by its best-fit rotation
+    # (3D keypoints only: an image has no rotation to factor out)
     rotation_target: str = "reference"  # with canonical_rotation, turn each frame back by
     # its best-fit rotation onto: "first_frame" (frame 0's centred keypoints) or "reference"
     # (a layout fitted on the training data, facing the rest meshes' way: then turning the
@@ -86,14 +85,10 @@ class KineticCodeConfig:
     # stay in the range seen in training); None: always the whole sequence
 
     def __post_init__(self):
-        for name in ("n_keypoints", "d_model", "n_heads", "n_layers", "d_ff"):
+        for name in ("d_model", "n_heads", "n_layers", "d_ff"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise ValueError(f"KineticCodeConfig.{name} must be a positive int, got {value!r}")
-        if self.keypoint_dim not in (2, 3):
-            raise ValueError(
-                f"KineticCodeConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim!r}"
-            )
         if self.d_model % self.n_heads != 0:
             raise ValueError(
                 f"KineticCodeConfig.d_model ({self.d_model}) must be divisible by "
@@ -109,11 +104,6 @@ class KineticCodeConfig:
                                              or self.max_context < 8):
             raise ValueError(f"KineticCodeConfig.max_context must be None or an int >= 8, "
                              f"got {self.max_context!r}")
-
-    @property
-    def code_size(self) -> int:
-        """K * D, the size of one frame's code (the same as one frame of keypoints)."""
-        return self.n_keypoints * self.keypoint_dim
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -312,33 +302,47 @@ class KineticAutoencoder(nn.Module):
     Batches of sequences of different lengths are padded at the end and described by
     ``lengths`` (B,) or a boolean ``padding_mask`` (B, T), True at padded frames; padded
     frames never influence valid ones (they are masked out of every attention).
+
+    Parameters
+    ----------
+    config : KineticCodeConfig
+    n_keypoints, keypoint_dim : K and D of the keypoints (``SMF`` passes its own)
     """
 
-    def __init__(self, config: KineticCodeConfig):
+    def __init__(self, config: KineticCodeConfig, n_keypoints: int = 23, keypoint_dim: int = 3):
         super().__init__()
         if not isinstance(config, KineticCodeConfig):
             raise TypeError(f"config must be a KineticCodeConfig, got {type(config).__name__}")
+        if not isinstance(n_keypoints, int) or isinstance(n_keypoints, bool) or n_keypoints < 1:
+            raise ValueError(f"n_keypoints must be a positive int, got {n_keypoints!r}")
+        if keypoint_dim not in (2, 3):
+            raise ValueError(f"keypoint_dim must be 2 or 3, got {keypoint_dim!r}")
         self.config = config
-        KD = config.code_size
+        self.n_keypoints, self.keypoint_dim = n_keypoints, keypoint_dim
+        self.code_size = KD = n_keypoints * keypoint_dim  # one frame's code: K * D numbers
         self.encoder = _AttentionStack(KD, KD, config)
         self.decoder = _AttentionStack(KD, KD, config)
         # scalar displacement scale (metres for 3D data); fitted by fit_scale, saved with weights
         self.register_buffer("scale", torch.ones(()))
         # (K, D) centred reference layout of rotation_target "reference"; fitted by fit_scale
-        self.register_buffer("reference", torch.zeros(config.n_keypoints, config.keypoint_dim))
+        self.register_buffer("reference", torch.zeros(n_keypoints, keypoint_dim))
 
     @property
     def uses_reference(self) -> bool:
         """Whether frames are turned back onto the fitted ``reference`` layout."""
+        return self.rotates and self.config.rotation_target == "reference"
+
+    @property
+    def rotates(self) -> bool:
+        """Whether frames are turned back at all (``canonical_rotation``, which needs
+        ``centre_keypoints`` and 3D keypoints)."""
         c = self.config
-        return bool(c.canonical_rotation and c.centre_keypoints
-                    and c.rotation_target == "reference")
+        return bool(c.canonical_rotation and c.centre_keypoints and self.keypoint_dim == 3)
 
     def rotations(self, keypoints: torch.Tensor) -> torch.Tensor | None:
         """(..., T, K, D) keypoints -> (..., T, D, D) rotations R_k of the canonical frame
         (see ``canonical_rotation`` and ``rotation_target``), or None when switched off."""
-        c = self.config
-        if not (c.canonical_rotation and c.centre_keypoints):
+        if not self.rotates:
             return None
         # an autoencoder whose reference was never fitted (all zeros: no training data seen
         # yet) turns frames back onto frame 0, so an untrained model is a rigid copy
@@ -357,8 +361,7 @@ class KineticAutoencoder(nn.Module):
         return torch.arange(T, device=lengths.device)[None, :] >= lengths[:, None]
 
     def _prepare(self, keypoints, lengths, padding_mask):
-        cfg = self.config
-        _check_keypoints(keypoints, K=cfg.n_keypoints, D=cfg.keypoint_dim)
+        _check_keypoints(keypoints, K=self.n_keypoints, D=self.keypoint_dim)
         single = keypoints.dim() == 3
         kp = keypoints.unsqueeze(0) if single else keypoints          # (B, T, K, D)
         B, T = kp.shape[:2]
@@ -453,7 +456,7 @@ class KineticAutoencoder(nn.Module):
             return stack(x, mask)
         if mask is None:
             return _chunked(stack, x, L)
-        out = x.new_zeros(x.shape[:2] + (self.config.code_size,))   # one sequence at a time
+        out = x.new_zeros(x.shape[:2] + (self.code_size,))   # one sequence at a time
         for b in range(x.shape[0]):
             n = int((~mask[b]).sum())
             out[b, :n] = _chunked(stack, x[b:b + 1, :n], L)[0]
@@ -467,7 +470,7 @@ class KineticAutoencoder(nn.Module):
         single = codes.dim() == 2
         c = codes.unsqueeze(0) if single else codes
         out = self._run_stack(self.decoder, c, padding_mask) * self.scale.to(c)  # (B, T, K*D)
-        out = out.unflatten(-1, (self.config.n_keypoints, self.config.keypoint_dim))
+        out = out.unflatten(-1, (self.n_keypoints, self.keypoint_dim))
         return out[0] if single else out
 
     def forward(self, keypoints, lengths=None, padding_mask=None):

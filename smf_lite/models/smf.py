@@ -5,7 +5,8 @@
     J       = J_posed + J^C                 optional temporal correction (Sec. 3.4)
     X       = Poisson(J), placed in space   (Sec. 3.4, last paragraph)
 
-Rotation (a choice beyond the paper, switch ``canonical_rotation``, 3D keypoints only):
+Rotation (a choice beyond the paper, switch ``kinetic.canonical_rotation``, 3D keypoints
+only):
 R_k, the best-fit rotation (Kabsch) of a reference layout onto frame k's centred keypoints,
 is factored out: the codes and f_D see every frame turned back to the reference's
 orientation, and f_D's Jacobians and offsets are turned forward, J_k = R_k J_k^canonical.
@@ -33,146 +34,29 @@ Shapes: T frames, K keypoints, D = 2 or 3, n vertices, m faces.
 """
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 from torch import nn
 
 from smf_lite.geometry.fine import FineMesh, fine_solve
-from smf_lite.geometry.mesh import face_areas
 
+from .config import SMFConfig
 from .correction import acceleration, surface_acceleration
 from .deformation import (
-    DeformationConfig,
     DeformationNet,
     MeshContext,
     area_weighted_centroid,
     prepare_mesh,
 )
-from .kinetic_codes import (
-    KineticAutoencoder,
-    KineticCodeConfig,
-)
+from .kinetic_codes import KineticAutoencoder
 
-__all__ = ["SMF", "MotionInputs", "PreparedSequence", "SMFConfig"]
+__all__ = ["CHUNK_FRAMES", "SMF", "MotionInputs", "SMFConfig"]
 
-
-def _correction_config_class():
-    from .correction import CorrectionConfig  # lazy: the correction lives in its own module
-
-    return CorrectionConfig
-
-
-@dataclass
-class SMFConfig:
-    """The whole model. ``n_keypoints``, ``keypoint_dim`` and the two switches win over the
-    same fields of the sub-configs (they are copied into them in ``__post_init__``)."""
-
-    n_keypoints: int = 23                 # K, keypoints per frame (data_tools annotates 23)
-    keypoint_dim: int = 3                 # D, 3 (3D keypoints) or 2 (image keypoints)
-    keypoint_names: list | None = None    # the documented keypoint order (length K)
-    use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)
-    use_correction: bool = False          # add the ANODE temporal correction (Sec. 3.4)
-    canonical_rotation: bool = True       # factor out each frame's best-fit keypoint rotation
-    kinetic: KineticCodeConfig = field(default_factory=KineticCodeConfig)
-    deformation: DeformationConfig = field(default_factory=DeformationConfig)
-    correction: object | None = None      # CorrectionConfig when use_correction
-    chunk_frames: int = 32                # frames per f_D call at inference (bounds memory)
-
-    def __post_init__(self):
-        if not isinstance(self.n_keypoints, int) or self.n_keypoints < 1:
-            raise ValueError(f"SMFConfig.n_keypoints must be a positive int, got "
-                             f"{self.n_keypoints!r}")
-        if self.keypoint_dim not in (2, 3):
-            raise ValueError(f"SMFConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim!r}")
-        if self.keypoint_names is not None:
-            self.keypoint_names = [str(n) for n in self.keypoint_names]
-            if len(self.keypoint_names) != self.n_keypoints:
-                raise ValueError(f"SMFConfig.keypoint_names has {len(self.keypoint_names)} "
-                                 f"names, expected n_keypoints = {self.n_keypoints}")
-        if isinstance(self.kinetic, dict):
-            self.kinetic = KineticCodeConfig(**self.kinetic)
-        if isinstance(self.deformation, dict):
-            self.deformation = DeformationConfig(**self.deformation)
-        self.kinetic = dataclasses.replace(
-            self.kinetic, n_keypoints=self.n_keypoints, keypoint_dim=self.keypoint_dim,
-            canonical_rotation=bool(self.canonical_rotation and self.keypoint_dim == 3))
-        self.deformation = dataclasses.replace(
-            self.deformation, code_size=self.n_keypoints * self.keypoint_dim,
-            keypoint_dim=self.keypoint_dim, use_kinetic_codes=self.use_kinetic_codes)
-        if self.use_correction:
-            cls = _correction_config_class()
-            if self.correction is None:
-                self.correction = cls()
-            elif isinstance(self.correction, dict):
-                self.correction = cls(**self.correction)
-            elif not isinstance(self.correction, cls):
-                raise TypeError(f"SMFConfig.correction must be a CorrectionConfig, got "
-                                f"{type(self.correction).__name__}")
-        elif isinstance(self.correction, dict):
-            self.correction = _correction_config_class()(**self.correction)
-
-    def to_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        d["kinetic"] = dataclasses.asdict(self.kinetic)
-        d["deformation"] = dataclasses.asdict(self.deformation)
-        d["correction"] = (dataclasses.asdict(self.correction)
-                           if self.correction is not None else None)
-        d["keypoint_names"] = list(self.keypoint_names) if self.keypoint_names else None
-        return d
-
-    @classmethod
-    def from_dict(cls, d: dict) -> SMFConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown SMFConfig fields {sorted(unknown)}; known: {sorted(known)}")
-        d = dict(d)
-        for (part, name), legacy in _LEGACY_FIELDS.items():
-            if isinstance(d.get(part), dict) and name not in d[part]:
-                d[part] = {**d[part], name: legacy}
-        return cls(**d)
-
-
-_LEGACY_FIELDS = {
-    # checkpoints written before the switch existed had no centroid encoding
-    ("deformation", "centroid_frequencies"): 0,
-    # before chunked encoding the encoder always attended over the whole sequence
-    ("kinetic", "max_context"): None,
-    # before the switch the offset head always read the centroid motion
-    ("deformation", "offset_reads_centroid_motion"): True,
-    # before the switch frames were turned back onto frame 0
-    ("kinetic", "rotation_target"): "first_frame",
-    # before the switch f_D predicted a free 3x3 residual
-    ("deformation", "jacobian_form"): "residual",
-    # before the switch f_D read the frame's code only
-    ("deformation", "keypoint_heads"): 0,
-    # before the switch no face was turned by its bone's swing
-    ("deformation", "keypoint_swing"): False,
-    # before the switch every face read the frame's whole input
-    ("deformation", "global_frame_input"): True,
-    # before the switches the correction read the posed Jacobians and J_0 only, undamped
-    ("correction", "drive"): False,
-    ("correction", "face_features"): False,
-    ("correction", "leak"): 0.0,
-    ("correction", "output"): "jacobian",
-    ("correction", "drive_source"): "keypoints",
-    ("correction", "balance"): False,
-}
-"""(sub-config, field) -> the value a checkpoint that does not name the field was trained
-with; :meth:`SMFConfig.from_dict` fills it in, so old checkpoints keep their behaviour."""
-
-
-def _flatten(d: dict, prefix="") -> dict:
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
+CHUNK_FRAMES = 32
+"""Frames per f_D call (:meth:`SMF.posed_jacobians`): bounds memory on long clips; the
+result does not depend on it."""
 
 
 @dataclass
@@ -200,54 +84,6 @@ class MotionInputs:
                                         self.rotations, self.acceleration)))
 
 
-@dataclass
-class PreparedSequence:
-    """One training sequence with everything time-independent precomputed (stages 2-3)."""
-
-    ctx: MeshContext
-    motion: MotionInputs          # frozen encoder: the codes do not change during training
-    vertices: torch.Tensor        # (T, n, 3) ground truth
-    skinned: torch.Tensor | None = None    # (T, n, 3) the same motion without soft tissue
-
-    @property
-    def n_frames(self) -> int:
-        return self.motion.n_frames
-
-
-def mesh_face_areas(ctx: MeshContext) -> torch.Tensor:
-    """(m,) float32 face areas of the rest mesh (computed once per mesh context)."""
-    area = getattr(ctx, "_face_areas", None)
-    if area is None:
-        area = torch.as_tensor(face_areas(ctx.vertices.numpy(), ctx.faces.numpy()),
-                               dtype=torch.float32)
-        ctx._face_areas = area
-    return area
-
-
-def displacement_jacobians(ctx: MeshContext, face_displacements: torch.Tensor) -> torch.Tensor:
-    """(T, m, 3) per-face displacements -> (T, m, 3, 3) Jacobians of the displacement field.
-
-    Each vertex takes the area-weighted mean of its faces' displacements; the result is
-    the piecewise-linear field's gradient J = G X (tangent: ``J n = 0``), so the Poisson
-    solve of these Jacobians returns the vertex field itself (up to its mean)."""
-    S = getattr(ctx, "_face_to_vertex", None)
-    if S is None:  # (n, m) sparse averaging, once per mesh
-        F = ctx.faces
-        area = mesh_face_areas(ctx)
-        rows, cols = F.reshape(-1), torch.arange(F.shape[0]).repeat_interleave(3)
-        w = area.repeat_interleave(3)
-        total = torch.zeros(ctx.n_vertices).index_add_(0, rows, w).clamp_min(1e-20)
-        S = torch.sparse_coo_tensor(torch.stack([rows, cols]), w / total[rows],
-                                    (ctx.n_vertices, F.shape[0]),
-                                    check_invariants=True).coalesce()
-        ctx._face_to_vertex = S
-    T, m, _ = face_displacements.shape
-    S = S.to(face_displacements)
-    flat = face_displacements.permute(1, 0, 2).reshape(m, T * 3)              # (m, T*3)
-    X = (S @ flat).reshape(-1, T, 3).permute(1, 0, 2)                         # (T, n, 3)
-    return ctx.solver.jacobians(X)
-
-
 class SMF(nn.Module):
     """Self-supervised Motion Fields (the per-frame part, with a slot for the correction).
 
@@ -262,8 +98,9 @@ class SMF(nn.Module):
         if not isinstance(config, SMFConfig):
             raise TypeError(f"config must be an SMFConfig, got {type(config).__name__}")
         self.config = config
-        self.kinetic = KineticAutoencoder(config.kinetic)
-        self.deformation = DeformationNet(config.deformation)
+        K, D = config.n_keypoints, config.keypoint_dim
+        self.kinetic = KineticAutoencoder(config.kinetic, K, D)
+        self.deformation = DeformationNet(config.deformation, K, D)
         if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
             from .correction import TemporalCorrection
 
@@ -355,10 +192,10 @@ class SMF(nn.Module):
 
         ``face_term``: optional ``self.deformation.face_term(ctx)`` (the time-independent
         first layer, shared by crops of one mesh); ``chunk``: frames per f_D call (default
-        ``config.chunk_frames``; bounds memory, the result does not depend on it).
+        :data:`CHUNK_FRAMES`; bounds memory, the result does not depend on it).
         Returns J_posed (T, m, 3, 3) and offsets (T, 3).
         """
-        chunk = chunk or self.config.chunk_frames
+        chunk = chunk or CHUNK_FRAMES
         if face_term is None:
             face_term = self.deformation.face_term(ctx)
         Js, offs = [], []
@@ -388,10 +225,11 @@ class SMF(nn.Module):
             drive = self.face_drive(ctx, J_posed, anchor, offsets, motion.acceleration)
             if R is not None:
                 drive = drive @ R                                             # R_k^T a
+        G = ctx.solver.jacobian                                          # J = G X
         out = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
                               face_features=ctx.features.to(J_posed),
-                              displacement_jacobians=lambda d: displacement_jacobians(ctx, d),
-                              face_areas=mesh_face_areas(ctx).to(J_posed))
+                              displacement_jacobians=G.of_face_displacements,
+                              face_areas=G.as_tensor("face_areas", J_posed.dtype, J_posed.device))
         corr = out.correctives if R is None else R[:, None] @ out.correctives
         return J_posed + corr
 
@@ -525,43 +363,12 @@ class SMF(nn.Module):
             self.kinetic.eval()  # a frozen encoder stays in eval mode
         return self
 
-    @torch.no_grad()
-    def prepare_training_sequences(self, sequences, contexts: dict | None = None):
-        """Precompute mesh contexts (shared per rest mesh) and frozen codes per sequence."""
-        contexts = {} if contexts is None else contexts
-        out = []
-        for seq in sequences:
-            rest = np.asarray(seq.rest_vertices, dtype=np.float64)
-            faces = np.asarray(seq.faces, dtype=np.int64)
-            key = (getattr(seq, "body", None), rest.shape, faces.shape,
-                   hash(rest.tobytes()), hash(faces.tobytes()))
-            if key not in contexts:
-                contexts[key] = self.prepare(rest, faces)
-            ctx = contexts[key]
-            kp = self.check_keypoints(np.asarray(seq.keypoints if self.config.keypoint_dim == 3
-                                                 else seq.keypoints_2d, dtype=np.float32))
-            X = torch.as_tensor(np.asarray(seq.vertices, dtype=np.float32))
-            if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != kp.shape[0]:
-                raise ValueError(f"sequence vertices {tuple(X.shape)} do not match "
-                                 f"{kp.shape[0]} frames of a {ctx.n_vertices}-vertex mesh")
-            skinned = getattr(seq, "skinned_vertices", None)
-            if skinned is not None:
-                skinned = torch.as_tensor(np.asarray(skinned, dtype=np.float32))
-                if skinned.shape != X.shape:
-                    raise ValueError(f"sequence skinned_vertices {tuple(skinned.shape)} do not "
-                                     f"match its vertices {tuple(X.shape)}")
-            out.append(PreparedSequence(ctx, self.motion_inputs(kp), X, skinned))
-        return out
-
     # ------------------------------------------------------------------ checkpoints
     def save(self, path, extra: dict | None = None):
-        """Write config, weights and keypoint layout (see :mod:`smf_lite.checkpoint`)."""
+        """Write config (with the keypoint layout) and weights (:mod:`smf_lite.checkpoint`)."""
         from smf_lite.checkpoint import save_checkpoint
 
-        c = self.config
-        return save_checkpoint(path, self, c.to_dict(), n_keypoints=c.n_keypoints,
-                               keypoint_dim=c.keypoint_dim, keypoint_names=c.keypoint_names,
-                               extra=extra)
+        return save_checkpoint(path, self, self.config.to_dict(), extra=extra)
 
     @classmethod
     def load(cls, path, *, n_keypoints=None, keypoint_dim=None, keypoint_names=None,
@@ -586,16 +393,8 @@ class SMF(nn.Module):
 
         if not isinstance(payload, dict):
             payload = load_checkpoint(payload)
-        mine, theirs = _flatten(self.config.to_dict()), _flatten(payload["config"])
-        # fields the checkpoint does not name are newer than it (their legacy defaults are
-        # filled in by SMFConfig.from_dict); every field it names must agree
-        diff = [f"{k}: checkpoint {theirs.get(k)!r}, model {mine.get(k)!r}"
-                for k in sorted(theirs)
-                if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
+        diff = self.config.mismatches(payload["config"])
         if diff:
             raise ValueError(f"{source} was written for a different SMFConfig: " + "; ".join(diff))
-        state = dict(payload["state_dict"])
-        # checkpoints written before rotation_target have no reference layout (unused)
-        state.setdefault("kinetic.reference", self.kinetic.reference)
-        self.load_state_dict(state)
+        self.load_state_dict(payload["state_dict"])
 

@@ -1,15 +1,8 @@
 """The generic Trainer: loss falls, callbacks, history, checkpoints, resume after Ctrl-C."""
-import numpy as np
 import pytest
 import torch
 
-from smf_lite.training import (
-    LambdaCallback,
-    Trainer,
-    TrainerConfig,
-    plot_history,
-    vertex_jacobian_loss,
-)
+from smf_lite.trainer import LambdaCallback, Trainer, TrainerConfig, plot_history, shard_batch
 
 
 def _problem(seed=0):
@@ -90,30 +83,42 @@ def test_bad_configuration_and_non_finite_loss():
                 _problem()).fit()
 
 
-def test_vertex_jacobian_loss_is_the_papers_weighted_sum():
-    X, Xg = torch.zeros(2, 5, 3), torch.ones(2, 5, 3)
-    J, Jg = torch.zeros(2, 4, 3, 3), torch.full((2, 4, 3, 3), 2.0)
-    loss, logs = vertex_jacobian_loss(X, Xg, J, Jg)
-    assert logs["vertex"] == pytest.approx(3.0)       # sum over xyz, mean over vertices
-    assert logs["jacobian"] == pytest.approx(36.0)    # 9 entries * 4
-    assert float(loss) == pytest.approx(3.0 + 0.05 * 36.0)
-    assert np.isfinite(float(loss))
+def test_shard_batch_is_the_distributed_sampler():
+    batch = list(range(8))
+    assert shard_batch(batch, 0, 1) is batch
+    assert shard_batch(batch, 0, 2) == [0, 2, 4, 6] and shard_batch(batch, 1, 2) == [1, 3, 5, 7]
+    with pytest.raises(ValueError, match="a multiple of 3 .* got a list of 8"):
+        shard_batch(batch, 0, 3)
+    with pytest.raises(ValueError, match="got tuple"):
+        shard_batch((0, 1), 0, 2)
 
 
-def test_frame_windows_several_crops_from_one_group():
-    from smf_lite.training import FrameWindows
+@pytest.mark.slow
+def test_two_processes_under_torchrun_equal_one_with_the_same_global_batch(tmp_path):
+    """``torchrun --nproc_per_node=2 -m smf_lite train`` on tiny: the two processes end
+    with identical weights, equal to one process's with the same global batch (stage 2's
+    8 crops a step: 4 on each process)."""
+    import os
+    import subprocess
+    import sys
 
-    lengths = [10, 20, 30, 40]
-    batches = list(FrameWindows(lengths, window=4, batches=60, seed=0, crops_per_batch=3,
-                                groups=[0, 0, 1, 1]))
-    assert len(batches) == 60
-    for batch in batches:
-        assert len(batch) == 3
-        assert len({i // 2 for i, _, _ in batch}) == 1          # one group per batch
-        assert all(stop - start == 4 and 0 <= start and stop <= lengths[i]
-                   for i, start, stop in batch)
-    assert {i for b in batches for i, _, _ in b} == {0, 1, 2, 3}
-    with pytest.raises(ValueError, match="crops_per_batch"):
-        FrameWindows(lengths, crops_per_batch=0)
-    with pytest.raises(ValueError, match="groups"):
-        FrameWindows(lengths, crops_per_batch=2, groups=[0, 1])
+    from smf_lite.models import SMF
+
+    args = ["-m", "smf_lite", "train", "--preset", "tiny", "--kinetic-steps", "0",
+            "--deformation-steps", "4", "--quiet"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    two = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--standalone",
+                          "--nproc_per_node=2", *args, "--out", str(tmp_path / "two.pt")],
+                         check=False, capture_output=True, text=True, env=env, timeout=600)
+    assert two.returncode == 0, two.stderr[-3000:]
+    one = subprocess.run([sys.executable, *args, "--out", str(tmp_path / "one.pt")],
+                         check=False, capture_output=True, text=True, env=env, timeout=600)
+    assert one.returncode == 0, one.stderr[-3000:]
+    a, extra = SMF.load(tmp_path / "two.pt", return_extra=True)
+    b, extra_one = SMF.load(tmp_path / "one.pt", return_extra=True)
+    assert extra["processes"] == 2 and extra_one["processes"] == 1
+    assert extra["weight_spread_over_processes"] == 0.0  # both ranks: the same weights
+    for (name, x), y in zip(a.state_dict().items(), b.state_dict().values()):
+        torch.testing.assert_close(x, y, atol=2e-6, rtol=1e-5, msg=name)
+    # f_D's head starts at zero: four steps moved it (not a comparison of two fresh models)
+    assert a.deformation.head.weight.abs().max() > 1e-4

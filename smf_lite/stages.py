@@ -1,14 +1,4 @@
-"""A small, model-agnostic training loop, and the stages that use it.
-
-:class:`Trainer` knows nothing about the model: it receives a ``step_fn(model, batch)``
-that returns the loss (or ``(loss, logs)``), and an iterable of batches that it walks
-once per epoch. It keeps a loss history (``trainer.history``, a list of dicts ready for
-matplotlib: :func:`plot_history`), shows a ``tqdm.auto`` progress bar, calls callbacks
-after every step and epoch, writes a checkpoint every ``checkpoint_every`` steps and on
-an interruption (Ctrl-C), and resumes from the last checkpoint when started again with
-the same ``out_dir``.
-
-The stages of SMF (paper Sec. 3):
+"""SMF's three training stages (paper Sec. 3), each a step function run by the trainer.
 
 * stage 1, :func:`kinetic_code_stage`: the kinetic-code autoencoder alone (Eq. 6);
 * stage 2, :func:`deformation_stage`: the per-frame deformation f_D with the encoder
@@ -18,42 +8,46 @@ The stages of SMF (paper Sec. 3):
   dynamic part (what no per-frame function of the pose explains), or, as in the paper,
   everything end to end on the vertices (``target="vertices"``).
 
-:func:`train_smf` runs them in order with the budget of a :class:`TrainingPreset`.
+:func:`train_smf` runs them in order with the budget of a :class:`TrainingPreset` (one
+dataclass for all three stages; named presets in :data:`TRAINING_PRESETS`), stage 3 when
+asked for a correction. Each stage draws random *crops* of ``crop_frames`` consecutive
+frames; W means only the correction's window (``CorrectionConfig.window``).
 
-The stage helpers take *sequences* duck-typed: any object with ``keypoints`` (T, K, D)
-(and, for stage 2, ``vertices`` (T, n, 3), ``rest_vertices`` (n, 3), ``faces`` (m, 3)).
+The stages take *sequences* duck-typed: any object with ``keypoints`` (T, K, D)
+(and, for stages 2-3, ``vertices`` (T, n, 3), ``rest_vertices`` (n, 3), ``faces`` (m, 3)).
 ``data_tools`` sequences fit, but this module never imports ``data_tools``.
 """
 from __future__ import annotations
 
-import math
-import random
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
 
-from smf_lite.checkpoint import atomic_torch_save
+from smf_lite.trainer import Trainer, TrainerConfig
+
+if TYPE_CHECKING:
+    from smf_lite.models.deformation import MeshContext
+    from smf_lite.models.smf import MotionInputs
 
 __all__ = [
     "JACOBIAN_WEIGHT",
     "STAGE3_TARGETS",
     "TRAINING_PRESETS",
-    "Callback",
-    "CorrectionWindows",
-    "FrameWindows",
+    "CorrectionCrops",
+    "FrameCrops",
     "KeypointBatches",
-    "LambdaCallback",
-    "Trainer",
-    "TrainerConfig",
+    "PreparedSequence",
     "TrainingPreset",
     "deformation_stage",
     "dynamic_part_loss",
     "end_to_end_stage",
     "kinetic_code_stage",
-    "plot_history",
+    "prepare_sequences",
+    "train_correction",
     "train_on_crops",
     "train_smf",
     "vertex_jacobian_loss",
@@ -63,233 +57,10 @@ __all__ = [
 JACOBIAN_WEIGHT = 0.05  # alpha of the paper's loss: L = L_vertex + alpha * L_Jacobian (Eq. 11)
 
 
-@dataclass
-class TrainerConfig:
-    """Settings of one training run."""
-
-    max_steps: int = 1000           # optimiser steps in total (over all epochs)
-    lr: float = 1e-3                # Adam learning rate
-    weight_decay: float = 0.0       # Adam weight decay
-    cosine_decay: bool = True       # anneal the learning rate to lr_min with a cosine
-    lr_min: float = 1e-5            # final learning rate when cosine_decay
-    grad_clip: float | None = 1.0   # clip the gradient norm (None: off)
-    checkpoint_every: int = 200     # steps between checkpoints (needs out_dir)
-    out_dir: str | None = None      # where <name>_last.pt lives; None: no checkpoints
-    name: str = "train"             # file prefix and progress-bar label
-    resume: bool = True             # continue from out_dir/<name>_last.pt if present
-    seed: int = 0                   # seeds python, numpy and torch at the start of fit()
-    progress: bool = True           # show a tqdm.auto bar
-
-    def __post_init__(self):
-        if self.max_steps < 0:
-            raise ValueError(f"TrainerConfig.max_steps must be >= 0, got {self.max_steps}")
-        if self.lr <= 0:
-            raise ValueError(f"TrainerConfig.lr must be > 0, got {self.lr}")
-        if self.checkpoint_every < 1:
-            raise ValueError(
-                f"TrainerConfig.checkpoint_every must be >= 1, got {self.checkpoint_every}")
-
-
-class Callback:
-    """Hooks called by :class:`Trainer`; override the ones you need."""
-
-    def on_step_end(self, trainer: Trainer, step: int, logs: dict) -> None:
-        pass
-
-    def on_epoch_end(self, trainer: Trainer, epoch: int, logs: dict) -> None:
-        pass
-
-
-class LambdaCallback(Callback):
-    """A callback from plain functions: ``LambdaCallback(on_step_end=fn)``."""
-
-    def __init__(self, on_step_end=None, on_epoch_end=None):
-        self._step, self._epoch = on_step_end, on_epoch_end
-
-    def on_step_end(self, trainer, step, logs):
-        if self._step is not None:
-            self._step(trainer, step, logs)
-
-    def on_epoch_end(self, trainer, epoch, logs):
-        if self._epoch is not None:
-            self._epoch(trainer, epoch, logs)
-
-
-class Trainer:
-    """Generic loop: ``Trainer(config, model, step_fn, data).fit()``.
-
-    Parameters
-    ----------
-    config : TrainerConfig
-    model : torch.nn.Module
-    step_fn : callable
-        ``step_fn(model, batch) -> loss`` or ``-> (loss, logs)`` with ``logs`` a dict of
-        floats; ``loss`` is a scalar tensor to minimise.
-    data : iterable
-        Walked once per epoch (``iter(data)`` is called again for every epoch).
-    parameters : iterable of tensors, optional
-        What to optimise (default: the model's parameters that require grad).
-    callbacks : list of Callback
-    """
-
-    def __init__(self, config: TrainerConfig, model: torch.nn.Module, step_fn, data,
-                 parameters=None, callbacks=()):
-        if not isinstance(config, TrainerConfig):
-            raise TypeError(f"config must be a TrainerConfig, got {type(config).__name__}")
-        if not callable(step_fn):
-            raise TypeError(f"step_fn must be callable, got {type(step_fn).__name__}")
-        self.config, self.model, self.step_fn, self.data = config, model, step_fn, data
-        params = [p for p in (parameters if parameters is not None else model.parameters())
-                  if p.requires_grad]
-        if not params:
-            raise ValueError("Trainer got no parameters that require grad")
-        self.parameters = params
-        self.optimizer = torch.optim.Adam(params, lr=config.lr,
-                                          weight_decay=config.weight_decay)
-        self.callbacks = list(callbacks)
-        self.history: list[dict] = []
-        self.step = 0
-        self.epoch = 0
-        self.elapsed = 0.0  # seconds of training, accumulated over resumes
-
-    # ------------------------------------------------------------- checkpoints
-    @property
-    def checkpoint_path(self) -> Path | None:
-        if self.config.out_dir is None:
-            return None
-        return Path(self.config.out_dir) / f"{self.config.name}_last.pt"
-
-    def save(self, path=None) -> Path:
-        """Write model, optimiser, step, history and RNG states (atomically)."""
-        path = Path(path) if path is not None else self.checkpoint_path
-        if path is None:
-            raise ValueError("no path given and TrainerConfig.out_dir is None")
-        state = {
-            "trainer_config": asdict(self.config),
-            "model": self.model.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "step": self.step, "epoch": self.epoch, "elapsed": self.elapsed,
-            "history": self.history,
-            "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                    "python": random.getstate()},
-        }
-        return atomic_torch_save(state, path)
-
-    def load(self, path) -> None:
-        """Restore a state written by :meth:`save`."""
-        state = torch.load(path, map_location="cpu", weights_only=False)
-        self.model.load_state_dict(state["model"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.step, self.epoch = state["step"], state["epoch"]
-        self.elapsed = state.get("elapsed", 0.0)
-        self.history = list(state["history"])
-        torch.set_rng_state(state["rng"]["torch"])
-        np.random.set_state(state["rng"]["numpy"])
-        random.setstate(state["rng"]["python"])
-
-    # ------------------------------------------------------------- the loop
-    def _lr(self) -> float:
-        c = self.config
-        if not c.cosine_decay or c.max_steps <= 1:
-            return c.lr
-        frac = min(self.step / (c.max_steps - 1), 1.0)
-        return c.lr_min + 0.5 * (c.lr - c.lr_min) * (1 + math.cos(math.pi * frac))
-
-    def fit(self) -> list[dict]:
-        """Train until ``max_steps``; returns the history (one dict per step)."""
-        c = self.config
-        random.seed(c.seed)
-        np.random.seed(c.seed)
-        torch.manual_seed(c.seed)
-        path = self.checkpoint_path
-        if c.resume and path is not None and path.is_file() and self.step == 0:
-            self.load(path)
-        if self.step >= c.max_steps:
-            return self.history
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=c.max_steps, initial=self.step, desc=c.name, disable=not c.progress,
-                   leave=True)
-        self.model.train()
-        try:
-            while self.step < c.max_steps:
-                epoch_losses = []
-                n_batches = 0
-                for batch in self.data:
-                    if self.step >= c.max_steps:
-                        break
-                    logs = self._one_step(batch)
-                    n_batches += 1
-                    epoch_losses.append(logs["loss"])
-                    bar.update(1)
-                    bar.set_postfix(loss=f"{logs['loss']:.4g}")
-                    for cb in self.callbacks:
-                        cb.on_step_end(self, self.step, logs)
-                    if path is not None and self.step % c.checkpoint_every == 0:
-                        self.save()
-                if n_batches == 0:
-                    raise ValueError("data yielded no batches")
-                self.epoch += 1
-                epoch_logs = {"epoch": self.epoch, "loss": float(np.mean(epoch_losses))}
-                for cb in self.callbacks:
-                    cb.on_epoch_end(self, self.epoch, epoch_logs)
-        except KeyboardInterrupt:
-            if path is not None:
-                self.save()
-            raise
-        finally:
-            bar.close()
-        if path is not None:
-            self.save()
-        self.model.eval()
-        return self.history
-
-    def _one_step(self, batch) -> dict:
-        t0 = time.perf_counter()
-        for group in self.optimizer.param_groups:
-            group["lr"] = self._lr()
-        out = self.step_fn(self.model, batch)
-        loss, extra = (out if isinstance(out, tuple) else (out, {}))
-        if not torch.isfinite(loss):
-            raise FloatingPointError(f"loss became {loss.item()} at step {self.step}")
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if self.config.grad_clip is not None:
-            torch.nn.utils.clip_grad_norm_(self.parameters, self.config.grad_clip)
-        self.optimizer.step()
-        self.step += 1
-        self.elapsed += time.perf_counter() - t0
-        logs = {"step": self.step, "epoch": self.epoch, "loss": float(loss.detach()),
-                "lr": self.optimizer.param_groups[0]["lr"]}
-        logs.update({k: float(v) for k, v in extra.items()})
-        self.history.append(logs)
-        return logs
-
-
-def plot_history(history, keys=("loss",), ax=None, log=True, smooth: int = 1):
-    """Plot logged values against the step with matplotlib; returns the axes."""
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6, 3.5))
-    steps = np.array([h["step"] for h in history])
-    for key in keys:
-        y = np.array([h.get(key, np.nan) for h in history], dtype=float)
-        if smooth > 1 and len(y) >= smooth:
-            y = np.convolve(y, np.ones(smooth) / smooth, mode="valid")
-            ax.plot(steps[smooth - 1:], y, label=key)
-        else:
-            ax.plot(steps, y, label=key)
-    if log:
-        ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.legend()
-    return ax
-
-
 # ====================================================================== data
 class KeypointBatches:
-    """Random padded batches of keypoint crops, for stage 1 (one epoch = ``batches``).
+    """Random batches of keypoint crops, for stage 1 (one epoch = ``batches``): each a
+    list of ``batch_size`` (L_i, K, D) tensors, padded by the step.
 
     Parameters
     ----------
@@ -314,8 +85,6 @@ class KeypointBatches:
         self.rng = np.random.default_rng(seed)
 
     def __iter__(self):
-        from smf_lite.models.kinetic_codes import pad_sequences
-
         for _ in range(self.batches):
             crops = []
             for i in self.rng.integers(0, len(self.seqs), self.batch_size):
@@ -324,7 +93,7 @@ class KeypointBatches:
                 L = int(self.rng.integers(min(self.min_len, T), min(self.max_len, T) + 1))
                 start = int(self.rng.integers(0, T - L + 1))
                 crops.append(s[start:start + L])
-            yield pad_sequences(crops)
+            yield crops
 
 
 def kinetic_code_stage(autoencoder, keypoint_sequences, config: TrainerConfig,
@@ -342,7 +111,9 @@ def kinetic_code_stage(autoencoder, keypoint_sequences, config: TrainerConfig,
                            batches=max(1, min(100, config.max_steps)), seed=config.seed)
 
     def step_fn(model, batch):
-        kp, lengths = batch
+        from smf_lite.models.kinetic_codes import pad_sequences
+
+        kp, lengths = pad_sequences(batch)
         return model.loss(kp, lengths=lengths)
 
     trainer = Trainer(config, autoencoder, step_fn, data, callbacks=callbacks)
@@ -362,11 +133,12 @@ def vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight: float = JACOBIAN_WEI
     return loss, {"vertex": float(l_vertex.detach()), "jacobian": float(l_jac.detach())}
 
 
-class FrameWindows:
-    """Random windows of frames from mesh sequences, for stage 2 and 3.
+class FrameCrops:
+    """Random crops of frames from mesh sequences, for stage 2 and 3.
 
-    Each crop is ``(sequence_index, start, stop)``: one sequence, ``window`` consecutive
-    frames (the whole sequence if shorter). With probability ``p_start`` a window starts
+    Each crop is ``(sequence_index, start, stop)``: one sequence, ``crop_frames``
+    consecutive frames (the whole sequence if shorter). With probability ``p_start`` a
+    crop starts
     at frame 0 (the test-time situation for the temporal correction, whose state is zero
     at a sequence's first frame), else anywhere. A batch is one crop, or with
     ``crops_per_batch`` c > 1 a list of c crops from c random sequences (more motions per
@@ -375,7 +147,7 @@ class FrameWindows:
     time-independent work. One epoch = ``batches`` batches.
     """
 
-    def __init__(self, lengths, window=16, batches=50, seed=0, p_start: float = 0.0,
+    def __init__(self, lengths, crop_frames=16, batches=50, seed=0, p_start: float = 0.0,
                  crops_per_batch: int = 1, groups=None):
         if len(lengths) == 0:
             raise ValueError(f"{type(self).__name__} needs at least one sequence")
@@ -384,7 +156,10 @@ class FrameWindows:
         if not isinstance(crops_per_batch, int) or crops_per_batch < 1:
             raise ValueError(f"crops_per_batch must be a positive int, got {crops_per_batch!r}")
         self.lengths = [int(t) for t in lengths]
-        self.window, self.batches, self.p_start = window, int(batches), float(p_start)
+        if not isinstance(crop_frames, int) or crop_frames < 1:
+            raise ValueError(f"crop_frames must be a positive int, got {crop_frames!r}")
+        self.crop_frames, self.batches = crop_frames, int(batches)
+        self.p_start = float(p_start)
         self.crops_per_batch = crops_per_batch
         if groups is not None and len(groups) != len(self.lengths):
             raise ValueError(f"groups has {len(groups)} entries for {len(self.lengths)} "
@@ -396,10 +171,10 @@ class FrameWindows:
     def _crop(self, pool=None):
         i = int(self.rng.integers(0, len(self.lengths)) if pool is None else self.rng.choice(pool))
         T = self.lengths[i]
-        W = min(self.window, T)
+        n = min(self.crop_frames, T)
         at_zero = self.p_start > 0 and self.rng.random() < self.p_start
-        start = 0 if at_zero else int(self.rng.integers(0, T - W + 1))
-        return i, start, start + W
+        start = 0 if at_zero else int(self.rng.integers(0, T - n + 1))
+        return i, start, start + n
 
     def __iter__(self):
         for _ in range(self.batches):
@@ -411,7 +186,52 @@ class FrameWindows:
                 yield [self._crop(pool) for _ in range(self.crops_per_batch)]
 
 
-def deformation_stage(model, sequences, config: TrainerConfig, window=16,
+@dataclass
+class PreparedSequence:
+    """One training sequence with everything time-independent precomputed (stages 2-3)."""
+
+    ctx: MeshContext
+    motion: MotionInputs          # frozen encoder: the codes do not change during training
+    vertices: torch.Tensor        # (T, n, 3) ground truth
+    skinned: torch.Tensor | None = None    # (T, n, 3) the same motion without soft tissue
+
+    @property
+    def n_frames(self) -> int:
+        return self.motion.n_frames
+
+
+@torch.no_grad()
+def prepare_sequences(model, sequences, contexts: dict | None = None) -> list[PreparedSequence]:
+    """Stages 2-3 precompute, per rest mesh, the SMF model's mesh context (shared by the
+    sequences of one body) and, per sequence, its motion inputs (the codes of the frozen
+    encoder), checking each sequence's arrays once."""
+    contexts = {} if contexts is None else contexts
+    out = []
+    for seq in sequences:
+        rest = np.asarray(seq.rest_vertices, dtype=np.float64)
+        faces = np.asarray(seq.faces, dtype=np.int64)
+        key = (getattr(seq, "body", None), rest.shape, faces.shape,
+               hash(rest.tobytes()), hash(faces.tobytes()))
+        if key not in contexts:
+            contexts[key] = model.prepare(rest, faces)
+        ctx = contexts[key]
+        kp = model.check_keypoints(np.asarray(seq.keypoints if model.config.keypoint_dim == 3
+                                              else seq.keypoints_2d, dtype=np.float32))
+        X = torch.as_tensor(np.asarray(seq.vertices, dtype=np.float32))
+        if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != kp.shape[0]:
+            raise ValueError(f"sequence vertices {tuple(X.shape)} do not match "
+                             f"{kp.shape[0]} frames of a {ctx.n_vertices}-vertex mesh")
+        skinned = getattr(seq, "skinned_vertices", None)
+        if skinned is not None:
+            skinned = torch.as_tensor(np.asarray(skinned, dtype=np.float32))
+            if skinned.shape != X.shape:
+                raise ValueError(f"sequence skinned_vertices {tuple(skinned.shape)} do not "
+                                 f"match its vertices {tuple(X.shape)}")
+        out.append(PreparedSequence(ctx, model.motion_inputs(kp), X, skinned))
+    return out
+
+
+def deformation_stage(model, sequences, config: TrainerConfig, crop_frames=16,
                       jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(),
                       crops_per_batch: int = 1, same_mesh: bool = False):
     """Stage 2: train f_D (and the per-face PointNet) with the encoder frozen.
@@ -422,9 +242,9 @@ def deformation_stage(model, sequences, config: TrainerConfig, window=16,
     Returns the :class:`Trainer`.
     """
     model.freeze_kinetic_codes()
-    prepared = model.prepare_training_sequences(sequences)
+    prepared = prepare_sequences(model, sequences)
     meshes = {id(p.ctx): k for k, p in enumerate(prepared)}
-    data = FrameWindows([p.n_frames for p in prepared], window=window,
+    data = FrameCrops([p.n_frames for p in prepared], crop_frames=crop_frames,
                         batches=max(1, min(100, config.max_steps)), seed=config.seed,
                         crops_per_batch=crops_per_batch,
                         groups=[meshes[id(p.ctx)] for p in prepared] if same_mesh else None)
@@ -468,19 +288,19 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
 # ====================================================================== stage 3
 
 
-class CorrectionWindows(FrameWindows):
-    """Random crops of ``frames`` consecutive frames (several windows), for stage 3.
+class CorrectionCrops(FrameCrops):
+    """Random crops of ``crop_frames`` consecutive frames (several windows), for stage 3.
 
     A crop starts at frame 0 with probability ``p_start`` (the test-time situation: the
     corrective state is zero at the sequence's first frame), else anywhere. Each batch is
-    ``(sequence_index, start, stop)``; one epoch = ``batches`` crops.
+    ``(sequence_index, start, stop)``, or with ``crops_per_batch`` > 1 a list of crops;
+    one epoch = ``batches`` batches.
     """
 
-    def __init__(self, lengths, frames: int, batches: int = 50, p_start: float = 0.5, seed=0):
-        if not isinstance(frames, int) or frames < 1:
-            raise ValueError(f"frames must be a positive int, got {frames!r}")
-        super().__init__(lengths, window=frames, batches=batches, seed=seed, p_start=p_start)
-        self.frames = frames
+    def __init__(self, lengths, crop_frames: int, batches: int = 50, p_start: float = 0.5,
+                 seed=0, crops_per_batch: int = 1):
+        super().__init__(lengths, crop_frames=crop_frames, batches=batches, seed=seed,
+                         p_start=p_start, crops_per_batch=crops_per_batch)
 
 
 STAGE3_TARGETS = ("dynamic_part", "vertices")
@@ -532,13 +352,13 @@ ground truth's Jacobian difference is dominated by face-level strain that no smo
 displacement has (on one jump, fitting it raised the vertex error), so it is left out."""
 
 
-def end_to_end_stage(model, sequences, config: TrainerConfig, frames: int = 64,
+def end_to_end_stage(model, sequences, config: TrainerConfig, crop_frames: int | None = None,
                      jacobian_weight: float | None = None, callbacks=(), prepared=None,
-                     target: str = "dynamic_part"):
+                     target: str = "dynamic_part", crops_per_batch: int = 1):
     """Stage 3: the temporal correction on crops of several windows.
 
     The kinetic codes stay frozen. Each step runs f_D, the temporal correction and the
-    Poisson solve on a crop of ``frames`` consecutive frames of one sequence (a few
+    Poisson solve on a crop of ``crop_frames`` consecutive frames of one sequence (a few
     windows, so the correction sees a previous window).
 
     ``target="dynamic_part"`` (default): f_D stays frozen too (the per-frame twin is the
@@ -556,10 +376,13 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, frames: int = 64,
     sequences : list of sequences (``vertices``, ``faces``, ``rest_vertices``,
         ``keypoints`` / ``keypoints_2d``)
     config : TrainerConfig
-    frames : int
-        Crop length (e.g. 2 windows of ``model.config.correction.window`` frames).
+    crop_frames : int, optional
+        Crop length; default two windows, 2 W (``model.config.correction.window``).
     prepared : list of PreparedSequence, optional
-        Reuse what :meth:`SMF.prepare_training_sequences` returned.
+        Reuse what :func:`prepare_sequences` returned.
+    crops_per_batch : int
+        Crops per step (their losses averaged; a multiple of the number of processes
+        when several train together).
 
     Returns
     -------
@@ -571,9 +394,12 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, frames: int = 64,
         jacobian_weight = DYNAMIC_JACOBIAN_WEIGHT if target == "dynamic_part" else JACOBIAN_WEIGHT
     model.freeze_kinetic_codes()
     if prepared is None:
-        prepared = model.prepare_training_sequences(sequences)
-    data = CorrectionWindows([p.n_frames for p in prepared], frames=frames,
-                             batches=max(1, min(100, config.max_steps)), seed=config.seed)
+        prepared = prepare_sequences(model, sequences)
+    if crop_frames is None:
+        crop_frames = 2 * (model.config.correction or _default_correction()).window
+    data = CorrectionCrops([p.n_frames for p in prepared], crop_frames=crop_frames,
+                           batches=max(1, min(100, config.max_steps)), seed=config.seed,
+                           crops_per_batch=crops_per_batch)
     if target == "vertices":
         return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
     if model.correction is None:
@@ -583,10 +409,17 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, frames: int = 64,
         p.requires_grad_(False)
 
     def step_fn(m, batch):
-        i, start, stop = batch
-        with torch.no_grad():
-            face_term = m.deformation.face_term(prepared[i].ctx)
-        return dynamic_part_loss(m, prepared[i], start, stop, face_term, jacobian_weight)
+        crops = [batch] if isinstance(batch[0], int) else batch
+        losses, logs = [], []
+        for i, start, stop in crops:
+            with torch.no_grad():
+                face_term = m.deformation.face_term(prepared[i].ctx)
+            loss, log = dynamic_part_loss(m, prepared[i], start, stop, face_term,
+                                          jacobian_weight)
+            losses.append(loss)
+            logs.append(log)
+        return (sum(losses) / len(crops),
+                {k: float(np.mean([g[k] for g in logs])) for k in logs[0]})
 
     trainer = Trainer(config, model, step_fn, data,
                       parameters=list(model.correction.parameters()), callbacks=callbacks)
@@ -601,7 +434,7 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, frames: int = 64,
 # ====================================================================== presets, pipeline
 @dataclass
 class TrainingPreset:
-    """How long and on what windows each stage trains (named instances below)."""
+    """How long and on what crops each stage trains (named instances below)."""
 
     name: str
     kinetic_steps: int = 600       # stage 1 optimiser steps
@@ -610,20 +443,29 @@ class TrainingPreset:
     kinetic_max_len: int = 128     # longest stage-1 crop
     deformation_steps: int = 1500  # stage 2 optimiser steps
     deformation_lr: float = 2e-3
-    window: int = 16               # frames per stage-2 crop
+    deformation_crop_frames: int = 16  # frames per stage-2 crop
     crops_per_batch: int = 1       # stage-2 crops (from random sequences) per step
     same_mesh: bool = False        # the crops of a step come from one body (shared work)
     correction_steps: int = 300    # stage 3 optimiser steps (models with a correction)
     correction_lr: float = 3e-3
-    correction_frames: int = 64    # frames per stage-3 crop: two windows of W = 32
+    correction_crop_frames: int | None = None  # frames per stage-3 crop (None: two
+    # windows, 2 W of the model's correction)
+    correction_crops_per_batch: int = 1  # stage-3 crops per step
     correction_target: str = "dynamic_part"  # what stage 3 fits (see end_to_end_stage)
 
 
 TRAINING_PRESETS = {
-    "tiny": TrainingPreset("tiny", kinetic_steps=150, deformation_steps=150, window=1,
+    "tiny": TrainingPreset("tiny", kinetic_steps=150, deformation_steps=150,
+                           deformation_crop_frames=1,
                            crops_per_batch=8, same_mesh=True),
-    "small": TrainingPreset("small", kinetic_steps=1500, deformation_steps=4000, window=1,
+    "small": TrainingPreset("small", kinetic_steps=1500, deformation_steps=4000,
+                            deformation_crop_frames=1,
                             crops_per_batch=8, same_mesh=True, deformation_lr=3e-3),
+    # small's recipe with twice the steps for the larger dataset; not trained here (one
+    # 2-core machine): a starting point for several processes or machines (README)
+    "full": TrainingPreset("full", kinetic_steps=3000, deformation_steps=8000,
+                           deformation_crop_frames=1,
+                           crops_per_batch=8, same_mesh=True, deformation_lr=3e-3),
 }
 
 
@@ -658,7 +500,8 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
         model, sequences,
         TrainerConfig(max_steps=preset.deformation_steps, lr=preset.deformation_lr,
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
-        window=preset.window, callbacks=callbacks, crops_per_batch=preset.crops_per_batch,
+        crop_frames=preset.deformation_crop_frames, callbacks=callbacks,
+        crops_per_batch=preset.crops_per_batch,
         same_mesh=preset.same_mesh)
     tc = None
     if correction:
@@ -684,9 +527,16 @@ def train_correction(model, train_sequences, preset: TrainingPreset, out_dir=Non
         TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
                       out_dir=out_dir, name="stage3_correction", progress=progress,
                       seed=seed),
-        frames=preset.correction_frames, callbacks=callbacks, target=preset.correction_target)
+        crop_frames=preset.correction_crop_frames, callbacks=callbacks,
+        target=preset.correction_target, crops_per_batch=preset.correction_crops_per_batch)
     model.eval()
     return model, trainer
+
+
+def _default_correction():
+    from smf_lite.models.correction import CorrectionConfig
+
+    return CorrectionConfig()
 
 
 def with_correction(model, correction=None):

@@ -1,0 +1,34 @@
+"""SMF's training stages: the paper's loss and the crops they draw (stage 3 is tested in
+test_ablations.py, beside the methods that use it)."""
+import numpy as np
+import pytest
+import torch
+
+from smf_lite.stages import FrameCrops, vertex_jacobian_loss
+
+
+def test_vertex_jacobian_loss_is_the_papers_weighted_sum():
+    X, Xg = torch.zeros(2, 5, 3), torch.ones(2, 5, 3)
+    J, Jg = torch.zeros(2, 4, 3, 3), torch.full((2, 4, 3, 3), 2.0)
+    loss, logs = vertex_jacobian_loss(X, Xg, J, Jg)
+    assert logs["vertex"] == pytest.approx(3.0)       # sum over xyz, mean over vertices
+    assert logs["jacobian"] == pytest.approx(36.0)    # 9 entries * 4
+    assert float(loss) == pytest.approx(3.0 + 0.05 * 36.0)
+    assert np.isfinite(float(loss))
+
+
+def test_frame_crops_several_from_one_group():
+    lengths = [10, 20, 30, 40]
+    batches = list(FrameCrops(lengths, crop_frames=4, batches=60, seed=0, crops_per_batch=3,
+                              groups=[0, 0, 1, 1]))
+    assert len(batches) == 60
+    for batch in batches:
+        assert len(batch) == 3
+        assert len({i // 2 for i, _, _ in batch}) == 1          # one group per batch
+        assert all(stop - start == 4 and 0 <= start and stop <= lengths[i]
+                   for i, start, stop in batch)
+    assert {i for b in batches for i, _, _ in b} == {0, 1, 2, 3}
+    with pytest.raises(ValueError, match="crops_per_batch"):
+        FrameCrops(lengths, crops_per_batch=0)
+    with pytest.raises(ValueError, match="groups"):
+        FrameCrops(lengths, crops_per_batch=2, groups=[0, 1])
