@@ -18,8 +18,8 @@ Files are written atomically (a temporary file in the same folder, then ``os.rep
 so an interrupted save never leaves a half-written checkpoint behind.
 
 Format 1 (before the configs had one place per value) stored the keypoint layout twice and
-copies of it in the parts' configs; :func:`upgrade_checkpoint` rewrites such a file as
-format 2 with the same weights (``python -m smf_lite.checkpoint OLD.pt NEW.pt``).
+copies of it in the parts' configs; :func:`smf_lite.upgrade.upgrade_checkpoint` rewrites
+such a file as format 2 with the same weights (``python -m smf_lite.upgrade OLD.pt NEW.pt``).
 """
 from __future__ import annotations
 
@@ -37,7 +37,6 @@ __all__ = [
     "load_checkpoint",
     "save_checkpoint",
     "shipped_checkpoint",
-    "upgrade_checkpoint",
 ]
 
 FORMAT = "smf_lite.checkpoint/2"
@@ -123,7 +122,7 @@ def load_checkpoint(path, *, n_keypoints: int | None = None, keypoint_dim: int |
         raise ValueError(f"could not read checkpoint {path}: {exc}") from exc
     if isinstance(payload, dict) and payload.get("format") == FORMAT_1:
         raise ValueError(f"{path} is a format-1 checkpoint (an older smf_lite); rewrite it "
-                         f"with `python -m smf_lite.checkpoint {path} NEW.pt`")
+                         f"with `python -m smf_lite.upgrade {path} NEW.pt`")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(f"{path} is not an smf_lite checkpoint (format {FORMAT!r} expected, "
@@ -184,56 +183,3 @@ def shipped_checkpoint(name: str = "smf_small") -> Path:
         have = sorted(p.stem for p in ASSETS.glob("*.pt")) if ASSETS.is_dir() else []
         raise FileNotFoundError(f"no shipped checkpoint {name!r} in {ASSETS} (have: {have})")
     return path
-
-
-def upgrade_checkpoint(src, dst) -> Path:
-    """Rewrite a format-1 checkpoint as format 2, with the same weights (atomically).
-
-    The keypoint layout is kept once (in the config); the copies of it in the parts'
-    configs and the speed-only switches (``chunk_frames``, the correction's
-    ``fold_projection`` and ``integrator``) are dropped, and ``canonical_rotation``
-    moves into the kinetic codes' config. A file older than one of today's fields cannot
-    say how it was trained on it: retrain it (``python -m smf_lite train``)."""
-    src = Path(src)
-    payload = torch.load(src, map_location="cpu", weights_only=True)
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT_1:
-        got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
-        raise ValueError(f"{src}: format {FORMAT_1!r} expected, got {got!r}")
-    config = {k: (dict(v) if isinstance(v, dict) else v) for k, v in payload["config"].items()}
-    layout = payload["keypoints"]
-    config.update(n_keypoints=layout["n_keypoints"], keypoint_dim=layout["keypoint_dim"],
-                  keypoint_names=layout["names"])
-    kinetic, deformation = config.get("kinetic") or {}, config.get("deformation") or {}
-    for name in ("n_keypoints", "keypoint_dim"):
-        kinetic.pop(name, None)
-    for name in ("code_size", "keypoint_dim", "use_kinetic_codes"):
-        deformation.pop(name, None)
-    kinetic["canonical_rotation"] = bool(config.pop("canonical_rotation", True)
-                                         and kinetic.get("canonical_rotation", True))
-    config.pop("chunk_frames", None)
-    for name in ("fold_projection", "integrator"):  # speed only: arguments of the module now
-        (config.get("correction") or {}).pop(name, None)
-    if not config.get("use_correction"):
-        config["correction"] = None
-    from smf_lite.models import SMF, SMFConfig  # checks the config and the weights
-
-    try:
-        SMF(SMFConfig.from_dict(config)).load_state_dict(payload["state_dict"])
-    except (TypeError, ValueError, KeyError, RuntimeError) as exc:
-        raise ValueError(f"{src} predates today's model fields and cannot be upgraded "
-                         f"({str(exc).splitlines()[0]}); retrain it with "
-                         f"`python -m smf_lite train`") from exc
-    out = {**{k: v for k, v in payload.items() if k != "keypoints"}, "format": FORMAT,
-           "config": config}
-    return atomic_torch_save(out, dst)
-
-
-if __name__ == "__main__":
-    import sys
-
-    if len(sys.argv) != 3:
-        sys.exit("usage: python -m smf_lite.checkpoint OLD.pt NEW.pt  (format 1 -> 2)")
-    try:
-        print(f"wrote {upgrade_checkpoint(sys.argv[1], sys.argv[2])}")
-    except (OSError, ValueError) as exc:
-        sys.exit(f"python -m smf_lite.checkpoint: error: {exc}")

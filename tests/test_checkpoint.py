@@ -72,11 +72,11 @@ def _format_1(path, config_edit=None):
 
 
 def test_a_format_1_file_is_refused_with_the_fix_and_upgrades(tmp_path):
-    from smf_lite.checkpoint import upgrade_checkpoint
     from smf_lite.models import SMF
+    from smf_lite.upgrade import upgrade_checkpoint
 
     old = _format_1(tmp_path / "old.pt")
-    with pytest.raises(ValueError, match=r"format-1 checkpoint .*`python -m smf_lite.checkpoint .* NEW.pt`"):
+    with pytest.raises(ValueError, match=r"format-1 checkpoint .*`python -m smf_lite.upgrade .* NEW.pt`"):
         SMF.load(tmp_path / "old.pt")
     upgrade_checkpoint(tmp_path / "old.pt", tmp_path / "new.pt")
     new, extra = SMF.load(tmp_path / "new.pt", return_extra=True)
@@ -87,7 +87,7 @@ def test_a_format_1_file_is_refused_with_the_fix_and_upgrades(tmp_path):
 
 
 def test_a_format_1_file_older_than_a_field_is_not_guessed(tmp_path):
-    from smf_lite.checkpoint import upgrade_checkpoint
+    from smf_lite.upgrade import upgrade_checkpoint
 
     _format_1(tmp_path / "old.pt", lambda c: c["deformation"].update(hidden_size=3))
     with pytest.raises(ValueError, match="cannot be upgraded .* retrain"):
