@@ -31,7 +31,7 @@ from smf_lite.trainer import Trainer, TrainerConfig
 
 if TYPE_CHECKING:
     from smf_lite.models.deformation import MeshContext
-    from smf_lite.models.smf import MotionInputs
+    from smf_lite.models.inputs import MotionInputs
 
 __all__ = [
     "JACOBIAN_WEIGHT",

@@ -1,11 +1,14 @@
 """The learned parts of SMF: kinetic codes, per-frame deformation, the assembled model.
 
-(The temporal correction lives in :mod:`smf_lite.models.correction`.)
+(The temporal correction lives in :mod:`smf_lite.models.correction`, the configuration in
+:mod:`smf_lite.models.config`, what the model reads of the keypoints in
+:mod:`smf_lite.models.inputs`.)
 """
 from .config import SMFConfig
 from .deformation import DeformationConfig, DeformationNet, MeshContext, prepare_mesh
+from .inputs import MotionInputs
 from .kinetic_codes import KineticAutoencoder, KineticCodeConfig, keypoint_displacements
-from .smf import SMF, MotionInputs
+from .smf import SMF
 
 __all__ = [
     "SMF",

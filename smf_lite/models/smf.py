@@ -34,8 +34,6 @@ Shapes: T frames, K keypoints, D = 2 or 3, n vertices, m faces.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from torch import nn
@@ -50,38 +48,14 @@ from .deformation import (
     area_weighted_centroid,
     prepare_mesh,
 )
+from .inputs import MotionInputs, check_keypoints
 from .kinetic_codes import KineticAutoencoder
 
-__all__ = ["CHUNK_FRAMES", "SMF", "MotionInputs", "SMFConfig"]
+__all__ = ["CHUNK_FRAMES", "SMF", "SMFConfig"]
 
 CHUNK_FRAMES = 32
 """Frames per f_D call (:meth:`SMF.posed_jacobians`): bounds memory on long clips; the
 result does not depend on it."""
-
-
-@dataclass
-class MotionInputs:
-    """What f_D and the correction read of a (T, K, D) keypoint sequence, computed once.
-
-    :meth:`SMF.motion_inputs` makes it from whole sequences; :meth:`crop` keeps frames
-    [start, stop) and still carries what was computed over the whole sequence (frame 0's
-    context in ``frame_inputs``, the acceleration at the crop's borders).
-    """
-
-    keypoints: torch.Tensor          # (T, K, D)
-    frame_inputs: torch.Tensor       # (T, frame_dim): codes (or raw displacements) + context
-    centroid_motion: torch.Tensor    # (T, D), (c_k - c_0) / scale, turned by R_k^T
-    rotations: torch.Tensor | None   # (T, 3, 3) R_k canonical -> world, or None (switched off)
-    acceleration: torch.Tensor       # (T, K, D) the keypoints' acceleration (`acceleration`)
-
-    @property
-    def n_frames(self) -> int:
-        return int(self.keypoints.shape[0])
-
-    def crop(self, start: int, stop: int) -> MotionInputs:
-        return MotionInputs(*(None if x is None else x[start:stop]
-                              for x in (self.keypoints, self.frame_inputs, self.centroid_motion,
-                                        self.rotations, self.acceleration)))
 
 
 class SMF(nn.Module):
@@ -118,32 +92,9 @@ class SMF(nn.Module):
         return prepare_mesh(rest_vertices, faces, self.config.deformation)
 
     def check_keypoints(self, keypoints, name: str = "keypoints") -> torch.Tensor:
-        """(T, K, D) array/tensor -> float32 tensor, or a ValueError saying what is wrong."""
-        if isinstance(keypoints, np.ndarray):
-            keypoints = torch.from_numpy(np.ascontiguousarray(keypoints))
-        if not isinstance(keypoints, torch.Tensor):
-            raise TypeError(f"{name} must be a numpy array or torch tensor, got "
-                            f"{type(keypoints).__name__}")
-        K, D = self.config.n_keypoints, self.config.keypoint_dim
-        if keypoints.dim() != 3:
-            raise ValueError(f"{name} should have shape (T, K, D) = (T, {K}, {D}), got "
-                             f"{tuple(keypoints.shape)}")
-        T, k, d = keypoints.shape
-        if k != K:
-            raise ValueError(f"{name} has K = {k} keypoints per frame, but this model was "
-                             f"trained with K = {K} (order: {self.config.keypoint_names})")
-        if d != D:
-            raise ValueError(f"{name} has D = {d} values per keypoint, but this model was "
-                             f"trained with D = {D}")
-        if T < 1:
-            raise ValueError(f"{name} has no frames (shape {tuple(keypoints.shape)})")
-        if not keypoints.is_floating_point():
-            raise TypeError(f"{name} must be floating point, got {keypoints.dtype}")
-        if not torch.isfinite(keypoints).all():
-            bad = (~torch.isfinite(keypoints)).nonzero()[0].tolist()
-            raise ValueError(f"{name} contains NaN or inf (first at frame {bad[0]}, "
-                             f"keypoint {bad[1]})")
-        return keypoints.to(torch.float32)
+        """(T, K, D) array/tensor -> float32 tensor, or an error saying what is wrong."""
+        c = self.config
+        return check_keypoints(keypoints, c.n_keypoints, c.keypoint_dim, c.keypoint_names, name)
 
     def motion_inputs(self, keypoints: torch.Tensor) -> MotionInputs:
         """Everything f_D and the correction read of validated (T, K, D) keypoints.
