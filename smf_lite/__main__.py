@@ -86,8 +86,10 @@ def _process_group() -> tuple[int, int]:
         return 0, 1
     import torch.distributed as dist
 
-    if not dist.is_initialized():
-        dist.init_process_group("gloo")
+    if not dist.is_initialized():  # rank 0 may first build a dataset: a long timeout
+        import datetime
+
+        dist.init_process_group("gloo", timeout=datetime.timedelta(hours=3))
     return dist.get_rank(), world
 
 
@@ -146,6 +148,10 @@ def run_train(args) -> Path:
         preset = dataclasses.replace(preset, correction_steps=args.correction_steps)
     if world > 1 and preset.correction_crops_per_batch % world:  # one stage-3 crop each
         preset = dataclasses.replace(preset, correction_crops_per_batch=world)
+    if world > 1 and (preset.kinetic_batch % world or preset.crops_per_batch % world):
+        raise ValueError(f"{world} processes: each step's {preset.kinetic_batch} stage-1 "
+                         f"sequences and {preset.crops_per_batch} stage-2 crops must split "
+                         f"evenly; use a number of processes that divides both")
     if args.correction and train[0].skinned_vertices is None:
         raise ValueError(f"--correction: the dataset at {dataset.root} has no skinned_vertices "
                          "(it was built with --dynamics none); stage 3 learns the dynamic part")

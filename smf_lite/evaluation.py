@@ -111,6 +111,9 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices,
     F = np.asarray(faces)
     V0 = np.asarray(rest_vertices, dtype=np.float64)
     G = _jacobian_operator(V0, F)
+    if X.shape[1] != G.n_vertices:
+        raise ValueError(f"predicted has {X.shape[1]} vertices per frame, but the rest mesh "
+                         f"has {G.n_vertices}")
     J, J_gt = G(X), G(X_gt)
     out = {
         "L2-V": metrics.l2_v(X, X_gt, scale=SCALE),

@@ -215,19 +215,19 @@ def prepare_sequences(model, sequences, contexts: dict | None = None) -> list[Pr
         if key not in contexts:
             contexts[key] = model.prepare(rest, faces)
         ctx = contexts[key]
-        kp = model.check_keypoints(np.asarray(seq.keypoints if model.config.keypoint_dim == 3
-                                              else seq.keypoints_2d, dtype=np.float32))
+        motion = model.motion_inputs(np.asarray(seq.keypoints if model.config.keypoint_dim == 3
+                                                else seq.keypoints_2d, dtype=np.float32))
         X = torch.as_tensor(np.asarray(seq.vertices, dtype=np.float32))
-        if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != kp.shape[0]:
+        if X.shape[1:] != (ctx.n_vertices, 3) or X.shape[0] != motion.n_frames:
             raise ValueError(f"sequence vertices {tuple(X.shape)} do not match "
-                             f"{kp.shape[0]} frames of a {ctx.n_vertices}-vertex mesh")
+                             f"{motion.n_frames} frames of a {ctx.n_vertices}-vertex mesh")
         skinned = getattr(seq, "skinned_vertices", None)
         if skinned is not None:
             skinned = torch.as_tensor(np.asarray(skinned, dtype=np.float32))
             if skinned.shape != X.shape:
                 raise ValueError(f"sequence skinned_vertices {tuple(skinned.shape)} do not "
                                  f"match its vertices {tuple(X.shape)}")
-        out.append(PreparedSequence(ctx, model.motion_inputs(kp), X, skinned))
+        out.append(PreparedSequence(ctx, motion, X, skinned))
     return out
 
 
@@ -259,7 +259,7 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
     the step runs the model on those frames of ``prepared[sequence_index]`` and minimises
     the paper's loss, vertex + ``jacobian_weight`` * Jacobian (Sec. 3.4), averaged over the
     crops. Shared by stage 2 (:func:`deformation_stage`) and stage 3
-    (``smf_lite.ablations.end_to_end_stage``), which differ only in the crops they draw.
+    (:func:`end_to_end_stage`), which differ only in the crops they draw.
     Returns the fitted :class:`Trainer`.
     """
 
@@ -549,7 +549,8 @@ def with_correction(model, correction=None):
     from smf_lite.models.correction import CorrectionConfig
 
     config = dataclasses.replace(model.config, use_correction=True,
-                                 correction=correction or CorrectionConfig())
+                                 correction=correction or model.config.correction
+                                 or CorrectionConfig())
     out = SMF(config)
     result = out.load_state_dict(model.state_dict(), strict=False)
     if result.unexpected_keys or not all(k.startswith("correction.")

@@ -9,13 +9,16 @@ from the last checkpoint when started again with the same ``out_dir``. SMF's sta
 in :mod:`smf_lite.stages`.
 
 Several processes (``torchrun --nproc_per_node=N``, on one machine or several): when a
-``torch.distributed`` process group is initialised, the step runs inside PyTorch's
-``DistributedDataParallel`` (gloo on CPU, nccl on GPU), which averages the gradients of
-all processes before every optimiser step. Every process draws the same batches (the
+``torch.distributed`` process group is initialised (``python -m smf_lite train`` starts
+gloo: the stages train on CPU tensors), the step runs inside PyTorch's
+``DistributedDataParallel``, which averages the gradients of all processes before every
+optimiser step. Every process draws the same batches (the
 same seed); :func:`shard_batch`, the distributed sampler, gives each process its part of
 every batch (a list of crops: process r takes items r, r + N, ...), so N processes take
-the same steps as one process with the same global batch. The loss logged is the mean
-over processes; only rank 0 shows progress and writes checkpoints.
+the same steps as one process with the same global batch. The values logged are means
+over processes; only rank 0 shows progress and writes checkpoints (:meth:`Trainer.save`
+is collective: every process calls it), and on a restart rank 0 reads the last one and
+sends it to the others.
 """
 from __future__ import annotations
 
@@ -200,7 +203,24 @@ class Trainer:
 
     def load(self, path) -> None:
         """Restore a state written by :meth:`save`."""
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        self._apply(torch.load(path, map_location="cpu", weights_only=False))
+
+    def _resume(self, path: Path) -> None:
+        """Continue from ``path`` if it exists. With several processes rank 0 (which wrote
+        it) reads it and sends it to the others, so their disks need not be shared."""
+        if self.world == 1:
+            if path.is_file():
+                self.load(path)
+            return
+        import torch.distributed as dist
+
+        box = [torch.load(path, map_location="cpu", weights_only=False)
+               if self.rank == 0 and path.is_file() else None]
+        dist.broadcast_object_list(box, src=0)
+        if box[0] is not None:
+            self._apply(box[0])
+
+    def _apply(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.step, self.epoch = state["step"], state["epoch"]
@@ -225,8 +245,8 @@ class Trainer:
         np.random.seed(c.seed)
         torch.manual_seed(c.seed)
         path = self.checkpoint_path
-        if c.resume and path is not None and path.is_file() and self.step == 0:
-            self.load(path)
+        if c.resume and path is not None and self.step == 0:
+            self._resume(path)
         if self.step >= c.max_steps:
             return self.history
         from tqdm.auto import tqdm
@@ -256,9 +276,9 @@ class Trainer:
                 epoch_logs = {"epoch": self.epoch, "loss": float(np.mean(epoch_losses))}
                 for cb in self.callbacks:
                     cb.on_epoch_end(self, self.epoch, epoch_logs)
-        except KeyboardInterrupt:
-            if path is not None:
-                self.save()
+        except KeyboardInterrupt:  # (no barrier here: the other processes may be mid-step)
+            if path is not None and self.rank == 0:
+                self._write(path)
             raise
         finally:
             bar.close()
@@ -274,11 +294,16 @@ class Trainer:
         out = self._step(shard_batch(batch, self.rank, self.world))
         loss, extra = (out if isinstance(out, tuple) else (out, {}))
         value = loss.detach().clone()
-        if self.world > 1:  # the mean over processes: the loss of the global batch
+        names = sorted(extra)
+        if self.world > 1:  # the means over processes: the loss of the global batch
             import torch.distributed as dist
 
-            dist.all_reduce(value)
-            value /= self.world
+            packed = torch.tensor([float(value)] + [float(extra[k]) for k in names],
+                                  dtype=torch.float64)
+            dist.all_reduce(packed)
+            packed /= self.world
+            value = packed[0]
+            extra = dict(zip(names, packed[1:].tolist()))
         if not torch.isfinite(value):
             raise FloatingPointError(f"loss became {value.item()} at step {self.step}")
         self.optimizer.zero_grad(set_to_none=True)

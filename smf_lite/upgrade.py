@@ -8,12 +8,14 @@ every value once.
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import torch
 
 from smf_lite.checkpoint import FORMAT, FORMAT_1, atomic_torch_save
-from smf_lite.models import SMF, SMFConfig
+from smf_lite.models import SMF, DeformationConfig, KineticCodeConfig, SMFConfig
+from smf_lite.models.correction import CorrectionConfig
 
 __all__ = ["upgrade_checkpoint"]
 
@@ -27,7 +29,10 @@ def upgrade_checkpoint(src, dst) -> Path:
     moves into the kinetic codes' config. A file older than one of today's fields cannot
     say how it was trained on it: retrain it (``python -m smf_lite train``)."""
     src = Path(src)
-    payload = torch.load(src, map_location="cpu", weights_only=True)
+    try:
+        payload = torch.load(src, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for a missing or damaged file
+        raise ValueError(f"could not read {src}: {exc}") from exc
     if not isinstance(payload, dict) or payload.get("format") != FORMAT_1:
         got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(f"{src}: format {FORMAT_1!r} expected, got {got!r}")
@@ -47,6 +52,17 @@ def upgrade_checkpoint(src, dst) -> Path:
         (config.get("correction") or {}).pop(name, None)
     if not config.get("use_correction"):
         config["correction"] = None
+    # a field the file does not name: it predates the field, and today's default may not be
+    # what it was trained with (no guessing)
+    parts = {"": (config, SMFConfig), "kinetic": (kinetic, KineticCodeConfig),
+             "deformation": (deformation, DeformationConfig)}
+    if config.get("correction") is not None:
+        parts["correction"] = (config["correction"], CorrectionConfig)
+    missing = [f"{part + '.' if part else ''}{f.name}" for part, (d, cls) in parts.items()
+               for f in dataclasses.fields(cls) if f.name not in d]
+    if missing:
+        raise ValueError(f"{src} predates today's model fields ({', '.join(missing)}) and "
+                         f"cannot be upgraded; retrain it with `python -m smf_lite train`")
     try:
         SMF(SMFConfig.from_dict(config)).load_state_dict(payload["state_dict"])
     except (TypeError, ValueError, KeyError, RuntimeError) as exc:

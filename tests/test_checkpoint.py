@@ -89,7 +89,12 @@ def test_a_format_1_file_is_refused_with_the_fix_and_upgrades(tmp_path):
 def test_a_format_1_file_older_than_a_field_is_not_guessed(tmp_path):
     from smf_lite.upgrade import upgrade_checkpoint
 
-    _format_1(tmp_path / "old.pt", lambda c: c["deformation"].update(hidden_size=3))
-    with pytest.raises(ValueError, match="cannot be upgraded .* retrain"):
+    _format_1(tmp_path / "old.pt", lambda c: c["deformation"].pop("jacobian_form"))
+    with pytest.raises(ValueError, match=r"predates .*deformation.jacobian_form.* retrain"):
         upgrade_checkpoint(tmp_path / "old.pt", tmp_path / "new.pt")
+    _format_1(tmp_path / "odd.pt", lambda c: c["deformation"].update(hidden_size=3))
+    with pytest.raises(ValueError, match="cannot be upgraded .* retrain"):
+        upgrade_checkpoint(tmp_path / "odd.pt", tmp_path / "new.pt")
+    with pytest.raises(ValueError, match="could not read"):
+        upgrade_checkpoint(tmp_path / "missing.pt", tmp_path / "new.pt")
     assert not (tmp_path / "new.pt").exists()

@@ -303,3 +303,11 @@ def test_the_error_split_into_placement_and_shape():
     scaled = quality_metrics(c + 1.1 * (G - c), G, m.faces)
     assert scaled["Placement"] == pytest.approx(0.0, abs=1e-9)
     assert scaled["Shape"] == pytest.approx(10.0, rel=1e-6)   # unit sphere, 10% larger: 0.1 m
+
+
+def test_sequence_metrics_names_a_vertex_count_mismatch(mesh):
+    V, F = mesh
+    X = np.zeros((2, len(V) + 2, 3))
+    with pytest.raises(ValueError, match=f"predicted has {len(V) + 2} vertices per frame, "
+                                         f"but the rest mesh has {len(V)}"):
+        sequence_metrics(X, X, F, V)

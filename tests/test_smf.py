@@ -296,3 +296,26 @@ def test_model_moves_between_devices_and_dtypes():
     assert all(p.dtype == torch.float64 for p in model.parameters())
     model.to("cpu", torch.float32)
     assert all(p.dtype == torch.float32 for p in model.parameters())
+
+
+def test_review_cases_of_the_one_forward_path(mesh):
+    """Public entry points check their input; switches off stay off."""
+    from smf_lite.models.correction import CorrectionConfig
+    from smf_lite.stages import with_correction
+
+    V, F = mesh
+    model = _model(randomise=True)
+    ctx = model.prepare(V, F)
+    motion = model.motion_inputs(_keypoints())                      # numpy in: checked
+    J, offsets = model.posed_jacobians(ctx, motion)
+    assert model.correct(ctx, J, model.anchor(ctx, motion.keypoints), offsets, motion) is J
+    with pytest.raises(ValueError, match="K = 3 keypoints per frame"):
+        model.motion_inputs(np.zeros((5, 3, 3), np.float32))
+    with pytest.raises(TypeError, match="SMFConfig.correction must be a CorrectionConfig"):
+        SMFConfig(n_keypoints=K, correction="junk")
+    cfg = SMFConfig(n_keypoints=np.int64(K), keypoint_dim=np.int64(3))
+    assert type(cfg.n_keypoints) is int and type(cfg.keypoint_dim) is int
+    assert not SMFConfig(n_keypoints=K, keypoint_dim=2).kinetic.canonical_rotation
+    small = CorrectionConfig(window=16, augment=4, width=8, heads=2, hidden=8)
+    kept = with_correction(SMF(SMFConfig(n_keypoints=K, correction=small)))
+    assert kept.config.use_correction and kept.config.correction.window == 16

@@ -11,6 +11,8 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from .deformation import DeformationConfig
 from .kinetic_codes import KineticCodeConfig
 
@@ -41,6 +43,10 @@ class SMFConfig:
     correction: object | None = None      # CorrectionConfig (default one when use_correction)
 
     def __post_init__(self):
+        for name in ("n_keypoints", "keypoint_dim"):  # numpy ints too, stored as int
+            value = getattr(self, name)
+            if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+                setattr(self, name, int(value))
         if not isinstance(self.n_keypoints, int) or self.n_keypoints < 1:
             raise ValueError(f"SMFConfig.n_keypoints must be a positive int, got "
                              f"{self.n_keypoints!r}")
@@ -61,6 +67,10 @@ class SMFConfig:
         if not isinstance(self.deformation, DeformationConfig):
             raise TypeError(f"SMFConfig.deformation must be a DeformationConfig, got "
                             f"{type(self.deformation).__name__}")
+        if self.keypoint_dim == 2 and self.kinetic.canonical_rotation:
+            # an image has no rotation to factor out: the switch means nothing for D = 2,
+            # and a 2D checkpoint stores it off
+            self.kinetic = dataclasses.replace(self.kinetic, canonical_rotation=False)
         if self.deformation.keypoint_swing and self.keypoint_dim != 3:
             raise ValueError("SMFConfig: deformation.keypoint_swing=True needs 3D keypoints "
                              f"(keypoint_dim = 3), got {self.keypoint_dim}")
@@ -75,6 +85,10 @@ class SMFConfig:
                                 f"{type(self.correction).__name__}")
         elif isinstance(self.correction, dict):  # sizes kept for when the switch is on
             self.correction = _correction_config_class()(**self.correction)
+        elif self.correction is not None and not isinstance(self.correction,
+                                                           _correction_config_class()):
+            raise TypeError(f"SMFConfig.correction must be a CorrectionConfig or None, got "
+                            f"{type(self.correction).__name__}")
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}

@@ -96,8 +96,9 @@ class SMF(nn.Module):
         c = self.config
         return check_keypoints(keypoints, c.n_keypoints, c.keypoint_dim, c.keypoint_names, name)
 
-    def motion_inputs(self, keypoints: torch.Tensor) -> MotionInputs:
-        """Everything f_D and the correction read of validated (T, K, D) keypoints.
+    def motion_inputs(self, keypoints) -> MotionInputs:
+        """Everything f_D and the correction read of (T, K, D) keypoints (array or tensor;
+        checked here, the one check of a call: :meth:`check_keypoints`).
 
         The rotations R_k (canonical frame -> world: the Kabsch rotation of the reference
         layout, or of frame 0, onto frame k; None when ``canonical_rotation`` is off) are
@@ -105,6 +106,7 @@ class SMF(nn.Module):
         works in the canonical frame; its Jacobians and offsets are turned forward by R_k.
         """
         cfg = self.config
+        keypoints = self.check_keypoints(keypoints)
         scale = self.kinetic.scale.to(keypoints)
         R = self.kinetic.rotations(keypoints)                                   # (T, D, D)
         per_frame = self.kinetic.displacements(keypoints, R)                    # (T, K*D)
@@ -169,6 +171,8 @@ class SMF(nn.Module):
         back by R_k^T, like f_D), so turning the input turns its correctives too. With
         ``drive`` it reads how each face accelerates (:meth:`face_drive`).
         """
+        if self.correction is None:  # switched off: the per-frame Jacobians
+            return J_posed
         R = None if motion.rotations is None else motion.rotations.to(J_posed)
         J_can = J_posed if R is None else R.transpose(-1, -2)[:, None] @ J_posed
         drive = None
@@ -199,7 +203,7 @@ class SMF(nn.Module):
         the two). An input: nothing is trained through it.
         """
         if keypoint_acceleration is not None and self.config.keypoint_dim == 3 \
-                and self.config.deformation.keypoint_heads \
+                and self.config.deformation.keypoint_heads and self.correction is not None \
                 and self.correction.config.drive_source == "keypoints":
             weights = self.deformation.face_term(ctx)[2].mean(1)                  # (m, K)
             return torch.einsum("mk,tkd->tmd", weights, keypoint_acceleration.to(weights))
@@ -271,22 +275,24 @@ class SMF(nn.Module):
             is numpy, else a torch tensor.
         """
         as_numpy = not isinstance(keypoints, torch.Tensor)
-        kp = self.check_keypoints(keypoints if not isinstance(keypoints, (list, tuple))
-                                  else np.asarray(keypoints, dtype=np.float32))
-        ctx = context if context is not None else self.prepare(rest_vertices, faces)
-        given = not (fine_vertices is None and fine_faces is None and face_parent is None)
-        if fine is not None and given:
-            raise ValueError("animate: give fine (a prepared FineMesh) or fine_vertices, "
-                             "fine_faces and face_parent, not both")
-        if fine is None and given:
-            fine = self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
-        if fine is not None and tuple(fine.coarse_faces.shape) != (ctx.n_faces, 3):
-            raise ValueError(f"animate: fine was prepared for a coarse mesh of "
-                             f"{fine.coarse_faces.shape[0]} faces, this mesh has {ctx.n_faces}")
+        if isinstance(keypoints, (list, tuple)):
+            keypoints = np.asarray(keypoints, dtype=np.float32)
         was_training = self.training
         self.eval()
         try:
-            X, J = self(ctx, self.motion_inputs(kp), correction=correction)
+            motion = self.motion_inputs(keypoints)  # checked here, once
+            ctx = context if context is not None else self.prepare(rest_vertices, faces)
+            given = not (fine_vertices is None and fine_faces is None and face_parent is None)
+            if fine is not None and given:
+                raise ValueError("animate: give fine (a prepared FineMesh) or fine_vertices, "
+                                 "fine_faces and face_parent, not both")
+            if fine is None and given:
+                fine = self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
+            if fine is not None and tuple(fine.coarse_faces.shape) != (ctx.n_faces, 3):
+                raise ValueError(f"animate: fine was prepared for a coarse mesh of "
+                                 f"{fine.coarse_faces.shape[0]} faces, this mesh has "
+                                 f"{ctx.n_faces}")
+            X, J = self(ctx, motion, correction=correction)
             if fine is not None:
                 X = fine_solve(fine, J, X)
         finally:
