@@ -76,7 +76,7 @@ def add_train_arguments(p):
     p.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
-def _process_group() -> tuple[int, int]:
+def _join_process_group() -> tuple[int, int]:
     """Under ``torchrun`` (WORLD_SIZE > 1): join the process group (gloo: the stages train
     on CPU tensors) and return (rank, world size); else (0, 1)."""
     import os
@@ -90,7 +90,9 @@ def _process_group() -> tuple[int, int]:
         import datetime
 
         dist.init_process_group("gloo", timeout=datetime.timedelta(hours=3))
-    return dist.get_rank(), world
+    from smf_lite.trainer import process_group
+
+    return process_group()
 
 
 def _leave_process_group() -> None:
@@ -124,7 +126,7 @@ def run_train(args) -> Path:
 
     torch.set_num_threads(max(1, args.threads))
     t0 = time.perf_counter()
-    rank, world = _process_group()
+    rank, world = _join_process_group()
     if world > 1 and rank != 0:  # rank 0 builds a missing dataset, the others then read it
         import torch.distributed as dist
 

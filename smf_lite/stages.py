@@ -46,6 +46,7 @@ __all__ = [
     "dynamic_part_loss",
     "end_to_end_stage",
     "kinetic_code_stage",
+    "mean_over_crops",
     "prepare_sequences",
     "train_correction",
     "train_on_crops",
@@ -251,6 +252,15 @@ def deformation_stage(model, sequences, config: TrainerConfig, crop_frames=16,
     return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
 
 
+def mean_over_crops(batch, crop_loss):
+    """A batch of crops -- one ``(sequence_index, start, stop)`` or a list of them -- to the
+    mean over its crops of ``crop_loss(i, start, stop) -> (loss, logs)``: (loss, logs)."""
+    crops = [batch] if isinstance(batch[0], int) else batch
+    losses, logs = zip(*(crop_loss(*crop) for crop in crops))
+    return (sum(losses) / len(crops),
+            {k: float(np.mean([g[k] for g in logs])) for k in logs[0]})
+
+
 def train_on_crops(model, prepared, data, config: TrainerConfig,
                    jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=()):
     """Train all but the (frozen) kinetic codes on crops of prepared sequences.
@@ -273,11 +283,8 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
         return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight)
 
     def step_fn(m, batch):
-        crops = [batch] if isinstance(batch[0], int) else batch
         face_terms = {}
-        losses, logs = zip(*(crop_loss(m, *crop, face_terms) for crop in crops))
-        return (sum(losses) / len(crops),
-                {k: float(np.mean([g[k] for g in logs])) for k in logs[0]})
+        return mean_over_crops(batch, lambda *crop: crop_loss(m, *crop, face_terms))
 
     params = [p for n, p in model.named_parameters() if not n.startswith("kinetic.")]
     trainer = Trainer(config, model, step_fn, data, parameters=params, callbacks=callbacks)
@@ -409,17 +416,16 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, crop_frames: int |
         p.requires_grad_(False)
 
     def step_fn(m, batch):
-        crops = [batch] if isinstance(batch[0], int) else batch
-        losses, logs = [], []
-        for i, start, stop in crops:
-            with torch.no_grad():
-                face_term = m.deformation.face_term(prepared[i].ctx)
-            loss, log = dynamic_part_loss(m, prepared[i], start, stop, face_term,
-                                          jacobian_weight)
-            losses.append(loss)
-            logs.append(log)
-        return (sum(losses) / len(crops),
-                {k: float(np.mean([g[k] for g in logs])) for k in logs[0]})
+        face_terms = {}  # f_D is frozen: its face term once per mesh and step, no graph
+
+        def crop_loss(i, start, stop):
+            p = prepared[i]
+            if id(p.ctx) not in face_terms:
+                with torch.no_grad():
+                    face_terms[id(p.ctx)] = m.deformation.face_term(p.ctx)
+            return dynamic_part_loss(m, p, start, stop, face_terms[id(p.ctx)], jacobian_weight)
+
+        return mean_over_crops(batch, crop_loss)
 
     trainer = Trainer(config, model, step_fn, data,
                       parameters=list(model.correction.parameters()), callbacks=callbacks)

@@ -34,10 +34,10 @@ import torch
 from smf_lite.checkpoint import atomic_torch_save
 
 __all__ = ["Callback", "LambdaCallback", "Trainer", "TrainerConfig", "plot_history",
-           "shard_batch"]
+           "process_group", "shard_batch"]
 
 
-def _process_group() -> tuple[int, int]:
+def process_group() -> tuple[int, int]:
     """(rank, world size) of the initialised ``torch.distributed`` group, else (0, 1)."""
     import torch.distributed as dist
 
@@ -155,7 +155,7 @@ class Trainer:
         self.optimizer = torch.optim.Adam(params, lr=config.lr,
                                           weight_decay=config.weight_decay)
         self.callbacks = list(callbacks)
-        self.rank, self.world = _process_group()
+        self.rank, self.world = process_group()
         self._step = _Step(model, step_fn)
         if self.world > 1:  # gradients averaged over the processes, every step
             from torch.nn.parallel import DistributedDataParallel

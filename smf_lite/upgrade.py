@@ -14,8 +14,8 @@ from pathlib import Path
 import torch
 
 from smf_lite.checkpoint import FORMAT, FORMAT_1, atomic_torch_save
-from smf_lite.models import SMF, DeformationConfig, KineticCodeConfig, SMFConfig
-from smf_lite.models.correction import CorrectionConfig
+from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.config import config_parts
 
 __all__ = ["upgrade_checkpoint"]
 
@@ -40,7 +40,8 @@ def upgrade_checkpoint(src, dst) -> Path:
     layout = payload["keypoints"]
     config.update(n_keypoints=layout["n_keypoints"], keypoint_dim=layout["keypoint_dim"],
                   keypoint_names=layout["names"])
-    kinetic, deformation = config.get("kinetic") or {}, config.get("deformation") or {}
+    kinetic = config["kinetic"] = config.get("kinetic") or {}  # absent: every field missing
+    deformation = config["deformation"] = config.get("deformation") or {}
     for name in ("n_keypoints", "keypoint_dim"):
         kinetic.pop(name, None)
     for name in ("code_size", "keypoint_dim", "use_kinetic_codes"):
@@ -54,11 +55,7 @@ def upgrade_checkpoint(src, dst) -> Path:
         config["correction"] = None
     # a field the file does not name: it predates the field, and today's default may not be
     # what it was trained with (no guessing)
-    parts = {"": (config, SMFConfig), "kinetic": (kinetic, KineticCodeConfig),
-             "deformation": (deformation, DeformationConfig)}
-    if config.get("correction") is not None:
-        parts["correction"] = (config["correction"], CorrectionConfig)
-    missing = [f"{part + '.' if part else ''}{f.name}" for part, (d, cls) in parts.items()
+    missing = [f"{name + '.' if name else ''}{f.name}" for name, d, cls in config_parts(config)
                for f in dataclasses.fields(cls) if f.name not in d]
     if missing:
         raise ValueError(f"{src} predates today's model fields ({', '.join(missing)}) and "

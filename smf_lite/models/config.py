@@ -111,18 +111,23 @@ class SMFConfig:
     @classmethod
     def from_dict(cls, d: dict) -> SMFConfig:
         """The config :meth:`to_dict` wrote (a checkpoint's); unknown fields are named."""
-        for name, part, known in (
-                ("SMFConfig", d, {f.name for f in dataclasses.fields(cls)}),
-                ("KineticCodeConfig", d.get("kinetic") or {},
-                 {f.name for f in dataclasses.fields(KineticCodeConfig)}),
-                ("DeformationConfig", d.get("deformation") or {},
-                 {f.name for f in dataclasses.fields(DeformationConfig)}),
-                ("CorrectionConfig", d.get("correction") or {},
-                 {f.name for f in dataclasses.fields(_correction_config_class())})):
+        for _, part, part_cls in config_parts(d):
+            known = {f.name for f in dataclasses.fields(part_cls)}
             unknown = set(part) - known
             if unknown:
-                raise ValueError(f"unknown {name} fields {sorted(unknown)}; known: {sorted(known)}")
+                raise ValueError(f"unknown {part_cls.__name__} fields {sorted(unknown)}; "
+                                 f"known: {sorted(known)}")
         return cls(**d)
+
+
+def config_parts(d: dict):
+    """(name, dict, dataclass) of a config dict (``SMFConfig.to_dict``) and of each of its
+    parts it holds: ``("", d, SMFConfig)``, ``("kinetic", ..., KineticCodeConfig)``, ..."""
+    yield "", d, SMFConfig
+    for name, part_cls in (("kinetic", KineticCodeConfig), ("deformation", DeformationConfig),
+                           ("correction", _correction_config_class())):
+        if isinstance(d.get(name), dict):
+            yield name, d[name], part_cls
 
 
 def _flatten(d: dict, prefix="") -> dict:
