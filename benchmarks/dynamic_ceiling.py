@@ -21,8 +21,9 @@ For each drive source and frame convention (table rows):
   as the generator does with the vertex's skinning rotation; the face's orientation on the
   skinned mesh for ``skinned``, on f_D's surface otherwise);
 
-each face's drive goes through a bank of three springs (``smf_lite.models.correction``'s
-exact spring step; 2.9, 4 and 5.5 Hz at 30 frames/s, damping ratio 0.2), the responses
+each face's drive goes through the correction's bank of three springs
+(``smf_lite.models.correction.SPRING_BANK``: 2.55, 4 and 5.56 Hz at 30 frames/s, damping
+ratio 0.2, each stepped exactly), the responses
 are averaged onto the vertices, and every vertex gets its own least-squares 3 x 9 gain
 (ridge 1e-3), fitted on the body's **training** motions. Reported on the body's
 **unseen-motion** sequences (and in-sample on the training ones): the dynamic-part error
@@ -52,41 +53,28 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from smf_lite.io import atomic_write_text
-from smf_lite.models.correction import spring_coefficients, spring_response
+from smf_lite.geometry import moving_face_frames
+from smf_lite.models.correction import DRIVE_SCALE, SPRING_BANK, bank_response, local_drive
 
-BANK = ((-1.0, 0.0), (0.0, 0.0), (1.0, 0.0))
-"""Unconstrained spring parameters (``spring_coefficients``): omega 0.61, 0.84, 1.15
-rad/frame, zeta 0.2."""
 SOURCES = (("skinned", "world"), ("skinned", "local"), ("f_D", "world"), ("f_D", "local"),
            ("keypoints", "world"), ("keypoints", "local"))
 RIDGE = 1e-3
 
 
-def face_frames(X, faces):
-    """(T, n, 3) positions -> (T, m, 3, 3) orthonormal frames [edge, in-plane, normal]."""
-    a, b, c = X[:, faces[:, 0]], X[:, faces[:, 1]], X[:, faces[:, 2]]
-    e1 = torch.nn.functional.normalize(b - a, dim=-1)
-    n = torch.nn.functional.normalize(torch.linalg.cross(b - a, c - a), dim=-1)
-    return torch.stack([e1, torch.linalg.cross(n, e1), n], -1)
-
-
 def spring_features(paths, frames, faces_to_vertices):
-    """(T, m, 3) face paths (cm), (T, m, 3, 3) frames or None -> (T, n, 9) responses."""
-    v = paths[1:] - paths[:-1]                                  # velocity per interval
-    if frames is not None:  # seen in the face's frame half-way through the interval
-        U, _, Vh = torch.linalg.svd(frames[1:] + frames[:-1])
-        v = torch.einsum("tmji,tmj->tmi", U @ Vh, v)
-    zero = torch.zeros_like(v[:1])
-    drive = torch.cat([zero, v[1:] - v[:-1], zero])             # (T, m, 3), impulses
-    m = drive.shape[1]
-    out = []
-    for raw in BANK:
-        coefficients = tuple(c.expand(m) for c in spring_coefficients(torch.tensor(raw))[:3])
-        z, _ = spring_response(drive, coefficients)
-        if frames is not None:
-            z = torch.einsum("tmij,tmj->tmi", frames, z)
-        out.append(torch.einsum("vm,tmd->tvd", faces_to_vertices, z))
-    return torch.cat(out, -1)
+    """(T, m, 3) face paths (metres), (T, m, 3, 3) frames or None -> (T, n, 9) responses
+    of the bank's springs, in cm, averaged onto the vertices."""
+    if frames is None:  # world axes: the change of velocity at each frame
+        a = paths[2:] - 2 * paths[1:-1] + paths[:-2]
+        zero = torch.zeros_like(a[:1])
+        drive = torch.cat([zero, a, zero]) * DRIVE_SCALE
+    else:  # seen in the face's frame, the response turned back with it (the correction's)
+        drive = local_drive(paths, frames)
+    z, _ = bank_response(drive)                                        # (T, m, 3S)
+    if frames is not None:
+        T, m, k = z.shape
+        z = torch.einsum("tmij,tmsj->tmsi", frames, z.reshape(T, m, k // 3, 3)).reshape(T, m, k)
+    return torch.einsum("vm,tmd->tvd", faces_to_vertices, z)
 
 
 _SURFACES: dict = {}
@@ -116,8 +104,8 @@ def sequence_inputs(seq, model, ctx, attention, kind, frame):
     else:  # the keypoints each face attends to; frames from f_D's surface
         kp = torch.as_tensor(np.asarray(seq.keypoints), dtype=torch.float32)
         paths, frame_source = torch.einsum("mk,tkd->tmd", attention, kp), surface
-    frames = face_frames(frame_source, faces) if frame == "local" else None
-    return 100 * paths, frames
+    frames = moving_face_frames(frame_source, faces) if frame == "local" else None
+    return paths, frames
 
 
 def target(seq):
@@ -235,7 +223,7 @@ def main(argv=None) -> int:
         rows += body_ceiling(dataset, model, body)
     out = Path(args.out)
     result = {"preset": args.preset, "checkpoint": Path(args.checkpoint).name,
-              "bodies": args.bodies, "bank": [list(b) for b in BANK], "ridge": RIDGE,
+              "bodies": args.bodies, "bank": [list(b) for b in SPRING_BANK], "ridge": RIDGE,
               "rows": rows, "seconds": time.perf_counter() - t0}
     atomic_write_text(out / "ceiling.json", json.dumps(result, indent=1))
     atomic_write_text(out / "ceiling.md", markdown(rows, args.bodies))

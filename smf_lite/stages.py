@@ -6,7 +6,10 @@
 * stage 3, :func:`end_to_end_stage`: the temporal correction on crops of several
   windows; by default f_D stays frozen and the correction fits the ground truth's
   dynamic part (what no per-frame function of the pose explains), or, as in the paper,
-  everything end to end on the vertices (``target="vertices"``).
+  everything end to end on the vertices (``target="vertices"``). With the correction's
+  springs (``CorrectionConfig.spring``) and f_D frozen, :func:`spring_stage` first fits
+  the springs' gains alone on inputs computed once per clip: the same loss, at a small
+  fraction of the cost per step, so it can take the many steps they need.
 
 :func:`train_smf` runs them in order with the budget of a :class:`TrainingPreset` (one
 dataclass for all three stages; named presets in :data:`TRAINING_PRESETS`), stage 3 when
@@ -48,6 +51,7 @@ __all__ = [
     "kinetic_code_stage",
     "mean_over_crops",
     "prepare_sequences",
+    "spring_stage",
     "train_correction",
     "train_on_crops",
     "train_smf",
@@ -359,6 +363,98 @@ ground truth's Jacobian difference is dominated by face-level strain that no smo
 displacement has (on one jump, fitting it raised the vertex error), so it is left out."""
 
 
+@dataclass
+class SpringInputs:
+    """One training clip as the correction's springs see it with f_D frozen (computed once
+    by :func:`spring_inputs`): everything but the learned gains and softness."""
+
+    ctx: MeshContext
+    responses: torch.Tensor  # (T, m, 3S) the faces' springs' responses (float16, cm)
+    frames: torch.Tensor     # (T, m, 3, 3) the faces' frames on f_D's surface, world axes
+    target: torch.Tensor     # (T, n, 3) the ground truth's dynamic part, in cm
+
+
+@torch.no_grad()
+def spring_inputs(model, p: PreparedSequence) -> SpringInputs:
+    """f_D's surface of a whole prepared clip, its springs' drive run through the bank
+    from the clip's first frame (as at test time), and the target dynamic part."""
+    from smf_lite.models.correction import bank_response
+
+    if p.skinned is None:
+        raise ValueError("the spring stage needs sequences with skinned_vertices (a dataset "
+                         "built with --dynamics soft)")
+    _, _, surface, _ = model(p.ctx, p.motion, correction=False, return_static=True)
+    drive, frames = model.spring_inputs(p.ctx, surface)
+    responses, _ = bank_response(drive)
+    return SpringInputs(p.ctx, responses.half(), frames,
+                        DYNAMIC_LOSS_SCALE * (p.vertices - p.skinned))
+
+
+def spring_dynamic_part(correction, x: SpringInputs, start: int, stop: int) -> torch.Tensor:
+    """What the correction's springs add to frames [start, stop) of a clip, in cm, with
+    its W_p output at zero (as built): the same numbers as the full model's X - X_static
+    then (the springs' displacement, balanced, averaged onto the vertices, and centred
+    as the Poisson solve of its gradient and the placement centre it)."""
+    from smf_lite.models.deformation import area_weighted_centroid
+
+    ctx = x.ctx
+    rest = correction.rest_inputs(ctx.J0, ctx.features)
+    d = correction.spring_displacement(rest, x.responses[start:stop].float(),
+                                       x.frames[start:stop])
+    G = ctx.solver.jacobian
+    if correction.config.balance:
+        d = correction.balanced(rest, d, G.as_tensor("face_areas", d.dtype, d.device))
+    X = ctx.solver.centre_components(G.vertex_field(d))  # = the solve of its Jacobians
+    return X - area_weighted_centroid(X, ctx.vertex_weights)[:, None, :]
+
+
+def spring_parameters(correction) -> list:
+    """What :func:`spring_stage` trains: the springs' gains and the balance's softness."""
+    params = list(correction.tissue.parameters())
+    if correction.softness is not None:
+        params += list(correction.softness.parameters())
+    return params
+
+
+def spring_stage(model, sequences, config: TrainerConfig, callbacks=(), prepared=None,
+                 crops_per_batch: int = 4):
+    """Stage 3, first part: the correction's springs (their gains and the balance's
+    softness) on the dynamic part, with f_D frozen and W_p's output at zero.
+
+    The springs are linear and their bank fixed, so each training clip's responses are
+    computed once (:func:`spring_inputs`) and a step is only the gains, the balance and a
+    Poisson solve: the loss of :func:`dynamic_part_loss` (the mean distance in cm) on
+    whole clips, at a fraction of a full stage-3 step. Each batch is ``crops_per_batch``
+    clips. Returns the :class:`Trainer`.
+    """
+    correction = model.correction
+    if correction is None or correction.tissue is None:
+        raise ValueError("spring_stage trains the correction's springs, but the model has "
+                         "none (use_correction=False or CorrectionConfig.spring=False)")
+    model.freeze_kinetic_codes()
+    if prepared is None:
+        prepared = prepare_sequences(model, sequences)
+    inputs = [spring_inputs(model, p) for p in prepared]
+    lengths = [p.n_frames for p in prepared]
+    data = CorrectionCrops(lengths, crop_frames=max(lengths),
+                           batches=max(1, min(100, config.max_steps)), seed=config.seed,
+                           crops_per_batch=crops_per_batch)
+
+    def crop_loss(m, i, start, stop):
+        error = spring_dynamic_part(m.correction, inputs[i], start, stop) \
+            - inputs[i].target[start:stop]
+        loss = ((error ** 2).sum(-1) + 1e-6).sqrt().mean()
+        return loss, {"distance": float(loss.detach())}
+
+    def step_fn(m, batch):
+        return mean_over_crops(batch, lambda *crop: crop_loss(m, *crop))
+
+    trainer = Trainer(config, model, step_fn, data, parameters=spring_parameters(correction),
+                      callbacks=callbacks)
+    trainer.fit()
+    return trainer
+
+
 def end_to_end_stage(model, sequences, config: TrainerConfig, crop_frames: int | None = None,
                      jacobian_weight: float | None = None, callbacks=(), prepared=None,
                      target: str = "dynamic_part", crops_per_batch: int = 1):
@@ -458,11 +554,14 @@ class TrainingPreset:
     # windows, 2 W of the model's correction)
     correction_crops_per_batch: int = 1  # stage-3 crops per step
     correction_target: str = "dynamic_part"  # what stage 3 fits (see end_to_end_stage)
+    spring_steps: int = 4000       # stage 3's spring steps first (with CorrectionConfig.spring)
+    spring_lr: float = 3e-3
+    spring_clips_per_batch: int = 4  # whole clips per spring step
 
 
 TRAINING_PRESETS = {
     "tiny": TrainingPreset("tiny", kinetic_steps=150, deformation_steps=150,
-                           deformation_crop_frames=1,
+                           deformation_crop_frames=1, spring_steps=100,
                            crops_per_batch=8, same_mesh=True),
     "small": TrainingPreset("small", kinetic_steps=1500, deformation_steps=4000,
                             deformation_crop_frames=1,
@@ -528,13 +627,32 @@ def train_correction(model, train_sequences, preset: TrainingPreset, out_dir=Non
     if model.correction is None:
         torch.manual_seed(seed)
         model = with_correction(model)
-    trainer = end_to_end_stage(
-        model, list(train_sequences),
-        TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
-                      out_dir=out_dir, name="stage3_correction", progress=progress,
-                      seed=seed),
-        crop_frames=preset.correction_crop_frames, callbacks=callbacks,
-        target=preset.correction_target, crops_per_batch=preset.correction_crops_per_batch)
+    sequences = list(train_sequences)
+    prepared, held = None, []
+    if model.correction.tissue is not None and preset.spring_steps > 0 \
+            and preset.correction_target == "dynamic_part":
+        prepared = prepare_sequences(model, sequences)
+        spring_stage(model, sequences, TrainerConfig(
+            max_steps=preset.spring_steps, lr=preset.spring_lr, out_dir=out_dir,
+            name="stage3_springs", progress=progress, seed=seed), callbacks=callbacks,
+            prepared=prepared, crops_per_batch=preset.spring_clips_per_batch)
+        # the springs are fitted on whole clips, from their first frame; the crops below
+        # start them at rest mid-motion, so they stay as fitted: the rest learns
+        held = [q for q in model.correction.parameters() if q.requires_grad and any(
+            q is r for r in spring_parameters(model.correction))]
+    for q in held:
+        q.requires_grad_(False)
+    try:
+        trainer = end_to_end_stage(
+            model, sequences,
+            TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
+                          out_dir=out_dir, name="stage3_correction", progress=progress,
+                          seed=seed),
+            crop_frames=preset.correction_crop_frames, callbacks=callbacks, prepared=prepared,
+            target=preset.correction_target, crops_per_batch=preset.correction_crops_per_batch)
+    finally:
+        for q in held:
+            q.requires_grad_(True)
     model.eval()
     return model, trainer
 

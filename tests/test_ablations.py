@@ -11,7 +11,16 @@ from smf_lite.ablations import ABLATIONS, SWITCHES, ablation_config, train_metho
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
-from smf_lite.stages import CorrectionCrops, TrainingPreset, end_to_end_stage
+from smf_lite.stages import (
+    CorrectionCrops,
+    TrainingPreset,
+    end_to_end_stage,
+    prepare_sequences,
+    spring_dynamic_part,
+    spring_inputs,
+    spring_stage,
+    train_correction,
+)
 from smf_lite.trainer import TrainerConfig
 
 K = 4
@@ -121,6 +130,66 @@ def test_end_to_end_stage_lowers_the_loss(sequences, target):
     same = all(torch.equal(v, model.deformation.state_dict()[k]) for k, v in f_D.items())
     assert same == (target == "dynamic_part")
     assert all(p.requires_grad for p in model.deformation.parameters())
+
+
+def _springs_model(sequences, seed=0):
+    torch.manual_seed(seed)
+    model = SMF(ablation_config("smf_3d", _base()))
+    model.kinetic.fit_scale([s.keypoints for s in sequences])
+    return model
+
+
+def test_spring_stage_computes_what_the_model_computes(sequences):
+    """The spring stage's shortcut (inputs once per clip, no f_D, no solve) gives the full
+    model's X - X_static when W_p's output is zero, as it is when the stage runs."""
+    model = _springs_model(sequences)
+    with torch.no_grad():
+        last = model.correction.tissue[-1]
+        last.weight.normal_(0, 0.3)
+        last.bias.normal_(0, 0.3)
+    model.eval()
+    p = prepare_sequences(model, sequences[:1])[0]
+    with torch.no_grad():
+        x = spring_inputs(model, p)
+        fast = spring_dynamic_part(model.correction, x, 0, p.n_frames)
+        X, _, X_static, _ = model(p.ctx, p.motion, return_static=True)
+    full = 100 * (X - X_static)
+    assert full.abs().max() > 0.05
+    assert torch.allclose(fast, full, atol=1e-3 * float(full.abs().max()))
+    part = spring_dynamic_part(model.correction, x, 3, 9)      # a crop: the same frames
+    assert torch.allclose(part, fast[3:9], atol=1e-5)
+
+
+def test_spring_stage_fits_the_dynamic_part_and_stage_3_keeps_it(sequences):
+    model = _springs_model(sequences)
+    tr = spring_stage(model, sequences, TrainerConfig(max_steps=40, lr=1e-2, progress=False),
+                      crops_per_batch=2)
+    losses = [h["loss"] for h in tr.history]
+    assert np.mean(losses[-5:]) < 0.9 * losses[0]
+    assert model.correction.tissue[-1].weight.abs().max() > 0
+    # train_correction: the springs first, then the rest of the correction with them held
+    preset = TrainingPreset("t", spring_steps=5, spring_clips_per_batch=2, correction_steps=3,
+                            correction_crop_frames=8)
+    model = _springs_model(sequences, seed=1)
+    springs_after = {}
+
+    class Watch:
+        def on_step_end(self, trainer, step, logs):
+            if trainer.config.name == "stage3_correction" and not springs_after:
+                springs_after.update({k: v.clone() for k, v in
+                                      model.correction.tissue.state_dict().items()})
+
+        def on_epoch_end(self, trainer, epoch, logs):
+            pass
+
+    trained, _ = train_correction(model, sequences, preset, progress=False, callbacks=[Watch()])
+    assert springs_after
+    assert all(torch.equal(v, trained.correction.tissue.state_dict()[k])
+               for k, v in springs_after.items())
+    assert all(q.requires_grad for q in trained.correction.parameters())
+    with pytest.raises(ValueError, match="has none"):
+        spring_stage(SMF(ablation_config("per_frame_codes", _base())), sequences,
+                     TrainerConfig(max_steps=1, progress=False))
 
 
 def test_end_to_end_stage_bad_inputs(sequences):

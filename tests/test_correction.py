@@ -5,10 +5,15 @@ import math
 import pytest
 import torch
 
+from smf_lite.geometry import moving_face_frames
 from smf_lite.models.correction import (
     DISPLACEMENT_SCALE,
+    DRIVE_SCALE,
+    SPRING_BANK,
     CorrectionConfig,
     TemporalCorrection,
+    bank_response,
+    local_drive,
     split_windows,
     spring_coefficients,
     spring_response,
@@ -401,10 +406,9 @@ def test_surface_acceleration_of_a_parabola():
 
 def test_spring_impulse_response_is_the_analytic_damped_sine():
     """One impulse at frame 0: u(k) = e^(-zeta omega k) sin(omega_d k) / omega_d, exactly."""
-    raw = torch.tensor([[0.0, 0.0], [1.5, -2.0], [-1.0, 1.0]], dtype=torch.float64)
-    a1, a2, b, omega, zeta = spring_coefficients(raw)
-    assert torch.allclose(omega[0], torch.tensor(0.84, dtype=torch.float64))
-    assert torch.allclose(zeta[0], torch.tensor(0.2, dtype=torch.float64))
+    omega = torch.tensor([0.84, 1.5, 0.3], dtype=torch.float64)
+    zeta = torch.tensor([0.2, 0.05, 0.7], dtype=torch.float64)
+    a1, a2, b = spring_coefficients(omega, zeta)
     T = 60
     drive = torch.zeros(T, 3, 3, dtype=torch.float64)
     drive[0] = 1.0
@@ -416,27 +420,90 @@ def test_spring_impulse_response_is_the_analytic_damped_sine():
 
 
 def test_spring_is_stable_for_any_parameters():
-    raw = torch.cartesian_prod(torch.linspace(-30, 30, 41), torch.linspace(-30, 30, 41))
-    a1, a2, b, omega, zeta = spring_coefficients(raw)
+    grid = torch.cartesian_prod(torch.linspace(0.01, 3.1, 41), torch.linspace(0.0, 0.99, 41))
+    a1, a2, b = spring_coefficients(grid[:, 0], grid[:, 1])
     assert torch.isfinite(torch.stack([a1, a2, b])).all()
-    # roots of z^2 - a1 z - a2: modulus sqrt(-a2) = e^(-zeta omega) < 1
-    assert (a2 < 0).all() and (-a2 < 1).all()
-    assert (omega >= 0.2).all() and (omega <= math.pi / 2).all()
-    assert (zeta >= 0.05).all() and (zeta < 1).all()
+    # roots of z^2 - a1 z - a2: modulus sqrt(-a2) = e^(-zeta omega) <= 1
+    assert (a2 < 0).all() and (-a2 <= 1).all()
 
 
-def _spring_model(carry_state=True, seed=0):
-    cfg = CorrectionConfig(**dict(FULL, spring=True, output="displacement", carry_state=carry_state))
+def test_bank_response_is_each_spring_in_turn_and_carries_its_state():
+    g = torch.Generator().manual_seed(0)
+    drive = torch.randn(20, 4, 3, generator=g, dtype=torch.float64)
+    whole, _ = bank_response(drive)
+    assert whole.shape == (20, 4, 3 * len(SPRING_BANK))
+    for s, (omega, zeta) in enumerate(SPRING_BANK):
+        c = spring_coefficients(torch.full((4,), omega, dtype=torch.float64),
+                                torch.full((4,), zeta, dtype=torch.float64))
+        alone, _ = spring_response(drive, c)
+        assert torch.allclose(whole[..., 3 * s:3 * s + 3], alone)
+    first, state = bank_response(drive[:7])
+    rest, _ = bank_response(drive[7:], state)
+    assert torch.allclose(torch.cat([first, rest]), whole)
+
+
+def _spinning_faces(T=12, rate=0.2, drift=None):
+    """Two triangles of a rigid body turning steadily about z (optionally also drifting)."""
+    V0 = torch.tensor([[1.0, 0, 0], [1.5, 0, 0], [1.0, 0.5, 0], [0, 2, 1], [0, 2.5, 1],
+                       [0.5, 2, 1.5]], dtype=torch.float64)
+    F = torch.tensor([[0, 1, 2], [3, 4, 5]])
+    t = torch.arange(T, dtype=torch.float64)
+    c, s = torch.cos(rate * t), torch.sin(rate * t)
+    R = torch.zeros(T, 3, 3, dtype=torch.float64)
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1
+    X = torch.einsum("tij,nj->tni", R, V0)
+    if drift is not None:
+        X = X + t[:, None, None] ** 2 * torch.tensor(drift, dtype=torch.float64)
+    return X, F
+
+
+def test_face_frames_are_rotations_that_turn_with_the_face():
+    X, F = _spinning_faces()
+    frames = moving_face_frames(X, F)
+    eye = torch.eye(3, dtype=X.dtype).expand_as(frames)
+    assert torch.allclose(frames.transpose(-1, -2) @ frames, eye, atol=1e-12)
+    assert torch.allclose(torch.linalg.det(frames), torch.ones(frames.shape[:2], dtype=X.dtype))
+    # between frames the frame turns by the body's own step
+    step = frames[1:] @ frames[:-1].transpose(-1, -2)
+    assert torch.allclose(step, step[:1, :1].expand_as(step), atol=1e-12)
+
+
+def test_local_drive_is_zero_for_a_steady_spin_and_sees_a_push():
+    """A rigid body turning steadily drives no spring (in world axes its faces accelerate
+    towards the axis); a change of velocity does, by its size, turned into the face."""
+    X, F = _spinning_faces()
+    paths = X[:, F].mean(2)
+    frames = moving_face_frames(X, F)
+    assert local_drive(paths, frames).abs().max() < 1e-10
+    world = paths[2:] - 2 * paths[1:-1] + paths[:-2]
+    assert world.norm(dim=-1).min() > 1e-3
+    pushed, _ = _spinning_faces(rate=0.0, drift=[0.0, 0.0, 0.005])
+    a = local_drive(pushed[:, F].mean(2), moving_face_frames(pushed, F))
+    assert a[0].abs().max() == 0 and a[-1].abs().max() == 0
+    assert torch.allclose(a[1:-1].norm(dim=-1), torch.full((10, 2), 0.01 * DRIVE_SCALE,
+                                                           dtype=a.dtype))
+
+
+def _spring_model(carry_state=True, seed=0, **switches):
+    cfg = CorrectionConfig(**dict(FULL, spring=True, output="displacement",
+                                  carry_state=carry_state, **switches))
     model = TemporalCorrection(cfg, face_dim=5)
     g = torch.Generator().manual_seed(seed)
-    with torch.no_grad():  # a gain and a spring per face; f_C's own rate stays zero
-        last = model.dynamics.gain[-1]
+    with torch.no_grad():  # a gain per face on its springs; f_C's own rate stays zero
+        last = model.tissue[-1]
         last.weight.copy_(torch.randn(last.weight.shape, generator=g))
         last.bias.copy_(torch.randn(last.bias.shape, generator=g))
     return model
 
 
-def _recorded_displacements(model, J, J0, drive, features):
+def _spring_clip(T, m, seed=0):
+    J, J0, drive, features = _smooth_clip(T, m, seed)
+    g = torch.Generator().manual_seed(seed + 1)
+    frames = torch.linalg.qr(torch.randn(T, m, 3, 3, generator=g))[0]
+    return J, J0, drive, features, {"spring_drive": drive.roll(1, -1), "frames": frames}
+
+
+def _recorded_displacements(model, J, J0, drive, features, **inputs):
     seen = []
 
     def displacement_jacobians(d):  # any linear map of the displacement will do here
@@ -444,37 +511,49 @@ def _recorded_displacements(model, J, J0, drive, features):
         return d[..., :, None] * torch.ones(3)
 
     model(J, J0, drive=drive, face_features=features,
-          displacement_jacobians=displacement_jacobians)
+          displacement_jacobians=displacement_jacobians, **inputs)
     return torch.cat(seen)
 
 
-def test_spring_runs_on_through_window_borders():
-    """Carried, the windows are invisible to the spring: its displacements equal one run
-    of the recursion over the whole clip; reset, each window starts at rest."""
+def test_springs_run_on_through_window_borders():
+    """Carried, the windows are invisible to the springs: the displacements equal the
+    gains on one run of the bank over the whole clip, turned by the frames; reset, each
+    window starts at rest."""
     T, m = 19, 4
-    J, J0, drive, features = _smooth_clip(T, m)
+    J, J0, drive, features, inputs = _spring_clip(T, m)
     model = _spring_model()
     with torch.no_grad():
-        u = _recorded_displacements(model, J, J0, drive, features)
-        rest = torch.cat([J0.reshape(m, 9), features], -1)
-        head = model.dynamics.gain(rest)
-        pushed = torch.einsum("mij,tmj->tmi", head[:, :9].reshape(m, 3, 3), drive)
-        whole, _ = spring_response(pushed, spring_coefficients(head[:, 9:11])[:3])
+        u = _recorded_displacements(model, J, J0, drive, features, **inputs)
+        responses, _ = bank_response(inputs["spring_drive"])
+        whole = model.spring_displacement(model.rest_inputs(J0, features), responses,
+                                          inputs["frames"])
     assert torch.allclose(u, whole, atol=1e-5)
     assert u.abs().max() > 0.01
     reset = _spring_model(carry_state=False)
     with torch.no_grad():
-        u = _recorded_displacements(reset, J, J0, drive, features)
+        u = _recorded_displacements(reset, J, J0, drive, features, **inputs)
     W = FULL["window"]
     assert torch.all(u[::W] == 0) and u[1::W].abs().max() > 0
 
 
-def test_spring_needs_the_drive_and_a_displacement_map():
-    with pytest.raises(ValueError, match="spring needs drive=True"):
-        CorrectionConfig(drive=False, spring=True)
-    J, J0, drive, features = _smooth_clip(5, 3)
+def test_springs_need_a_displacement_and_their_inputs():
+    with pytest.raises(ValueError, match="spring adds a displacement"):
+        CorrectionConfig(spring=True, balance=False, output="jacobian")
+    J, J0, drive, features, inputs = _spring_clip(5, 3)
     with pytest.raises(ValueError, match="displacement_jacobians is needed"):
-        _spring_model()(J, J0, drive=drive, face_features=features)
+        _spring_model()(J, J0, drive=drive, face_features=features, **inputs)
+    with pytest.raises(ValueError, match=r"frames must have shape \(5, 3, 3, 3\)"):
+        _recorded_displacements(_spring_model(), J, J0, drive, features,
+                                spring_drive=inputs["spring_drive"])
+
+
+def test_springs_start_at_zero():
+    """As built, the correction adds nothing: the per-frame model, unchanged."""
+    J, J0, drive, features, inputs = _spring_clip(9, 3)
+    model = TemporalCorrection(CorrectionConfig(**dict(FULL, spring=True, balance=False,
+                                                       output="displacement")), face_dim=5)
+    with torch.no_grad():
+        assert _recorded_displacements(model, J, J0, drive, features, **inputs).abs().max() == 0
 
 
 # ----------------------------------------------------------------- balance
@@ -484,16 +563,16 @@ def test_balance_keeps_the_centroid_and_shifts_in_proportion_to_softness():
     """The balanced displacement has no area-weighted mean, and what was taken off each
     face is its softness times one shared vector: rigid faces are not moved."""
     T, m = 9, 5
-    J, J0, drive, features = _smooth_clip(T, m)
+    J, J0, drive, features, inputs = _spring_clip(T, m)
     areas = torch.rand(m, generator=torch.Generator().manual_seed(1)) + 0.5
-    raw = _spring_model()
+    raw = _spring_model(balance=False)
     cfg = CorrectionConfig(**dict(FULL, spring=True, output="displacement", balance=True))
     balanced = TemporalCorrection(cfg, face_dim=5)
     missing = balanced.load_state_dict(raw.state_dict(), strict=False).missing_keys
     assert missing and all(k.startswith("softness.") for k in missing)
     with torch.no_grad():
         balanced.softness[-1].bias.fill_(0.3)
-        d_raw = _recorded_displacements(raw, J, J0, drive, features)
+        d_raw = _recorded_displacements(raw, J, J0, drive, features, **inputs)
 
         def run(model):
             seen = []
@@ -502,7 +581,7 @@ def test_balance_keeps_the_centroid_and_shifts_in_proportion_to_softness():
                 seen.append(d / DISPLACEMENT_SCALE)
                 return d[..., :, None] * torch.ones(3)
             model(J, J0, drive=drive, face_features=features, displacement_jacobians=dj,
-                  face_areas=areas)
+                  face_areas=areas, **inputs)
             return torch.cat(seen)
         d_bal = run(balanced)
         rest = torch.cat([J0.reshape(m, 9), features], -1)
@@ -516,7 +595,7 @@ def test_balance_keeps_the_centroid_and_shifts_in_proportion_to_softness():
 
 def test_balance_needs_areas_and_a_displacement():
     with pytest.raises(ValueError, match="balance acts on a displacement"):
-        CorrectionConfig(balance=True, output="jacobian")
+        CorrectionConfig(balance=True, spring=False, output="jacobian")
     J, J0, drive, features = _smooth_clip(5, 3)
     model = TemporalCorrection(CorrectionConfig(**dict(FULL, output="displacement",
                                                        balance=True)), face_dim=5)

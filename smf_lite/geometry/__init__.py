@@ -4,8 +4,8 @@ Public API::
 
     validate_mesh, connected_components, face_areas, face_normals, face_centroids
     gradient_operator, mass_matrix, laplacian
-    face_frames, rest_jacobians, restrict_jacobians, lift_jacobians, stretch_and_rotation,
-    rotation_matrix
+    face_frames, moving_face_frames, rest_jacobians, restrict_jacobians, lift_jacobians,
+    stretch_and_rotation, rotation_matrix
     JacobianOperator (J = G X per face, shared by metrics, losses and the solver)
     PoissonSolver, PoissonSolve, pinned_laplacian
     FineMesh, fine_solve (coarse Jacobians solved on a finer mesh)
@@ -19,6 +19,7 @@ from .fine import FineMesh, fine_solve
 from .frames import (
     face_frames,
     lift_jacobians,
+    moving_face_frames,
     rest_jacobians,
     restrict_jacobians,
     rotation_matrix,
@@ -54,6 +55,7 @@ __all__ = [
     "laplacian_eigenpairs",
     "lift_jacobians",
     "mass_matrix",
+    "moving_face_frames",
     "pinned_laplacian",
     "rest_jacobians",
     "restrict_jacobians",

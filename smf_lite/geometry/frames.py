@@ -27,6 +27,7 @@ from .mesh import as_numpy_mesh, face_normals
 __all__ = [
     "face_frames",
     "lift_jacobians",
+    "moving_face_frames",
     "rest_jacobians",
     "restrict_jacobians",
     "rotation_matrix",
@@ -53,11 +54,17 @@ def face_frames(V, F) -> np.ndarray:
         face-local coordinates to world coordinates).
     """
     V, F = as_numpy_mesh(V, F)
-    e1 = V[F[:, 1]] - V[F[:, 0]]  # (m,3)
-    t1 = e1 / np.linalg.norm(e1, axis=1, keepdims=True)
-    n = face_normals(V, F)
-    t2 = np.cross(n, t1)
-    return np.stack([t1, t2, n], axis=2)  # (m,3,3), columns t1 t2 n
+    return moving_face_frames(torch.from_numpy(V), torch.from_numpy(F)).numpy()
+
+
+def moving_face_frames(X: torch.Tensor, F: torch.Tensor) -> torch.Tensor:
+    """:func:`face_frames` of a surface over time: (..., n, 3) tensor of vertices,
+    (m, 3) int tensor of faces -> (..., m, 3, 3) tensor, columns (t1, t2, n) (the
+    dtype and device of X, differentiable). For a mesh its caller has checked."""
+    a, b, c = (X[..., F[:, i], :] for i in range(3))
+    t1 = torch.nn.functional.normalize(b - a, dim=-1)
+    n = torch.nn.functional.normalize(torch.linalg.cross(b - a, c - a, dim=-1), dim=-1)
+    return torch.stack([t1, torch.linalg.cross(n, t1, dim=-1), n], -1)
 
 
 def rest_jacobians(V, F) -> np.ndarray:

@@ -81,10 +81,14 @@ class JacobianOperator:
                                        (self.n_vertices, self.n_faces),
                                        check_invariants=True).coalesce()
 
-    def of_face_displacements(self, d: torch.Tensor) -> torch.Tensor:
-        """(T, m, 3) per-face displacements -> (T, m, 3, 3) Jacobians of the vertex field
-        they average to (see the module docstring)."""
+    def vertex_field(self, d: torch.Tensor) -> torch.Tensor:
+        """(T, m, 3) per-face values -> (T, n, 3): each vertex the area-weighted mean of
+        its faces' values."""
         T, m, _ = d.shape
         S = self.as_tensor("face_to_vertex", d.dtype, d.device)  # (n, m)
-        X = (S @ d.permute(1, 0, 2).reshape(m, T * 3)).reshape(-1, T, 3).permute(1, 0, 2)
-        return self(X)                                                         # (T, m, 3, 3)
+        return (S @ d.permute(1, 0, 2).reshape(m, T * 3)).reshape(-1, T, 3).permute(1, 0, 2)
+
+    def of_face_displacements(self, d: torch.Tensor) -> torch.Tensor:
+        """(T, m, 3) per-face displacements -> (T, m, 3, 3) Jacobians of the vertex field
+        they average to (:meth:`vertex_field`; see the module docstring)."""
+        return self(self.vertex_field(d))                                      # (T, m, 3, 3)

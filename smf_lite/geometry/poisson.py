@@ -268,6 +268,11 @@ class PoissonSolver:
         sizes = self._cached("sizes", self.component_sizes, X.dtype, X.device)
         return sums / sizes[:, None]
 
+    def centre_components(self, X: torch.Tensor) -> torch.Tensor:
+        """(..., n, 3) vertices with each connected component moved to mean zero: what
+        :meth:`solve` returns for X's own Jacobians, without a solve (differentiable)."""
+        return X - self.component_means(X)[..., self._labels(X), :]
+
     def translate_like(self, X: torch.Tensor, like) -> torch.Tensor:
         """Move each component of X so its mean equals that component's mean in ``like``.
 

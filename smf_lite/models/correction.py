@@ -48,19 +48,19 @@ rigid head and feet too. By default:
   itself. With ``output="jacobian"`` W_p reads a free 3x3 per face, applied in the rest
   frame, J^C_k = (W_p hat J^C_k) J_0 (J_0 is the tangent projector: ``J n = 0``).
 
-One more switch, off by default: ``spring``. f_C's state follows a first-order field, which
-can lag the drive but not ring, while soft tissue rings (it overshoots and swings back
-after a landing), a second-order response. With ``spring`` the augmented state also holds,
-per face, a damped spring, a displacement u (cm) and its velocity,
-u'' = -omega^2 u - 2 zeta omega u' + G a, driven by the face's drive a, with its natural
-frequency omega, damping zeta and 3x3 gain G from the face's rest features; u is added to
-W_p's displacement. The spring is linear, so it is stepped exactly, once per frame
-(`spring_coefficients`; Euler's step would be unstable for springs faster than 2 zeta
-radians per frame). It has not helped on our data (small's unseen motions, seed 0, 300
-steps: dynamic-part error 0.107 cm with it against 0.100 cm without, on the keypoints'
-drive with a squared-error stage 3; 0.0905 cm either way with today's defaults, against
-0.0904 cm for no correction at all). ``benchmarks/dynamic_ceiling.py`` measures how much
-of the dynamic part any linear spring could predict from the drives a correction reads.
+- ``spring``: soft tissue rings (it overshoots and swings back after a landing), a
+  second-order response that a first-order state can lag but not reproduce. Every face
+  also carries a small bank of damped springs (:data:`SPRING_BANK`, 2.9, 4 and 5.5 Hz at
+  30 frames/s), driven by the change of the face's velocity *seen in the face's own frame*
+  on f_D's surface (`local_drive`: what a vertex riding on the limb feels, so a steady
+  swing or spin drives nothing), their responses turned back with the face; a 3 x 9 gain
+  per face, from its rest features (J_0, C) alone, mixes the nine responses into a
+  displacement added to W_p's. The springs are linear and stepped exactly, once per frame
+  (`spring_coefficients`; Euler's step would be unstable for springs faster than 2 zeta
+  radians per frame), and carried across windows. The bank is fixed, so with f_D frozen
+  the responses of a training clip are computed once and the gains fitted cheaply
+  (``smf_lite.stages.spring_stage``). ``benchmarks/dynamic_ceiling.py`` measures how
+  much of the dynamic part such springs can predict.
 
 Other choices where the paper is silent:
 
@@ -105,6 +105,9 @@ __all__ = [
     "acceleration",
     "euler_unrolled",
     "split_windows",
+    "SPRING_BANK",
+    "bank_response",
+    "local_drive",
     "spring_coefficients",
     "spring_response",
     "stitch_windows",
@@ -142,12 +145,10 @@ class CorrectionConfig:
     # |hat J^C| <= max |f_C| / lambda for any sequence length; 0 = Eq. 9 as written
     drive: bool = True  # E_P also reads each face's acceleration on f_D's own (uncorrected)
     # surface, what drives secondary motion; False: the posed Jacobians only (the paper)
-    spring: bool = False  # with drive: the augmented state also holds a damped spring per
-    # face, displacement u and velocity, driven by the face's drive, d^2u/dt^2 =
-    # -omega^2 u - 2 zeta omega du/dt + G a (omega, zeta and the 3x3 gain G from the face's
-    # rest features), stepped exactly at one step per frame (`spring_coefficients`); its
-    # u is added to W_p's displacement. An instructor switch; it has not helped on small
-    # (see the module docstring)
+    spring: bool = True  # every face also carries a bank of damped springs
+    # (SPRING_BANK) driven by its velocity changes seen in its own frame on f_D's surface,
+    # mixed by a per-face gain from its rest features into a displacement added to W_p's
+    # (see the module docstring); needs output="displacement"; False: W_p's output only
     drive_source: str = "surface"  # what the drive is the acceleration of: "surface", each
     # face on f_D's own (uncorrected) surface; "keypoints", the keypoints the face attends
     # to in f_D (3D keypoints with keypoint heads only; otherwise the surface is used)
@@ -184,12 +185,12 @@ class CorrectionConfig:
         if self.drive_source not in DRIVE_SOURCES:
             raise ValueError(f"CorrectionConfig.drive_source must be one of {DRIVE_SOURCES}, "
                              f"got {self.drive_source!r}")
-        if self.balance and self.output == "jacobian" and not self.spring:
+        if self.balance and self.output == "jacobian":
             raise ValueError("CorrectionConfig.balance acts on a displacement: it needs "
-                             "output='displacement' or spring=True, got output='jacobian'")
-        if self.spring and not self.drive:
-            raise ValueError("CorrectionConfig.spring needs drive=True (the spring is driven "
-                             "by the face's acceleration), got drive=False")
+                             "output='displacement', got output='jacobian'")
+        if self.spring and self.output == "jacobian":
+            raise ValueError("CorrectionConfig.spring adds a displacement: it needs "
+                             "output='displacement', got output='jacobian'")
         if self.time_features % 2 != 0:
             raise ValueError(
                 f"CorrectionConfig.time_features must be even (sin and cos pairs), "
@@ -408,15 +409,13 @@ class CorrectiveDynamics(nn.Module):
         self.rest = nn.Sequential(*layers)
         nn.init.zeros_(self.rest[-1].weight)
         nn.init.zeros_(self.rest[-1].bias)
-        if config.drive:  # the soft-tissue path: a per-face 3x3 gain on the face's drive,
-            # from its rest features only (where on the body: how much it lags); with the
-            # spring also the spring's frequency and damping (2 more numbers), else fed into
-            # the state by a fixed-size map; the gain starts at zero
-            self.gain = nn.Sequential(nn.Linear(9 + face_dim, 32), nn.SiLU(),
-                                      nn.Linear(32, 11 if config.spring else 9))
+        if config.drive:  # a per-face 3x3 gain on the face's drive, from its rest features
+            # only (where on the body: how much it lags), fed into the state by a fixed-size
+            # map; the gain starts at zero
+            self.gain = nn.Sequential(nn.Linear(9 + face_dim, 32), nn.SiLU(), nn.Linear(32, 9))
             nn.init.zeros_(self.gain[-1].weight)
             nn.init.zeros_(self.gain[-1].bias)
-            self.gain_in = None if config.spring else nn.Linear(3, config.state_dim, bias=False)
+            self.gain_in = nn.Linear(3, config.state_dim, bias=False)
         else:
             self.gain = self.gain_in = None
 
@@ -466,24 +465,9 @@ class CorrectiveDynamics(nn.Module):
         return h
 
 
-SPRING_FREQUENCY = (0.2, 0.84, math.pi / 2)
-"""The spring's natural frequency omega in radians per frame: (least, initial, most).
-0.84 rad/frame is 4 Hz at 30 frames/s, the middle of soft tissue's 2.5-6 Hz; the top, a
-quarter of the frame rate, keeps a spring well below what one frame per step can show."""
-SPRING_DAMPING = (0.05, 0.2, 0.9)
-"""The spring's damping ratio zeta: (least, initial, most). Below 1, so it can ring; above
-0, so every spring forgets (its state shrinks by e^(-zeta omega) < 1 per frame)."""
-
-
-def _bounded(raw: torch.Tensor, bounds) -> torch.Tensor:
-    """lo + (hi - lo) sigmoid(raw + z0), with z0 chosen so that raw = 0 gives ``initial``."""
-    lo, initial, hi = bounds
-    z0 = math.log((initial - lo) / (hi - initial))
-    return lo + (hi - lo) * torch.sigmoid(raw + z0)
-
-
-def spring_coefficients(raw: torch.Tensor):
-    """(..., 2) unconstrained numbers -> the exact one-frame step of a damped spring.
+def spring_coefficients(omega: torch.Tensor, zeta: torch.Tensor):
+    """The exact one-frame step of damped springs of natural frequency ``omega`` (radians
+    per frame, in (0, pi)) and damping ratio ``zeta`` (in [0, 1)), any matching shapes.
 
     For u'' + 2 zeta omega u' + omega^2 u = a(t), time in frames, driven by impulses at
     the frames (a[k]: the change of velocity at frame k, what the second difference of a
@@ -492,17 +476,12 @@ def spring_coefficients(raw: torch.Tensor):
     a2 = -e^(-2 zeta omega), b = e^(-zeta omega) sin(omega_d) / omega_d and
     omega_d = omega sqrt(1 - zeta^2). Unlike Euler's step (unstable for omega > 2 zeta
     per frame) it is stable for every omega and zeta, and rings at the right frequency.
-    omega and zeta are squashed into the ranges :data:`SPRING_FREQUENCY` and
-    :data:`SPRING_DAMPING`; raw = 0 gives their initial values.
 
-    Returns (a1, a2, b, omega, zeta), each of shape (...).
+    Returns (a1, a2, b), each of the inputs' shape.
     """
-    omega = _bounded(raw[..., 0], SPRING_FREQUENCY)
-    zeta = _bounded(raw[..., 1], SPRING_DAMPING)
     omega_d = omega * torch.sqrt(1 - zeta ** 2)
     decay = torch.exp(-zeta * omega)
-    return (2 * decay * torch.cos(omega_d), -decay ** 2, decay * torch.sin(omega_d) / omega_d,
-            omega, zeta)
+    return 2 * decay * torch.cos(omega_d), -decay ** 2, decay * torch.sin(omega_d) / omega_d
 
 
 def spring_response(drive: torch.Tensor, coefficients, state=None):
@@ -510,8 +489,8 @@ def spring_response(drive: torch.Tensor, coefficients, state=None):
 
     Parameters
     ----------
-    drive : (w, m, 3) tensor, each face's gained drive G a (cm per frame^2)
-    coefficients : (a1, a2, b), each (m,)
+    drive : (w, m, 3) tensor, each face's drive (cm per frame^2)
+    coefficients : (a1, a2, b) of :func:`spring_coefficients`, each (m,)
     state : (u[k-1], u[k-2], a[k-1]), each (m, 3), the springs just before the first frame
         (None: at rest, no drive: u = 0 at the first frame)
 
@@ -531,6 +510,62 @@ def spring_response(drive: torch.Tensor, coefficients, state=None):
         us.append(u)
         prev, prev2, pushed = u, prev, drive[k]
     return torch.stack(us), (prev, prev2, pushed)
+
+
+SPRING_BANK = ((0.534, 0.2), (0.84, 0.2), (1.165, 0.2))
+"""The damped springs every face carries with ``CorrectionConfig.spring``: (natural
+frequency omega in radians per frame, damping ratio zeta), 2.55, 4 and 5.56 Hz at 30
+frames/s, soft tissue's range. Fixed: only the gains that mix their responses are
+learned."""
+
+
+def bank_response(drive: torch.Tensor, state=None):
+    """Every face's drive through each spring of :data:`SPRING_BANK`.
+
+    Parameters
+    ----------
+    drive : (w, m, 3) tensor, each face's impulses (:func:`local_drive`)
+    state : what the previous call returned (the springs just before the first frame), or
+        None (at rest)
+
+    Returns
+    -------
+    responses : (w, m, 3 S) tensor, spring s's displacement in columns 3s:3s+3 (S springs)
+    state : the springs just before the frame after the last
+    """
+    w, m, _ = drive.shape
+    bank = torch.tensor(SPRING_BANK, dtype=drive.dtype, device=drive.device)      # (S, 2)
+    coefficients = spring_coefficients(bank[:, 0], bank[:, 1])                    # (S,) each
+    S = len(SPRING_BANK)
+    per_face = tuple(c.repeat_interleave(m) for c in coefficients)                # (S m,)
+    u, state = spring_response(drive.repeat(1, S, 1), per_face, state)           # (w, S m, 3)
+    return u.reshape(w, S, m, 3).permute(0, 2, 1, 3).reshape(w, m, 3 * S), state
+
+
+def local_drive(paths: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
+    """The change of each face's velocity seen in its own frame: what drives its springs.
+
+    Parameters
+    ----------
+    paths : (T, m, 3) tensor, the face centroids over time (metres)
+    frames : (T, m, 3, 3) tensor, the faces' frames
+        (:func:`smf_lite.geometry.moving_face_frames`)
+
+    Returns
+    -------
+    (T, m, 3) tensor, the impulse at each frame in cm per frame^2 (:data:`DRIVE_SCALE`):
+    the velocity over the interval after the frame minus the one before, each seen in the
+    face's frame half-way through its interval (the nearest rotation to the mean of its
+    two ends); zero at the first and last frames. A face moving steadily, or turning
+    steadily with its limb, feels nothing, as in the ground truth's soft tissue.
+    """
+    T = paths.shape[0]
+    if T < 3:
+        return torch.zeros_like(paths)
+    U, _, Vh = torch.linalg.svd(frames[1:] + frames[:-1])
+    seen = torch.einsum("tmji,tmj->tmi", U @ Vh, paths[1:] - paths[:-1])   # (T-1, m, 3)
+    zero = torch.zeros_like(seen[:1])
+    return torch.cat([zero, seen[1:] - seen[:-1], zero]) * DRIVE_SCALE
 
 
 def euler_unrolled(field, y0: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
@@ -655,6 +690,41 @@ class TemporalCorrection(nn.Module):
         # it starts at about 1/2 everywhere, a uniform shift, and learns where the body is soft
         self.softness = (nn.Sequential(nn.Linear(9 + self.face_dim, 32), nn.SiLU(),
                                        nn.Linear(32, 1)) if config.balance else None)
+        # with spring: each face's 3 x 3S gain on its springs' responses, from its rest
+        # features (J_0, C); zero at first, so the correction starts as the per-frame model
+        self.tissue = None
+        if config.spring:
+            k = 3 * len(SPRING_BANK)
+            self.tissue = nn.Sequential(nn.Linear(9 + self.face_dim, 64), nn.SiLU(),
+                                        nn.Linear(64, 64), nn.SiLU(), nn.Linear(64, 3 * k))
+            nn.init.zeros_(self.tissue[-1].weight)
+            nn.init.zeros_(self.tissue[-1].bias)
+
+    def rest_inputs(self, rest_jacobians: torch.Tensor, face_features=None) -> torch.Tensor:
+        """(m, 9 [+ face_dim]) what the rest-feature heads read: J_0 flattened [and C]."""
+        rest = rest_jacobians.reshape(-1, 9)
+        if self.face_dim:
+            rest = torch.cat([rest, face_features.to(rest)], -1)
+        return rest
+
+    def spring_displacement(self, rest: torch.Tensor, responses: torch.Tensor,
+                            frames: torch.Tensor) -> torch.Tensor:
+        """The springs' displacement (w, m, 3), in cm: each face's gain (from ``rest``, see
+        :meth:`rest_inputs`) on its (w, m, 3S) :func:`bank_response`, turned by its
+        (w, m, 3, 3) frames."""
+        gains = self.tissue(rest).reshape(-1, 3, responses.shape[-1])           # (m, 3, 3S)
+        local = torch.einsum("mjk,wmk->wmj", gains, responses)                    # (w, m, 3)
+        return (frames @ local[..., None])[..., 0]
+
+    def balanced(self, rest: torch.Tensor, displacement: torch.Tensor,
+                 face_areas: torch.Tensor) -> torch.Tensor:
+        """``balance``: (w, m, 3) displacement minus its area-weighted mean, taken off each
+        face in proportion to its learned softness (from ``rest``), so it has none."""
+        softness = torch.sigmoid(self.softness(rest))[:, 0]                       # (m,)
+        area = face_areas.to(displacement) / face_areas.sum()
+        net = torch.einsum("m,wmd->wd", area, displacement)
+        return displacement - softness[None, :, None] * (
+            net / (area * softness).sum())[:, None, :]
 
     def _integrate(self, field, y0, times):
         if self.integrator == "odeint":
@@ -664,6 +734,8 @@ class TemporalCorrection(nn.Module):
     def forward(self, posed_jacobians: torch.Tensor, rest_jacobians: torch.Tensor,
                 drive: torch.Tensor | None = None, face_features: torch.Tensor | None = None,
                 displacement_jacobians=None, face_areas: torch.Tensor | None = None,
+                spring_drive: torch.Tensor | None = None,
+                frames: torch.Tensor | None = None,
                 return_states: bool = False) -> CorrectionOutput:
         """Correct a sequence of per-frame Jacobians, window by window.
 
@@ -684,6 +756,12 @@ class TemporalCorrection(nn.Module):
             onto the vertices, then J = G X; see ``SMF.correct``).
         face_areas : (m,) tensor, needed with ``config.balance``
             The faces' areas (any unit), for the area-weighted mean of the displacement.
+        spring_drive : (T, m, 3) tensor, needed with ``config.spring``
+            Each face's velocity changes seen in its own frame (:func:`local_drive`).
+        frames : (T, m, 3, 3) tensor, needed with ``config.spring``
+            The faces' frames (``smf_lite.geometry.moving_face_frames``) in the frame of
+            `posed_jacobians`:
+            they turn the springs' displacements back.
         return_states : bool
             Also return the augmented states (T, m, 9 + A); costs T m (9 + A) floats.
 
@@ -718,31 +796,28 @@ class TemporalCorrection(nn.Module):
                 f"face_features must have shape ({m}, {self.face_dim}) (CorrectionConfig."
                 f"face_features is on), got {tuple(face_features.shape) if isinstance(face_features, torch.Tensor) else face_features}")
 
-        if (cfg.output == "displacement" or cfg.spring) and displacement_jacobians is None:
+        if cfg.output == "displacement" and displacement_jacobians is None:
             raise ValueError("displacement_jacobians is needed with CorrectionConfig.output = "
-                             "'displacement' or spring (per-face displacements -> their "
-                             "Jacobians)")
+                             "'displacement' (per-face displacements -> their Jacobians)")
+        if cfg.spring:
+            for name, value, shape in (("spring_drive", spring_drive, (T, m, 3)),
+                                       ("frames", frames, (T, m, 3, 3))):
+                if not isinstance(value, torch.Tensor) or value.shape != shape:
+                    raise ValueError(
+                        f"{name} must have shape {shape} (CorrectionConfig.spring is on), got "
+                        f"{tuple(value.shape) if isinstance(value, torch.Tensor) else value}")
         if cfg.balance and (not isinstance(face_areas, torch.Tensor) or face_areas.shape != (m,)):
             raise ValueError(f"face_areas must have shape ({m},) (CorrectionConfig.balance is "
                              f"on), got {tuple(face_areas.shape) if isinstance(face_areas, torch.Tensor) else face_areas}")
         W = cfg.window
         opts = {"dtype": J.dtype, "device": J.device}
-        rest = J0.reshape(m, 9)
-        if self.face_dim:
-            rest = torch.cat([rest, face_features.to(rest)], -1)
+        rest = self.rest_inputs(J0, face_features)
         flat = J.reshape(T, m, 9)
         tokens = torch.cat([flat, drive.to(flat)], -1) if cfg.drive else flat  # E_P's input
-        gains = spring = None
+        gains = None
         if cfg.drive:
-            head = self.dynamics.gain(rest)                           # (m, 9 [+ 2])
-            gains = head[:, :9].reshape(m, 3, 3)
-            if cfg.spring:
-                spring = spring_coefficients(head[:, 9:11])[:3]
-                pushed = torch.einsum("mij,tmj->tmi", gains, drive.to(flat))  # G a, (T, m, 3)
+            gains = self.dynamics.gain(rest).reshape(m, 3, 3)
         spring_state = None
-        if cfg.balance:  # (m,) softness and area weights of the balancing shift
-            softness = torch.sigmoid(self.softness(rest))[:, 0]
-            area = face_areas.to(flat) / face_areas.sum()
 
         folded = self.fold_projection and not cfg.state_feedback and not return_states
         # hat J^C_0 = 0 (Eq. 11); folded, we carry W_p hat J^C (9 or 3 numbers) instead
@@ -759,7 +834,7 @@ class TemporalCorrection(nn.Module):
             context = self.dynamics.condition(rest, enc_pose, enc_corr)  # (m, hidden)
             field = _WindowField(self.dynamics, context, self.project if folded else None,
                                  leak=cfg.leak, frames=tokens[s:e] if cfg.drive else None,
-                                 window=W, gains=None if cfg.spring else gains)
+                                 window=W, gains=gains)
             y0 = state if index > 0 and cfg.carry_state else torch.zeros_like(state)
             # carried: one Euler step more, this window's field taking the state into the
             # next window's first frame, so a border step is an ordinary step
@@ -772,19 +847,18 @@ class TemporalCorrection(nn.Module):
             # tangent projector this keeps J n = 0, the ground truth's convention)
             projected = states if folded else self.project(states)  # (w, m, 9 | 3)
             displacement = None if cfg.output == "jacobian" else projected
-            if spring is not None:  # the springs run on through the window (or restart)
-                u, spring_state = spring_response(
-                    pushed[s:e], spring,
+            if self.tissue is not None:  # the springs run on through the window (or restart)
+                responses, spring_state = bank_response(
+                    spring_drive[s:e].to(flat),
                     spring_state if index > 0 and cfg.carry_state else None)
-                displacement = u if displacement is None else displacement + u
+                displacement = displacement + self.spring_displacement(
+                    rest, responses, frames[s:e].to(flat))
             if cfg.output == "jacobian":
                 correctives = torch.einsum("wmij,mjk->wmik", projected.reshape(w, m, 3, 3), J0)
             else:
                 correctives = 0
             if displacement is not None and cfg.balance:  # sum_f area_f d_f = 0
-                net = torch.einsum("m,wmd->wd", area, displacement)
-                displacement = displacement - softness[None, :, None] * (
-                    net / (area * softness).sum())[:, None, :]
+                displacement = self.balanced(rest, displacement, face_areas)
             if displacement is not None:  # the gradient of a displacement field: tangent
                 correctives = correctives + displacement_jacobians(displacement * DISPLACEMENT_SCALE)
             correctives = correctives.reshape(w, m, 9)  # (einsum: 4x faster than a 3x3 bmm)

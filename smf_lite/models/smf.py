@@ -39,9 +39,10 @@ import torch
 from torch import nn
 
 from smf_lite.geometry.fine import FineMesh, fine_solve
+from smf_lite.geometry.frames import moving_face_frames
 
 from .config import SMFConfig
-from .correction import acceleration, surface_acceleration
+from .correction import acceleration, local_drive, surface_acceleration
 from .deformation import (
     DeformationNet,
     MeshContext,
@@ -175,22 +176,41 @@ class SMF(nn.Module):
             return J_posed
         R = None if motion.rotations is None else motion.rotations.to(J_posed)
         J_can = J_posed if R is None else R.transpose(-1, -2)[:, None] @ J_posed
-        drive = None
-        if self.correction.config.drive:
-            drive = self.face_drive(ctx, J_posed, anchor, offsets, motion.acceleration)
+        cfg = self.correction.config
+        surface = None  # f_D's own surface, what the drives are read off (an input only)
+        if cfg.spring or (cfg.drive and cfg.drive_source == "surface"):
+            with torch.no_grad():
+                surface = self.solve(ctx, J_posed.detach(), anchor, offsets.detach())
+        drive = spring_drive = frames = None
+        if cfg.drive:
+            drive = self.face_drive(ctx, J_posed, anchor, offsets, motion.acceleration,
+                                    surface=surface)
             if R is not None:
                 drive = drive @ R                                             # R_k^T a
+        if cfg.spring:
+            spring_drive, frames = self.spring_inputs(ctx, surface)
+            if R is not None:
+                frames = R.transpose(-1, -2)[:, None] @ frames
         G = ctx.solver.jacobian                                          # J = G X
         out = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
                               face_features=ctx.features.to(J_posed),
                               displacement_jacobians=G.of_face_displacements,
-                              face_areas=G.as_tensor("face_areas", J_posed.dtype, J_posed.device))
+                              face_areas=G.as_tensor("face_areas", J_posed.dtype, J_posed.device),
+                              spring_drive=spring_drive, frames=frames)
         corr = out.correctives if R is None else R[:, None] @ out.correctives
         return J_posed + corr
 
     @torch.no_grad()
+    def spring_inputs(self, ctx: MeshContext, surface: torch.Tensor):
+        """What the correction's springs read of f_D's (T, n, 3) surface: each face's
+        velocity changes seen in its own frame (:func:`~smf_lite.models.correction.local_drive`,
+        (T, m, 3)) and the faces' frames in world axes ((T, m, 3, 3)). Inputs only."""
+        frames = moving_face_frames(surface, ctx.faces)
+        return local_drive(surface[:, ctx.faces].mean(2), frames), frames
+
+    @torch.no_grad()
     def face_drive(self, ctx: MeshContext, J_posed, anchor, offsets,
-                   keypoint_acceleration=None) -> torch.Tensor:
+                   keypoint_acceleration=None, surface=None) -> torch.Tensor:
         """(T, m, 3) acceleration of every face, in world axes: what drives soft tissue.
 
         By default (``CorrectionConfig.drive_source = "surface"``) the acceleration of the
@@ -207,8 +227,9 @@ class SMF(nn.Module):
                 and self.correction.config.drive_source == "keypoints":
             weights = self.deformation.face_term(ctx)[2].mean(1)                  # (m, K)
             return torch.einsum("mk,tkd->tmd", weights, keypoint_acceleration.to(weights))
-        X_static = self.solve(ctx, J_posed.detach(), anchor, offsets.detach())
-        return surface_acceleration(X_static, ctx.faces)
+        if surface is None:  # f_D's surface, unless the caller has it already
+            surface = self.solve(ctx, J_posed.detach(), anchor, offsets.detach())
+        return surface_acceleration(surface, ctx.faces)
 
     def solve(self, ctx: MeshContext, J: torch.Tensor, anchor: torch.Tensor,
               offsets: torch.Tensor) -> torch.Tensor:
