@@ -6,8 +6,9 @@
 
 Each seed S trains the default correction on the per-frame checkpoint, exactly what
 ``python -m smf_lite train --preset small --correction --start-from CKPT --seed S`` does
-(f_D frozen: the per-frame model is the same for every seed, so the comparison isolates
-the correction, and its spread is the correction's own: initial weights and crop order).
+(its springs first, then the rest; f_D frozen: the per-frame model is the same for every
+seed, so the comparison isolates the correction, and its spread is the correction's own:
+initial weights and the order of clips and crops).
 Every model and its per-frame twin are evaluated on the unseen-motion split; the paired
 differences over seeds and sequences get 95% bootstrap intervals (``smf_lite.ranking``).
 A trunk's own seed spread is not in here: ``benchmarks/ablation_table.py`` trains whole
@@ -17,8 +18,8 @@ The shipped run, ``--out runs/correction_seeds`` on small, is in
 ``benchmarks/results/correction_seeds_small/`` (its JSON and markdown; the checkpoints are
 left out, seed 0's is ``smf_lite/assets/smf_small_full.pt``). Writes ``OUT/seed<S>.pt`` (and its stage checkpoints under ``OUT/seed<S>.work``),
 ``OUT/seed<S>/unseen_motion.json``, ``OUT/ranking.md`` and ``OUT/ranking.json``.
-Two cores: train two seeds at once (``--seeds 0`` & ``--seeds 1``), then ``--skip-train``
-with all seeds.
+Two cores: train the seeds at once (``--seeds 0`` & ``--seeds 1`` & ``--seeds 2``, one
+thread each), then ``--skip-train`` with all seeds.
 """
 from __future__ import annotations
 
@@ -91,6 +92,12 @@ def main(argv=None) -> int:
         print(f"evaluated seed(s) {sorted(results)}; rank with --skip-train and all seeds")
         return 0
 
+    for seed in args.seeds:  # training time, from the stage checkpoints (any process)
+        for stage in ("springs", "correction"):
+            path = out / f"seed{seed}.work" / f"stage3_{stage}_last.pt"
+            if path.is_file():
+                timings[f"seed{seed}/{stage}_seconds"] = float(
+                    torch.load(path, map_location="cpu", weights_only=False)["elapsed"])
     summary = {m: {k: seed_summary(results, m, k) for k in METRICS} for m in (PER_FRAME, FULL)}
     comparisons = [{**paired_difference(results, FULL, PER_FRAME, k), "a_name": FULL,
                     "b_name": PER_FRAME, "metric": k} for k in RANKED]

@@ -67,6 +67,8 @@ def add_train_arguments(p):
                         "dynamics, the default)")
     p.add_argument("--correction-steps", type=int, default=None,
                    help="override stage-3 steps")
+    p.add_argument("--spring-steps", type=int, default=None,
+                   help="override the steps of stage 3's springs (fitted first)")
     p.add_argument("--start-from", default=None, metavar="CKPT",
                    help="with --correction: a trained per-frame checkpoint whose stages 1-2 "
                         "are kept; only stage 3 runs (e.g. smf_lite/assets/smf_small.pt)")
@@ -148,12 +150,16 @@ def run_train(args) -> Path:
     names = list(dataset.keypoint_names)
     if args.correction_steps is not None:
         preset = dataclasses.replace(preset, correction_steps=args.correction_steps)
+    if args.spring_steps is not None:
+        preset = dataclasses.replace(preset, spring_steps=args.spring_steps)
     if world > 1 and preset.correction_crops_per_batch % world:  # one stage-3 crop each
         preset = dataclasses.replace(preset, correction_crops_per_batch=world)
-    if world > 1 and (preset.kinetic_batch % world or preset.crops_per_batch % world):
+    if world > 1 and (preset.kinetic_batch % world or preset.crops_per_batch % world
+                      or (args.correction and preset.spring_clips_per_batch % world)):
         raise ValueError(f"{world} processes: each step's {preset.kinetic_batch} stage-1 "
-                         f"sequences and {preset.crops_per_batch} stage-2 crops must split "
-                         f"evenly; use a number of processes that divides both")
+                         f"sequences, {preset.crops_per_batch} stage-2 crops and "
+                         f"{preset.spring_clips_per_batch} spring clips must split evenly; "
+                         f"use a number of processes that divides them")
     if args.correction and train[0].skinned_vertices is None:
         raise ValueError(f"--correction: the dataset at {dataset.root} has no skinned_vertices "
                          "(it was built with --dynamics none); stage 3 learns the dynamic part")
@@ -177,9 +183,9 @@ def run_train(args) -> Path:
             raise InputError(f"--start-from: {args.start_from} reads keypoints "
                              f"{model.config.keypoint_names[:3]}...; the dataset has {names[:3]}...")
         config = model.config
-        model, trainer = train_correction(model, train, preset, out_dir=str(work),
-                                          progress=not args.quiet, seed=args.seed)
-        result = {"kinetic": None, "deformation": None, "correction": trainer}
+        model, third = train_correction(model, train, preset, out_dir=str(work),
+                                        progress=not args.quiet, seed=args.seed)
+        result = {"kinetic": None, "deformation": None, **third}
     else:
         config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
                            keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes)
@@ -193,7 +199,7 @@ def run_train(args) -> Path:
     if args.correction:
         method = ("smf_3d" if config.keypoint_dim == 3 else "smf_2d") if config.use_kinetic_codes \
             else "smf_no_codes"
-    stages = ("kinetic", "deformation", "correction")
+    stages = ("kinetic", "deformation", "springs", "correction")
     extra = {
         "method": method,
         "command": "python -m smf_lite " + " ".join(sys.argv[1:]) if sys.argv else "",

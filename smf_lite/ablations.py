@@ -20,8 +20,8 @@ name                        what it is                                          
 Training (:func:`train_methods`): stage 1, the kinetic-code autoencoder, then frozen;
 stage 2, f_D with the per-frame loss (both :func:`smf_lite.stages.train_smf`, exactly
 what ``python -m smf_lite train`` runs); stage 3 for the methods with correction,
-:func:`smf_lite.stages.end_to_end_stage`: the correction trained on the ground truth's
-dynamic part with f_D frozen. Methods that read the same motion input share stages 1 and
+:func:`smf_lite.stages.correction_stages`: the correction (its springs first) trained on
+the ground truth's dynamic part with f_D frozen. Methods that read the same motion input share stages 1 and
 2, so a method with correction differs from its per-frame twin by the correction alone.
 ``TrainingPreset(correction_target="vertices")`` trains the paper's way instead (f_D and
 the correction end to end on the vertices, per-frame methods getting the same steps).
@@ -39,11 +39,10 @@ from smf_lite.models.correction import CorrectionConfig
 from smf_lite.stages import (
     TRAINING_PRESETS,
     TrainingPreset,
-    end_to_end_stage,
+    correction_stages,
     prepare_sequences,
     train_smf,
 )
-from smf_lite.trainer import TrainerConfig
 
 __all__ = [
     "ABLATIONS",
@@ -112,8 +111,8 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
     share stages 1 and 2: both are trained once into a per-frame "trunk", exactly what
     ``python -m smf_lite train --seed SEED`` trains (:func:`smf_lite.stages.train_smf`).
     A method with a correction then gets stage 3 from the trunk's weights
-    (:func:`~smf_lite.stages.end_to_end_stage`, ``preset.correction_steps`` steps on
-    crops of ``preset.correction_crop_frames`` frames). On the dynamic part (the default
+    (:func:`~smf_lite.stages.correction_stages`: its springs, then
+    ``preset.correction_steps`` steps on crops of ``preset.correction_crop_frames`` frames). On the dynamic part (the default
     ``preset.correction_target``) f_D stays frozen, so a per-frame method *is* its trunk
     and each SMF method differs from its per-frame twin by the correction alone; with
     ``"vertices"`` (the paper's end-to-end loss) per-frame methods get the same stage-3
@@ -134,7 +133,8 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
         Seeds initial weights and data order of every stage (the same for every method).
     out_dir : path, optional
         Checkpoints of every stage (an interrupted run resumes): ``trunk_<kind>/`` holds a
-        trunk's stages as ``train --work`` does, ``<method>_correction_last.pt`` stage 3.
+        trunk's stages as ``train --work`` does, ``<method>_springs_last.pt`` and
+        ``<method>_correction_last.pt`` stage 3.
     progress : bool
     callbacks : list of Callback, passed to every stage
 
@@ -191,19 +191,17 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
             k.startswith("correction.") for k in result.missing_keys), result
         t0 = time.perf_counter()
         history = []
+        springs = None
         if model.correction is not None or preset.correction_target == "vertices":
-            config = TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
-                                   name=f"{name}_correction", progress=progress, seed=seed,
-                                   out_dir=None if out_dir is None else str(out_dir))
-            history = end_to_end_stage(model, sequences, config,
-                                       crop_frames=preset.correction_crop_frames,
-                                       callbacks=callbacks,
-                                       prepared=prepared, target=preset.correction_target,
-                                       crops_per_batch=preset.correction_crops_per_batch
-                                       ).history
+            springs, trainer = correction_stages(
+                model, sequences, preset, out_dir=None if out_dir is None else str(out_dir),
+                name=name, prepared=prepared, progress=progress, callbacks=callbacks,
+                seed=seed)
+            history = trainer.history
         info = {"method": name, "seed": seed,
                 "seconds": {**trunk_info["seconds"], "correction": time.perf_counter() - t0},
-                "history": {**trunk_info["history"], "correction": history}}
+                "history": {**trunk_info["history"], "correction": history,
+                            "springs": [] if springs is None else springs.history}}
         model.eval()
         out[name] = (model, info)
     return out

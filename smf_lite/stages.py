@@ -45,6 +45,7 @@ __all__ = [
     "KeypointBatches",
     "PreparedSequence",
     "TrainingPreset",
+    "correction_stages",
     "deformation_stage",
     "dynamic_part_loss",
     "end_to_end_stage",
@@ -583,7 +584,7 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
     With ``correction`` a model without one gets the default correction after stage 2
     (a new :class:`~smf_lite.models.SMF` holding the per-frame weights).
     Returns ``{"model": the trained SMF, "kinetic": Trainer or None, "deformation":
-    Trainer, "correction": Trainer or None, "seconds": float}``.
+    Trainer, "springs" and "correction": Trainer or None, "seconds": float}``.
     """
     t0 = time.perf_counter()
     sequences = list(train_sequences)
@@ -608,53 +609,65 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
         crop_frames=preset.deformation_crop_frames, callbacks=callbacks,
         crops_per_batch=preset.crops_per_batch,
         same_mesh=preset.same_mesh)
-    tc = None
+    third = {"springs": None, "correction": None}
     if correction:
-        model, tc = train_correction(model, sequences, preset, out_dir=out_dir,
-                                     progress=progress, callbacks=callbacks, seed=seed)
+        model, third = train_correction(model, sequences, preset, out_dir=out_dir,
+                                        progress=progress, callbacks=callbacks, seed=seed)
     model.eval()
-    return {"model": model, "kinetic": kin, "deformation": fd, "correction": tc,
+    return {"model": model, "kinetic": kin, "deformation": fd, **third,
             "seconds": time.perf_counter() - t0}
 
 
-def train_correction(model, train_sequences, preset: TrainingPreset, out_dir=None,
-                     progress=True, callbacks=(), seed: int = 0):
-    """Stage 3 alone (:func:`end_to_end_stage`) on a trained per-frame model.
-
-    A model without a correction gets the default one first (:func:`with_correction`, its
-    initial weights from ``seed`` alone). Checkpoints as ``stage3_correction`` in
-    ``out_dir`` (resumes). Returns (the model in eval mode, the stage's Trainer)."""
-    if model.correction is None:
-        torch.manual_seed(seed)
-        model = with_correction(model)
-    sequences = list(train_sequences)
-    prepared, held = None, []
-    if model.correction.tissue is not None and preset.spring_steps > 0 \
-            and preset.correction_target == "dynamic_part":
-        prepared = prepare_sequences(model, sequences)
-        spring_stage(model, sequences, TrainerConfig(
+def correction_stages(model, sequences, preset: TrainingPreset, out_dir=None,
+                      name: str = "stage3", prepared=None, progress=True, callbacks=(),
+                      seed: int = 0):
+    """Stage 3 with ``preset``'s budget: with springs (``CorrectionConfig.spring``) and the
+    dynamic part as target, first :func:`spring_stage` (checkpoints ``<name>_springs``),
+    then :func:`end_to_end_stage` (``<name>_correction``) with the springs held as fitted:
+    they were fitted on whole clips from their first frame, and the crops start them at
+    rest mid-motion. Returns (the spring stage's Trainer or None, stage 3's Trainer)."""
+    sequences = list(sequences)
+    springs, held = None, []
+    if model.correction is not None and model.correction.tissue is not None \
+            and preset.spring_steps > 0 and preset.correction_target == "dynamic_part":
+        if prepared is None:
+            prepared = prepare_sequences(model, sequences)
+        springs = spring_stage(model, sequences, TrainerConfig(
             max_steps=preset.spring_steps, lr=preset.spring_lr, out_dir=out_dir,
-            name="stage3_springs", progress=progress, seed=seed), callbacks=callbacks,
+            name=f"{name}_springs", progress=progress, seed=seed), callbacks=callbacks,
             prepared=prepared, crops_per_batch=preset.spring_clips_per_batch)
-        # the springs are fitted on whole clips, from their first frame; the crops below
-        # start them at rest mid-motion, so they stay as fitted: the rest learns
-        held = [q for q in model.correction.parameters() if q.requires_grad and any(
-            q is r for r in spring_parameters(model.correction))]
+        held = [q for q in spring_parameters(model.correction) if q.requires_grad]
     for q in held:
         q.requires_grad_(False)
     try:
         trainer = end_to_end_stage(
             model, sequences,
             TrainerConfig(max_steps=preset.correction_steps, lr=preset.correction_lr,
-                          out_dir=out_dir, name="stage3_correction", progress=progress,
+                          out_dir=out_dir, name=f"{name}_correction", progress=progress,
                           seed=seed),
             crop_frames=preset.correction_crop_frames, callbacks=callbacks, prepared=prepared,
             target=preset.correction_target, crops_per_batch=preset.correction_crops_per_batch)
     finally:
         for q in held:
             q.requires_grad_(True)
+    return springs, trainer
+
+
+def train_correction(model, train_sequences, preset: TrainingPreset, out_dir=None,
+                     progress=True, callbacks=(), seed: int = 0):
+    """Stage 3 alone (:func:`correction_stages`) on a trained per-frame model.
+
+    A model without a correction gets the default one first (:func:`with_correction`, its
+    initial weights from ``seed`` alone). Checkpoints as ``stage3_springs`` and
+    ``stage3_correction`` in ``out_dir`` (resumes). Returns (the model in eval mode,
+    ``{"springs": Trainer or None, "correction": Trainer}``)."""
+    if model.correction is None:
+        torch.manual_seed(seed)
+        model = with_correction(model)
+    springs, trainer = correction_stages(model, train_sequences, preset, out_dir=out_dir,
+                                         progress=progress, callbacks=callbacks, seed=seed)
     model.eval()
-    return model, trainer
+    return model, {"springs": springs, "correction": trainer}
 
 
 def _default_correction():

@@ -209,7 +209,7 @@ def test_end_to_end_stage_bad_inputs(sequences):
 
 def test_train_methods_shares_the_trunk(sequences):
     preset = TrainingPreset("test", kinetic_steps=3, deformation_steps=4, deformation_crop_frames=4,
-                            correction_steps=2, correction_crop_frames=8)
+                            correction_steps=2, correction_crop_frames=8, spring_steps=2)
     out = train_methods(["per_frame_codes", "smf_3d", "njf_per_frame"], sequences, base=_base(),
                         preset=preset, progress=False)
     assert set(out) == {"per_frame_codes", "smf_3d", "njf_per_frame"}
@@ -250,7 +250,7 @@ def test_train_methods_accepts_own_configs(sequences):
     flipped = dataclasses.replace(cfg, correction=dataclasses.replace(cfg.correction,
                                                                       carry_state=False))
     preset = TrainingPreset("test", kinetic_steps=2, deformation_steps=2, deformation_crop_frames=4,
-                            correction_steps=1, correction_crop_frames=8)
+                            correction_steps=1, correction_crop_frames=8, spring_steps=2)
     out = train_methods({"a": cfg, "b": flipped}, sequences, preset=preset, progress=False)
     assert out["b"][0].config.correction.carry_state is False
     assert out["a"][0].config.correction.carry_state is True

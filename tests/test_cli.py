@@ -100,7 +100,7 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
     full = tmp_path / "full.pt"
     assert main(["train", "--preset", "tiny", "--out", str(full), "--work", str(tmp_path / "tiny.work"),
                  "--kinetic-steps", "3", "--deformation-steps", "3", "--correction",
-                 "--correction-steps", "2", "--quiet"]) == 0
+                 "--spring-steps", "3", "--correction-steps", "2", "--quiet"]) == 0
     model_full, extra = SMF.load(full, return_extra=True)
     assert extra["method"] == "smf_3d" and model_full.correction is not None
     assert "correction" in extra["stage_seconds"]
@@ -109,7 +109,8 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
     # stage 3 alone on a trained per-frame checkpoint gives the same full model
     started = tmp_path / "started.pt"
     assert main(["train", "--preset", "tiny", "--out", str(started), "--start-from", str(ckpt),
-                 "--correction", "--correction-steps", "2", "--quiet"]) == 0
+                 "--correction", "--spring-steps", "3", "--correction-steps", "2",
+                 "--quiet"]) == 0
     w, w2 = model_full.state_dict(), SMF.load(started).state_dict()
     assert w.keys() == w2.keys() and all(torch.equal(w[k], w2[k]) for k in w)
     capsys.readouterr()

@@ -1,6 +1,5 @@
 """Tests for smf_lite.models.correction (ANODE temporal correction, paper Sec. 3.4)."""
 import itertools
-import math
 
 import pytest
 import torch

@@ -17,7 +17,7 @@ what depends on the motion's history (in our data: soft tissue that lags and wob
 
 Where this implementation goes beyond the paper (each a `CorrectionConfig` switch; the
 paper's reading is ``drive=False, face_features=False, carry_state=False, leak=0,
-output="jacobian", balance=False``). The paper's Jacobians carry no translation, so a
+output="jacobian", balance=False, spring=False``). The paper's Jacobians carry no translation, so a
 landing, the whole body decelerating, is invisible to them; a window that restarts at
 zero puts a jump in the corrective at every border; and a correction that moves the soft
 parts also moves the centroid, which the placement puts back by shifting every face, the
@@ -50,8 +50,8 @@ rigid head and feet too. By default:
 
 - ``spring``: soft tissue rings (it overshoots and swings back after a landing), a
   second-order response that a first-order state can lag but not reproduce. Every face
-  also carries a small bank of damped springs (:data:`SPRING_BANK`, 2.9, 4 and 5.5 Hz at
-  30 frames/s), driven by the change of the face's velocity *seen in the face's own frame*
+  also carries a small bank of damped springs (:data:`SPRING_BANK`, 2.55, 4 and 5.56 Hz
+  at 30 frames/s), driven by the change of the face's velocity *seen in the face's own frame*
   on f_D's surface (`local_drive`: what a vertex riding on the limb feels, so a steady
   swing or spin drives nothing), their responses turned back with the face; a 3 x 9 gain
   per face, from its rest features (J_0, C) alone, mixes the nine responses into a
@@ -97,17 +97,17 @@ from torchdiffeq import odeint
 
 __all__ = [
     "DRIVE_SCALE",
+    "SPRING_BANK",
     "CorrectionConfig",
     "CorrectionOutput",
     "CorrectiveDynamics",
     "TemporalCorrection",
     "WindowEncoder",
     "acceleration",
-    "euler_unrolled",
-    "split_windows",
-    "SPRING_BANK",
     "bank_response",
+    "euler_unrolled",
     "local_drive",
+    "split_windows",
     "spring_coefficients",
     "spring_response",
     "stitch_windows",
