@@ -319,6 +319,12 @@ STAGE3_TARGETS = ("dynamic_part", "vertices")
 """What stage 3 fits: the dynamic part (default) or, as in the paper, the vertices."""
 
 
+def mean_distance(error: torch.Tensor) -> torch.Tensor:
+    """(..., 3) vector errors -> their mean length, as sqrt(|e|^2 + eps^2): the distance,
+    with a finite gradient at zero (stage 3's loss on the dynamic part)."""
+    return ((error ** 2).sum(-1) + 1e-6).sqrt().mean()
+
+
 def dynamic_part_loss(model, p, start: int, stop: int, face_term,
                       jacobian_weight: float = JACOBIAN_WEIGHT, distance: bool = True):
     """Stage-3 loss on the dynamic part of frames [start, stop) of a prepared sequence.
@@ -344,9 +350,8 @@ def dynamic_part_loss(model, p, start: int, stop: int, face_term,
                                       DYNAMIC_LOSS_SCALE * (X_gt - X_sk),
                                       DYNAMIC_LOSS_SCALE * (J - J_static),
                                       DYNAMIC_LOSS_SCALE * J_dyn_gt, jacobian_weight)
-    if distance:  # sqrt(|e|^2 + eps^2): the distance, with a finite gradient at zero
-        error = DYNAMIC_LOSS_SCALE * ((X - X_static) - (X_gt - X_sk))
-        loss = ((error ** 2).sum(-1) + 1e-6).sqrt().mean()
+    if distance:
+        loss = mean_distance(DYNAMIC_LOSS_SCALE * ((X - X_static) - (X_gt - X_sk)))
         logs["distance"] = float(loss.detach())
         if jacobian_weight:
             loss = loss + jacobian_weight * (
@@ -442,9 +447,8 @@ def spring_stage(model, sequences, config: TrainerConfig, callbacks=(), prepared
                            crops_per_batch=crops_per_batch)
 
     def crop_loss(m, i, start, stop):
-        error = spring_dynamic_part(m.correction, inputs[i], start, stop) \
-            - inputs[i].target[start:stop]
-        loss = ((error ** 2).sum(-1) + 1e-6).sqrt().mean()
+        loss = mean_distance(spring_dynamic_part(m.correction, inputs[i], start, stop)
+                             - inputs[i].target[start:stop])
         return loss, {"distance": float(loss.detach())}
 
     def step_fn(m, batch):
