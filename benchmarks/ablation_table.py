@@ -71,6 +71,9 @@ def main(argv=None) -> int:
     p.add_argument("--methods", nargs="+", default=METHODS, choices=list(SWITCHES))
     p.add_argument("--long-frames", type=int, default=4000)
     p.add_argument("--skip-train", action="store_true", help="evaluate existing checkpoints")
+    p.add_argument("--fresh", nargs="+", default=[], choices=list(SWITCHES), metavar="METHOD",
+                   help="evaluate these again (retrained) even if a seed's cached results "
+                        "have them; the other cached methods are kept")
     p.add_argument("--no-eval", action="store_true", help="train and save checkpoints only")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
@@ -111,7 +114,7 @@ def main(argv=None) -> int:
     if args.no_eval:
         return 0
 
-    results = evaluate_seeds(out, args.methods, args.seeds, dataset, timings)
+    results = evaluate_seeds(out, args.methods, args.seeds, dataset, timings, args.fresh)
     ranking = rank(results, args.methods)
     atomic_write_text(out / "ranking.json", json.dumps(ranking, indent=1))
     atomic_write_text(out / "ranking.md", ranking["markdown"])
@@ -125,8 +128,10 @@ def main(argv=None) -> int:
     return 0
 
 
-def evaluate_seeds(out: Path, methods, seeds, dataset, timings) -> dict:
-    """seed -> evaluate_methods results on the unseen-motion split (cached as JSON)."""
+def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dict:
+    """seed -> evaluate_methods results on the unseen-motion split, cached as JSON: only
+    the methods the cache lacks (and those named in ``fresh``, retrained since) are
+    evaluated, and merged into it."""
     from smf_lite.baselines import KeypointRig
     from smf_lite.evaluation import evaluate_methods
     from smf_lite.models import SMF
@@ -136,17 +141,25 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings) -> dict:
     results = {}
     for seed in seeds:
         path = out / f"seed{seed}" / "unseen_motion.json"
-        if path.is_file():
-            cached = load_results(path)
-            if set(methods) | {RIG} <= set(cached["methods"]):
-                results[seed] = cached
-                continue
-        models = {m: SMF.load(out / f"seed{seed}" / f"{m}.pt") for m in methods}
-        models[RIG] = KeypointRig(list(dataset.keypoint_names))
+        cached = load_results(path) if path.is_file() else None
+        have = set(cached["methods"]) - set(fresh) if cached else set()
+        todo = [m for m in [*methods, RIG] if m not in have]
+        if not todo:
+            results[seed] = cached
+            continue
+        models = {m: SMF.load(out / f"seed{seed}" / f"{m}.pt") for m in todo if m != RIG}
+        if RIG in todo:
+            models[RIG] = KeypointRig(list(dataset.keypoint_names))
         t0 = time.perf_counter()
         res = evaluate_methods(models, sequences, progress=False)
         res["split"] = "unseen_motion"
         timings[f"seed{seed}/evaluate_seconds"] = time.perf_counter() - t0
+        if cached is not None:
+            if [(s["motion"], s["body"]) for s in next(iter(cached["methods"].values()))[
+                    "per_sequence"]] != [(s.motion, s.body) for s in sequences]:
+                raise ValueError(f"{path} was evaluated on other sequences than today's "
+                                 "unseen-motion split: delete it to evaluate every method")
+            res = {**cached, "methods": {**cached["methods"], **res["methods"]}}
         save_results(res, path)
         results[seed] = res
     return results

@@ -25,8 +25,9 @@ import numpy as np
 from smf_lite.checkpoint import ASSETS
 from smf_lite.io import atomic_savefig, atomic_savez
 
-SHIPPED_CHECKPOINT = ASSETS / "smf_small.pt"
-"""The pretrained checkpoint shipped with the package (see README: how it was trained)."""
+SHIPPED_CHECKPOINT = ASSETS / "smf_small_full.pt"
+"""The pretrained checkpoint the demo and ``animate`` use: the full model, f_D of
+``smf_small.pt`` plus the temporal correction (see README: how each was trained)."""
 SHIPPED_2D_CHECKPOINT = ASSETS / "smf_small_2d.pt"
 """The shipped checkpoint that reads 2D keypoints (``animate --video``'s default)."""
 
@@ -123,6 +124,7 @@ def run_train(args) -> Path:
     import torch
 
     from smf_lite import __version__
+    from smf_lite.ablations import method_name
     from smf_lite.models import SMF, SMFConfig
     from smf_lite.stages import TRAINING_PRESETS, train_correction, train_smf
 
@@ -195,10 +197,7 @@ def run_train(args) -> Path:
                            seed=args.seed, correction=args.correction)
         model = result["model"]
     seconds = time.perf_counter() - t0
-    method = "per_frame_codes" if config.use_kinetic_codes else "njf_per_frame"
-    if args.correction:
-        method = ("smf_3d" if config.keypoint_dim == 3 else "smf_2d") if config.use_kinetic_codes \
-            else "smf_no_codes"
+    method = method_name(model.config) or "custom"
     stages = ("kinetic", "deformation", "springs", "correction")
     extra = {
         "method": method,
@@ -250,7 +249,7 @@ SAMPLE_ANNOTATION = ASSETS / "sample_body_keypoints.json"
 
 def add_animate_arguments(p):
     p.add_argument("--checkpoint", default=None, metavar="CKPT",
-                   help="trained model (default: the shipped smf_small.pt, with --video "
+                   help="trained model (default: the shipped smf_small_full.pt, with --video "
                         "smf_small_2d.pt)")
     p.add_argument("--mesh", default=None, metavar="REST",
                    help="the character's rest mesh: .obj .ply .stl .off .glb .gltf")
@@ -364,7 +363,7 @@ def run_animate(args):
         from smf_lite.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
 
         frames, video_fps = read_video(args.video)
-        _warn([w for w in [frame_size_warning(frames)] if w])
+        _warn([w for w in [frame_size_warning(frames, model.config.kinetic.image_scale)] if w])
         kp = video_keypoints(frames, names, fps=video_fps)
         print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
               f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe)")

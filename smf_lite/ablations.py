@@ -9,6 +9,7 @@ name                        what it is                                          
 ``njf_per_frame``           f_D on raw keypoint displacements, per frame           NJF^TF
 ``per_frame_codes``         f_D on kinetic codes, per frame (no correction)        Sec. 3.3
 ``smf_no_codes``            raw displacements + ANODE correction                   Table 1
+``per_frame_2d``            f_D on kinetic codes of 2D keypoints, per frame        ours
 ``smf_2d``                  full SMF from 2D keypoints                             Table 1
 ``smf_3d``                  full SMF from 3D keypoints                             Table 1
 ``smf_3d_state_feedback``   full SMF, f_C also reads its state (Dupont's ANODE)    ours
@@ -48,6 +49,7 @@ __all__ = [
     "ABLATIONS",
     "SWITCHES",
     "ablation_config",
+    "method_name",
     "train_methods",
 ]
 
@@ -55,6 +57,7 @@ SWITCHES: dict[str, dict] = {
     "njf_per_frame": {"use_kinetic_codes": False, "use_correction": False},
     "per_frame_codes": {"use_kinetic_codes": True, "use_correction": False},
     "smf_no_codes": {"use_kinetic_codes": False, "use_correction": True},
+    "per_frame_2d": {"use_kinetic_codes": True, "use_correction": False, "keypoint_dim": 2},
     "smf_2d": {"use_kinetic_codes": True, "use_correction": True, "keypoint_dim": 2},
     "smf_3d": {"use_kinetic_codes": True, "use_correction": True},
     "smf_3d_state_feedback": {"use_kinetic_codes": True, "use_correction": True,
@@ -93,6 +96,20 @@ def ablation_config(name: str, base: SMFConfig | None = None) -> SMFConfig:
 
 ABLATIONS: dict[str, SMFConfig] = {name: ablation_config(name) for name in SWITCHES}
 """Method name -> its SMFConfig on the default sizes."""
+
+
+def method_name(config: SMFConfig) -> str | None:
+    """The key of :data:`SWITCHES` whose switches ``config`` has, or None (a config with
+    a switch combination no method of the table has, e.g. 2D keypoints without codes)."""
+    feedback = bool(config.correction is not None and config.use_correction
+                    and config.correction.state_feedback)
+    have = {"use_kinetic_codes": config.use_kinetic_codes,
+            "use_correction": config.use_correction, "keypoint_dim": config.keypoint_dim,
+            "state_feedback": feedback}
+    for name, switches in SWITCHES.items():
+        if have == {"keypoint_dim": 3, "state_feedback": False, **switches}:
+            return name
+    return None
 
 
 # ----------------------------------------------------------------------------- all stages

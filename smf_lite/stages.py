@@ -113,6 +113,7 @@ def kinetic_code_stage(autoencoder, keypoint_sequences, config: TrainerConfig,
     if config.resume is False or config.out_dir is None or not (
             Path(config.out_dir) / f"{config.name}_last.pt").is_file():
         autoencoder.fit_scale(keypoint_sequences)
+    keypoint_sequences = [autoencoder.in_body_units(kp) for kp in keypoint_sequences]
     data = KeypointBatches(keypoint_sequences, batch_size=batch_size, max_len=max_len,
                            batches=max(1, min(100, config.max_steps)), seed=config.seed)
 

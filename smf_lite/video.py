@@ -27,11 +27,12 @@ The chain (`video_keypoints`):
    models were trained at, so a 25 or 60 frames/s video plays at its own speed.
 
 The result is (T, 23, 2) pixels (u right, v down, origin at the top-left corner), the
-keypoint format of a checkpoint trained with ``--keypoint-dim 2``. Such a model learned
-the dataset's camera (`MODEL_IMAGE_SIZE` pixels square, focal length 800 pixels, the body
-seen from the front and a little to the side, see ``data_tools.keypoints.default_camera``),
-so a video should look like that: a whole body, upright, filling most of a square frame
-(`frame_size_warning` says when it does not).
+keypoint format of a checkpoint trained with ``--keypoint-dim 2``. Such a model reads
+each sequence in units of the body's size in the image (``KineticCodeConfig.image_scale``),
+so the video's size and the camera's distance do not matter; it learned the dataset's
+camera angle (the body seen from the front and a little to the side, see
+``data_tools.keypoints.default_camera``), so a video should look like that: a whole body,
+upright. (`frame_size_warning` speaks only for a checkpoint that read pixels.)
 """
 from __future__ import annotations
 
@@ -172,12 +173,17 @@ def resample(keypoints, fps: float, target_fps: float = MODEL_FPS) -> np.ndarray
     return out.reshape((len(t_out),) + K.shape[1:])
 
 
-def frame_size_warning(frames) -> str | None:
-    """A line saying how the frames differ from the camera the 2D models learned, or None."""
+def frame_size_warning(frames, image_scale: bool = True) -> str | None:
+    """A line saying how the frames differ from the camera the 2D models learned, or None.
+
+    ``image_scale``: the checkpoint's ``KineticCodeConfig.image_scale``. With it (today's
+    checkpoints) each sequence's keypoints are read in units of the body's size in the
+    image, so the frame size does not matter and nothing is said; without it the model
+    read pixels of a 512 x 512 camera."""
     H, W = np.shape(frames)[1:3]
-    if (W, H) == MODEL_IMAGE_SIZE:
+    if image_scale or (W, H) == MODEL_IMAGE_SIZE:
         return None
-    return (f"the video is {W} x {H} pixels; the 2D checkpoints learned a "
+    return (f"the video is {W} x {H} pixels; this 2D checkpoint learned a "
             f"{MODEL_IMAGE_SIZE[0]} x {MODEL_IMAGE_SIZE[1]} camera (focal length 800 px), "
             "so expect the motion's size and placement to be off")
 

@@ -7,7 +7,7 @@ import pytest
 import torch
 import trimesh
 
-from smf_lite.ablations import ABLATIONS, SWITCHES, ablation_config, train_methods
+from smf_lite.ablations import ABLATIONS, SWITCHES, ablation_config, method_name, train_methods
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
@@ -54,6 +54,10 @@ def test_every_method_is_the_base_with_its_switches():
     assert ABLATIONS["smf_3d"].correction.augment == 256  # the paper's A
     with pytest.raises(ValueError, match="unknown method 'nope'"):
         ablation_config("nope")
+    # a config names its method (what `train` writes into a checkpoint)
+    assert {name: method_name(ablation_config(name, base)) for name in SWITCHES} == {
+        name: name for name in SWITCHES}
+    assert method_name(SMFConfig(n_keypoints=K, keypoint_dim=2, use_kinetic_codes=False)) is None
     with pytest.raises(TypeError, match="SMFConfig"):
         ablation_config("smf_3d", base={"n_keypoints": 3})
 

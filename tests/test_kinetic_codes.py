@@ -10,6 +10,7 @@ from smf_lite.models.kinetic_codes import (
     KineticCodeConfig,
     chunk_bounds,
     frame_rotations,
+    image_size,
     keypoint_displacements,
     pad_sequences,
     reconstruction_loss,
@@ -151,6 +152,24 @@ def test_scale_is_rms_displacement():
     s = model.fit_scale(seqs)
     delta, _, _ = keypoint_displacements(seqs[0].double(), rotation=True)
     assert s == pytest.approx(float(delta.pow(2).mean().sqrt()), rel=1e-5)
+
+
+def test_image_keypoints_are_read_in_body_units():
+    """A camera twice as far (pixels halved) or moved sideways gives the same inputs: each
+    sequence of image keypoints is divided by the body's size in it; 3D keypoints and a
+    model with ``image_scale=False`` keep their units."""
+    kp = 80.0 * _motion(30, D=2, seed=3) + 256.0                   # pixels
+    model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5, keypoint_dim=2)
+    near, far = model.in_body_units(kp), model.in_body_units(0.5 * kp + 40.0)
+    assert float(image_size(near)) == pytest.approx(1.0, rel=1e-5)
+    assert torch.allclose(model._delta(near), model._delta(far), atol=1e-5)
+    assert torch.equal(model.in_body_units(near), near / image_size(near))   # idempotent
+    assert model.fit_scale([kp]) == pytest.approx(model.fit_scale([0.5 * kp]), rel=1e-5)
+    assert isinstance(model.in_body_units(kp.numpy()), np.ndarray)
+    raw = KineticAutoencoder(KineticCodeConfig(image_scale=False), n_keypoints=5, keypoint_dim=2)
+    assert raw.in_body_units(kp) is kp
+    kp3 = _motion(30, D=3)
+    assert KineticAutoencoder(KineticCodeConfig(), n_keypoints=5).in_body_units(kp3) is kp3
 
 
 def test_reconstruction_loss_is_eq6_per_frame():

@@ -95,6 +95,18 @@ def test_2d_keypoints_keep_the_rest_frame(mesh):
                                np.broadcast_to((V * w[:, None]).sum(0), (6, 3)), atol=1e-5)
 
 
+def test_2d_keypoints_do_not_depend_on_the_camera_distance(mesh):
+    """Image keypoints are read in body units: the same motion filmed from twice as far
+    (pixels halved about the image centre) animates the mesh the same way."""
+    V, F = mesh
+    model = _model(D=2, randomise=True)
+    torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.05)
+    kp = 100.0 * _keypoints(D=2) + 256.0
+    near = model.animate(V, F, kp)
+    np.testing.assert_allclose(model.animate(V, F, 0.5 * (kp - 256.0) + 256.0), near, atol=1e-5)
+    assert np.abs(near - V[None]).max() > 1e-3  # a model that moves the mesh at all
+
+
 def test_forward_matches_animate_and_is_differentiable(mesh):
     V, F = mesh
     model = _model(randomise=True)

@@ -172,6 +172,8 @@ def test_resampling_keeps_the_timing():
 def test_frame_size_warning():
     from smf_lite.video import frame_size_warning
 
-    assert frame_size_warning(np.zeros((2, 512, 512, 3), np.uint8)) is None
-    line = frame_size_warning(np.zeros((2, 1080, 1920, 3), np.uint8))
+    hd = np.zeros((2, 1080, 1920, 3), np.uint8)
+    assert frame_size_warning(hd) is None  # keypoints read in body units: any size
+    assert frame_size_warning(np.zeros((2, 512, 512, 3), np.uint8), image_scale=False) is None
+    line = frame_size_warning(hd, image_scale=False)
     assert "1920 x 1080" in line and "512 x 512" in line

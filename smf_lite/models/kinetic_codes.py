@@ -32,6 +32,12 @@ rotation leaves the codes unchanged. Displacements are divided by a scalar ``sca
 buffer fitted once on the training data with :meth:`KineticAutoencoder.fit_scale`) so
 that the network sees numbers near 1.
 
+Image keypoints (a choice beyond the paper): pixels depend on how far the camera stands
+(the smf_lite data's cameras frame each clip whole, 22 to 260 pixels per metre). With
+``image_scale`` every sequence of image keypoints is first divided by the body's size in
+that image, :func:`image_size` (the median over its frames of the keypoints' RMS distance
+from their centroid), so the inputs are in body units whatever the camera's distance.
+
 Long sequences (a choice beyond the paper): the autoencoder is trained on crops of at most
 128 frames. A sequence longer than ``max_context`` frames is encoded in overlapping chunks
 of that length, cross-faded in the overlaps (:func:`chunk_bounds`): memory stays bounded
@@ -54,6 +60,7 @@ __all__ = [
     "KineticCodeConfig",
     "chunk_bounds",
     "frame_rotations",
+    "image_size",
     "keypoint_displacements",
     "reconstruction_loss",
     "sinusoidal_encoding",
@@ -83,6 +90,9 @@ class KineticCodeConfig:
     max_context: int | None = 128  # frames attended over at once: longer sequences are
     # encoded in overlapping chunks of this length (bounded memory, and frame positions
     # stay in the range seen in training); None: always the whole sequence
+    image_scale: bool = True  # D = 2: each sequence's image keypoints are divided by the
+    # body's size in that image (`image_size`), so that a far camera and a near one give
+    # the same inputs; False: pixels as they come (3D keypoints are never rescaled)
 
     def __post_init__(self):
         for name in ("d_model", "n_heads", "n_layers", "d_ff"):
@@ -107,6 +117,16 @@ class KineticCodeConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def image_size(keypoints: torch.Tensor) -> torch.Tensor:
+    """The body's size in a sequence of image keypoints: (..., T, K, D) -> (..., 1, 1, 1),
+    the median over the T frames of the keypoints' RMS distance from their own centroid
+    (a pose-independent length would need a skeleton; the median over a clip is steady)."""
+    rel = keypoints - keypoints.mean(-2, keepdim=True)
+    radius = rel.pow(2).sum(-1).mean(-1).sqrt()                     # (..., T)
+    size = radius.median(-1).values.clamp_min(1e-6)                 # (...,)
+    return size[..., None, None, None]
 
 
 def _check_keypoints(keypoints: torch.Tensor, name: str = "keypoints", K=None, D=None):
@@ -379,9 +399,22 @@ class KineticAutoencoder(nn.Module):
                 raise ValueError("padding_mask marks frame 0 as padding; pad at the end")
         return kp, single, padding_mask
 
+    def in_body_units(self, keypoints):
+        """Whole sequences of keypoints as the model reads them: with ``image_scale`` and
+        image keypoints, (..., T, K, 2) divided by their :func:`image_size` (its result
+        has size 1, so a second call changes nothing); otherwise unchanged. Takes and
+        returns an array or a tensor."""
+        if self.keypoint_dim != 2 or not self.config.image_scale:
+            return keypoints
+        kp = torch.as_tensor(np.asarray(keypoints) if not isinstance(keypoints, torch.Tensor)
+                             else keypoints)
+        out = kp / image_size(kp)
+        return out if isinstance(keypoints, torch.Tensor) else out.numpy()
+
     @torch.no_grad()
     def fit_scale(self, keypoint_sequences) -> float:
-        """Set ``scale`` to the RMS displacement over a list of (T, K, D) sequences.
+        """Set ``scale`` to the RMS displacement over a list of (T, K, D) sequences
+        (each read :meth:`in_body_units`).
 
         With ``rotation_target="reference"`` the reference layout (the mean centred first
         frame of the sequences, which face the way their rest meshes face) is fitted first.
@@ -395,7 +428,7 @@ class KineticAutoencoder(nn.Module):
             self.reference.copy_(ref.to(self.reference))
         total, count = 0.0, 0
         for kp in keypoint_sequences:
-            kp = torch.as_tensor(kp, dtype=torch.float64)
+            kp = self.in_body_units(torch.as_tensor(np.asarray(kp), dtype=torch.float64))
             delta = self._delta(kp)
             total += float((delta ** 2).sum())
             count += delta.numel()
@@ -538,7 +571,7 @@ def reconstruction_error(model: KineticAutoencoder, keypoints) -> float:
     float, in the units of the keypoints (metres for the smf_lite data):
     mean_k,j || gamma_hat^delta_kj - gamma^delta_kj ||.
     """
-    kp = torch.as_tensor(np.asarray(keypoints), dtype=torch.float32)
+    kp = model.in_body_units(torch.as_tensor(np.asarray(keypoints), dtype=torch.float32))
     was_training = model.training
     model.eval()
     try:

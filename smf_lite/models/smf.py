@@ -107,7 +107,7 @@ class SMF(nn.Module):
         works in the canonical frame; its Jacobians and offsets are turned forward by R_k.
         """
         cfg = self.config
-        keypoints = self.check_keypoints(keypoints)
+        keypoints = self.kinetic.in_body_units(self.check_keypoints(keypoints))
         scale = self.kinetic.scale.to(keypoints)
         R = self.kinetic.rotations(keypoints)                                   # (T, D, D)
         per_frame = self.kinetic.displacements(keypoints, R)                    # (T, K*D)
