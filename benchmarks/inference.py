@@ -63,7 +63,7 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
     J, offsets = model.posed_jacobians(ctx, motion)
     out["f_D"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    anchor = model.anchor(ctx, kp)
+    anchor = model.anchor(ctx, motion)
     if model.correction is not None:
         J = model.correct(ctx, J, anchor, offsets, motion)
     out["correction"] = time.perf_counter() - t0
@@ -78,7 +78,7 @@ def naive_loop(model: SMF, ctx, kp: torch.Tensor) -> torch.Tensor:
     """The per-frame loop: f_D one frame per call, one Poisson solve per frame."""
     motion = model.motion_inputs(kp)
     J, offsets = model.posed_jacobians(ctx, motion, chunk=1)
-    anchor = model.anchor(ctx, kp)
+    anchor = model.anchor(ctx, motion)
     if model.correction is not None:  # the correction is window by window in any case
         J = model.correct(ctx, J, anchor, offsets, motion)
     return torch.cat([model.solve(ctx, J[k:k + 1], anchor[k:k + 1], offsets[k:k + 1])

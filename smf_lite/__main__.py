@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.checkpoint import ASSETS
+from smf_lite.checkpoint import ASSETS, shipped_checkpoint
 from smf_lite.io import atomic_savefig, atomic_savez
 
-SHIPPED_CHECKPOINT = ASSETS / "smf_small_full.pt"
+SHIPPED_CHECKPOINT = shipped_checkpoint()
 """The pretrained checkpoint the demo and ``animate`` use: the full model, f_D of
 ``smf_small.pt`` plus the temporal correction (see README: how each was trained)."""
-SHIPPED_2D_CHECKPOINT = ASSETS / "smf_small_2d.pt"
+SHIPPED_2D_CHECKPOINT = shipped_checkpoint("smf_small_2d")
 """The shipped checkpoint that reads 2D keypoints (``animate --video``'s default)."""
 
 

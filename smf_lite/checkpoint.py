@@ -168,12 +168,12 @@ def check_keypoint_layout(payload: dict, *, n_keypoints=None, keypoint_dim=None,
 ASSETS = Path(__file__).resolve().parent / "assets"
 
 
-def shipped_checkpoint(name: str = "smf_small") -> Path:
+def shipped_checkpoint(name: str = "smf_small_full") -> Path:
     """Path of a pretrained checkpoint shipped in ``smf_lite/assets`` (see the README).
 
-    ``"smf_small"``: f_D with kinetic codes, per frame (the default of ``animate`` and
-    ``demo``); ``"smf_small_full"``: the same plus the temporal correction (``train
-    --correction``); ``"smf_small_nocodes"``: the NJF-style baseline (raw keypoint
+    ``"smf_small_full"``: f_D with kinetic codes plus the temporal correction (the default
+    here and of ``animate`` and ``demo``; ``train --correction``); ``"smf_small"``: the
+    same f_D, per frame; ``"smf_small_nocodes"``: the NJF-style baseline (raw keypoint
     displacements); ``"smf_small_2d"``: f_D with kinetic codes reading 2D keypoints
     (``--keypoint-dim 2``, the model of ``animate --video``); all trained by ``python -m
     smf_lite train --preset small``.

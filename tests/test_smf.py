@@ -86,13 +86,33 @@ def test_a_walk_anywhere_moves_the_mesh_by_the_same_amount(mesh, reads_motion):
         np.testing.assert_allclose(gap, 0.0, atol=2e-4)
 
 
-def test_2d_keypoints_keep_the_rest_frame(mesh):
+def test_2d_keypoints_travel_in_the_image_plane(mesh):
+    """With 2D keypoints the mesh's centroid starts at the rest centroid and travels with
+    the keypoints' centroid in the image, in units of the mesh's size (image right -> +x,
+    image down -> -z before training); without ``image_travel`` it stays put."""
     V, F = mesh
+    kp = 100.0 * _keypoints(D=2)                                     # pixels, drifting
+    w = _model(D=2).prepare(V, F).vertex_weights.numpy().astype(np.float64)
+    rest = (V * w[:, None]).sum(0)
+    still = _model(D=2, image_travel=False).animate(V, F, kp)
+    np.testing.assert_allclose((still * w[None, :, None]).sum(1),
+                               np.broadcast_to(rest, (6, 3)), atol=1e-5)
     model = _model(D=2)
-    X = model.animate(V, F, _keypoints(D=2))
-    w = model.prepare(V, F).vertex_weights.numpy()
-    np.testing.assert_allclose((X * w[None, :, None]).sum(1),
-                               np.broadcast_to((V * w[:, None]).sum(0), (6, 3)), atol=1e-5)
+    X = model.animate(V, F, kp)
+    c = kp.mean(1).astype(np.float64)
+    radius = np.sort(np.sqrt(((kp - kp.mean(1, keepdims=True)) ** 2).sum(-1).mean(-1)))
+    size_px = radius[(len(radius) - 1) // 2]                          # torch's median
+    size_mesh = np.sqrt((w * ((V - rest) ** 2).sum(1)).sum() / w.sum())
+    travel = (c - c[0]) / size_px * size_mesh                        # (T, 2)
+    expected = rest + np.stack([travel[:, 0], 0 * travel[:, 0], -travel[:, 1]], 1)
+    np.testing.assert_allclose((X * w[None, :, None]).sum(1), expected, atol=1e-4)
+    assert np.abs(travel).max() > 0.1  # the clip does travel
+    with pytest.raises(ValueError, match="unknown SMFConfig fields"):  # old files: both off
+        SMFConfig.from_dict({**SMFConfig().to_dict(), "travel": 1})
+    old = SMFConfig(keypoint_dim=2).to_dict()
+    del old["image_travel"], old["kinetic"]["image_scale"]
+    cfg = SMFConfig.from_dict(old)
+    assert not cfg.image_travel and not cfg.kinetic.image_scale
 
 
 def test_2d_keypoints_do_not_depend_on_the_camera_distance(mesh):
@@ -239,7 +259,11 @@ def test_config_dict_round_trip_one_place_per_value():
     model = SMF(cfg)
     assert model.kinetic.code_size == model.deformation.code_size == K * 3
     assert not model.deformation.reads_centroid_motion and cfg.kinetic.max_context == 128
-    assert SMF(SMFConfig(n_keypoints=K, keypoint_dim=2)).deformation.reads_centroid_motion
+    # 2D: the anchor travels with the image centroid, so the offset reads the pose only;
+    # without image_travel the offset reads the centroid's motion (the first version)
+    assert not SMF(SMFConfig(n_keypoints=K, keypoint_dim=2)).deformation.reads_centroid_motion
+    assert SMF(SMFConfig(n_keypoints=K, keypoint_dim=2,
+                         image_travel=False)).deformation.reads_centroid_motion
     # a switch set by the user is the one used (no copy overwrites it)
     off = SMF(SMFConfig(n_keypoints=K, kinetic=KineticCodeConfig(canonical_rotation=False)))
     assert off.kinetic.rotations(torch.randn(5, K, 3)) is None
@@ -320,7 +344,7 @@ def test_review_cases_of_the_one_forward_path(mesh):
     ctx = model.prepare(V, F)
     motion = model.motion_inputs(_keypoints())                      # numpy in: checked
     J, offsets = model.posed_jacobians(ctx, motion)
-    assert model.correct(ctx, J, model.anchor(ctx, motion.keypoints), offsets, motion) is J
+    assert model.correct(ctx, J, model.anchor(ctx, motion), offsets, motion) is J
     with pytest.raises(ValueError, match="K = 3 keypoints per frame"):
         model.motion_inputs(np.zeros((5, 3, 3), np.float32))
     with pytest.raises(TypeError, match="SMFConfig.correction must be a CorrectionConfig"):

@@ -121,8 +121,9 @@ class KineticCodeConfig:
 
 def image_size(keypoints: torch.Tensor) -> torch.Tensor:
     """The body's size in a sequence of image keypoints: (..., T, K, D) -> (..., 1, 1, 1),
-    the median over the T frames of the keypoints' RMS distance from their own centroid
-    (a pose-independent length would need a skeleton; the median over a clip is steady)."""
+    the median over the T frames (the lower middle one for an even T) of the keypoints'
+    RMS distance from their own centroid (a pose-independent length would need a skeleton;
+    the median over a clip is steady)."""
     rel = keypoints - keypoints.mean(-2, keepdim=True)
     radius = rel.pow(2).sum(-1).mean(-1).sqrt()                     # (..., T)
     size = radius.median(-1).values.clamp_min(1e-6)                 # (...,)

@@ -24,15 +24,22 @@ area-weighted centroid (a triangulation-independent point) at ``anchor_k + o_k``
 * for 3D keypoints (D = 3) the anchor is the keypoint centroid c_k of frame k, in the
   keypoints' world frame, and o_k (predicted by f_D's offset head) is the small,
   pose-dependent gap between the body's centroid and its keypoints' centroid;
-* for 2D keypoints (D = 2) no 3D position can be read off the input: the anchor is the
-  rest mesh's centroid and o_k (predicted from the codes and the 2D centroid motion)
-  carries the whole translation, in the rest mesh's frame.
+* for 2D keypoints (D = 2) no depth can be read off one image: with ``image_travel``
+  the anchor is the rest mesh's centroid moved by the keypoints' centroid travel in the
+  image since frame 0 (in body units, see ``KineticCodeConfig.image_scale``) times the
+  mesh's own size (the RMS distance of its vertices from its centroid), along a learned
+  3 x 2 map ``image_to_world`` (started as a level camera facing the character: image
+  right is +x, image down is -z); o_k then reads the pose only, as for 3D. Without
+  ``image_travel`` (the first version) the anchor is the rest centroid and o_k, read from
+  the codes and the 2D centroid motion, carries the whole translation.
 
 Keypoints are (T, K, D) in the order the checkpoint stores (``config.keypoint_names``).
 
 Shapes: T frames, K keypoints, D = 2 or 3, n vertices, m faces.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import torch
@@ -75,7 +82,15 @@ class SMF(nn.Module):
         self.config = config
         K, D = config.n_keypoints, config.keypoint_dim
         self.kinetic = KineticAutoencoder(config.kinetic, K, D)
-        self.deformation = DeformationNet(config.deformation, K, D)
+        deformation = config.deformation
+        self.image_to_world = None  # D = 2 with image_travel: image travel -> world (3, 2)
+        if D == 2 and config.image_travel:
+            self.image_to_world = nn.Parameter(torch.tensor([[1.0, 0.0], [0.0, 0.0],
+                                                             [0.0, -1.0]]))
+            if deformation.offset_reads_centroid_motion is None:  # the anchor travels
+                deformation = dataclasses.replace(deformation,
+                                                  offset_reads_centroid_motion=False)
+        self.deformation = DeformationNet(deformation, K, D)
         if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
             from .correction import TemporalCorrection
 
@@ -131,13 +146,20 @@ class SMF(nn.Module):
         """(K, D) reference layout in the units of f_D's canonical keypoints (/ scale)."""
         return self.kinetic.reference / self.kinetic.scale
 
-    def anchor(self, ctx: MeshContext, keypoints: torch.Tensor) -> torch.Tensor:
-        """(T, 3) point where the mesh's area-weighted centroid goes, before the offset."""
-        T = keypoints.shape[0]
+    def anchor(self, ctx: MeshContext, motion: MotionInputs) -> torch.Tensor:
+        """(T, 3) point where the mesh's area-weighted centroid goes, before the offset
+        (see the module docstring: the keypoint centroid, or for 2D keypoints the rest
+        centroid, moved by the image travel with ``image_travel``)."""
+        keypoints = motion.keypoints
         if self.config.keypoint_dim == 3:
             return keypoints.mean(dim=1)                                        # (T, 3)
-        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights)
-        return rest.to(keypoints).expand(T, 3)
+        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights).to(keypoints)
+        if self.image_to_world is None:
+            return rest.expand(keypoints.shape[0], 3)
+        travel = motion.centroid_motion * self.kinetic.scale.to(keypoints)      # (T, 2)
+        w = ctx.vertex_weights.to(keypoints)
+        size = (w[:, None] * (ctx.vertices.to(keypoints) - rest) ** 2).sum() / w.sum()
+        return rest + size.sqrt() * travel @ self.image_to_world.T
 
     # ------------------------------------------------------------------ the model
     def posed_jacobians(self, ctx: MeshContext, motion: MotionInputs, face_term=None,
@@ -257,7 +279,7 @@ class SMF(nn.Module):
         X (T, n, 3) and J (T, m, 3, 3) [, X_static, J_posed]
         """
         J_posed, offsets = self.posed_jacobians(ctx, motion, face_term)      # f_D, per frame
-        anchor = self.anchor(ctx, motion.keypoints)                          # (T, 3)
+        anchor = self.anchor(ctx, motion)                                    # (T, 3)
         J = J_posed
         if correction and self.correction is not None:
             J = self.correct(ctx, J_posed, anchor, offsets, motion)          # + J^C
