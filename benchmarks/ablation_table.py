@@ -10,7 +10,9 @@
    every stage checkpoints under ``OUT/seed<S>/stages`` and an interrupted run resumes
    (a trunk already trained by the ``train`` command can be reused by copying its
    ``--work`` folder to ``OUT/seed<S>/stages/trunk_<codes|raw>_<3|2>d``).
-2. **Evaluate** every method and the keypoint rig (`smf_lite.baselines`, no training) on
+2. **Evaluate** (cached per seed: only the methods a seed's ``unseen_motion.json`` lacks,
+   and those named with ``--fresh``, are evaluated and merged in) every method and the
+   keypoint rig (`smf_lite.baselines`, no training) on
    the unseen-motion split: ``OUT/seed<S>/unseen_motion.json`` (L2-V, L2-dV, L2-J, L2-N
    and the quality metrics, among them the acceleration error and the dynamic-part error).
 3. **Rank** (`smf_lite.ranking`): per method and metric the mean over seeds and the seeds'
@@ -42,7 +44,8 @@ from smf_lite.ablations import SWITCHES, train_methods
 from smf_lite.io import atomic_write_text
 from smf_lite.stages import TRAINING_PRESETS
 
-METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "smf_2d", "smf_3d"]
+METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "per_frame_2d", "smf_2d",
+           "smf_3d"]
 """The rows of the table (``smf_3d_state_feedback`` is an instructor switch: --methods)."""
 
 RIG = "keypoint_rig"
@@ -55,6 +58,7 @@ COMPARISONS = [
     ("smf_no_codes", "njf_per_frame", ("L2-V", "L2-dV", "Accel", "Dyn-part")),
     ("per_frame_codes", "njf_per_frame", ("L2-V", "L2-dV")),
     ("smf_2d", "smf_3d", ("L2-V", "Shape")),
+    ("per_frame_2d", "per_frame_codes", ("L2-V", "Shape")),  # 2D vs 3D, per frame
     ("smf_3d", RIG, ("L2-V", "L2-J", "L2-N")),
 ]
 TABLE_METRICS = ("L2-V", "L2-dV", "L2-J", "L2-N", "Shape", "Accel", "Dyn-part", "Vol worst",

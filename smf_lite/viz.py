@@ -760,12 +760,12 @@ def switch_panel(results: Mapping, predictions: Mapping, faces, ground_truth, *,
 
     Three toggles pick the method of ``smf_lite.ablations.SWITCHES`` with those switches
     (all on but 2D is ``smf_3d``; codes off is ``smf_no_codes``; correction off is
-    ``per_frame_codes``; both off is ``njf_per_frame``; 2D on is ``smf_2d``). Above the
-    views, the table of ``results`` with that method's row marked; below, the ground truth
-    and the method's prediction side by side at the slider's frame, the prediction coloured
-    by its per-vertex error (cm, one colour scale for every method and frame). A
-    combination no method has (2D without the correction or without codes) says so and
-    shows the ground truth only.
+    ``per_frame_codes``; both off is ``njf_per_frame``; 2D on is ``smf_2d``, and without
+    the correction ``per_frame_2d``). Above the views, the table of ``results`` with that
+    method's row marked; below, the ground truth and the method's prediction side by side
+    at the slider's frame, the prediction coloured by its per-vertex error (cm, one colour
+    scale for every method and frame). A combination no method has (2D without codes), or
+    one without a prediction, says so and shows the ground truth only.
 
     Parameters
     ----------
@@ -839,7 +839,7 @@ def switch_panel(results: Mapping, predictions: Mapping, faces, ground_truth, *,
     def caption(**values):
         name, wanted = chosen(values)
         if wanted is None:
-            note = "no method has these switches (2D keypoints come with codes and correction)"
+            note = "no method has these switches (2D keypoints come with kinetic codes)"
         elif name is None:
             note = f"<code>{wanted}</code>: no prediction given for it"
         else:

@@ -98,6 +98,7 @@ def test_2d_keypoints_travel_in_the_image_plane(mesh):
     np.testing.assert_allclose((still * w[None, :, None]).sum(1),
                                np.broadcast_to(rest, (6, 3)), atol=1e-5)
     model = _model(D=2)
+    torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.5)  # not used with 2D
     X = model.animate(V, F, kp)
     c = kp.mean(1).astype(np.float64)
     radius = np.sort(np.sqrt(((kp - kp.mean(1, keepdims=True)) ** 2).sum(-1).mean(-1)))
@@ -259,11 +260,7 @@ def test_config_dict_round_trip_one_place_per_value():
     model = SMF(cfg)
     assert model.kinetic.code_size == model.deformation.code_size == K * 3
     assert not model.deformation.reads_centroid_motion and cfg.kinetic.max_context == 128
-    # 2D: the anchor travels with the image centroid, so the offset reads the pose only;
-    # without image_travel the offset reads the centroid's motion (the first version)
-    assert not SMF(SMFConfig(n_keypoints=K, keypoint_dim=2)).deformation.reads_centroid_motion
-    assert SMF(SMFConfig(n_keypoints=K, keypoint_dim=2,
-                         image_travel=False)).deformation.reads_centroid_motion
+    assert SMF(SMFConfig(n_keypoints=K, keypoint_dim=2)).deformation.reads_centroid_motion
     # a switch set by the user is the one used (no copy overwrites it)
     off = SMF(SMFConfig(n_keypoints=K, kinetic=KineticCodeConfig(canonical_rotation=False)))
     assert off.kinetic.rotations(torch.randn(5, K, 3)) is None

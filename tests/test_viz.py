@@ -288,7 +288,9 @@ def test_switch_panel_flips_the_method_table_row_and_mesh(monkeypatch):
     _interact(w, **{"kinetic codes": True})  # per_frame_codes: in the table, not predicted
     assert "<code>per_frame_codes</code>: no prediction given for it" in shown()
     np.testing.assert_allclose(seen[-1], truth[2])
-    _interact(w, **{"2D keypoints": True})
+    _interact(w, **{"2D keypoints": True})  # per_frame_2d: a method, not predicted here
+    assert "<code>per_frame_2d</code>: no prediction given for it" in shown()
+    _interact(w, **{"kinetic codes": False})
     assert "no method has these switches" in shown()
 
 

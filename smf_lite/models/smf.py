@@ -29,17 +29,18 @@ area-weighted centroid (a triangulation-independent point) at ``anchor_k + o_k``
   image since frame 0 (in body units, see ``KineticCodeConfig.image_scale``) times the
   mesh's own size (the RMS distance of its vertices from its centroid), along a learned
   3 x 2 map ``image_to_world`` (started as a level camera facing the character: image
-  right is +x, image down is -z); o_k then reads the pose only, as for 3D. Without
-  ``image_travel`` (the first version) the anchor is the rest centroid and o_k, read from
-  the codes and the 2D centroid motion, carries the whole translation.
+  right is +x, image down is -z), and o_k = 0: f_D's offset head, which sees the whole
+  clip through the codes, learned to guess the depth travel of the training motions and
+  put unseen ones 61 cm off on average (28.6 cm without it, the same model; measured on
+  the unseen-motion split of ``small``). Without ``image_travel`` (the first version) the
+  anchor is the rest centroid and o_k, read from the codes and the 2D centroid motion,
+  carries the whole translation.
 
 Keypoints are (T, K, D) in the order the checkpoint stores (``config.keypoint_names``).
 
 Shapes: T frames, K keypoints, D = 2 or 3, n vertices, m faces.
 """
 from __future__ import annotations
-
-import dataclasses
 
 import numpy as np
 import torch
@@ -82,15 +83,11 @@ class SMF(nn.Module):
         self.config = config
         K, D = config.n_keypoints, config.keypoint_dim
         self.kinetic = KineticAutoencoder(config.kinetic, K, D)
-        deformation = config.deformation
+        self.deformation = DeformationNet(config.deformation, K, D)
         self.image_to_world = None  # D = 2 with image_travel: image travel -> world (3, 2)
         if D == 2 and config.image_travel:
             self.image_to_world = nn.Parameter(torch.tensor([[1.0, 0.0], [0.0, 0.0],
                                                              [0.0, -1.0]]))
-            if deformation.offset_reads_centroid_motion is None:  # the anchor travels
-                deformation = dataclasses.replace(deformation,
-                                                  offset_reads_centroid_motion=False)
-        self.deformation = DeformationNet(deformation, K, D)
         if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
             from .correction import TemporalCorrection
 
@@ -182,6 +179,8 @@ class SMF(nn.Module):
             if part.rotations is not None:
                 R = part.rotations.to(J)
                 J, o = R[:, None] @ J, (R @ o[..., None])[..., 0]
+            if self.image_to_world is not None:  # the anchor alone places the mesh
+                o = torch.zeros_like(o)
             Js.append(J)
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
