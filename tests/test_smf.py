@@ -89,7 +89,7 @@ def test_a_walk_anywhere_moves_the_mesh_by_the_same_amount(mesh, reads_motion):
 def test_2d_keypoints_travel_in_the_image_plane(mesh):
     """With 2D keypoints the mesh's centroid starts at the rest centroid and travels with
     the keypoints' centroid in the image, in units of the mesh's size (image right -> +x,
-    image down -> -z before training); without ``image_travel`` it stays put."""
+    image down -> -z); f_D's offset is not used; without ``image_travel`` it stays put."""
     V, F = mesh
     kp = 100.0 * _keypoints(D=2)                                     # pixels, drifting
     w = _model(D=2).prepare(V, F).vertex_weights.numpy().astype(np.float64)

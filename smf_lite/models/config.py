@@ -39,9 +39,8 @@ class SMFConfig:
     use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)
     use_correction: bool = False          # add the ANODE temporal correction (Sec. 3.4)
     image_travel: bool = True             # D = 2: the mesh travels with the keypoints'
-    # centroid in the image, in units of its own size, along a learned image-to-world map
-    # (SMF.image_to_world, 3 x 2, started as a level camera facing the character), and
-    # f_D's offset is not used; False: it stays at the rest centroid and f_D's offset
+    # centroid in the image, in units of its own size, as a level camera facing the
+    # character sees it (smf_lite.models.smf.IMAGE_TO_WORLD), and f_D's offset is not used; False: it stays at the rest centroid and f_D's offset
     # carries the whole translation
     kinetic: KineticCodeConfig = field(default_factory=KineticCodeConfig)
     deformation: DeformationConfig = field(default_factory=DeformationConfig)

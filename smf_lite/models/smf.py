@@ -27,12 +27,15 @@ area-weighted centroid (a triangulation-independent point) at ``anchor_k + o_k``
 * for 2D keypoints (D = 2) no depth can be read off one image: with ``image_travel``
   the anchor is the rest mesh's centroid moved by the keypoints' centroid travel in the
   image since frame 0 (in body units, see ``KineticCodeConfig.image_scale``) times the
-  mesh's own size (the RMS distance of its vertices from its centroid), along a learned
-  3 x 2 map ``image_to_world`` (started as a level camera facing the character: image
-  right is +x, image down is -z), and o_k = 0: f_D's offset head, which sees the whole
-  clip through the codes, learned to guess the depth travel of the training motions and
-  put unseen ones 61 cm off on average (28.6 cm without it, the same model; measured on
-  the unseen-motion split of ``small``). Without ``image_travel`` (the first version) the
+  mesh's own size (the RMS distance of its vertices from its centroid), seen by a level
+  camera facing the character (:data:`IMAGE_TO_WORLD`: image right is +x, image down is
+  -z, z up), and o_k = 0. Depth is not read: on the unseen-motion split of ``small`` this
+  puts the centroid 24 cm from the truth on average (38 cm for a mesh that stays at the
+  rest centroid). Two learned placements did worse: f_D's offset head, which sees the
+  whole clip through the codes, learned to guess the training motions' depth travel and
+  put unseen ones 61 cm off; a 3 x 2 map fitted by least squares on the training clips
+  (image travel -> true travel) read depth from the image's vertical travel and gave
+  46 cm. Without ``image_travel`` (the first version) the
   anchor is the rest centroid and o_k, read from the codes and the 2D centroid motion,
   carries the whole translation.
 
@@ -60,11 +63,16 @@ from .deformation import (
 from .inputs import MotionInputs, check_keypoints
 from .kinetic_codes import KineticAutoencoder
 
-__all__ = ["CHUNK_FRAMES", "SMF", "SMFConfig"]
+__all__ = ["CHUNK_FRAMES", "IMAGE_TO_WORLD", "SMF", "SMFConfig"]
 
 CHUNK_FRAMES = 32
 """Frames per f_D call (:meth:`SMF.posed_jacobians`): bounds memory on long clips; the
 result does not depend on it."""
+
+
+IMAGE_TO_WORLD = torch.tensor([[1.0, 0.0], [0.0, 0.0], [0.0, -1.0]])
+"""(3, 2): image travel (u right, v down) -> world travel for 2D keypoints with
+``image_travel``: a level camera facing the character, world z up (smf_lite's convention)."""
 
 
 class SMF(nn.Module):
@@ -84,10 +92,7 @@ class SMF(nn.Module):
         K, D = config.n_keypoints, config.keypoint_dim
         self.kinetic = KineticAutoencoder(config.kinetic, K, D)
         self.deformation = DeformationNet(config.deformation, K, D)
-        self.image_to_world = None  # D = 2 with image_travel: image travel -> world (3, 2)
-        if D == 2 and config.image_travel:
-            self.image_to_world = nn.Parameter(torch.tensor([[1.0, 0.0], [0.0, 0.0],
-                                                             [0.0, -1.0]]))
+        self.travels_in_image = D == 2 and config.image_travel  # see the module docstring
         if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
             from .correction import TemporalCorrection
 
@@ -139,6 +144,15 @@ class SMF(nn.Module):
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
         return MotionInputs(keypoints, torch.cat(parts, -1), motion, R, acceleration(keypoints))
 
+    def image_travel(self, ctx: MeshContext, motion: MotionInputs) -> torch.Tensor:
+        """(T, 2) the keypoints' centroid travel in the image since frame 0 (body units)
+        times the mesh's size (the RMS distance of its vertices from its centroid)."""
+        keypoints = motion.keypoints
+        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights).to(keypoints)
+        w = ctx.vertex_weights.to(keypoints)
+        size = ((w[:, None] * (ctx.vertices.to(keypoints) - rest) ** 2).sum() / w.sum()).sqrt()
+        return size * motion.centroid_motion * self.kinetic.scale.to(keypoints)
+
     def canonical_reference(self) -> torch.Tensor:
         """(K, D) reference layout in the units of f_D's canonical keypoints (/ scale)."""
         return self.kinetic.reference / self.kinetic.scale
@@ -151,12 +165,9 @@ class SMF(nn.Module):
         if self.config.keypoint_dim == 3:
             return keypoints.mean(dim=1)                                        # (T, 3)
         rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights).to(keypoints)
-        if self.image_to_world is None:
+        if not self.travels_in_image:
             return rest.expand(keypoints.shape[0], 3)
-        travel = motion.centroid_motion * self.kinetic.scale.to(keypoints)      # (T, 2)
-        w = ctx.vertex_weights.to(keypoints)
-        size = (w[:, None] * (ctx.vertices.to(keypoints) - rest) ** 2).sum() / w.sum()
-        return rest + size.sqrt() * travel @ self.image_to_world.T
+        return rest + self.image_travel(ctx, motion) @ IMAGE_TO_WORLD.to(keypoints).T
 
     # ------------------------------------------------------------------ the model
     def posed_jacobians(self, ctx: MeshContext, motion: MotionInputs, face_term=None,
@@ -179,7 +190,7 @@ class SMF(nn.Module):
             if part.rotations is not None:
                 R = part.rotations.to(J)
                 J, o = R[:, None] @ J, (R @ o[..., None])[..., 0]
-            if self.image_to_world is not None:  # the anchor alone places the mesh
+            if self.travels_in_image:  # the anchor alone places the mesh
                 o = torch.zeros_like(o)
             Js.append(J)
             offs.append(o)
