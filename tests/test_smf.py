@@ -86,34 +86,16 @@ def test_a_walk_anywhere_moves_the_mesh_by_the_same_amount(mesh, reads_motion):
         np.testing.assert_allclose(gap, 0.0, atol=2e-4)
 
 
-def test_2d_keypoints_travel_in_the_image_plane(mesh):
-    """With 2D keypoints the mesh's centroid starts at the rest centroid and travels with
-    the keypoints' centroid in the image, in units of the mesh's size (image right -> +x,
-    image down -> -z); f_D's offset is not used; without ``image_travel`` it stays put."""
+def test_2d_keypoints_keep_the_rest_frame(mesh):
     V, F = mesh
-    kp = 100.0 * _keypoints(D=2)                                     # pixels, drifting
-    w = _model(D=2).prepare(V, F).vertex_weights.numpy().astype(np.float64)
-    rest = (V * w[:, None]).sum(0)
-    still = _model(D=2, image_travel=False).animate(V, F, kp)
-    np.testing.assert_allclose((still * w[None, :, None]).sum(1),
-                               np.broadcast_to(rest, (6, 3)), atol=1e-5)
     model = _model(D=2)
-    torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.5)  # not used with 2D
-    X = model.animate(V, F, kp)
-    c = kp.mean(1).astype(np.float64)
-    radius = np.sort(np.sqrt(((kp - kp.mean(1, keepdims=True)) ** 2).sum(-1).mean(-1)))
-    size_px = radius[(len(radius) - 1) // 2]                          # torch's median
-    size_mesh = np.sqrt((w * ((V - rest) ** 2).sum(1)).sum() / w.sum())
-    travel = (c - c[0]) / size_px * size_mesh                        # (T, 2)
-    expected = rest + np.stack([travel[:, 0], 0 * travel[:, 0], -travel[:, 1]], 1)
-    np.testing.assert_allclose((X * w[None, :, None]).sum(1), expected, atol=1e-4)
-    assert np.abs(travel).max() > 0.1  # the clip does travel
-    with pytest.raises(ValueError, match="unknown SMFConfig fields"):  # old files: both off
-        SMFConfig.from_dict({**SMFConfig().to_dict(), "travel": 1})
-    old = SMFConfig(keypoint_dim=2).to_dict()
-    del old["image_travel"], old["kinetic"]["image_scale"]
-    cfg = SMFConfig.from_dict(old)
-    assert not cfg.image_travel and not cfg.kinetic.image_scale
+    X = model.animate(V, F, _keypoints(D=2))
+    w = model.prepare(V, F).vertex_weights.numpy()
+    np.testing.assert_allclose((X * w[None, :, None]).sum(1),
+                               np.broadcast_to((V * w[:, None]).sum(0), (6, 3)), atol=1e-5)
+    old = SMFConfig(keypoint_dim=2).to_dict()  # a checkpoint from before image_scale
+    del old["kinetic"]["image_scale"]
+    assert not SMFConfig.from_dict(old).kinetic.image_scale  # read pixels, as trained
 
 
 def test_2d_keypoints_do_not_depend_on_the_camera_distance(mesh):

@@ -38,10 +38,6 @@ class SMFConfig:
     keypoint_names: list | None = None    # the documented keypoint order (length K)
     use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)
     use_correction: bool = False          # add the ANODE temporal correction (Sec. 3.4)
-    image_travel: bool = True             # D = 2: the mesh travels with the keypoints'
-    # centroid in the image, in units of its own size, as a level camera facing the
-    # character sees it (smf_lite.models.smf.IMAGE_TO_WORLD), and f_D's offset is not used; False: it stays at the rest centroid and f_D's offset
-    # carries the whole translation
     kinetic: KineticCodeConfig = field(default_factory=KineticCodeConfig)
     deformation: DeformationConfig = field(default_factory=DeformationConfig)
     correction: object | None = None      # CorrectionConfig (default one when use_correction)
@@ -116,11 +112,9 @@ class SMFConfig:
     def from_dict(cls, d: dict) -> SMFConfig:
         """The config :meth:`to_dict` wrote (a checkpoint's); unknown fields are named.
 
-        A checkpoint written before the 2D inputs were read in body units and placed by
-        their travel (``kinetic.image_scale``, ``image_travel`` absent) keeps what it was
-        trained with: both off."""
+        A checkpoint written before the 2D inputs were read in body units
+        (``kinetic.image_scale`` absent) keeps what it was trained with: pixels."""
         d = dict(d)
-        d.setdefault("image_travel", False)
         if isinstance(d.get("kinetic"), dict):
             d["kinetic"] = {"image_scale": False, **d["kinetic"]}
         for _, part, part_cls in config_parts(d):

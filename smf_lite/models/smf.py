@@ -24,20 +24,9 @@ area-weighted centroid (a triangulation-independent point) at ``anchor_k + o_k``
 * for 3D keypoints (D = 3) the anchor is the keypoint centroid c_k of frame k, in the
   keypoints' world frame, and o_k (predicted by f_D's offset head) is the small,
   pose-dependent gap between the body's centroid and its keypoints' centroid;
-* for 2D keypoints (D = 2) no depth can be read off one image: with ``image_travel``
-  the anchor is the rest mesh's centroid moved by the keypoints' centroid travel in the
-  image since frame 0 (in body units, see ``KineticCodeConfig.image_scale``) times the
-  mesh's own size (the RMS distance of its vertices from its centroid), seen by a level
-  camera facing the character (:data:`IMAGE_TO_WORLD`: image right is +x, image down is
-  -z, z up), and o_k = 0. Depth is not read: on the unseen-motion split of ``small`` this
-  puts the centroid 24 cm from the truth on average (38 cm for a mesh that stays at the
-  rest centroid). Two learned placements did worse: f_D's offset head, which sees the
-  whole clip through the codes, learned to guess the training motions' depth travel and
-  put unseen ones 61 cm off; a 3 x 2 map fitted by least squares on the training clips
-  (image travel -> true travel) read depth from the image's vertical travel and gave
-  46 cm. Without ``image_travel`` (the first version) the
-  anchor is the rest centroid and o_k, read from the codes and the 2D centroid motion,
-  carries the whole translation.
+* for 2D keypoints (D = 2) no 3D position can be read off the input: the anchor is the
+  rest mesh's centroid and o_k (predicted from the codes and the 2D centroid motion)
+  carries the whole translation, in the rest mesh's frame.
 
 Keypoints are (T, K, D) in the order the checkpoint stores (``config.keypoint_names``).
 
@@ -63,16 +52,11 @@ from .deformation import (
 from .inputs import MotionInputs, check_keypoints
 from .kinetic_codes import KineticAutoencoder
 
-__all__ = ["CHUNK_FRAMES", "IMAGE_TO_WORLD", "SMF", "SMFConfig"]
+__all__ = ["CHUNK_FRAMES", "SMF", "SMFConfig"]
 
 CHUNK_FRAMES = 32
 """Frames per f_D call (:meth:`SMF.posed_jacobians`): bounds memory on long clips; the
 result does not depend on it."""
-
-
-IMAGE_TO_WORLD = torch.tensor([[1.0, 0.0], [0.0, 0.0], [0.0, -1.0]])
-"""(3, 2): image travel (u right, v down) -> world travel for 2D keypoints with
-``image_travel``: a level camera facing the character, world z up (smf_lite's convention)."""
 
 
 class SMF(nn.Module):
@@ -92,7 +76,6 @@ class SMF(nn.Module):
         K, D = config.n_keypoints, config.keypoint_dim
         self.kinetic = KineticAutoencoder(config.kinetic, K, D)
         self.deformation = DeformationNet(config.deformation, K, D)
-        self.travels_in_image = D == 2 and config.image_travel  # see the module docstring
         if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
             from .correction import TemporalCorrection
 
@@ -144,30 +127,17 @@ class SMF(nn.Module):
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
         return MotionInputs(keypoints, torch.cat(parts, -1), motion, R, acceleration(keypoints))
 
-    def image_travel(self, ctx: MeshContext, motion: MotionInputs) -> torch.Tensor:
-        """(T, 2) the keypoints' centroid travel in the image since frame 0 (body units)
-        times the mesh's size (the RMS distance of its vertices from its centroid)."""
-        keypoints = motion.keypoints
-        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights).to(keypoints)
-        w = ctx.vertex_weights.to(keypoints)
-        size = ((w[:, None] * (ctx.vertices.to(keypoints) - rest) ** 2).sum() / w.sum()).sqrt()
-        return size * motion.centroid_motion * self.kinetic.scale.to(keypoints)
-
     def canonical_reference(self) -> torch.Tensor:
         """(K, D) reference layout in the units of f_D's canonical keypoints (/ scale)."""
         return self.kinetic.reference / self.kinetic.scale
 
     def anchor(self, ctx: MeshContext, motion: MotionInputs) -> torch.Tensor:
-        """(T, 3) point where the mesh's area-weighted centroid goes, before the offset
-        (see the module docstring: the keypoint centroid, or for 2D keypoints the rest
-        centroid, moved by the image travel with ``image_travel``)."""
+        """(T, 3) point where the mesh's area-weighted centroid goes, before the offset."""
         keypoints = motion.keypoints
         if self.config.keypoint_dim == 3:
             return keypoints.mean(dim=1)                                        # (T, 3)
-        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights).to(keypoints)
-        if not self.travels_in_image:
-            return rest.expand(keypoints.shape[0], 3)
-        return rest + self.image_travel(ctx, motion) @ IMAGE_TO_WORLD.to(keypoints).T
+        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights)
+        return rest.to(keypoints).expand(keypoints.shape[0], 3)
 
     # ------------------------------------------------------------------ the model
     def posed_jacobians(self, ctx: MeshContext, motion: MotionInputs, face_term=None,
@@ -190,8 +160,6 @@ class SMF(nn.Module):
             if part.rotations is not None:
                 R = part.rotations.to(J)
                 J, o = R[:, None] @ J, (R @ o[..., None])[..., 0]
-            if self.travels_in_image:  # the anchor alone places the mesh
-                o = torch.zeros_like(o)
             Js.append(J)
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
