@@ -118,6 +118,13 @@ class Sequence:
         """Forget the loaded arrays (they load again on next use)."""
         self._arrays = None
 
+    def turned(self, degrees: float):
+        """This motion turned by ``degrees`` about the vertical axis, seen by the same camera
+        rule (`data_tools.views.TurnedSequence`): a training view for the 2D model."""
+        from data_tools.views import TurnedSequence
+
+        return TurnedSequence(self, degrees)
+
     @property
     def vertices(self) -> np.ndarray:
         return self.load()["vertices"]

@@ -58,6 +58,10 @@ def add_train_arguments(p):
                    help="folder for the resumable stage checkpoints (default: <out>.work)")
     p.add_argument("--keypoint-dim", type=int, choices=[2, 3], default=3,
                    help="3D keypoints, or their 2D camera projection")
+    p.add_argument("--views", type=int, default=None, metavar="N",
+                   help="with --keypoint-dim 2: stages 1-2 see each clip from N sides, the "
+                        "motion turned in 360/N degree steps (default: the preset's, 4; "
+                        "1: only from the dataset's camera)")
     p.add_argument("--no-kinetic-codes", action="store_true",
                    help="NJF-style baseline: f_D reads raw keypoint displacements")
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
@@ -125,6 +129,7 @@ def run_train(args) -> Path:
 
     from smf_lite import __version__
     from smf_lite.ablations import method_name
+    from smf_lite.meshio import InputError
     from smf_lite.models import SMF, SMFConfig
     from smf_lite.stages import TRAINING_PRESETS, train_correction, train_smf
 
@@ -154,6 +159,10 @@ def run_train(args) -> Path:
         preset = dataclasses.replace(preset, correction_steps=args.correction_steps)
     if args.spring_steps is not None:
         preset = dataclasses.replace(preset, spring_steps=args.spring_steps)
+    if args.views is not None:
+        if args.views < 1:
+            raise InputError(f"--views: expected a positive number of sides, got {args.views}")
+        preset = dataclasses.replace(preset, views_2d=args.views)
     if world > 1 and preset.correction_crops_per_batch % world:  # one stage-3 crop each
         preset = dataclasses.replace(preset, correction_crops_per_batch=world)
     if world > 1 and (preset.kinetic_batch % world or preset.crops_per_batch % world
@@ -171,8 +180,6 @@ def run_train(args) -> Path:
         print(f"training on {len(train)} sequences of {dataset.root} "
               f"({sum(s.n_frames for s in train)} frames) in {world} process(es); stage "
               f"checkpoints in {work}")
-    from smf_lite.meshio import InputError
-
     if args.start_from:  # stages 1-2 are the checkpoint's; stage 3 only
         if not args.correction:
             raise InputError("--start-from: trains stage 3 on a per-frame checkpoint; add "
@@ -204,6 +211,7 @@ def run_train(args) -> Path:
         "command": "python -m smf_lite " + " ".join(sys.argv[1:]) if sys.argv else "",
         "preset": args.preset, "seed": args.seed, "dataset": str(dataset.root),
         "train_sequences": len(train), "training_preset": dataclasses.asdict(preset),
+        "pose_training_sequences": result.get("pose_sequences"),
         "wall_seconds": seconds,
         "stage_seconds": {k: (v.elapsed if v is not None else 0.0)
                           for k, v in result.items() if k in stages},

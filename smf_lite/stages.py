@@ -18,6 +18,7 @@ frames; W means only the correction's window (``CorrectionConfig.window``).
 
 The stages take *sequences* duck-typed: any object with ``keypoints`` (T, K, D)
 (and, for stages 2-3, ``vertices`` (T, n, 3), ``rest_vertices`` (n, 3), ``faces`` (m, 3)).
+A 2D model's training sequences also need ``turned(degrees)`` (:func:`turned_views`).
 ``data_tools`` sequences fit, but this module never imports ``data_tools``.
 """
 from __future__ import annotations
@@ -56,6 +57,7 @@ __all__ = [
     "train_correction",
     "train_on_crops",
     "train_smf",
+    "turned_views",
     "vertex_jacobian_loss",
     "with_correction",
 ]
@@ -539,6 +541,33 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, crop_frames: int |
     return trainer
 
 
+# ====================================================================== training views
+def turned_views(sequences, views: int) -> list:
+    """Each sequence and ``views - 1`` copies of its motion turned about the vertical axis,
+    at 360 / ``views`` degree steps: the training views of a 2D model.
+
+    A dataset's camera sees every clip from about the body's front, so a model reading 2D
+    keypoints rarely sees a body side-on or from behind, and on a test motion that turns it
+    guesses. Each copy is ``sequence.turned(degrees)`` (``data_tools`` sequences have it:
+    the ground truth and 3D keypoints turned, the rest mesh not, the 2D keypoints those the
+    dataset's camera rule sees of the turned motion). The originals come first, then the
+    copies sequence by sequence. ``views = 1`` returns the sequences as they are.
+    """
+    if isinstance(views, bool) or not isinstance(views, (int, np.integer)) or views < 1:
+        raise ValueError(f"views must be a positive int, got {views!r}")
+    sequences = list(sequences)
+    if views == 1:
+        return sequences
+    lacking = next((s for s in sequences if not callable(getattr(s, "turned", None))), None)
+    if lacking is not None:
+        raise ValueError(f"views = {views}: each training sequence must have a "
+                         f"turned(degrees) method (data_tools sequences do), got a "
+                         f"{type(lacking).__name__} without one; use views = 1 to train on "
+                         f"the clips as they are")
+    step = 360.0 / int(views)
+    return sequences + [s.turned(k * step) for s in sequences for k in range(1, int(views))]
+
+
 # ====================================================================== presets, pipeline
 @dataclass
 class TrainingPreset:
@@ -563,6 +592,8 @@ class TrainingPreset:
     spring_steps: int = 4000       # stage 3's spring steps first (with CorrectionConfig.spring)
     spring_lr: float = 3e-3
     spring_clips_per_batch: int = 4  # whole clips per spring step
+    views_2d: int = 4              # a 2D model's stages 1-2 see each clip from this many
+    # sides (turned_views); 1: only as the dataset's camera sees it
 
 
 TRAINING_PRESETS = {
@@ -583,20 +614,26 @@ TRAINING_PRESETS = {
 def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, progress=True,
               callbacks=(), seed: int = 0, correction: bool = False):
     """Stages 1 and 2 on ``train_sequences`` (duck-typed, see module docstring), then with
-    ``correction`` stage 3 (:func:`end_to_end_stage`, on the dynamic part).
+    ``correction`` stage 3 (:func:`end_to_end_stage`, on the dynamic part). A 2D model's
+    stages 1-2 see each clip from ``preset.views_2d`` sides (:func:`turned_views`).
 
     With ``out_dir`` every stage checkpoints there and resumes after an interruption.
     With ``correction`` a model without one gets the default correction after stage 2
     (a new :class:`~smf_lite.models.SMF` holding the per-frame weights).
     Returns ``{"model": the trained SMF, "kinetic": Trainer or None, "deformation":
-    Trainer, "springs" and "correction": Trainer or None, "seconds": float}``.
+    Trainer, "springs" and "correction": Trainer or None, "pose_sequences": how many
+    sequences stages 1-2 saw (turned views included), "seconds": float}``.
     """
     t0 = time.perf_counter()
     sequences = list(train_sequences)
     if not sequences:
         raise ValueError("train_smf needs at least one training sequence")
+    # a 2D model learns the pose from several sides (stages 1-2); the correction learns the
+    # dynamic part, which turning does not change, from the clips as they are
+    views = turned_views(sequences, preset.views_2d) if model.config.keypoint_dim == 2 \
+        else sequences
     kp_attr = "keypoints" if model.config.keypoint_dim == 3 else "keypoints_2d"
-    keypoints = [np.asarray(getattr(s, kp_attr), dtype=np.float32) for s in sequences]
+    keypoints = [np.asarray(getattr(s, kp_attr), dtype=np.float32) for s in views]
     kin = None
     if model.config.use_kinetic_codes:
         kin = kinetic_code_stage(
@@ -608,7 +645,7 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
     else:
         model.kinetic.fit_scale(keypoints)  # the raw-displacement baseline still scales them
     fd = deformation_stage(
-        model, sequences,
+        model, views,
         TrainerConfig(max_steps=preset.deformation_steps, lr=preset.deformation_lr,
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
         crop_frames=preset.deformation_crop_frames, callbacks=callbacks,
@@ -620,7 +657,7 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
                                         progress=progress, callbacks=callbacks, seed=seed)
     model.eval()
     return {"model": model, "kinetic": kin, "deformation": fd, **third,
-            "seconds": time.perf_counter() - t0}
+            "pose_sequences": len(views), "seconds": time.perf_counter() - t0}
 
 
 def correction_stages(model, sequences, preset: TrainingPreset, out_dir=None,

@@ -124,6 +124,23 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
         assert len(err.splitlines()) == 1 and re.search(message, err), err
 
 
+def test_train_2d_sees_each_clip_from_several_sides(tmp_path, capsys):
+    ckpt = tmp_path / "tiny2d.pt"
+    assert main(["train", "--preset", "tiny", "--out", str(ckpt), "--keypoint-dim", "2",
+                 "--views", "2", "--kinetic-steps", "2", "--deformation-steps", "2",
+                 "--quiet"]) == 0
+    model, extra = SMF.load(ckpt, return_extra=True)
+    assert model.config.keypoint_dim == 2 and extra["method"] == "per_frame_2d"
+    assert extra["training_preset"]["views_2d"] == 2
+    assert extra["pose_training_sequences"] == 2 * extra["train_sequences"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        main(["train", "--preset", "tiny", "--out", str(tmp_path / "x.pt"), "--keypoint-dim",
+              "2", "--views", "0", "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--views: expected a positive number" in err, err
+
+
 def test_animate_places_the_keypoints_automatically(tmp_path, capsys):
     """--annotation auto on the sample body, whose keypoints are the reference: the walk
     (of the same body) fits them at scale 1 and no turn."""
