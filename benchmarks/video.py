@@ -4,8 +4,10 @@ model's animation against the ground truth.
     python benchmarks/video.py [--data tiny] [--checkpoint smf_lite/assets/smf_small_2d.pt]
                                [--out benchmarks/results]
 
-For three sequences of the dataset (a kick and shaking arms of ``f_average``, motion
-categories no shipped checkpoint saw, and the child's walk, a body none saw), the body is
+For three sequences of the ``tiny`` dataset (a kick of ``f_average``, a motion category
+the shipped checkpoints, trained on ``small``, never saw; shaking arms of ``f_average``,
+held out of ``tiny`` but one of ``small``'s training categories, here another random draw
+of it; and the child's walk, a body none saw), the body is
 posed at full resolution and rendered through the sequence's own camera
 (`data_tools.camera_video`, 512 x 512 pixels), written as an MP4 file and read back
 (what a user gives ``animate --video``); `smf_lite.video.video_keypoints` turns it into
