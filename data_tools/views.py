@@ -20,7 +20,12 @@ import numpy as np
 
 from data_tools.keypoints import default_camera, project
 
-__all__ = ["TurnedSequence", "turn_matrix"]
+__all__ = ["FROM_ORIGINAL", "TurnedSequence", "turn_matrix"]
+
+FROM_ORIGINAL = ("body", "motion", "category", "source", "split", "n_frames", "fps", "seed",
+                 "topology", "dynamics", "faces", "rest_vertices", "rest_keypoints",
+                 "annotation", "mesh", "full_rest_vertices")
+"""What a turned copy reads from its original: the rest state and the metadata."""
 
 
 def turn_matrix(degrees: float) -> np.ndarray:
@@ -34,9 +39,11 @@ class TurnedSequence:
     """A dataset sequence with its motion turned by ``degrees`` about the vertical axis
     through its pelvis's first position (the first keypoint at frame 0).
 
-    It has the attributes the training stages read (``vertices``, ``skinned_vertices``,
-    ``keypoints``, ``keypoints_2d``, ``camera``, ``rest_vertices``, ``faces``, ``body``,
-    ``n_frames``, ``fps``...); anything else is the original's. The turned arrays are
+    The motion's arrays are turned (``vertices``, ``skinned_vertices``, ``keypoints``,
+    ``root_translation``; ``keypoints_2d`` and ``camera`` are the camera rule's for the
+    turned keypoints), the rest state and the metadata are the original's
+    (:data:`FROM_ORIGINAL`), and anything else of a dataset sequence (``load()``, the motion
+    spec's own posing) is refused rather than silently unturned. The turned arrays are
     computed when read and not kept, except the keypoints and camera (small).
     """
 
@@ -51,10 +58,11 @@ class TurnedSequence:
         self._keypoints = None
         self._camera = None
 
-    def __getattr__(self, name):  # metadata and the rest mesh: the original's
-        if name.startswith("_") or name == "original":
-            raise AttributeError(name)
-        return getattr(self.original, name)
+    def __getattr__(self, name):
+        if name in FROM_ORIGINAL:
+            return getattr(self.original, name)
+        raise AttributeError(f"a turned sequence has no {name!r}: only its motion's arrays "
+                             f"and {', '.join(FROM_ORIGINAL)} (the original's)")
 
     def __repr__(self):
         return f"TurnedSequence({self.original!r}, degrees={self.degrees:g})"
@@ -83,8 +91,14 @@ class TurnedSequence:
 
     @property
     def root_translation(self) -> np.ndarray:
-        return (np.asarray(self.original.root_translation, dtype=np.float64)
-                @ self._rotation.T).astype(np.float32)
+        """(T, 3) the turned pelvis keypoint minus its rest position."""
+        rest_pelvis = np.asarray(self.original.keypoints[0, 0], dtype=np.float64) - np.asarray(
+            self.original.root_translation[0], dtype=np.float64)
+        return (self.keypoints[:, 0].astype(np.float64) - rest_pelvis).astype(np.float32)
+
+    def lift(self, vertices=None) -> np.ndarray:
+        """Vertices at full resolution (default: the turned ground truth)."""
+        return self.original.lift(self.vertices if vertices is None else vertices)
 
     @property
     def camera(self):

@@ -39,6 +39,14 @@ def test_turned_copy_turns_the_motion_rigidly_and_keeps_the_rest_mesh(sequences)
     np.testing.assert_allclose(turned.vertices[..., 2], seq.vertices[..., 2], atol=1e-6)
     np.testing.assert_allclose(turned.keypoints[0, 0, :2], seq.keypoints[0, 0, :2], atol=1e-5)
     assert np.abs(turned.vertices - seq.vertices).max() > 0.1
+    # the root's travel turns with the motion, from the same rest position
+    travel = seq.keypoints[:, 0] - seq.keypoints[0, 0]
+    np.testing.assert_allclose(turned.root_translation - turned.root_translation[0],
+                               travel @ turn_matrix(90).T, atol=1e-5)
+    np.testing.assert_allclose(turned.root_translation[0], seq.root_translation[0], atol=1e-5)
+    # what it cannot turn it refuses, naming what it has
+    with pytest.raises(AttributeError, match="a turned sequence has no 'load'"):
+        turned.load()
     if seq.skinned_vertices is not None:
         dyn = turned.vertices - turned.skinned_vertices
         ref = (seq.vertices - seq.skinned_vertices) @ turn_matrix(90).T
@@ -75,3 +83,18 @@ def test_turned_views_name_what_a_sequence_lacks():
     assert turned_views([Clip()], 1)[0].__class__ is Clip
     with pytest.raises(ValueError, match="turned.degrees. method .*got a Clip.*views = 1"):
         turned_views([Clip()], 4)
+
+
+def test_a_rotation_equivariant_method_scores_the_same_on_a_turned_motion(sequences):
+    """The keypoint rig turns with its keypoints, so the turned copy (ground truth turned
+    alike) must score what the original does: the copy is a consistent whole."""
+    from smf_lite.baselines import KeypointRig
+    from smf_lite.evaluation import evaluate_methods
+
+    seq = sequences[0]
+    rig = {"rig": KeypointRig(list(load_dataset("tiny").keypoint_names))}
+    scores = [evaluate_methods(rig, [s], progress=False)["methods"]["rig"]["mean"]
+              for s in (seq, seq.turned(90), seq.turned(180))]
+    for k in ("L2-V", "L2-N", "Vol mean", "Bone-len"):
+        assert scores[1][k] == pytest.approx(scores[0][k], rel=1e-3), k
+        assert scores[2][k] == pytest.approx(scores[0][k], rel=1e-3), k
