@@ -191,9 +191,7 @@ def rank(results: dict, methods) -> dict:
     for a, b, metrics in COMPARISONS:
         if a not in names or b not in names:
             continue
-        for k in metrics:
-            d = paired_difference(results, a, b, k)
-            comparisons.append({**d, "a_name": a, "b_name": b, "metric": k})
+        comparisons += [paired_difference(results, a, b, k) for k in metrics]
     md = comparison_table(comparisons) + (
         "\n\nA - B: mean paired difference over seeds and sequences; the interval: 95% "
         "bootstrap over seeds and sequences (4,000 resamples); lower is better.")

@@ -60,8 +60,7 @@ def main(argv=None) -> int:
                 p.error(f"--run {label}: {path} has no method {method!r} (has {sorted(found)})")
             methods[label] = found[method]
         by_seed[seed] = {"methods": methods}
-    rows = [{**paired_difference(by_seed, a, b, k), "a_name": a, "b_name": b, "metric": k}
-            for a, b in args.compare for k in args.metrics]
+    rows = [paired_difference(by_seed, a, b, k) for a, b in args.compare for k in args.metrics]
     table = comparison_table(rows)
     print(table)
     if args.markdown:

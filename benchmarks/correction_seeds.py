@@ -99,8 +99,7 @@ def main(argv=None) -> int:
                 timings[f"seed{seed}/{stage}_seconds"] = float(
                     torch.load(path, map_location="cpu", weights_only=False)["elapsed"])
     summary = {m: {k: seed_summary(results, m, k) for k in METRICS} for m in (PER_FRAME, FULL)}
-    comparisons = [{**paired_difference(results, FULL, PER_FRAME, k), "a_name": FULL,
-                    "b_name": PER_FRAME, "metric": k} for k in RANKED]
+    comparisons = [paired_difference(results, FULL, PER_FRAME, k) for k in RANKED]
     lines = ["| model | " + " | ".join(METRICS) + " |", "|---|" + "---|" * len(METRICS)]
     for m, rows in summary.items():
         lines.append(f"| {m} | " + " | ".join(f"{s['mean']:.4f} [{s['min']:.4f}, {s['max']:.4f}]"

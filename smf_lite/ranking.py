@@ -58,9 +58,10 @@ def paired_difference(results_by_seed: Mapping, a: str, b: str, metric: str,
     Returns
     -------
     dict with ``mean`` (a - b), ``low``, ``high`` (the interval), ``relative`` (mean / mean
-    of b), ``a``, ``b`` (the two means), ``seeds``, ``sequences``, and ``verdict``: ``"a
+    of b), ``a``, ``b`` (the two means), ``seeds``, ``sequences``, ``verdict``: ``"a
     lower"``, ``"b lower"`` or ``"no measurable difference"`` (lower is better for every
-    metric of :mod:`smf_lite.evaluation` except the volume ratios).
+    metric of :mod:`smf_lite.evaluation` except the volume ratios), and what was compared,
+    ``a_name``, ``b_name``, ``metric`` (a row of :func:`comparison_table`).
     """
     if len(results_by_seed) < 1:
         raise ValueError("results_by_seed is empty")
@@ -88,7 +89,8 @@ def paired_difference(results_by_seed: Mapping, a: str, b: str, metric: str,
     verdict = ("a lower" if high < 0 else "b lower" if low > 0 else "no measurable difference")
     return {"a": float(A.mean()), "b": float(B.mean()), "mean": mean, "low": float(low),
             "high": float(high), "relative": mean / float(B.mean()) if B.mean() else math.nan,
-            "seeds": S, "sequences": N, "level": level, "verdict": verdict}
+            "seeds": S, "sequences": N, "level": level, "verdict": verdict,
+            "a_name": a, "b_name": b, "metric": metric}
 
 
 def seed_summary(results_by_seed: Mapping, method: str, metric: str) -> dict:
@@ -99,8 +101,8 @@ def seed_summary(results_by_seed: Mapping, method: str, metric: str) -> dict:
 
 
 def comparison_table(comparisons: list[dict], digits: int = 3) -> str:
-    """Markdown: one row per comparison (dicts of :func:`paired_difference` plus ``a_name``,
-    ``b_name``, ``metric``), with the interval and the verdict in words."""
+    """Markdown: one row per comparison (dicts of :func:`paired_difference`), with the
+    interval and the verdict in words."""
     lines = ["| comparison | metric | A | B | A - B [95% interval] | relative | verdict |",
              "|---|---|---|---|---|---|---|"]
     for c in comparisons:
