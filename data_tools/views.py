@@ -7,9 +7,9 @@ the body side-on it has seen few such images: it guesses, and the mesh flattens.
 
 `TurnedSequence` (what ``Sequence.turned(degrees)`` returns) is a copy of the whole motion
 turned about the vertical axis (z) through the pelvis's first position; the training
-stages ask each clip for such copies (``TrainingPreset.views_2d``). The ground truth turns with it (the
-vertices, the skinned vertices and the 3D keypoints), the rest mesh does not, and the 2D
-keypoints are those the dataset's camera rule sees of the turned motion. Turning the body
+stages ask each clip for such copies (``TrainingPreset.views_2d``). The ground truth turns
+with it (the vertices, the skinned vertices and the 3D keypoints), the rest mesh does not,
+and the 2D keypoints are those the dataset's camera rule sees of the turned motion. Turning the body
 by an angle in front of the fixed camera is the same as walking the camera round the body
 by the opposite angle, so the world frame the model predicts in stays the camera's, as at
 test time.

@@ -564,8 +564,8 @@ def turned_views(sequences, views: int) -> list:
                          f"turned(degrees) method (data_tools sequences do), got a "
                          f"{type(lacking).__name__} without one; use views = 1 to train on "
                          f"the clips as they are")
-    step = 360.0 / int(views)
-    return sequences + [s.turned(k * step) for s in sequences for k in range(1, int(views))]
+    views = int(views)
+    return sequences + [s.turned(k * 360.0 / views) for s in sequences for k in range(1, views)]
 
 
 # ====================================================================== presets, pipeline
