@@ -12,8 +12,9 @@
    ``--work`` folder to ``OUT/seed<S>/stages/trunk_<codes|raw>_<3|2>d``).
 2. **Evaluate** (cached per seed: only the methods a seed's ``unseen_motion.json`` lacks,
    and those named with ``--fresh``, are evaluated and merged in) every method and the
-   keypoint rig (`smf_lite.baselines`, no training) on
-   the unseen-motion split: ``OUT/seed<S>/unseen_motion.json`` (L2-V, L2-dV, L2-J, L2-N
+   two references without training (`smf_lite.baselines`): the keypoint rig and the
+   skinned oracle (the ground truth without its dynamic part: what a perfect per-frame
+   model scores) on the unseen-motion split: ``OUT/seed<S>/unseen_motion.json`` (L2-V, L2-dV, L2-J, L2-N
    and the quality metrics, among them the acceleration error and the dynamic-part error).
 3. **Rank** (`smf_lite.ranking`): per method and metric the mean over seeds and the seeds'
    range (``OUT/methods.md``); for each comparison of the paper the paired difference
@@ -49,6 +50,9 @@ METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "per_frame_2d", "
 """The rows of the table (``smf_3d_state_feedback`` is an instructor switch: --methods)."""
 
 RIG = "keypoint_rig"
+ORACLE = "skinned_oracle"
+"""A reference row: the ground truth without its dynamic part (a perfect per-frame model)."""
+REFERENCES = (RIG, ORACLE)
 
 COMPARISONS = [
     # (a, b, metrics): does a beat b?
@@ -136,7 +140,7 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
     """seed -> evaluate_methods results on the unseen-motion split, cached as JSON: only
     the methods the cache lacks (and those named in ``fresh``, retrained since) are
     evaluated, and merged into it."""
-    from smf_lite.baselines import KeypointRig
+    from smf_lite.baselines import KeypointRig, SkinnedOracle
     from smf_lite.evaluation import evaluate_methods
     from smf_lite.models import SMF
     from smf_lite.results import load_results, save_results
@@ -147,13 +151,16 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
         path = out / f"seed{seed}" / "unseen_motion.json"
         cached = load_results(path) if path.is_file() else None
         have = set(cached["methods"]) - set(fresh) if cached else set()
-        todo = [m for m in [*methods, RIG] if m not in have]
+        todo = [m for m in [*methods, *REFERENCES] if m not in have]
         if not todo:
             results[seed] = cached
             continue
-        models = {m: SMF.load(out / f"seed{seed}" / f"{m}.pt") for m in todo if m != RIG}
+        models = {m: SMF.load(out / f"seed{seed}" / f"{m}.pt") for m in todo
+                  if m not in REFERENCES}
         if RIG in todo:
             models[RIG] = KeypointRig(list(dataset.keypoint_names))
+        if ORACLE in todo:
+            models[ORACLE] = SkinnedOracle()
         t0 = time.perf_counter()
         res = evaluate_methods(models, sequences, progress=False)
         res["split"] = "unseen_motion"
@@ -173,7 +180,7 @@ def rank(results: dict, methods) -> dict:
     """Seed summaries per method and metric, and the paired comparisons."""
     from smf_lite.ranking import comparison_table, paired_difference, seed_summary
 
-    names = [m for m in methods] + [RIG]
+    names = [m for m in methods] + list(REFERENCES)
     summary = {m: {k: seed_summary(results, m, k) for k in TABLE_METRICS} for m in names}
     lines = ["| method | " + " | ".join(TABLE_METRICS) + " |",
              "|---|" + "---|" * len(TABLE_METRICS)]
@@ -186,7 +193,12 @@ def rank(results: dict, methods) -> dict:
         f"\n\nMean over seeds {seeds} of the mean over the {len(next(iter(results.values()))['methods'][names[0]]['per_sequence'])} "
         "unseen-motion sequences, [lowest, highest seed]. Units: L2-V, Shape, Dyn-part cm; "
         "L2-dV cm/frame; Accel cm/frame^2 (30 frames/s); L2-J Frobenius; L2-N degrees; Vol "
-        f"worst a ratio (1 is right); Bone-len %. {RIG}: no training, the same every seed.")
+        f"worst a ratio (1 is right); Bone-len %. {RIG}: no training, the same every seed. "
+        f"{ORACLE}: the ground truth's skinned mesh, the motion without its dynamic part "
+        "(it reads the answer: a reference, the score of a perfect per-frame model); a "
+        "correction adding exactly the true dynamic part to a per-frame prediction changes "
+        f"L2-dV by at most its L2-dV ({summary[ORACLE]['L2-dV']['mean']:.3f}) and Accel by at "
+        f"most its Accel ({summary[ORACLE]['Accel']['mean']:.3f}).")
     comparisons = []
     for a, b, metrics in COMPARISONS:
         if a not in names or b not in names:

@@ -42,6 +42,14 @@ vertices up to about 12 cm off on the kick clips). The worst-frame volume ratio 
 **Standing still** (:class:`StandingStill`, ``standing_still``): the rest mesh translated
 with the keypoint centroid. The floor every method must beat.
 
+**The skinned oracle** (:class:`SkinnedOracle`, ``skinned_oracle``): the ground truth's
+own skinned mesh, the same motion without its soft-tissue dynamic part. Not a method
+anyone could run (it reads the answer), but the score of a *perfect* per-frame model on
+data with dynamics: what is left of every metric is the dynamic part's share of it, and
+so the most a temporal correction that predicted the dynamic part exactly could take off
+(the triangle inequality: adding the true dynamic part changes each frame's velocity
+error by at most the dynamic part's own velocity).
+
 Keypoint names and the bone tree are arguments, so this module does not depend on how a
 dataset was built; the defaults are the 23 names and the stick figure of the smf_lite
 datasets.
@@ -61,6 +69,7 @@ __all__ = [
     "KeypointRig",
     "KeypointRigConfig",
     "RigBinding",
+    "SkinnedOracle",
     "StandingStill",
     "best_fit_rotations",
     "point_segment_distances",
@@ -507,6 +516,30 @@ class StandingStill:
         kp = sequence.keypoints if keypoints is None else keypoints
         return self.animate(sequence.rest_vertices, sequence.faces, kp,
                             rest_keypoints=sequence.rest_keypoints)
+
+
+class SkinnedOracle:
+    """The ground truth without its dynamic part (method name ``skinned_oracle``).
+
+    X_k = the sequence's ``skinned_vertices``: the motion as the dataset's rig poses it,
+    before the soft-tissue offsets are added. It reads the ground truth, so it is a
+    reference, not a competitor: a perfect per-frame model scores exactly this. Needs a
+    sequence built with dynamics (one that carries ``skinned_vertices``).
+    """
+
+    per_frame = True
+
+    def animate_sequence(self, sequence, keypoints=None):
+        """The sequence's skinned vertices, (T, n, 3); ``keypoints`` is not read."""
+        S = getattr(sequence, "skinned_vertices", None)
+        if S is None:
+            raise ValueError("`sequence` has no skinned_vertices: the skinned oracle needs a "
+                             "dataset built with soft-tissue dynamics")
+        S = _array(S, "skinned_vertices")
+        G = np.shape(sequence.vertices)
+        _check(S, "skinned_vertices", f"{tuple(G)} (the shape of the sequence's vertices)",
+               S.shape == tuple(G))
+        return S.astype(np.float32)
 
 
 def _like(X: np.ndarray, reference):

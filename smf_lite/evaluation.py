@@ -497,10 +497,12 @@ def add_evaluate_arguments(parser) -> None:
                         help="a trained model; repeat for several methods. NAME defaults "
                              "to the method stored in the checkpoint, else the file name")
     parser.add_argument("--baseline", action="append", default=None,
-                        choices=["keypoint_rig", "standing_still"],
+                        choices=["keypoint_rig", "standing_still", "skinned_oracle"],
                         help="also evaluate a method without learning (smf_lite.baselines; "
-                             "both need the keypoints located on the rest mesh, the rig a "
-                             "humanoid bone tree); repeat for both")
+                             "the rig and standing still need the keypoints located on the "
+                             "rest mesh, the rig a humanoid bone tree; skinned_oracle is the "
+                             "ground truth without its dynamic part, a reference); repeat "
+                             "for several")
     parser.add_argument("--split", default="unseen-motion",
                         choices=["unseen-motion", "unseen-shape", "train", "long"],
                         help="which sequences of the dataset to evaluate on")
@@ -541,9 +543,10 @@ def _load_methods(specs) -> dict:
 
 
 def _baseline_methods(names, keypoint_names) -> dict:
-    from smf_lite.baselines import KeypointRig, StandingStill
+    from smf_lite.baselines import KeypointRig, SkinnedOracle, StandingStill
 
-    make = {"keypoint_rig": lambda: KeypointRig(keypoint_names), "standing_still": StandingStill}
+    make = {"keypoint_rig": lambda: KeypointRig(keypoint_names), "standing_still": StandingStill,
+            "skinned_oracle": SkinnedOracle}
     return {name: make[name]() for name in dict.fromkeys(names)}
 
 

@@ -1,4 +1,4 @@
-"""Tests for smf_lite.baselines: the keypoint rig and standing still."""
+"""Tests for smf_lite.baselines: the keypoint rig, standing still and the skinned oracle."""
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +12,7 @@ from smf_lite.baselines import (
     TWIST_REFERENCES,
     KeypointRig,
     KeypointRigConfig,
+    SkinnedOracle,
     StandingStill,
     point_segment_distances,
 )
@@ -275,3 +276,33 @@ def test_rig_on_the_tiny_dataset():
     R = Rotation.from_euler("z", 137, degrees=True).as_matrix()
     X_turned = rig.animate_sequence(seq, seq.keypoints @ R.T.astype(np.float32))
     assert np.abs(X_turned - X @ R.T).max() < 1e-4
+
+
+def test_skinned_oracle_scores_the_dynamic_part_alone():
+    """On a soft `tiny` sequence the oracle's errors are the dynamic part's own size: its
+    L2-V is the mean offset |x - s|, its L2-dV the mean speed of the offsets, its Dyn-part
+    (a per-frame method predicts none) the same as its L2-V; a sequence without skinned
+    vertices, or with the wrong shape, is refused by name."""
+    from data_tools.dataset import load_dataset
+    from smf_lite.evaluation import evaluate_methods
+
+    ds = load_dataset("tiny", build_if_missing=True, progress=False)
+    seq = next(iter(ds.split("unseen_motion")))
+    offsets = np.asarray(seq.vertices, np.float64) - np.asarray(seq.skinned_vertices, np.float64)
+    assert np.abs(offsets).max() > 1e-4  # the dataset has dynamics
+    mean = evaluate_methods({"skinned_oracle": SkinnedOracle()}, [seq],
+                            progress=False)["methods"]["skinned_oracle"]["mean"]
+    assert mean["L2-V"] == pytest.approx(100 * np.linalg.norm(offsets, axis=-1).mean(), rel=1e-4)
+    speed = np.linalg.norm(np.diff(offsets, axis=0), axis=-1).mean()
+    assert mean["L2-dV"] == pytest.approx(100 * speed, rel=1e-4)
+    assert mean["Dyn-part"] == pytest.approx(mean["L2-V"], rel=1e-6)
+
+    @dataclass
+    class Bare:
+        vertices: np.ndarray
+        skinned_vertices: np.ndarray = None
+
+    with pytest.raises(ValueError, match="no skinned_vertices: the skinned oracle needs"):
+        SkinnedOracle().animate_sequence(Bare(seq.vertices))
+    with pytest.raises(ValueError, match=r"`skinned_vertices` should have shape"):
+        SkinnedOracle().animate_sequence(Bare(seq.vertices, seq.skinned_vertices[:-1]))
