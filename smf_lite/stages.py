@@ -130,16 +130,32 @@ def kinetic_code_stage(autoencoder, keypoint_sequences, config: TrainerConfig,
     return trainer
 
 
-def vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight: float = JACOBIAN_WEIGHT):
+def vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight: float = JACOBIAN_WEIGHT,
+                         stretch_weight: float = 0.0):
     """The paper's loss (Eq. 11): mean over frames of sum_i ||X_i - X_i^GT||^2 / n
-    plus ``jacobian_weight`` times the same over faces for the 3x3 Jacobians.
+    plus ``jacobian_weight`` times the same over faces for the 3x3 Jacobians; with
+    ``stretch_weight`` also that times the stretch loss, the same over faces for
+    ``J^T J`` against ``J_gt^T J_gt``.
+
+    ``J^T J`` is the face's metric (the first fundamental form): how much the face's
+    edges are stretched and sheared, whatever the face's rotation. Where one input fits
+    two poses (a 2D view: which way the arm points in depth), the squared errors of X and
+    J are smallest for their average, and the average of two turned faces is a shrunk
+    face: the model learns to flatten the body. Both poses have the same metric, so the
+    stretch loss charges that flattening and nothing else.
 
     X, X_gt : (..., n, 3); J, J_gt : (..., m, 3, 3). Returns (loss, logs).
     """
     l_vertex = ((X - X_gt) ** 2).sum(-1).mean()
     l_jac = ((J - J_gt) ** 2).sum((-1, -2)).mean()
     loss = l_vertex + jacobian_weight * l_jac
-    return loss, {"vertex": float(l_vertex.detach()), "jacobian": float(l_jac.detach())}
+    logs = {"vertex": float(l_vertex.detach()), "jacobian": float(l_jac.detach())}
+    if stretch_weight:
+        metric, metric_gt = J.transpose(-1, -2) @ J, J_gt.transpose(-1, -2) @ J_gt
+        l_stretch = ((metric - metric_gt) ** 2).sum((-1, -2)).mean()
+        loss = loss + stretch_weight * l_stretch
+        logs["stretch"] = float(l_stretch.detach())
+    return loss, logs
 
 
 class FrameCrops:
@@ -242,7 +258,8 @@ def prepare_sequences(model, sequences, contexts: dict | None = None) -> list[Pr
 
 def deformation_stage(model, sequences, config: TrainerConfig, crop_frames=16,
                       jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(),
-                      crops_per_batch: int = 1, same_mesh: bool = False):
+                      crops_per_batch: int = 1, same_mesh: bool = False,
+                      stretch_weight: float = 0.0):
     """Stage 2: train f_D (and the per-face PointNet) with the encoder frozen.
 
     ``model`` is an :class:`smf_lite.models.SMF`; ``sequences`` duck-typed as in the module
@@ -257,7 +274,8 @@ def deformation_stage(model, sequences, config: TrainerConfig, crop_frames=16,
                         batches=max(1, min(100, config.max_steps)), seed=config.seed,
                         crops_per_batch=crops_per_batch,
                         groups=[meshes[id(p.ctx)] for p in prepared] if same_mesh else None)
-    return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
+    return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks,
+                          stretch_weight=stretch_weight)
 
 
 def mean_over_crops(batch, crop_loss):
@@ -270,7 +288,8 @@ def mean_over_crops(batch, crop_loss):
 
 
 def train_on_crops(model, prepared, data, config: TrainerConfig,
-                   jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=()):
+                   jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(),
+                   stretch_weight: float = 0.0):
     """Train all but the (frozen) kinetic codes on crops of prepared sequences.
 
     Each batch of ``data`` is a crop ``(sequence_index, start, stop)`` or a list of them;
@@ -288,7 +307,7 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
         X, J = m(p.ctx, p.motion.crop(start, stop), face_term=face_terms[id(p.ctx)])
         X_gt = p.vertices[start:stop]
         J_gt = p.ctx.solver.jacobians(X_gt)           # (w, m, 3, 3), cheap: a gather + matmul
-        return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight)
+        return vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight, stretch_weight)
 
     def step_fn(m, batch):
         face_terms = {}
@@ -594,6 +613,8 @@ class TrainingPreset:
     spring_clips_per_batch: int = 4  # whole clips per spring step
     views_2d: int = 4              # a 2D model's stages 1-2 see each clip from this many
     # sides (turned_views); 1: only as the dataset's camera sees it
+    stretch_weight_2d: float = 0.1  # a 2D model's stage 2 adds this times the stretch loss
+    # (vertex_jacobian_loss): one image fits two depths, and without it f_D flattens the body
 
 
 TRAINING_PRESETS = {
@@ -615,7 +636,9 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
               callbacks=(), seed: int = 0, correction: bool = False):
     """Stages 1 and 2 on ``train_sequences`` (duck-typed, see module docstring), then with
     ``correction`` stage 3 (:func:`end_to_end_stage`, on the dynamic part). A 2D model's
-    stages 1-2 see each clip from ``preset.views_2d`` sides (:func:`turned_views`).
+    stages 1-2 see each clip from ``preset.views_2d`` sides (:func:`turned_views`) and
+    its stage 2 adds ``preset.stretch_weight_2d`` times the stretch loss
+    (:func:`vertex_jacobian_loss`).
 
     With ``out_dir`` every stage checkpoints there and resumes after an interruption.
     With ``correction`` a model without one gets the default correction after stage 2
@@ -650,7 +673,8 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
         crop_frames=preset.deformation_crop_frames, callbacks=callbacks,
         crops_per_batch=preset.crops_per_batch,
-        same_mesh=preset.same_mesh)
+        same_mesh=preset.same_mesh,
+        stretch_weight=preset.stretch_weight_2d if model.config.keypoint_dim == 2 else 0.0)
     third = {"springs": None, "correction": None}
     if correction:
         model, third = train_correction(model, sequences, preset, out_dir=out_dir,

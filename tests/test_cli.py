@@ -78,6 +78,10 @@ def test_train_on_the_tiny_preset_then_demo(tmp_path, capsys):
     assert extra["wall_seconds"] > 0 and extra["train_sequences"] > 0
     assert model.config.n_keypoints == len(model.config.keypoint_names)
     assert extra["seed"] == 0
+    # a 3D model's stage 2 is the paper's loss alone (no stretch term: tiny.work's log)
+    history = torch.load(tmp_path / "tiny.work" / "stage2_deformation_last.pt",
+                         weights_only=False)["history"]
+    assert history and "stretch" not in history[-1]
     # seeded: the same command in a fresh folder gives the same weights, another seed not
     for seed, same in (("0", True), ("1", False)):
         again = tmp_path / f"seed{seed}.pt"
@@ -133,6 +137,11 @@ def test_train_2d_sees_each_clip_from_several_sides(tmp_path, capsys):
     assert model.config.keypoint_dim == 2 and extra["method"] == "per_frame_2d"
     assert extra["training_preset"]["views_2d"] == 2
     assert extra["pose_training_sequences"] == 2 * extra["train_sequences"]
+    # its stage 2 adds the preset's stretch loss (a 3D model's does not: the test above)
+    assert extra["training_preset"]["stretch_weight_2d"] > 0
+    history = torch.load(tmp_path / "tiny2d.work" / "stage2_deformation_last.pt",
+                         weights_only=False)["history"]
+    assert history and history[-1]["stretch"] > 0
     capsys.readouterr()
     with pytest.raises(SystemExit):
         main(["train", "--preset", "tiny", "--out", str(tmp_path / "x.pt"), "--keypoint-dim",

@@ -17,6 +17,26 @@ def test_vertex_jacobian_loss_is_the_papers_weighted_sum():
     assert np.isfinite(float(loss))
 
 
+def test_stretch_loss_charges_flattening_not_turning():
+    """The stretch term compares J^T J: a turned copy of the true Jacobians costs nothing
+    (the Jacobian loss charges it), the average of two turned copies, a shrunk face, does;
+    the weight adds it to the loss, and without a weight nothing is logged."""
+    from scipy.spatial.transform import Rotation
+
+    g = torch.Generator().manual_seed(0)
+    Jg = torch.randn(3, 6, 3, 3, generator=g, dtype=torch.float64)
+    R = torch.as_tensor(Rotation.from_euler("x", [[40], [-40]], degrees=True).as_matrix())
+    X = torch.zeros(3, 5, 3, dtype=torch.float64)
+    turned = R[0] @ Jg
+    loss, logs = vertex_jacobian_loss(X, X, turned, Jg, stretch_weight=1.0)
+    assert logs["stretch"] == pytest.approx(0.0, abs=1e-20) and logs["jacobian"] > 1.0
+    average = 0.5 * (R[0] @ Jg + R[1] @ Jg)
+    loss, logs = vertex_jacobian_loss(X, X, average, Jg, stretch_weight=2.0)
+    assert logs["stretch"] > 0.1
+    assert float(loss) == pytest.approx(0.05 * logs["jacobian"] + 2.0 * logs["stretch"])
+    assert "stretch" not in vertex_jacobian_loss(X, X, average, Jg)[1]
+
+
 def test_frame_crops_several_from_one_group():
     lengths = [10, 20, 30, 40]
     batches = list(FrameCrops(lengths, crop_frames=4, batches=60, seed=0, crops_per_batch=3,
