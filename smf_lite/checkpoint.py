@@ -175,7 +175,7 @@ def shipped_checkpoint(name: str = "smf_small_full") -> Path:
     here and of ``animate`` and ``demo``; ``train --correction``); ``"smf_small"``: the
     same f_D, per frame; ``"smf_small_nocodes"``: the NJF-style baseline (raw keypoint
     displacements); ``"smf_small_2d"``: f_D with kinetic codes reading 2D keypoints
-    (``--keypoint-dim 2 --deformation-steps 8000``, the model of ``animate --video``); all
+    (``--keypoint-dim 2``, the model of ``animate --video``); all
     trained by ``python -m smf_lite train --preset small``.
     """
     path = ASSETS / f"{name}.pt"
