@@ -140,8 +140,7 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
     """seed -> evaluate_methods results on the unseen-motion split, cached as JSON: only
     the methods the cache lacks (and those named in ``fresh``, retrained since) are
     evaluated, and merged into it."""
-    from smf_lite.baselines import KeypointRig, SkinnedOracle
-    from smf_lite.evaluation import evaluate_methods
+    from smf_lite.evaluation import baseline_methods, evaluate_methods
     from smf_lite.models import SMF
     from smf_lite.results import load_results, save_results
 
@@ -157,10 +156,8 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
             continue
         models = {m: SMF.load(out / f"seed{seed}" / f"{m}.pt") for m in todo
                   if m not in REFERENCES}
-        if RIG in todo:
-            models[RIG] = KeypointRig(list(dataset.keypoint_names))
-        if ORACLE in todo:
-            models[ORACLE] = SkinnedOracle()
+        models.update(baseline_methods([m for m in todo if m in REFERENCES],
+                                       list(dataset.keypoint_names)))
         t0 = time.perf_counter()
         res = evaluate_methods(models, sequences, progress=False)
         res["split"] = "unseen_motion"

@@ -181,14 +181,14 @@ def _seed_stats(values) -> dict:
 
 
 def run_evaluate(args):
-    from smf_lite.evaluation import _baseline_methods
+    from smf_lite.evaluation import baseline_methods
 
     torch.set_num_threads(args.threads)
     ds = _dataset(args.data)
     seqs = {"train": list(ds.split("train"))[::TRAIN_STRIDE],
             "unseen_motion": list(ds.split("unseen_motion")),
             "unseen_shape": list(ds.split("unseen_shape"))}
-    rig = _baseline_methods(["keypoint_rig"], list(ds.keypoint_names))["keypoint_rig"]
+    rig = baseline_methods(["keypoint_rig"], list(ds.keypoint_names))["keypoint_rig"]
     models = [SMF.load(c) for c in args.checkpoint]
     summary = {"checkpoints": [str(c) for c in args.checkpoint], "dataset": str(ds.root),
                "splits": {}}

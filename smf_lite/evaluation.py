@@ -55,6 +55,7 @@ from smf_lite.results import (
 
 __all__ = [
     "add_evaluate_arguments",
+    "baseline_methods",
     "drift_statistics",
     "error_split",
     "evaluate_methods",
@@ -542,7 +543,9 @@ def _load_methods(specs) -> dict:
     return methods
 
 
-def _baseline_methods(names, keypoint_names) -> dict:
+def baseline_methods(names, keypoint_names) -> dict:
+    """name -> a new method of :mod:`smf_lite.baselines` (``keypoint_rig``,
+    ``standing_still``, ``skinned_oracle``), for the names given, each once."""
     from smf_lite.baselines import KeypointRig, SkinnedOracle, StandingStill
 
     make = {"keypoint_rig": lambda: KeypointRig(keypoint_names), "standing_still": StandingStill,
@@ -582,7 +585,7 @@ def run_evaluate(args, load_dataset, make_long_sequence=None) -> dict:
         return loaded[0]
 
     if args.baseline:
-        for name, method in _baseline_methods(args.baseline, list(dataset().keypoint_names)).items():
+        for name, method in baseline_methods(args.baseline, list(dataset().keypoint_names)).items():
             if name in methods:
                 raise ValueError(f"--baseline {name}: a checkpoint already has that method name")
             methods[name] = method
