@@ -9,11 +9,13 @@ Public API::
     JacobianOperator (J = G X per face, shared by metrics, losses and the solver)
     PoissonSolver, PoissonSolve, pinned_laplacian
     FineMesh, fine_solve (coarse Jacobians solved on a finer mesh)
+    CoarseMesh, coarse_mesh, LEARNING_FACES (the learning-resolution mesh of a user's mesh)
     wave_kernel_signature, laplacian_eigenpairs, face_features
 
 Jacobian convention: ``J[f, i, j] = dX_i/dx_j`` (m,3,3), zero along the rest normal;
 see :mod:`smf_lite.geometry.frames`.
 """
+from .coarse import LEARNING_FACES, CoarseMesh, coarse_mesh
 from .features import face_features, laplacian_eigenpairs, wave_kernel_signature
 from .fine import FineMesh, fine_solve
 from .frames import (
@@ -38,10 +40,13 @@ from .mesh import (
 from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
 
 __all__ = [
+    "LEARNING_FACES",
+    "CoarseMesh",
     "FineMesh",
     "JacobianOperator",
     "PoissonSolve",
     "PoissonSolver",
+    "coarse_mesh",
     "connected_components",
     "edge_face_counts",
     "face_areas",
