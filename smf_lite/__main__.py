@@ -22,14 +22,15 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.checkpoint import ASSETS, shipped_checkpoint
+from smf_lite.checkpoint import shipped_checkpoint
+from smf_lite.cli import animate as animate_command
+from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH  # noqa: F401
+from smf_lite.cli.common import load_model
 from smf_lite.io import atomic_savefig, atomic_savez
 
 SHIPPED_CHECKPOINT = shipped_checkpoint()
 """The pretrained checkpoint the demo and ``animate`` use: the full model, f_D of
 ``smf_small.pt`` plus the temporal correction (see README: how each was trained)."""
-SHIPPED_2D_CHECKPOINT = shipped_checkpoint("smf_small_2d")
-"""The shipped checkpoint that reads 2D keypoints (``animate --video``'s default)."""
 
 
 def _load_dataset(data, preset, build_if_missing=False):
@@ -184,7 +185,7 @@ def run_train(args) -> Path:
         if not args.correction:
             raise InputError("--start-from: trains stage 3 on a per-frame checkpoint; add "
                              "--correction")
-        model = _load_model(args.start_from, "--start-from")
+        model = load_model(args.start_from, "--start-from")
         if model.correction is not None:
             raise InputError(f"--start-from: {args.start_from} already has a correction; "
                              f"expected a per-frame checkpoint")
@@ -226,209 +227,6 @@ def run_train(args) -> Path:
             return out
     model.save(out, extra=extra)
     print(f"wrote {out} ({out.stat().st_size / 1e6:.2f} MB) after {seconds:.0f} s")
-    return out
-
-
-# ----------------------------------------------------------------------------- animate
-ANIMATE_EPILOG = """\
-examples:
-  python -m smf_lite animate --sample --out walk.gif          # the shipped sample, a GIF
-  python -m smf_lite animate --mesh me.obj --keypoints walk.npy --out me.glb
-  python -m smf_lite animate --mesh hero.glb --up y --units cm --keypoints kp.npy --out hero.mp4
-  python -m smf_lite animate --list-keypoints                 # the 23 names, in order
-  python -m smf_lite animate --mesh me.obj --video dance.mp4 --out me.gif   # the video extra
-
---out picks the format by its suffix: .npz (vertices (T, N, 3) in the mesh file's units,
-axes and vertex order, faces, fps), .glb (morph-target animation, y up, metres), .mp4, .gif.
-A preview strip PNG is written next to it unless --no-preview.
-Meshes: .obj .ply .stl .off .glb .gltf, read in the file's vertex order (UV seams stay
-closed), repaired (merged duplicates, dropped degenerate and sliver faces, reported).
-Units and up axis are detected (a warning says what was guessed) unless given.
-Keypoints: (T, K, 3) .npy, .npz (array 'keypoints') or .json ({"names", "keypoints"}).
-Small separate components (a hat) are bound to the body part they sit on
-(--accessories bind; 'solve' lets SMF move them on their own).
-Make the sample files again: python -m data_tools.samples --out smf_lite/assets
-"""
-
-SAMPLE_MESH = ASSETS / "sample_body.obj"
-SAMPLE_KEYPOINTS = ASSETS / "sample_walk.npy"
-SAMPLE_ANNOTATION = ASSETS / "sample_body_keypoints.json"
-
-
-def add_animate_arguments(p):
-    p.add_argument("--checkpoint", default=None, metavar="CKPT",
-                   help="trained model (default: the shipped smf_small_full.pt, with --video "
-                        "smf_small_2d.pt)")
-    p.add_argument("--mesh", default=None, metavar="REST",
-                   help="the character's rest mesh: .obj .ply .stl .off .glb .gltf")
-    p.add_argument("--keypoints", default=None, metavar="KP.npy",
-                   help="(T, K, D) keypoints in the checkpoint's order (see --list-keypoints);"
-                        " .npy, .npz or .json")
-    p.add_argument("--video", default=None, metavar="IN.mp4",
-                   help="a video of a person instead of --keypoints: MediaPipe's 2D keypoints "
-                        "(the video extra) animate with a 2D checkpoint (default "
-                        "smf_lite/assets/smf_small_2d.pt)")
-    p.add_argument("--sample", action="store_true",
-                   help="use the shipped sample character and walk (smf_lite/assets)")
-    p.add_argument("--annotation", default=None, metavar="KP.json|auto",
-                   help="the character's rest keypoints (faces or points per name), or "
-                        "'auto' to place them from the sample body's (humanoids in an "
-                        "A-pose, facing -y once loaded); the motion is scaled, turned about "
-                        "the vertical and moved to fit them")
-    p.add_argument("--out", default=None, metavar="OUT.npz|.glb|.mp4|.gif",
-                   help="output file; its suffix picks the format")
-    p.add_argument("--units", default="auto", choices=["auto", "m", "cm", "mm"],
-                   help="length unit of the mesh and keypoint files (default: detected)")
-    p.add_argument("--up", default="auto", choices=["auto", "z", "y", "x", "-z", "-y", "-x"],
-                   help="up axis of the mesh and keypoint files (default: detected)")
-    p.add_argument("--accessories", default="bind", choices=["bind", "solve"],
-                   help="small separate components: bind them rigidly to the body part "
-                        "they sit on (default), or let SMF move them on their own")
-    p.add_argument("--accessory-area", type=float, default=0.1, metavar="FRACTION",
-                   help="a component smaller than this fraction of the largest one's area "
-                        "is an accessory (default 0.1)")
-    p.add_argument("--fps", type=float, default=30.0, help="frames per second of the output")
-    p.add_argument("--preview", default=None, metavar="PNG",
-                   help="preview strip file (default: OUT with _preview.png)")
-    p.add_argument("--no-preview", action="store_true", help="write no preview strip")
-    p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview strip")
-    p.add_argument("--list-keypoints", action="store_true",
-                   help="print the checkpoint's keypoint names in order and exit")
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
-
-
-def _load_model(path, flag: str = "--checkpoint"):
-    from smf_lite.meshio import InputError
-    from smf_lite.models import SMF
-
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{flag} {path}: no such file (a checkpoint written by "
-                         "`python -m smf_lite train` is expected)")
-    try:
-        return SMF.load(path)
-    except Exception as exc:  # torch and our loader raise several types for foreign files
-        text = " ".join(str(exc).split())
-        text = text[:120] + "..." if len(text) > 120 else text
-        raise InputError(f"{flag} {path}: not a readable smf_lite checkpoint (a file "
-                         f"written by `python -m smf_lite train` is expected; {text})") from exc
-
-
-def _warn(lines):
-    for line in lines:
-        print(f"warning: {line}", file=sys.stderr)
-
-
-def run_animate(args):
-    import torch
-
-    from smf_lite.accessories import animate_with_accessories, bind_accessories, body_mesh
-    from smf_lite.export import EXPORT_SUFFIXES, export_animation, write_preview
-    from smf_lite.keypoint_io import fit_motion_to_rest, load_annotation, load_keypoints
-    from smf_lite.meshio import InputError, load_mesh
-
-    torch.set_num_threads(max(1, args.threads))
-    if args.video is not None and (args.keypoints is not None or args.sample):
-        raise InputError("--video: give either --video or --keypoints/--sample, not both")
-    if args.checkpoint is None:
-        args.checkpoint = str(SHIPPED_2D_CHECKPOINT if args.video else SHIPPED_CHECKPOINT)
-    model = _load_model(args.checkpoint)
-    names = list(model.config.keypoint_names or [])
-    if args.list_keypoints:
-        for i, n in enumerate(names or [f"keypoint {k}" for k in range(model.config.n_keypoints)]):
-            print(f"{i:2d} {n}")
-        return None
-    if args.sample:
-        if args.mesh or args.keypoints:
-            raise InputError("--sample: give either --sample or --mesh/--keypoints, not both")
-        args.mesh, args.keypoints = str(SAMPLE_MESH), str(SAMPLE_KEYPOINTS)
-    for flag, value in (("--mesh", args.mesh), ("--keypoints", args.keypoints or args.video),
-                        ("--out", args.out)):
-        if value is None:
-            raise InputError(f"{flag} is required (or --sample for the shipped mesh and "
-                             "keypoints, --list-keypoints for the names)")
-    out = Path(args.out)
-    if out.suffix.lower() not in EXPORT_SUFFIXES:
-        raise InputError(f"--out {out}: unknown output type {out.suffix or '(no suffix)'!r}; "
-                         f"expected one of {', '.join(EXPORT_SUFFIXES)}")
-    if not (np.isfinite(args.fps) and args.fps > 0):
-        raise InputError(f"--fps should be a positive number, got {args.fps}")
-    if not (0.0 <= args.accessory_area < 1.0):
-        raise InputError(f"--accessory-area should be in [0, 1), got {args.accessory_area}")
-    if args.preview_frames < 1:
-        raise InputError(f"--preview-frames should be >= 1, got {args.preview_frames}")
-    mesh = load_mesh(args.mesh, units=args.units, up=args.up)
-    _warn(mesh.warnings)
-    need = model.config.deformation.n_eigen + 2
-    if len(mesh.vertices) < need:
-        raise InputError(f"--mesh {args.mesh}: {len(mesh.vertices)} vertices; this checkpoint's "
-                         f"shape features need at least {need} (subdivide the mesh, e.g. "
-                         "trimesh `subdivide()`)")
-    if args.video is not None:
-        if model.config.keypoint_dim != 2:
-            raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
-                             "reads 3D; use a checkpoint trained with --keypoint-dim 2")
-        from smf_lite.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
-
-        frames, video_fps = read_video(args.video)
-        _warn([w for w in [frame_size_warning(frames, model.config.kinetic.image_scale)] if w])
-        kp = video_keypoints(frames, names, fps=video_fps)
-        print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
-              f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe)")
-    else:
-        kp, warnings = load_keypoints(args.keypoints, names=names or None,
-                                      dim=model.config.keypoint_dim, units=args.units,
-                                      up=args.up)
-        _warn(warnings)
-    if args.annotation:
-        if model.config.keypoint_dim != 3:
-            raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")
-        if args.annotation == "auto":
-            from smf_lite.picker import KeypointPicker
-
-            sample = load_mesh(SAMPLE_MESH)
-            picker = KeypointPicker(mesh.vertices, mesh.faces, names)
-            picker.place_automatically(sample.vertices,
-                                       load_annotation(SAMPLE_ANNOTATION, sample, names))
-            rest, source = picker.keypoints(), "keypoints placed from the sample body's"
-        else:
-            rest, source = load_annotation(args.annotation, mesh, names), \
-                Path(args.annotation).name
-        kp, fit = fit_motion_to_rest(kp, rest)
-        print(f"fitted the motion to {source}: scale {fit['scale']:.3f}, "
-              f"turned {fit['yaw_degrees']:.1f} deg about z")
-    t0 = time.perf_counter()
-    area = args.accessory_area if args.accessories == "bind" else 0.0
-    binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
-    if binding.parts:
-        print(f"bound {len(binding.parts)} small component(s) to the body surface "
-              "(--accessories solve to let SMF move them)", file=sys.stderr)
-    Vb, Fb = mesh.vertices[binding.body], body_mesh(binding, mesh.faces)
-    try:  # the one-time mesh preparation: validation, Laplacian eigenpairs, Poisson factor
-        context = model.prepare(Vb, Fb)
-    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
-        text = " ".join(str(exc).split())[:160]
-        raise InputError(f"--mesh {args.mesh}: SMF could not prepare this mesh ({text}); a "
-                         "closed, evenly triangulated surface is expected") from None
-    X = animate_with_accessories(model, mesh.vertices, mesh.faces, kp, binding=binding,
-                                 context=context)
-    seconds = time.perf_counter() - t0
-    X_model = mesh.file_order(X)                                 # (T, N, 3) metres, z up
-    F = mesh.file_faces
-    if out.suffix.lower() == ".npz":
-        export_animation(out, mesh.from_model(X_model), F, fps=args.fps,
-                         rest=mesh.file_vertices,
-                         extra={"keypoints": kp, "units": np.str_(mesh.units),
-                                "up": np.str_(mesh.up)})
-    else:
-        export_animation(out, X_model, F, fps=args.fps, rest=mesh.file_order(mesh.vertices))
-    print(f"wrote {out}: {X.shape[0]} frames of a {X_model.shape[1]}-vertex mesh "
-          f"({X.shape[0] / seconds:.1f} frames/s including the one-time mesh preparation)")
-    if not args.no_preview:
-        png = Path(args.preview) if args.preview else out.with_name(out.stem + "_preview.png")
-        write_preview(png, X_model, F, n_frames=args.preview_frames,
-                      title=f"{Path(args.mesh).name} + {Path(args.keypoints).name}")
-        print(f"wrote {png} (preview strip)")
     return out
 
 
@@ -556,10 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  "character mesh from keypoints, no rig, no template.")
     sub = parser.add_subparsers(dest="command", required=True)
     add_train_arguments(sub.add_parser("train", help="train SMF (stage 1 + 2) on a dataset"))
-    add_animate_arguments(sub.add_parser(
-        "animate", help="animate a rest mesh with keypoints; writes .npz/.glb/.mp4/.gif",
-        description="Animate a character's rest mesh with a keypoint motion.",
-        epilog=ANIMATE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter))
+    animate_command.add_parser(sub)
     ev = sub.add_parser("evaluate", help="the paper's metrics per motion and method",
                         add_help=False)
     ev.add_argument("-h", "--help", action="store_true")
@@ -589,7 +384,8 @@ def main(argv=None) -> int:
             _fail(prog, _dataset_hint(exc, args))  # (other OS errors are re-raised)
         return 0
     args = parser.parse_args(argv)
-    run = {"train": run_train, "animate": run_animate, "demo": run_demo}[args.command]
+    run = {"train": run_train, "animate": animate_command.run_animate,
+           "demo": run_demo}[args.command]
     try:
         result = run(args)
         _leave_process_group()

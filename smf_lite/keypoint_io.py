@@ -6,9 +6,17 @@ stored as ``.npy``, ``.npz`` (the array ``keypoints``, or its only array) or ``.
 (``{"names": [...K names...], "keypoints": [[[x, y, z], ...K...], ...T...]}``; with names,
 the columns are put into the checkpoint's order, so any order works).
 
-3D keypoints get the same units and up-axis treatment as meshes (:mod:`smf_lite.meshio`):
-the up axis is the one the pelvis -> head direction of the first frame points along
-(when the layout has those names), the units follow from the height of the first frame.
+3D keypoints get the same units and up-axis treatment as meshes (:mod:`smf_lite.meshio`),
+with flags of their own (``--keypoint-units``, ``--keypoint-up``: a mesh in centimetres
+often comes with a motion in metres): the up axis is the one the pelvis -> head direction
+of the first frame points along (when the layout has those names), the units follow from
+the height of the first frame. A motion that cannot be a skeleton is refused or warned
+about, with the fix (:func:`check_skeleton`): whole numbers read as metres (keypoints
+truncated to integers), all keypoints of a frame at one point, a skeleton a few
+centimetres or tens of metres tall, bones that change length from frame to frame.
+:func:`match_mesh_and_motion` then checks that the skeleton fits the character: their
+heights must agree, and where the mesh's units were guessed this picks them (inches
+against centimetres).
 
 An annotation (``animate --annotation``) places the K keypoints on a character's rest
 mesh: ``{"format": "smf_lite.annotation/1", "n_faces": M, "keypoints": {name: {"faces":
@@ -24,10 +32,21 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.meshio import UNITS, UP_AXES, InputError, detect_units, up_rotation
+from smf_lite.baselines import HUMANOID_BONES
+from smf_lite.meshio import (
+    PLAUSIBLE_HEIGHT,
+    UNITS,
+    UP_AXES,
+    InputError,
+    LoadedMesh,
+    detect_units,
+    implausible_units,
+    up_rotation,
+)
 
-__all__ = ["ANNOTATION_FORMAT", "fit_motion_to_rest", "load_annotation", "load_keypoints",
-           "save_annotation"]
+__all__ = ["ANNOTATION_FORMAT", "HEIGHT_CHAIN", "check_skeleton", "fit_motion_to_rest",
+           "load_annotation", "load_keypoints", "match_mesh_and_motion", "save_annotation",
+           "skeleton_height"]
 
 ANNOTATION_FORMAT = "smf_lite.annotation/1"
 KEYPOINT_SUFFIXES = (".npy", ".npz", ".json")
@@ -74,7 +93,8 @@ def _read_array(path: Path, name: str):
 
 
 def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: str = "auto",
-                   name: str = "--keypoints"):
+                   name: str = "--keypoints", units_flag: str = "--keypoint-units",
+                   up_flag: str = "--keypoint-up"):
     """Read a keypoint motion and bring 3D keypoints to metres, z up.
 
     Parameters
@@ -86,27 +106,33 @@ def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: s
         and to find the pelvis and head for the up axis.
     dim : {2, 3}
         D the model expects. 2D keypoints (pixels) are returned as they are.
-    units : {"auto", "m", "cm", "mm"}
+    units : {"auto", "m", "cm", "mm", "in"}
     up : {"auto", "z", "y", "x", "-z", "-y", "-x"}
     name : str
         The argument the path came from, for messages.
+    units_flag, up_flag : str
+        The arguments ``units`` and ``up`` came from, for messages.
 
     Returns
     -------
     keypoints : (T, K, D) float32 array (metres, z up for D = 3)
-    warnings : list of str (one line per guess)
+    warnings : list of str (one line per guess, per given value the motion contradicts,
+        per doubt of :func:`check_skeleton`)
 
     Raises
     ------
     InputError
         A missing or unreadable file, a wrong shape, K or D, no frames, non-numbers,
-        NaN/inf, missing names, bad ``units``/``up``.
+        NaN/inf, missing names, bad ``units``/``up``, a motion that is no skeleton
+        (:func:`check_skeleton`).
     """
     path = Path(path)
     if units != "auto" and units not in UNITS:
-        raise InputError(f"--units should be auto or one of {', '.join(UNITS)}, got {units!r}")
+        raise InputError(f"{units_flag} should be auto or one of {', '.join(UNITS)}, got "
+                         f"{units!r}")
     if up != "auto" and up not in UP_AXES:
-        raise InputError(f"--up should be auto or one of {', '.join(UP_AXES)}, got {up!r}")
+        raise InputError(f"{up_flag} should be auto or one of {', '.join(UP_AXES)}, got "
+                         f"{up!r}")
     if not path.exists():
         raise InputError(f"{name} {path}: no such file")
     if not path.is_file():
@@ -145,37 +171,185 @@ def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: s
                          "values expected")
     warnings = []
     if dim == 3:
-        arr, warnings = _to_model_frame(arr, names, units, up, f"{name} {path.name}")
+        label = f"{name} {path.name}"
+        raw = arr
+        arr, warnings, units_used = _to_model_frame(arr, names, units, up, label, units_flag,
+                                                    up_flag)
+        warnings += check_skeleton(arr, names, label=label, units=units_used,
+                                   whole_numbers=bool(np.all(raw == np.round(raw))),
+                                   units_flag=units_flag)
     return arr.astype(np.float32), warnings
 
 
-def _to_model_frame(arr, names, units, up, label):
+def _head_direction(arr, names):
+    """The axis ("z", "-y", ...) the pelvis -> head direction of frame 0 points along, or
+    None when the layout has no such names or they coincide."""
+    if names is None or "pelvis" not in names or "head" not in names:
+        return None
+    d = arr[0, list(names).index("head")] - arr[0, list(names).index("pelvis")]
+    if np.abs(d).max() == 0:
+        return None
+    axis = int(np.argmax(np.abs(d)))
+    return ("-" if d[axis] < 0 else "") + "xyz"[axis]
+
+
+def _to_model_frame(arr, names, units, up, label, units_flag, up_flag):
     warnings = []
+    detected_up = _head_direction(arr, names)
     if up == "auto":
-        up_used = "z"
-        if names is not None and "pelvis" in names and "head" in names:
-            d = arr[0, list(names).index("head")] - arr[0, list(names).index("pelvis")]
-            axis = int(np.argmax(np.abs(d)))
-            if np.abs(d).max() > 0:
-                up_used = ("-" if d[axis] < 0 else "") + "xyz"[axis]
-            if up_used != "z":
-                warnings.append(f"{label}: the head is above the pelvis along {up_used}, "
-                                f"taken as {up_used}-up and turned to z-up; pass --up z to "
-                                "keep it as it is")
+        up_used = detected_up or "z"
+        if up_used != "z":
+            warnings.append(f"{label}: the head is above the pelvis along {up_used}, "
+                            f"taken as {up_used}-up and turned to z-up; pass {up_flag} z to "
+                            "keep it as it is")
     else:
         up_used = up
+        if detected_up is not None and detected_up != up:
+            warnings.append(f"{label}: {up_flag} {up} as given, but the head is above the "
+                            f"pelvis along {detected_up} (detected: {detected_up}-up); as "
+                            "given the skeleton is laid down or upside down")
     R = up_rotation(up_used)
     arr = arr @ R.T
     height = float(np.ptp(arr[0, :, 2]))
+    detected = detect_units(height)
     if units == "auto":
-        units_used = detect_units(height)
+        units_used = detected
         if units_used != "m":
             warnings.append(f"{label}: keypoints {height:.4g} units tall, taken as "
-                            f"{units_used} ({height * UNITS[units_used]:.2f} m); pass --units "
-                            "m to keep them")
+                            f"{units_used} ({height * UNITS[units_used]:.2f} m); pass "
+                            f"{units_flag} m to keep them")
     else:
         units_used = units
-    return arr * UNITS[units_used], warnings
+        clash = implausible_units(height, units, detected)
+        if clash:
+            warnings.append(f"{label}: {units_flag} {units} as given, but the keypoints are "
+                            f"{clash}")
+    return arr * UNITS[units_used], warnings, units_used
+
+
+HEIGHT_CHAIN = (("heel.L", "ankle.L"), ("ankle.L", "knee.L"), ("knee.L", "hip.L"),
+                ("hip.L", "pelvis"), ("pelvis", "spine"), ("spine", "chest"),
+                ("chest", "neck"), ("neck", "head"))
+"""Bones from the heel to the head: their summed length is a skeleton's standing height
+whatever the pose (on the dataset's bodies 0.99 to 1.02 times the rest mesh's height)."""
+
+COLLAPSED = 0.05
+"""A frame whose keypoints all lie within this fraction of the clip's usual spread of one
+point is refused (a frame written before being filled in)."""
+
+BONE_CHANGE = 0.35
+"""A bone whose length leaves its median by more than this fraction in some frame is
+reported (clean motion capture stays within 7%)."""
+
+
+def skeleton_height(keypoints, names=None) -> float:
+    """A (T, K, 3) motion's standing height in its units: the median summed length of
+    :data:`HEIGHT_CHAIN` when the layout has those names, else frame 0's vertical extent."""
+    X = np.asarray(keypoints, dtype=np.float64)
+    names = list(names) if names is not None else []
+    if all(a in names and b in names for a, b in HEIGHT_CHAIN):
+        lengths = [np.linalg.norm(X[:, names.index(a)] - X[:, names.index(b)], axis=-1)
+                   for a, b in HEIGHT_CHAIN]
+        return float(np.median(np.sum(lengths, axis=0)))
+    return float(np.ptp(X[0, :, 2]))
+
+
+def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: str = "m",
+                   whole_numbers: bool = False, units_flag: str = "--keypoint-units") -> list:
+    """Refuse a (T, K, 3) motion (metres, z up) that cannot be a skeleton; warn where it
+    is doubtful. ``whole_numbers``: the file held only whole numbers (in ``units``).
+
+    Returns the warnings (one line each); raises InputError naming ``label`` and the fix.
+    """
+    X = np.asarray(keypoints, dtype=np.float64)
+    lo, hi = PLAUSIBLE_HEIGHT
+    if whole_numbers and units == "m":
+        raise InputError(f"{label}: every value is a whole number of metres (e.g. "
+                         f"{X[0, 0].round(3).tolist()}): the keypoints look truncated to "
+                         "integers; save them as floats (or in cm/mm, then the whole numbers "
+                         "are fine)")
+    spread = np.linalg.norm(X - X.mean(1, keepdims=True), axis=-1).max(1)       # (T,)
+    t = int(np.argmin(spread))
+    if spread[t] <= COLLAPSED * max(float(np.median(spread)), 1e-6 * np.abs(X).max(), 1e-12):
+        raise InputError(f"{label}: frame {t}'s {X.shape[1]} keypoints all lie within "
+                         f"{spread[t] * 100:.2g} cm of one point; a skeleton is expected "
+                         "(were they written before being filled in?)")
+    height = skeleton_height(X, names)
+    if not (lo / 4 <= height <= hi * 4):
+        raise InputError(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
+                         f"a character of {lo:g} to {hi:g} m is expected: pass "
+                         f"{units_flag} with the file's unit (m, cm, mm, in)")
+    warnings = []
+    if not (lo <= height <= hi):
+        warnings.append(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
+                        f"if that is not its size pass {units_flag}")
+    names = list(names) if names is not None else []
+    bones = [(a, b) for a, b in HUMANOID_BONES if a in names and b in names]
+    for a, b in bones:
+        L = np.linalg.norm(X[:, names.index(a)] - X[:, names.index(b)], axis=-1)
+        median = float(np.median(L))
+        change = np.abs(L - median) / max(median, 1e-9)
+        t = int(np.argmax(change))
+        if median < 1e-3:
+            warnings.append(f"{label}: {a} and {b} are at one point in most frames (a "
+                            "collapsed joint); check how the keypoints were made")
+        elif change[t] > BONE_CHANGE:
+            warnings.append(f"{label}: bone {a}-{b} is {L[t] * 100:.3g} cm long at frame "
+                            f"{t} and {median * 100:.3g} cm in most frames: a mislabelled or "
+                            "jumping keypoint? (smoothing the keypoints or fixing that frame "
+                            "helps)")
+            break
+    return warnings
+
+
+def match_mesh_and_motion(mesh: LoadedMesh, keypoints, names=None, *,
+                          mesh_flag: str = "--mesh", units_flag: str = "--units",
+                          fix: str = "--annotation") -> tuple[LoadedMesh, list]:
+    """Check that a motion's skeleton fits a character (SMF reads the keypoints as they
+    are, so they must lie on the mesh): their standing heights must agree within
+    :data:`HEIGHT_RATIO`. Where the mesh's units were guessed (``mesh.units_detected``) and
+    another unit makes them agree, that unit is taken (the way inches are told from
+    centimetres).
+
+    Parameters
+    ----------
+    mesh : LoadedMesh (metres, z up)
+    keypoints : (T, K, 3) array, metres, z up
+    names : the K keypoint names, optional (:func:`skeleton_height`)
+
+    Returns
+    -------
+    (mesh, possibly in other units; warnings). Raises InputError when the two cannot be
+    the same character in any units.
+    """
+    kp_height = skeleton_height(keypoints, names)
+    mesh_height = float(np.ptp(mesh.vertices[:, 2]))
+    lo, hi = HEIGHT_RATIO
+    ratio = kp_height / max(mesh_height, 1e-12)
+    if lo <= ratio <= hi:
+        return mesh, []
+    label = f"{mesh_flag} {mesh.path.name if mesh.path else 'mesh'}"
+    if mesh.units_detected:
+        best = min(UNITS, key=lambda u: abs(np.log(kp_height / (mesh_height / mesh.scale
+                                                                * UNITS[u]))))
+        h = mesh_height / mesh.scale * UNITS[best]
+        if best != mesh.units and lo <= kp_height / h <= hi:
+            note = (f"{label}: {mesh_height / mesh.scale:.4g} units tall, taken as {best} "
+                    f"({h:.2f} m) to fit the keypoints' {kp_height:.2f} m skeleton; pass "
+                    f"{units_flag} to choose")
+            return mesh.with_units(best), [note]
+    text = (f"{label}: the character is {mesh_height:.3g} m tall ({mesh.units}) and the "
+            f"keypoints' skeleton {kp_height:.3g} m: the keypoints must lie on this "
+            f"character; check {units_flag} and the keypoints' units, or fit the motion to "
+            f"the character with {fix} (auto, or the character's own keypoints)")
+    if ratio < lo / 2 or ratio > hi * 2:
+        raise InputError(text)
+    return mesh, [text]
+
+
+HEIGHT_RATIO = (0.6, 1.6)
+"""Skeleton height over character height that :func:`match_mesh_and_motion` accepts (the
+dataset's bodies: 0.99 to 1.02; a big-headed cartoon is lower)."""
 
 
 def save_annotation(path, keypoints: dict, n_faces: int | None = None):
@@ -199,7 +373,8 @@ def save_annotation(path, keypoints: dict, n_faces: int | None = None):
     return atomic_write_text(path, json.dumps(doc, indent=1))
 
 
-def load_annotation(path, mesh, names, *, name: str = "--annotation") -> np.ndarray:
+def load_annotation(path, mesh, names, *, name: str = "--annotation",
+                    warnings: list | None = None) -> np.ndarray:
     """Rest keypoints (K, 3) of a character, metres and z up, from an annotation JSON.
 
     Parameters
@@ -210,6 +385,9 @@ def load_annotation(path, mesh, names, *, name: str = "--annotation") -> np.ndar
     names : sequence of str
         The K names the model needs; all must be placed.
     name : str
+    warnings : list, optional
+        Receives one line naming the placed keypoints the model does not read (a typo or
+        another rig's name; they are ignored).
 
     Returns
     -------
@@ -236,6 +414,11 @@ def load_annotation(path, mesh, names, *, name: str = "--annotation") -> np.ndar
     if missing:
         raise InputError(f"{name} {path}: {len(missing)} of the {len(names)} keypoints are not "
                          f"placed: {missing}")
+    extra = [n for n in kp if n not in names]
+    if extra and warnings is not None:
+        warnings.append(f"{name} {path.name}: keypoints {extra} are not among the model's "
+                        f"{len(names)} and are ignored (python -m smf_lite animate "
+                        "--list-keypoints prints the names)")
     centroids = mesh.file_vertices[mesh.file_faces].mean(1)           # (M, 3), file frame
     rest = []
     for n in names:

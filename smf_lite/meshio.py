@@ -21,7 +21,12 @@ a map back to the file:
 3. **Units and up-axis**: read from the flags, or detected from the shape. The up axis of
    a standing character is its tallest direction among y and z (x is left-right in both
    conventions); a height of 5 to 500 units reads as centimetres, above 500 as millimetres.
-   Every guess is returned as a one-line warning that says which flag overrides it.
+   Every guess is returned as a one-line warning that says which flag overrides it, and so
+   is a given value that the shape contradicts (an up axis the character is not tall
+   along, a unit that makes it shorter than 20 cm or taller than 4 m). Inches cannot be
+   told from centimetres by the height alone (a 1.5 m person is 59 in, a 0.59 m one
+   59 cm): :func:`smf_lite.keypoint_io.match_mesh_and_motion` settles it with the
+   keypoints' skeleton, which has to fit the character.
 
 :meth:`LoadedMesh.to_file` maps animated vertices (T, n, 3), in metres and z up, back to
 the file: (T, N, 3) in the file's units, axes and vertex order, one row per file vertex.
@@ -35,13 +40,16 @@ import numpy as np
 
 __all__ = [
     "MESH_SUFFIXES",
+    "PLAUSIBLE_HEIGHT",
     "UNITS",
     "UP_AXES",
     "InputError",
     "LoadedMesh",
     "RepairReport",
     "detect_units",
+    "implausible_units",
     "load_mesh",
+    "one_line",
     "read_mesh_file",
     "up_rotation",
 ]
@@ -49,8 +57,15 @@ __all__ = [
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 """File types :func:`load_mesh` reads (through trimesh)."""
 
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 """Length units and their size in metres."""
+
+UNITS_GUESS = " units tall, taken as "
+"""The words of :func:`load_mesh`'s units guess, which :meth:`LoadedMesh.with_units`
+withdraws when the guess is revised."""
+
+PLAUSIBLE_HEIGHT = (0.2, 4.0)
+"""Heights (metres) of a character or a skeleton that a unit may give without a warning."""
 
 UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
 """Up axes a file may use; SMF's own is ``z``."""
@@ -59,6 +74,18 @@ UP_AXES = ("z", "y", "x", "-z", "-y", "-x")
 class InputError(ValueError):
     """A user-supplied file or argument is not what SMF expects (one-line message that
     names the argument or file, what was expected and what came)."""
+
+
+def implausible_units(height: float, units: str, detected: str):
+    """A warning's middle part when ``units`` given by hand make something ``height`` file
+    units tall implausible (outside :data:`PLAUSIBLE_HEIGHT`) and the detected units do
+    not, else None."""
+    lo, hi = PLAUSIBLE_HEIGHT
+    given, guess = height * UNITS[units], height * UNITS[detected]
+    if units != detected and not (lo <= given <= hi) and lo <= guess <= hi:
+        return (f"{height:.4g} units tall: {given:.3g} m in {units} as given, {guess:.3g} m "
+                f"in {detected} as detected")
+    return None
 
 
 def up_rotation(up: str) -> np.ndarray:
@@ -84,7 +111,8 @@ def detect_units(height: float) -> str:
     """Guess the units of a character ``height`` units tall: m, cm (5 to 500) or mm (> 500).
 
     A person is 0.5 to 2.5 m tall; 5 to 500 units is far more likely a body in centimetres
-    than a 5 m giant, and above 500 millimetres.
+    than a 5 m giant, and above 500 millimetres. Inches are never guessed from a height
+    alone (see :func:`smf_lite.keypoint_io.match_mesh_and_motion`).
     """
     if height > 500.0:
         return "mm"
@@ -172,6 +200,9 @@ class LoadedMesh:
         File axes -> SMF's z-up axes.
     units, up : str
         The units and up axis used (given or detected).
+    units_detected : bool
+        True when ``units`` is a guess (``units="auto"``), which
+        :func:`smf_lite.keypoint_io.match_mesh_and_motion` may revise.
     report : RepairReport
     warnings : list of str
         One line per guess (units, up axis) or repair, for the user to read.
@@ -191,6 +222,17 @@ class LoadedMesh:
     report: RepairReport
     warnings: list
     path: Path | None = None
+    units_detected: bool = False
+
+    def with_units(self, units: str) -> LoadedMesh:
+        """The same mesh read in other ``units`` (vertices and offsets rescaled)."""
+        if units not in UNITS:
+            raise InputError(f"units should be one of {', '.join(UNITS)}, got {units!r}")
+        factor = UNITS[units] / self.scale
+        return dataclasses.replace(self, vertices=self.vertices * factor,
+                                   vertex_offset=self.vertex_offset * factor,
+                                   scale=UNITS[units], units=units, units_detected=False,
+                                   warnings=[w for w in self.warnings if UNITS_GUESS not in w])
 
     def to_model(self, points) -> np.ndarray:
         """(..., 3) points in the file's units and axes -> metres, z up."""
@@ -211,9 +253,14 @@ class LoadedMesh:
         return self.from_model(self.file_order(X))
 
 
-def _one_line(exc: BaseException) -> str:
+def one_line(exc: BaseException, limit: int = 160) -> str:
+    """A library's error as one short line for a message of ours: its first sentence,
+    whitespace folded, ended at a word (with "...") if still longer than ``limit``."""
     text = " ".join(str(exc).split()) or type(exc).__name__
-    return text if len(text) <= 160 else text[:157] + "..."
+    first = text.split(". ")[0].rstrip(".")
+    if len(first) <= limit:
+        return first
+    return first[:limit].rsplit(" ", 1)[0] + " ..."
 
 
 def read_mesh_file(path, *, name: str = "--mesh") -> tuple[np.ndarray, np.ndarray]:
@@ -258,7 +305,7 @@ def read_mesh_file(path, *, name: str = "--mesh") -> tuple[np.ndarray, np.ndarra
                               file_type=suffix[1:])
     except Exception as exc:  # trimesh raises many types for a damaged file
         raise InputError(f"{name} {path}: could not read it as a {suffix} mesh "
-                         f"({_one_line(exc)})") from exc
+                         f"({one_line(exc)})") from exc
     V = getattr(loaded, "vertices", None)
     F = getattr(loaded, "faces", None)
     V = np.zeros((0, 3)) if V is None else np.asarray(V)
@@ -347,7 +394,7 @@ def load_mesh(path, *, units: str = "auto", up: str = "auto", name: str = "--mes
     ----------
     path : str or Path
         A mesh file (:data:`MESH_SUFFIXES`).
-    units : {"auto", "m", "cm", "mm"}
+    units : {"auto", "m", "cm", "mm", "in"}
         The file's length unit; ``"auto"`` guesses from the height (:func:`detect_units`).
     up : {"auto", "z", "y", "x", "-z", "-y", "-x"}
         The file's up axis; ``"auto"`` takes the taller of y and z.
@@ -382,20 +429,32 @@ def load_mesh(path, *, units: str = "auto", up: str = "auto", name: str = "--mes
         raise InputError(f"{name} {path}: {exc}") from None
     warnings = []
     extent = V_r.max(0) - V_r.min(0)
+    tallest = "y" if extent[1] > extent[2] * 1.05 else "z"
     if up == "auto":
-        up_used = "y" if extent[1] > extent[2] * 1.05 else "z"
+        up_used = tallest
         if up_used == "y":
             warnings.append(f"{name} {path.name}: taller along y ({extent[1]:.4g}) than z "
                             f"({extent[2]:.4g}), taken as y-up and turned to SMF's z-up; "
                             "pass --up z to keep it as it is")
     else:
         up_used = up
+        along = float(extent["xyz".index(up[-1])])
+        if along < 0.8 * float(extent.max()):
+            warnings.append(f"{name} {path.name}: --up {up} as given, but the mesh is "
+                            f"{along:.4g} units along {up[-1]} and {float(extent.max()):.4g} "
+                            f"along {'xyz'[int(np.argmax(extent))]} (detected: {tallest}-up); "
+                            "as given the character lies down")
     R = up_rotation(up_used)
     height = float(np.abs(R @ extent)[2])
+    detected = detect_units(height)
     if units == "auto":
-        units_used = detect_units(height)
-        if units_used != "m":
-            warnings.append(f"{name} {path.name}: {height:.4g} units tall, taken as "
+        units_used = detected
+        if units_used == "cm":
+            warnings.append(f"{name} {path.name}: {height:.4g}{UNITS_GUESS}cm "
+                            f"({height * UNITS['cm']:.2f} m); pass --units in if inches "
+                            f"({height * UNITS['in']:.2f} m), --units m if metres")
+        elif units_used != "m":
+            warnings.append(f"{name} {path.name}: {height:.4g}{UNITS_GUESS}"
                             f"{units_used} ({height * UNITS[units_used]:.2f} m); pass "
                             f"--units m if it really is {height:.4g} m tall")
         elif height < 0.05:
@@ -403,11 +462,16 @@ def load_mesh(path, *, units: str = "auto", up: str = "auto", name: str = "--mes
                             "are not metres pass --units (cm or mm)")
     else:
         units_used = units
+        clash = implausible_units(height, units, detected)
+        if clash:
+            warnings.append(f"{name} {path.name}: --units {units} as given, but it is "
+                            f"{clash}")
     scale = UNITS[units_used]
     if report.changed:
         warnings.append(f"{name} {path.name}: {report.summary()}")
     mesh = LoadedMesh(
         vertices=(V_r * scale) @ R.T, faces=F_r, file_vertices=V_file, file_faces=F_file,
         vertex_map=vmap, vertex_offset=(offset * scale) @ R.T, scale=scale, rotation=R,
-        units=units_used, up=up_used, report=report, warnings=warnings, path=path)
+        units=units_used, up=up_used, report=report, warnings=warnings, path=path,
+        units_detected=units == "auto")
     return mesh

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.meshio import InputError
+from smf_lite.meshio import InputError, one_line
 
 # MediaPipe Pose landmark indices (the 33 of BlazePose)
 _MP = {"left_ear": 7, "right_ear": 8, "left_shoulder": 11, "right_shoulder": 12,
@@ -100,8 +100,8 @@ def read_video(path, *, name: str = "--video") -> tuple[np.ndarray, float]:
         frames = np.asarray(iio.imread(path))
         meta = iio.immeta(path)
     except Exception as exc:
-        raise InputError(f"{name} {path}: not a video imageio can read "
-                         f"({' '.join(str(exc).split())[:120]})") from exc
+        raise InputError(f"{name} {path}: not a video imageio can read ({one_line(exc)})"
+                         ) from exc
     if frames.ndim == 3:  # one image
         frames = frames[None]
     if frames.ndim != 4 or frames.shape[-1] not in (3, 4) or len(frames) < 2:

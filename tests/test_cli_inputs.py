@@ -125,6 +125,26 @@ CASES = {
                 n: {"faces": [99999]} for n in json.loads(SAMPLE_ANNOTATION.read_text())[
                     "keypoints"]}})))],
         ["--annotation", "a.json", "keypoint 'pelvis'", "faces should be indices"]),
+    "keypoints truncated to integers": (
+        lambda d: ["--keypoints", str(_npy(d / "k.npy", np.trunc(WALK)))],
+        ["--keypoints", "k.npy", "whole number of metres", "truncated to integers"]),
+    "keypoints all at one point": (
+        lambda d: ["--keypoints", str(_npy(d / "k.npy", np.repeat(WALK.mean(1, keepdims=True),
+                                                                  23, axis=1)))],
+        ["--keypoints", "k.npy", "frame 0's 23 keypoints all lie within", "skeleton"]),
+    "keypoint units make a skeleton of centimetres": (
+        lambda d: ["--keypoint-units", "cm"],
+        ["--keypoints", "sample_walk.npy", "0.0133 m tall", "--keypoint-units"]),
+    "mesh units make a character of millimetres": (
+        lambda d: ["--units", "mm"],
+        ["--mesh", "sample_body.obj", "0.00134 m tall", "skeleton 1.33 m", "--annotation"]),
+    "out parent is a file": (lambda d: ["--out", str(_write(d / "f", "x")) + "/o.npz"],
+                             ["--out", "o.npz", "is a file, not a folder"]),
+    "out is a folder": (lambda d: (((d / "o.glb").mkdir()), ["--out", str(d / "o.glb")])[1],
+                        ["--out", "o.glb", "is a folder"]),
+    "out where nothing can be written": (lambda d: ["--out", "/proc/smf_lite_out.npz"],
+                                         ["--out", "/proc", "cannot write in /proc"]),
+    "threads not positive": (lambda d: ["--threads", "0"], ["--threads", ">= 1"]),
     "annotation for another mesh": (
         lambda d: ["--annotation", str(_write(d / "a.json", json.dumps(
             {"format": "smf_lite.annotation/1", "n_faces": 7, "keypoints": {}})))],
@@ -169,7 +189,9 @@ def test_bad_input_gives_one_clear_line(case, tmp_path, capsys):
      ["--sample", "not both"]),
     (["animate", "--video", "v.mp4", "--keypoints", str(SAMPLE_KEYPOINTS), "--mesh",
       str(SAMPLE_MESH), "--out", "o.npz"], ["--video", "not both"]),
-    (["animate", "--video", "v.mp4", "--checkpoint", str(SAMPLE_MESH.parent / "smf_small.pt"),
+    # (any existing file as the video: the checkpoint's keypoint dimension is checked first)
+    (["animate", "--video", str(SAMPLE_MESH), "--checkpoint",
+      str(SAMPLE_MESH.parent / "smf_small.pt"),
       "--mesh", str(SAMPLE_MESH), "--out", "o.npz"], ["--video gives 2D keypoints", "reads 3D"]),
     (["animate", "--video", "nothing.mp4", "--mesh", str(SAMPLE_MESH), "--out", "o.npz"],
      ["--video", "nothing.mp4", "no such file"]),
@@ -208,3 +230,143 @@ def test_animate_help_names_only_real_flags(capsys):
     mentioned = set(re.findall(r"(?<![\w-])--[a-z][a-z-]*", text))
     assert mentioned <= real, mentioned - real
     assert "--list-keypoints" in real
+
+
+def test_preview_problems_name_the_flag_and_leave_nothing(tmp_path, capsys):
+    out = tmp_path / "o.npz"
+    base = ["animate", "--mesh", str(SAMPLE_MESH), "--keypoints", str(SAMPLE_KEYPOINTS),
+            "--out", str(out)]
+    for extra, expected in ((["--preview", str(tmp_path / "p.jpg")], ["--preview", ".png"]),
+                            (["--preview", str(_write(tmp_path / "f", "x")) + "/p.png"],
+                             ["--preview", "is a file, not a folder"])):
+        code, lines = _run(base + extra, capsys)
+        assert code == 2 and len(lines) == 1, lines
+        assert all(t in lines[0] for t in expected), lines[0]
+        assert not out.exists()
+
+
+def test_a_file_that_is_no_video_is_named_in_one_whole_line(tmp_path, capsys):
+    pytest.importorskip("imageio_ffmpeg")
+    video = _write(tmp_path / "v.mp4", "this is text, not a video")
+    code, lines = _run(["animate", "--mesh", str(SAMPLE_MESH), "--video", str(video), "--out",
+                        str(tmp_path / "o.npz"), "--no-preview"], capsys)
+    assert code == 2 and len(lines) == 1, lines
+    assert "--video" in lines[0] and "not a video imageio can read" in lines[0]
+    assert lines[0].endswith(")") and not lines[0].endswith("inter)"), lines[0]
+
+
+# ---------------------------------------------------------------- doubtful inputs: warned
+SHORT = WALK[:12]
+
+
+def _animate(tmp_path, capsys, *args, keypoints=None):
+    """Run animate on 12 frames; (vertices in the file's units, warning lines)."""
+    kp = _npy(tmp_path / "walk12.npy", SHORT if keypoints is None else keypoints)
+    out = tmp_path / "o.npz"
+    argv = ["animate", "--keypoints", str(kp), "--out", str(out), "--no-preview", *args]
+    if "--mesh" not in args:
+        argv += ["--mesh", str(SAMPLE_MESH)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    return np.load(out)["vertices"], [x for x in err.splitlines() if x.startswith("warning:")]
+
+
+@pytest.fixture(scope="module")
+def sample_result(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sample")
+    out = d / "o.npz"
+    kp = _npy(d / "walk12.npy", SHORT)
+    assert main(["animate", "--mesh", str(SAMPLE_MESH), "--keypoints", str(kp), "--out",
+                 str(out), "--no-preview"]) == 0
+    return np.load(out)["vertices"]
+
+
+def _sample_mesh():
+    import trimesh
+
+    return trimesh.load(SAMPLE_MESH, process=False, maintain_order=True)
+
+
+def test_mesh_units_do_not_touch_metre_keypoints(tmp_path, capsys, sample_result):
+    """--units cm is the mesh's: a centimetre mesh with a metre walk moves like the sample."""
+    mesh = _sample_mesh()
+    mesh.vertices *= 100.0
+    mesh.export(tmp_path / "cm.obj")
+    X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "cm.obj"), "--units", "cm")
+    np.testing.assert_allclose(X / 100.0, sample_result, atol=2e-4)
+    assert warnings == []
+
+
+def test_mesh_up_axis_does_not_turn_z_up_keypoints(tmp_path, capsys, sample_result):
+    from smf_lite.meshio import up_rotation
+
+    mesh = _sample_mesh()
+    mesh.vertices = mesh.vertices @ up_rotation("y")          # the file: y up
+    mesh.export(tmp_path / "yup.obj")
+    X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "yup.obj"), "--up", "y")
+    np.testing.assert_allclose(X @ up_rotation("y").T, sample_result, atol=2e-4)
+    assert warnings == []
+
+
+def test_an_inch_mesh_is_told_from_centimetres_by_the_skeleton(tmp_path, capsys, sample_result):
+    mesh = _sample_mesh()
+    mesh.vertices /= 0.0254
+    mesh.export(tmp_path / "inch.obj")
+    X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "inch.obj"))
+    np.testing.assert_allclose(X * 0.0254, sample_result, atol=2e-4)
+    assert len(warnings) == 1 and "taken as in (1.34 m)" in warnings[0], warnings
+    assert "keypoints' 1.32 m skeleton" in warnings[0]
+
+
+def test_given_values_the_shape_contradicts_are_warned(tmp_path, capsys):
+    mesh = _sample_mesh()
+    mesh.vertices *= 100.0
+    mesh.export(tmp_path / "cm.obj")
+    _, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "cm.obj"),
+                           "--units", "cm", "--keypoint-up", "y")
+    assert any("--keypoint-up y as given" in w and "along z" in w for w in warnings), warnings
+    code, lines = _run(["animate", "--mesh", str(SAMPLE_MESH), "--keypoints",
+                        str(SAMPLE_KEYPOINTS), "--up", "y", "--no-preview", "--out",
+                        str(tmp_path / "o.npz")], capsys)
+    assert code == 2 and "keypoints' skeleton" in lines[0]
+
+
+def test_two_bodies_in_one_file_are_warned(tmp_path, capsys):
+    import trimesh
+
+    mesh = _sample_mesh()
+    other = mesh.copy()
+    other.vertices += [0.9, 0.0, 0.0]
+    trimesh.util.concatenate([mesh, other]).export(tmp_path / "two.obj")
+    _, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "two.obj"))
+    assert any("2 large separate parts (1229 vertices, 1.34 m tall; 1229 vertices, 1.34 m "
+               "tall)" in w and "one character per file" in w for w in warnings), warnings
+
+
+def test_a_large_prop_is_warned_and_binds_when_asked(tmp_path, capsys):
+    import trimesh
+
+    staff = trimesh.creation.box(extents=[0.1, 0.1, 1.2])
+    staff.apply_translation([0.5, 0.0, 0.0])
+    body_and_staff = trimesh.util.concatenate([_sample_mesh(), staff.subdivide().subdivide()])
+    body_and_staff.export(tmp_path / "staff.glb")
+    _, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "staff.glb"))
+    assert any("2 large separate parts" in w and "--accessory-area" in w for w in warnings)
+    X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "staff.glb"),
+                           "--accessory-area", "0.6")
+    assert not any("separate parts" in w for w in warnings), warnings
+    n = len(_sample_mesh().vertices)
+    length = np.linalg.norm(X[:, n] - X[:, -1], axis=-1)             # a rigid staff
+    np.testing.assert_allclose(length, length[0], rtol=1e-4)
+
+
+def test_an_unknown_annotation_name_and_a_jumping_bone_are_warned(tmp_path, capsys):
+    ann = json.loads(SAMPLE_ANNOTATION.read_text())
+    ann["keypoints"]["tail_tip"] = {"faces": [0]}
+    path = _write(tmp_path / "a.json", json.dumps(ann))
+    _, warnings = _animate(tmp_path, capsys, "--annotation", str(path))
+    assert any("['tail_tip'] are not among the model's 23" in w for w in warnings), warnings
+    jumpy = SHORT.copy()
+    jumpy[5, 8] += [0.0, 0.0, 0.3]                                  # hand.L, frame 5
+    _, warnings = _animate(tmp_path, capsys, keypoints=jumpy)
+    assert any("bone wrist.L-hand.L" in w and "at frame 5" in w for w in warnings), warnings

@@ -77,9 +77,13 @@ def test_y_up_centimetre_obj_is_detected_and_mapped_back(sample, tmp_path):
     assert "--up z" in mesh.warnings[0] and "--units m" in mesh.warnings[1]
     np.testing.assert_allclose(mesh.vertices, V, atol=1e-9)
     np.testing.assert_allclose(mesh.to_file(mesh.vertices[None])[0], V_file, atol=1e-9)
-    # flags override the guesses
+    # flags override the guesses; where the shape contradicts them a warning says both
     forced = load_mesh(path, units="m", up="z")
-    assert (forced.up, forced.units, forced.warnings) == ("z", "m", [])
+    assert (forced.up, forced.units) == ("z", "m")
+    assert len(forced.warnings) == 2
+    assert "--up z as given" in forced.warnings[0] and "detected: y-up" in forced.warnings[0]
+    assert "--units m as given" in forced.warnings[1] and "0.341 m in cm" in forced.warnings[1]
+    assert load_mesh(path, units="cm", up="y").warnings == []
     # end to end: the same motion as the z-up metre mesh, handed back in the file's frame
     outs = {}
     for name, mesh_path in (("yup", path), ("zup", write_obj(tmp_path / "zup.obj", V, F))):

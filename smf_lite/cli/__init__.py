@@ -1,0 +1,1 @@
+"""The command line's commands, one module each (``python -m smf_lite <command>``)."""

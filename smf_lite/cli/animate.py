@@ -1,0 +1,310 @@
+"""``python -m smf_lite animate``: a user's character mesh + a keypoint motion (or a video)
+-> the animated mesh, as .npz, .glb, .mp4 or .gif, with a preview strip.
+
+The order of the work is the user's: every flag, path and output location is checked
+first (one line naming the flag), then the mesh is read, then the model is loaded and the
+keypoints are read and checked against the mesh (units, up axis, a skeleton that fits the
+character), and only then does the long work start: the one-time preparation (a mesh
+above the learning resolution is animated coarse-to-fine, see
+:mod:`smf_lite.large_mesh`) and the animation. A failed run leaves no output behind.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from smf_lite.checkpoint import ASSETS, shipped_checkpoint
+from smf_lite.meshio import UNITS, UP_AXES, InputError
+
+from .common import check_output_path, load_model, warn
+
+__all__ = ["ANIMATE_EPILOG", "SAMPLE_ANNOTATION", "SAMPLE_KEYPOINTS", "SAMPLE_MESH",
+           "add_animate_arguments", "run_animate"]
+
+SAMPLE_MESH = ASSETS / "sample_body.obj"
+SAMPLE_KEYPOINTS = ASSETS / "sample_walk.npy"
+SAMPLE_ANNOTATION = ASSETS / "sample_body_keypoints.json"
+
+ANIMATE_EPILOG = """\
+examples:
+  python -m smf_lite animate --sample --out walk.gif          # the shipped sample, a GIF
+  python -m smf_lite animate --mesh me.obj --keypoints walk.npy --out me.glb
+  python -m smf_lite animate --mesh hero.glb --up y --units cm --keypoints kp.npy --out hero.mp4
+  python -m smf_lite animate --list-keypoints                 # the 23 names, in order
+  python -m smf_lite animate --mesh me.obj --video dance.mp4 --out me.gif   # the video extra
+
+--out picks the format by its suffix: .npz (vertices (T, N, 3) in the mesh file's units,
+axes and vertex order, faces, fps), .glb (morph-target animation, y up, metres), .mp4, .gif.
+A preview strip PNG is written next to it unless --no-preview.
+Meshes: .obj .ply .stl .off .glb .gltf, read in the file's vertex order (UV seams stay
+closed), repaired (merged duplicates, dropped degenerate and sliver faces, reported).
+Units and up axis are detected (a warning says what was guessed) unless given: --units and
+--up for the mesh file, --keypoint-units and --keypoint-up for the keypoint file.
+Keypoints: (T, K, 3) .npy, .npz (array 'keypoints') or .json ({"names", "keypoints"}); they
+must lie on the character (or pass --annotation to fit them to it).
+A mesh above the learning resolution is animated coarse-to-fine (--every-face: f_D on
+every face, slow and memory-hungry on a large mesh).
+Small separate components (a hat) are bound to the body part they sit on
+(--accessories bind; 'solve' lets SMF move them on their own).
+Make the sample files again: python -m data_tools.samples --out smf_lite/assets
+"""
+
+UNIT_CHOICES = ["auto", *UNITS]
+UP_CHOICES = ["auto", *UP_AXES]
+
+
+def add_animate_arguments(p):
+    p.add_argument("--checkpoint", default=None, metavar="CKPT",
+                   help="trained model (default: the shipped smf_small_full.pt, with --video "
+                        "smf_small_2d.pt)")
+    p.add_argument("--mesh", default=None, metavar="REST",
+                   help="the character's rest mesh: .obj .ply .stl .off .glb .gltf")
+    p.add_argument("--keypoints", default=None, metavar="KP.npy",
+                   help="(T, K, D) keypoints in the checkpoint's order (see --list-keypoints);"
+                        " .npy, .npz or .json")
+    p.add_argument("--video", default=None, metavar="IN.mp4",
+                   help="a video of a person instead of --keypoints: MediaPipe's 2D keypoints "
+                        "(the video extra) animate with a 2D checkpoint (default "
+                        "smf_lite/assets/smf_small_2d.pt)")
+    p.add_argument("--sample", action="store_true",
+                   help="use the shipped sample character and walk (smf_lite/assets)")
+    p.add_argument("--annotation", default=None, metavar="KP.json|auto",
+                   help="the character's rest keypoints (faces or points per name), or "
+                        "'auto' to place them from the sample body's (humanoids in an "
+                        "A-pose, facing -y once loaded); the motion is scaled, turned about "
+                        "the vertical and moved to fit them")
+    p.add_argument("--out", default=None, metavar="OUT.npz|.glb|.mp4|.gif",
+                   help="output file; its suffix picks the format")
+    p.add_argument("--units", default="auto", choices=UNIT_CHOICES,
+                   help="length unit of the mesh file (default: detected)")
+    p.add_argument("--up", default="auto", choices=UP_CHOICES,
+                   help="up axis of the mesh file (default: detected)")
+    p.add_argument("--keypoint-units", default="auto", choices=UNIT_CHOICES,
+                   help="length unit of the keypoint file (default: detected)")
+    p.add_argument("--keypoint-up", default="auto", choices=UP_CHOICES,
+                   help="up axis of the keypoint file (default: detected from pelvis -> head)")
+    p.add_argument("--every-face", action="store_true",
+                   help="run f_D on every face of a large mesh instead of coarse-to-fine "
+                        "(slower, far more memory)")
+    p.add_argument("--accessories", default="bind", choices=["bind", "solve"],
+                   help="small separate components: bind them rigidly to the body part "
+                        "they sit on (default), or let SMF move them on their own")
+    p.add_argument("--accessory-area", type=float, default=0.1, metavar="FRACTION",
+                   help="a component smaller than this fraction of the largest one's area "
+                        "is an accessory (default 0.1)")
+    p.add_argument("--fps", type=float, default=30.0, help="frames per second of the output")
+    p.add_argument("--preview", default=None, metavar="PNG",
+                   help="preview strip file (default: OUT with _preview.png)")
+    p.add_argument("--no-preview", action="store_true", help="write no preview strip")
+    p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview strip")
+    p.add_argument("--list-keypoints", action="store_true",
+                   help="print the checkpoint's keypoint names in order and exit")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+
+
+def _check_arguments(args) -> tuple[Path, Path | None]:
+    """Every check that needs no file read: flags, combinations, paths that must exist,
+    output locations. Returns the output and preview paths."""
+    from smf_lite.export import EXPORT_SUFFIXES
+
+    if args.video is not None and (args.keypoints is not None or args.sample):
+        raise InputError("--video: give either --video or --keypoints/--sample, not both")
+    if args.sample:
+        if args.mesh or args.keypoints:
+            raise InputError("--sample: give either --sample or --mesh/--keypoints, not both")
+        args.mesh, args.keypoints = str(SAMPLE_MESH), str(SAMPLE_KEYPOINTS)
+    for flag, value in (("--mesh", args.mesh), ("--keypoints", args.keypoints or args.video),
+                        ("--out", args.out)):
+        if value is None:
+            raise InputError(f"{flag} is required (or --sample for the shipped mesh and "
+                             "keypoints, --list-keypoints for the names)")
+    for flag, value in (("--checkpoint", args.checkpoint), ("--mesh", args.mesh),
+                        ("--keypoints", args.keypoints), ("--video", args.video),
+                        ("--annotation", None if args.annotation == "auto" else args.annotation)):
+        if value is not None and not Path(value).exists():
+            raise InputError(f"{flag} {value}: no such file")
+    out = Path(args.out)
+    if out.suffix.lower() not in EXPORT_SUFFIXES:
+        raise InputError(f"--out {out}: unknown output type {out.suffix or '(no suffix)'!r}; "
+                         f"expected one of {', '.join(EXPORT_SUFFIXES)}")
+    check_output_path(out, "--out")
+    if not (np.isfinite(args.fps) and args.fps > 0):
+        raise InputError(f"--fps should be a positive number, got {args.fps}")
+    if not (0.0 <= args.accessory_area < 1.0):
+        raise InputError(f"--accessory-area should be in [0, 1), got {args.accessory_area}")
+    if args.preview_frames < 1:
+        raise InputError(f"--preview-frames should be >= 1, got {args.preview_frames}")
+    if args.threads < 1:
+        raise InputError(f"--threads should be >= 1, got {args.threads}")
+    png = None
+    if not args.no_preview:
+        png = Path(args.preview) if args.preview else out.with_name(out.stem + "_preview.png")
+        if png.suffix.lower() != ".png":
+            raise InputError(f"--preview {png}: a .png file name is expected")
+        check_output_path(png, "--preview")
+    return out, png
+
+
+def _read_motion(args, model, mesh):
+    """(T, K, D) keypoints in metres and z up (3D) fitted to the character if asked, the
+    mesh (its units possibly settled by the skeleton), and a title for the preview."""
+    from smf_lite.keypoint_io import (
+        fit_motion_to_rest,
+        load_annotation,
+        load_keypoints,
+        match_mesh_and_motion,
+    )
+    from smf_lite.meshio import load_mesh
+
+    names = list(model.config.keypoint_names or [])
+    if args.video is not None:
+        if model.config.keypoint_dim != 2:
+            raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
+                             "reads 3D; use a checkpoint trained with --keypoint-dim 2")
+        from smf_lite.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
+
+        frames, video_fps = read_video(args.video)
+        warn([w for w in [frame_size_warning(frames, model.config.kinetic.image_scale)] if w])
+        kp = video_keypoints(frames, names, fps=video_fps)
+        print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
+              f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe)")
+        return kp, mesh, Path(args.video).name
+    kp, warnings = load_keypoints(args.keypoints, names=names or None,
+                                  dim=model.config.keypoint_dim, units=args.keypoint_units,
+                                  up=args.keypoint_up)
+    warn(warnings)
+    if args.annotation:
+        if model.config.keypoint_dim != 3:
+            raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")
+        notes = []
+        if args.annotation == "auto":
+            from smf_lite.picker import KeypointPicker
+
+            sample = load_mesh(SAMPLE_MESH)
+            picker = KeypointPicker(mesh.vertices, mesh.faces, names)
+            picker.place_automatically(sample.vertices,
+                                       load_annotation(SAMPLE_ANNOTATION, sample, names))
+            rest, source = picker.keypoints(), "keypoints placed from the sample body's"
+        else:
+            rest = load_annotation(args.annotation, mesh, names, warnings=notes)
+            source = Path(args.annotation).name
+        warn(notes)
+        kp, fit = fit_motion_to_rest(kp, rest)
+        print(f"fitted the motion to {source}: scale {fit['scale']:.3f}, "
+              f"turned {fit['yaw_degrees']:.1f} deg about z")
+    elif model.config.keypoint_dim == 3:
+        mesh, notes = match_mesh_and_motion(mesh, kp, names or None)
+        warn(notes)
+    return kp, mesh, Path(args.keypoints).name
+
+
+def _component_warning(mesh, binding, body_faces, path) -> str | None:
+    """One line when the body (what is left after the accessories) has several large
+    parts: SMF moves every part from the one skeleton."""
+    from smf_lite.geometry.mesh import connected_components
+
+    body = mesh.vertices[binding.body]
+    n, labels = connected_components(body_faces, len(body))
+    if n < 2:
+        return None
+    sizes = sorted(((int((labels == c).sum()), float(np.ptp(body[labels == c, 2])))
+                    for c in range(n)), reverse=True)
+    listed = "; ".join(f"{v} vertices, {h:.2f} m tall" for v, h in sizes[:4])
+    more = "; ..." if n > 4 else ""
+    return (f"--mesh {Path(path).name}: {n} large separate parts ({listed}{more}): each is moved by the one skeleton, so a second character or a large prop goes "
+            "wrong; keep one character per file, or bind a prop to the body with "
+            "--accessory-area above its share of the area")
+
+
+def run_animate(args):
+    import torch
+
+    from smf_lite.accessories import animate_with_accessories, bind_accessories, body_mesh
+    from smf_lite.export import export_animation, write_preview
+    from smf_lite.meshio import load_mesh
+
+    if args.list_keypoints:
+        model = load_model(args.checkpoint or shipped_checkpoint())
+        names = list(model.config.keypoint_names or [])
+        for i, n in enumerate(names or [f"keypoint {k}" for k in range(model.config.n_keypoints)]):
+            print(f"{i:2d} {n}")
+        return None
+    out, png = _check_arguments(args)
+    if args.checkpoint is None:
+        args.checkpoint = str(shipped_checkpoint("smf_small_2d" if args.video else "smf_small_full"))
+    mesh = load_mesh(args.mesh, units=args.units, up=args.up)
+    torch.set_num_threads(args.threads)
+    model = load_model(args.checkpoint)
+    need = model.config.deformation.n_eigen + 2
+    if len(mesh.vertices) < need:
+        raise InputError(f"--mesh {args.mesh}: {len(mesh.vertices)} vertices; this checkpoint's "
+                         f"shape features need at least {need} (subdivide the mesh, e.g. "
+                         "trimesh `subdivide()`)")
+    kp, mesh, motion_name = _read_motion(args, model, mesh)
+    warn(mesh.warnings)
+    area = args.accessory_area if args.accessories == "bind" else 0.0
+    binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
+    if binding.parts:
+        print(f"bound {len(binding.parts)} small component(s) to the body surface "
+              "(--accessories solve to let SMF move them)", file=sys.stderr)
+    Vb, Fb = mesh.vertices[binding.body], body_mesh(binding, mesh.faces)
+    warn([w for w in [_component_warning(mesh, binding, Fb, args.mesh)] if w])
+    t0 = time.perf_counter()
+    try:  # the one-time mesh preparation: validation, Laplacian eigenpairs, Poisson factor
+        context, fine, info = model.prepare(Vb, Fb), None, {"fine_faces": len(Fb)}
+    except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
+        text = " ".join(str(exc).split())[:160]
+        raise InputError(f"--mesh {args.mesh}: SMF could not prepare this mesh ({text}); a "
+                         "closed, evenly triangulated surface is expected") from None
+    prepared = time.perf_counter() - t0
+    X = animate_with_accessories(model, mesh.vertices, mesh.faces, kp, binding=binding,
+                                 context=context, fine=fine)
+    seconds = time.perf_counter() - t0 - prepared
+    X_model = mesh.file_order(X)                                 # (T, N, 3) metres, z up
+    F = mesh.file_faces
+    written = []
+    try:
+        if out.suffix.lower() == ".npz":
+            export_animation(out, mesh.from_model(X_model), F, fps=args.fps,
+                             rest=mesh.file_vertices,
+                             extra={"keypoints": kp, "units": np.str_(mesh.units),
+                                    "up": np.str_(mesh.up)})
+        else:
+            export_animation(out, X_model, F, fps=args.fps, rest=mesh.file_order(mesh.vertices))
+        written.append(out)
+        if png is not None:
+            write_preview(png, X_model, F, n_frames=args.preview_frames,
+                          title=f"{Path(args.mesh).name} + {motion_name}")
+            written.append(png)
+    except OSError as exc:
+        for path in written:
+            path.unlink(missing_ok=True)
+        flag = "--preview" if written else "--out"
+        target = png if written else out
+        raise InputError(f"{flag} {target}: could not write it "
+                         f"({exc.strerror or ' '.join(str(exc).split())[:100]})") from None
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
+    how = (f"coarse-to-fine: f_D on {info['coarse_faces']} of {info['fine_faces']} faces"
+           if fine is not None else f"f_D on all {info['fine_faces']} faces")
+    print(f"wrote {out}: {X.shape[0]} frames of a {X_model.shape[1]}-vertex mesh "
+          f"({how}; preparation {prepared:.1f} s, then {X.shape[0] / seconds:.1f} frames/s)")
+    if png is not None:
+        print(f"wrote {png} (preview strip)")
+    return out
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    """The ``animate`` subcommand on a subparsers object."""
+    p = sub.add_parser(
+        "animate", help="animate a rest mesh with keypoints; writes .npz/.glb/.mp4/.gif",
+        description="Animate a character's rest mesh with a keypoint motion.",
+        epilog=ANIMATE_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_animate_arguments(p)
+    return p
