@@ -6,10 +6,15 @@ is slow and memory-hungry, and it is outside what the network saw. The coarse-to
 trick (:mod:`smf_lite.geometry.fine`) predicts on a coarse mesh and solves Poisson on the
 fine one; :func:`coarse_mesh` builds that coarse mesh for any triangle mesh:
 
-* each connected component is decimated with libigl's QSlim (``igl.qslim``) to a share of
-  the face budget proportional to its area, but never below
+* each connected component is decimated by libigl's shortest-edge collapse
+  (``igl.decimate``: edge-length cost, midpoint placement) to a share of the face budget
+  proportional to its area, but never below
   :data:`MIN_COMPONENT_FACES` (an eye or a button keeps a few faces; a component that
-  small is kept as it is);
+  small is kept as it is). Not QSlim (``igl.qslim``): on a subdivided or flat-shaded
+  mesh its quadric error is zero along whole planes and it leaves needle triangles (area
+  ~1e-10 m^2 at 2,500 faces of the subdivided sample body) whose float32 Cholesky factor
+  fails; shortest-edge collapse gives near-uniform triangles like the training meshes'
+  (median quality 0.9 against 0.67) in half the time;
 * every fine face's parent is the coarse face of the same component closest to its
   centroid (``igl.point_mesh_squared_distance``), unless that face's normal points the
   other way (an inner thigh whose nearest coarse face lies on the other leg, a thin
@@ -82,15 +87,15 @@ def _check(vertices, faces, n_faces) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _decimate(V: np.ndarray, F: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
-    """QSlim one component to about ``target`` faces; degenerate faces and unused vertices
-    dropped. Falls back to the component itself if QSlim returns nothing usable."""
+    """Decimate one component to about ``target`` faces; degenerate faces and unused
+    vertices dropped. Falls back to the component itself if nothing usable comes back."""
     import igl
 
     used = np.unique(F)
     remap = np.full(V.shape[0], -1, dtype=np.int64)
     remap[used] = np.arange(used.size)
     Vc, Fc = V[used], remap[F]
-    U, G = igl.qslim(np.asfortranarray(Vc), np.asfortranarray(Fc.astype(np.int32)),
+    U, G = igl.decimate(np.asfortranarray(Vc), np.asfortranarray(Fc.astype(np.int32)),
                      int(target))[:2]
     U, G = np.asarray(U, dtype=np.float64), np.asarray(G, dtype=np.int64)
     if G.size:
@@ -137,7 +142,7 @@ def coarse_mesh(vertices, faces, n_faces: int = LEARNING_FACES) -> CoarseMesh:
     ----------
     vertices : (n, 3) array or tensor; faces : (m, 3) int array or tensor
         The user's mesh (validated: finite, indices in range, no degenerate face, every
-        vertex used; non-manifold edges are accepted but QSlim may handle them poorly).
+        vertex used; a component with non-manifold edges is kept undecimated).
     n_faces : int, default :data:`LEARNING_FACES`
         Face budget, shared among the connected components in proportion to their area
         (each keeps at least :data:`MIN_COMPONENT_FACES`, so the total may exceed it
