@@ -94,7 +94,7 @@ def _read_array(path: Path, name: str):
 
 def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: str = "auto",
                    name: str = "--keypoints", units_flag: str = "--keypoint-units",
-                   up_flag: str = "--keypoint-up"):
+                   up_flag: str = "--keypoint-up", n_keypoints: int | None = None):
     """Read a keypoint motion and bring 3D keypoints to metres, z up.
 
     Parameters
@@ -112,6 +112,8 @@ def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: s
         The argument the path came from, for messages.
     units_flag, up_flag : str
         The arguments ``units`` and ``up`` came from, for messages.
+    n_keypoints : int, optional
+        K the model expects, for a model without ``names``.
 
     Returns
     -------
@@ -141,7 +143,7 @@ def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: s
         raise InputError(f"{name} {path}: unknown keypoint file type {path.suffix or '(none)'!r}"
                          f"; expected one of {', '.join(KEYPOINT_SUFFIXES)}")
     arr, file_names = _read_array(path, name)
-    K = len(names) if names is not None else None
+    K = len(names) if names is not None else n_keypoints
     if arr.dtype.kind not in "fiu":
         raise InputError(f"{name} {path}: keypoints should be numbers, got dtype {arr.dtype}")
     if arr.ndim != 3:
@@ -160,7 +162,8 @@ def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: s
         arr = arr[:, [file_names.index(n) for n in names]]
     if K is not None and arr.shape[1] != K:
         raise InputError(f"{name} {path}: has K = {arr.shape[1]} keypoints per frame, the "
-                         f"model expects K = {K} in the order {list(names)}")
+                         f"model expects K = {K}"
+                         + (f" in the order {list(names)}" if names is not None else ""))
     if arr.shape[2] != dim:
         raise InputError(f"{name} {path}: has D = {arr.shape[2]} values per keypoint, the "
                          f"model expects D = {dim}")
@@ -315,13 +318,16 @@ def match_mesh_and_motion(mesh: LoadedMesh, keypoints, names=None, *,
     ----------
     mesh : LoadedMesh (metres, z up)
     keypoints : (T, K, 3) array, metres, z up
-    names : the K keypoint names, optional (:func:`skeleton_height`)
+    names : the K keypoint names; a layout without :data:`HEIGHT_CHAIN`'s names is not
+        checked
 
     Returns
     -------
     (mesh, possibly in other units; warnings). Raises InputError when the two cannot be
     the same character in any units.
     """
+    if not all(a in (names or []) and b in names for a, b in HEIGHT_CHAIN):
+        return mesh, []  # not a humanoid layout: no standing height to compare
     kp_height = skeleton_height(keypoints, names)
     mesh_height = float(np.ptp(mesh.vertices[:, 2]))
     lo, hi = HEIGHT_RATIO

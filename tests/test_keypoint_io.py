@@ -88,3 +88,63 @@ def test_list_keypoints_prints_the_checkpoints_order(capsys):
     assert main(["animate", "--list-keypoints"]) == 0
     lines = capsys.readouterr().out.split("\n")
     assert lines[0].split() == ["0", "pelvis"] and len([x for x in lines if x]) == 23
+
+
+# ------------------------------------------------------- a skeleton, and one that fits the mesh
+def test_the_standing_height_does_not_depend_on_the_pose(walk):
+    from smf_lite.keypoint_io import skeleton_height
+
+    h = skeleton_height(walk, NAMES)
+    per_frame = [skeleton_height(walk[t:t + 1], NAMES) for t in range(len(walk))]
+    assert abs(h - 1.32) < 0.02 and np.ptp(per_frame) < 0.02 * h
+    mesh = load_mesh(SAMPLE_MESH)
+    assert 0.95 < h / np.ptp(mesh.vertices[:, 2]) < 1.02
+
+
+def test_a_frame_at_one_point_is_named_and_whole_centimetres_are_fine(walk):
+    from smf_lite.keypoint_io import check_skeleton
+
+    broken = walk.copy()
+    broken[7] = broken[7].mean(0)
+    with pytest.raises(InputError, match="frame 7's 23 keypoints all lie within"):
+        check_skeleton(broken, NAMES, label="k")
+    with pytest.raises(InputError, match="whole number of metres"):
+        check_skeleton(np.trunc(walk), NAMES, label="k", whole_numbers=True)
+    assert check_skeleton(np.round(walk * 100) / 100, NAMES, label="k", units="cm",
+                          whole_numbers=True) == []
+    assert check_skeleton(walk, NAMES) == []
+
+
+def test_the_skeleton_settles_a_guessed_unit_and_refuses_a_given_wrong_one(walk, tmp_path):
+    import trimesh
+
+    from smf_lite.keypoint_io import match_mesh_and_motion
+
+    V = load_mesh(SAMPLE_MESH).vertices
+    F = load_mesh(SAMPLE_MESH).faces
+    trimesh.Trimesh(V / 0.0254, F, process=False).export(tmp_path / "in.obj")
+    guessed = load_mesh(tmp_path / "in.obj")
+    assert guessed.units == "cm" and guessed.units_detected
+    settled, notes = match_mesh_and_motion(guessed, walk, NAMES)
+    assert settled.units == "in" and len(notes) == 1 and "taken as in" in notes[0]
+    np.testing.assert_allclose(settled.vertices, V, atol=1e-9)
+    assert not any("taken as cm" in w for w in settled.warnings)
+    given = load_mesh(tmp_path / "in.obj", units="cm")              # given: not revised
+    kept, notes = match_mesh_and_motion(given, walk, NAMES)        # 0.53 m against 1.32 m
+    assert kept.units == "cm" and "keypoints must lie on this character" in notes[0]
+    with pytest.raises(InputError, match="keypoints must lie on this character"):
+        match_mesh_and_motion(load_mesh(tmp_path / "in.obj", units="mm"), walk, NAMES)
+    same, notes = match_mesh_and_motion(load_mesh(SAMPLE_MESH), walk, NAMES)
+    assert notes == [] and same.units == "m"
+    # a layout without a heel-to-head chain (a custom model) is not compared
+    assert match_mesh_and_motion(given, walk[:, :4], NAMES[:4])[1] == []
+
+
+def test_a_library_error_is_cut_at_its_first_sentence():
+    from smf_lite.meshio import one_line
+
+    text = one_line(ValueError("Could not load meta information: x.mp4 has no moov atom "
+                               "(its index). The recording was probably interrupted."))
+    assert text == "Could not load meta information: x.mp4 has no moov atom (its index)"
+    long = one_line(ValueError("word " * 100), limit=30)
+    assert long.endswith(" ...") and len(long) <= 34 and "wor ..." not in long

@@ -175,7 +175,7 @@ def _read_motion(args, model, mesh):
         return kp, mesh, Path(args.video).name
     kp, warnings = load_keypoints(args.keypoints, names=names or None,
                                   dim=model.config.keypoint_dim, units=args.keypoint_units,
-                                  up=args.keypoint_up)
+                                  up=args.keypoint_up, n_keypoints=model.config.n_keypoints)
     warn(warnings)
     if args.annotation:
         if model.config.keypoint_dim != 3:
