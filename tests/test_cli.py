@@ -165,3 +165,32 @@ def test_animate_places_the_keypoints_automatically(tmp_path, capsys):
     assert found, text
     assert abs(float(found.group(1)) - 1.0) < 0.05 and abs(float(found.group(2))) < 5
     assert np.load(out)["vertices"].shape == (90, 1229, 3)
+
+
+def test_a_large_mesh_is_animated_coarse_to_fine_in_its_own_vertex_order(tmp_path, capsys):
+    """Above the learning resolution f_D runs on a decimated copy and the Poisson solve on
+    the user's mesh; --every-face runs f_D on every face. Both give the file's vertices."""
+    from smf_lite.checkpoint import ASSETS
+
+    mesh = trimesh.load(ASSETS / "sample_body.obj", process=False, maintain_order=True)
+    big = mesh.subdivide()                                           # 4,910 vertices
+    order = np.random.default_rng(0).permutation(len(big.vertices))  # not trimesh's order
+    inverse = np.argsort(order)
+    shuffled = trimesh.Trimesh(big.vertices[order], inverse[big.faces], process=False)
+    shuffled.export(tmp_path / "big.obj")
+    np.save(tmp_path / "walk.npy", np.load(ASSETS / "sample_walk.npy")[:10])
+    outs = {}
+    for name, extra in (("coarse", []), ("every", ["--every-face"])):
+        out = tmp_path / f"{name}.npz"
+        assert main(["animate", "--mesh", str(tmp_path / "big.obj"), "--keypoints",
+                     str(tmp_path / "walk.npy"), "--out", str(out), "--no-preview",
+                     *extra]) == 0
+        text = capsys.readouterr().out
+        assert ("coarse-to-fine: f_D on 2500 of 9816 faces" in text) == (name == "coarse"), text
+        outs[name] = np.load(out)["vertices"]
+        assert outs[name].shape == (10, len(big.vertices), 3)
+    gap = np.linalg.norm(outs["coarse"] - outs["every"], axis=-1)
+    assert gap.mean() < 0.02 and np.percentile(gap, 99) < 0.06, (gap.mean(), gap.max())
+    # the file's order: vertex i of the output moves like the rest vertex i of the file
+    rest_gap = np.linalg.norm(outs["coarse"][0] - shuffled.vertices, axis=-1)
+    assert np.median(rest_gap) < 0.1

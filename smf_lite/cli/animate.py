@@ -225,6 +225,7 @@ def run_animate(args):
 
     from smf_lite.accessories import animate_with_accessories, bind_accessories, body_mesh
     from smf_lite.export import export_animation, write_preview
+    from smf_lite.large_mesh import prepare_large
     from smf_lite.meshio import load_mesh
 
     if args.list_keypoints:
@@ -255,7 +256,7 @@ def run_animate(args):
     warn([w for w in [_component_warning(mesh, binding, Fb, args.mesh)] if w])
     t0 = time.perf_counter()
     try:  # the one-time mesh preparation: validation, Laplacian eigenpairs, Poisson factor
-        context, fine, info = model.prepare(Vb, Fb), None, {"fine_faces": len(Fb)}
+        context, fine, info = prepare_large(model, Vb, Fb, every_face=args.every_face)
     except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
         text = " ".join(str(exc).split())[:160]
         raise InputError(f"--mesh {args.mesh}: SMF could not prepare this mesh ({text}); a "
