@@ -243,9 +243,16 @@ class LoadedMesh:
         return (np.asarray(points, dtype=np.float64) @ self.rotation) / self.scale
 
     def file_order(self, X) -> np.ndarray:
-        """(T, n, 3) repaired vertices -> (T, N, 3) file vertices, still metres and z up."""
-        X = np.asarray(X, dtype=np.float64)
-        return X[..., self.vertex_map, :] + self.vertex_offset
+        """(T, n, 3) repaired vertices -> (T, N, 3) file vertices, still metres and z up
+        (in X's float dtype; X itself when the repair changed nothing)."""
+        X = np.asarray(X)
+        if not np.issubdtype(X.dtype, np.floating):
+            X = X.astype(np.float64)
+        n = X.shape[-2]
+        if len(self.vertex_map) == n and np.array_equal(self.vertex_map, np.arange(n)) \
+                and not self.vertex_offset.any():
+            return X
+        return X[..., self.vertex_map, :] + self.vertex_offset.astype(X.dtype)
 
     def to_file(self, X) -> np.ndarray:
         """(T, n, 3) animated vertices (metres, z up) -> (T, N, 3) in the file's units,
