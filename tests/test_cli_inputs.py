@@ -370,3 +370,13 @@ def test_an_unknown_annotation_name_and_a_jumping_bone_are_warned(tmp_path, caps
     jumpy[5, 8] += [0.0, 0.0, 0.3]                                  # hand.L, frame 5
     _, warnings = _animate(tmp_path, capsys, keypoints=jumpy)
     assert any("bone wrist.L-hand.L" in w and "at frame 5" in w for w in warnings), warnings
+
+
+def test_mp4_without_ffmpeg_is_refused_before_the_animation(tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)       # the extra not installed
+    code, lines = _run(["animate", "--sample", "--out", str(tmp_path / "o.mp4")], capsys)
+    assert code == 2 and len(lines) == 1, lines
+    assert "--out" in lines[0] and "smf_lite[export]" in lines[0]
+    assert not list(tmp_path.iterdir())

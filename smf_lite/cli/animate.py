@@ -132,6 +132,12 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
         raise InputError(f"--out {out}: unknown output type {out.suffix or '(no suffix)'!r}; "
                          f"expected one of {', '.join(EXPORT_SUFFIXES)}")
     check_output_path(out, "--out")
+    if out.suffix.lower() == ".mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401  (the ffmpeg binary the MP4 writer needs)
+        except ImportError:
+            raise InputError(f"--out {out}: MP4 needs the ffmpeg binary of the `export` "
+                             "extra (pip install 'smf_lite[export]'), or write a .gif") from None
     if not (np.isfinite(args.fps) and args.fps > 0):
         raise InputError(f"--fps should be a positive number, got {args.fps}")
     if not (0.0 <= args.accessory_area < 1.0):
