@@ -6,15 +6,20 @@ is slow and memory-hungry, and it is outside what the network saw. The coarse-to
 trick (:mod:`smf_lite.geometry.fine`) predicts on a coarse mesh and solves Poisson on the
 fine one; :func:`coarse_mesh` builds that coarse mesh for any triangle mesh:
 
-* each connected component is decimated by libigl's shortest-edge collapse
-  (``igl.decimate``: edge-length cost, midpoint placement) to a share of the face budget
-  proportional to its area, but never below
+* each connected component is decimated with libigl's QSlim (``igl.qslim``) to a share
+  of the face budget proportional to its area, but never below
   :data:`MIN_COMPONENT_FACES` (an eye or a button keeps a few faces; a component that
-  small is kept as it is). Not QSlim (``igl.qslim``): on a subdivided or flat-shaded
-  mesh its quadric error is zero along whole planes and it leaves needle triangles (area
-  ~1e-10 m^2 at 2,500 faces of the subdivided sample body) whose float32 Cholesky factor
-  fails; shortest-edge collapse gives near-uniform triangles like the training meshes'
-  (median quality 0.9 against 0.67) in half the time;
+  small is kept as it is). QSlim keeps the shape (area within 0.1%, fingers and ears
+  kept). On a flat-shaded or midpoint-subdivided mesh, though, its quadric error is zero
+  along whole planes and it can leave flat caps (a vertex on the opposite edge, quality
+  ~1e-7) whose float32 Cholesky factor fails: a component whose QSlim result has a face
+  below :data:`MIN_QUALITY` is decimated instead by shortest-edge collapse
+  (``igl.decimate``: near-uniform triangles, but fine details go first, so the coarse
+  body loses about 8% of the area of Anny's and is worse for f_D, L2-V 2.3 against 1.5 cm
+  on the unseen-shape sequences of ``benchmarks/large_mesh.py``);
+* the coarse mesh is then translated so that its area-weighted centroid is the fine
+  mesh's: SMF places that point (the model's ``anchor + offset``), and the fine mesh
+  follows its coarse parents, so the fine mesh's own centroid lands there;
 * every fine face's parent is the coarse face of the same component closest to its
   centroid (``igl.point_mesh_squared_distance``), unless that face's normal points the
   other way (an inner thigh whose nearest coarse face lies on the other leg, a thin
@@ -44,6 +49,10 @@ the training meshes'. f_D costs about 4 ms per frame there on one core."""
 
 MIN_COMPONENT_FACES = 16
 """A connected component keeps at least this many faces (or all of its own, if fewer)."""
+
+MIN_QUALITY = 1e-3
+"""A decimation leaving a face of lower quality (4 sqrt(3) area / sum of squared edges; 1
+for an equilateral triangle) is rejected (module docstring)."""
 
 _CANDIDATES = 16  # coarse faces examined when the closest one faces the wrong way
 
@@ -86,30 +95,33 @@ def _check(vertices, faces, n_faces) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"coarse_mesh: {msg}") from None
 
 
+def _quality(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Per-face shape quality 4 sqrt(3) area / sum of squared edges: 1 equilateral, 0 flat."""
+    e2 = ((V[F[:, [1, 2, 0]]] - V[F]) ** 2).sum(-1).sum(-1)
+    return 4.0 * np.sqrt(3.0) * face_areas(V, F) / np.maximum(e2, np.finfo(float).tiny)
+
+
 def _decimate(V: np.ndarray, F: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
-    """Decimate one component to about ``target`` faces; degenerate faces and unused
-    vertices dropped. Falls back to the component itself if nothing usable comes back."""
+    """Decimate one component to about ``target`` faces (module docstring: QSlim, or
+    shortest-edge collapse where QSlim leaves a flat triangle); unused vertices dropped.
+    Falls back to the component itself if neither gives a usable mesh (e.g. non-manifold
+    edges, which both refuse)."""
     import igl
 
     used = np.unique(F)
     remap = np.full(V.shape[0], -1, dtype=np.int64)
     remap[used] = np.arange(used.size)
     Vc, Fc = V[used], remap[F]
-    U, G = igl.decimate(np.asfortranarray(Vc), np.asfortranarray(Fc.astype(np.int32)),
-                     int(target))[:2]
-    U, G = np.asarray(U, dtype=np.float64), np.asarray(G, dtype=np.int64)
-    if G.size:
-        area = face_areas(U, G)
-        diag = float(np.linalg.norm(Vc.max(0) - Vc.min(0)))
-        keep = (area > 1e-12 * diag ** 2) & (G[:, 0] != G[:, 1]) & (G[:, 1] != G[:, 2]) \
-            & (G[:, 2] != G[:, 0])
-        G = G[keep]
-    if G.shape[0] < 4:
-        return Vc, Fc
-    used = np.unique(G)
-    remap = np.full(U.shape[0], -1, dtype=np.int64)
-    remap[used] = np.arange(used.size)
-    return U[used], remap[G]
+    for method in (igl.qslim, igl.decimate):
+        U, G = method(np.asfortranarray(Vc), np.asfortranarray(Fc.astype(np.int32)),
+                      int(target))[:2]
+        U, G = np.asarray(U, dtype=np.float64), np.asarray(G, dtype=np.int64)
+        if G.shape[0] >= 4 and _quality(U, G).min() >= MIN_QUALITY:
+            used = np.unique(G)
+            remap = np.full(U.shape[0], -1, dtype=np.int64)
+            remap[used] = np.arange(used.size)
+            return U[used], remap[G]
+    return Vc, Fc
 
 
 def _parents(V, F, Vc, Fc) -> np.ndarray:
@@ -151,7 +163,7 @@ def coarse_mesh(vertices, faces, n_faces: int = LEARNING_FACES) -> CoarseMesh:
     Returns
     -------
     CoarseMesh
-        Coarse vertices (nc, 3) float64 and faces (mc, 3) int64 (each component's faces
+        Coarse vertices (nc, 3) float64 (area-weighted centroid that of the fine mesh) and faces (mc, 3) int64 (each component's faces
         contiguous, components in the fine mesh's order) and ``face_parent`` (m,) int64
         in ``[0, mc)``. A mesh with at most ``n_faces`` faces comes back unchanged.
 
@@ -189,4 +201,7 @@ def coarse_mesh(vertices, faces, n_faces: int = LEARNING_FACES) -> CoarseMesh:
         out_F.append(Fc + n_v)
         n_v += Vc.shape[0]
         n_f += Fc.shape[0]
-    return CoarseMesh(np.concatenate(out_V), np.concatenate(out_F), parent)
+    Vc, Fc = np.concatenate(out_V), np.concatenate(out_F)
+    ac = face_areas(Vc, Fc)
+    shift = (area @ V[F].mean(1)) / area.sum() - (ac @ Vc[Fc].mean(1)) / ac.sum()
+    return CoarseMesh(Vc + shift, Fc, parent)
