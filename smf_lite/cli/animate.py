@@ -103,7 +103,8 @@ def add_animate_arguments(p):
     p.add_argument("--preview-frames", type=int, default=6, help="frames in the preview strip")
     p.add_argument("--list-keypoints", action="store_true",
                    help="print the checkpoint's keypoint names in order and exit")
-    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch threads (default: torch's own, one per core)")
 
 
 def _check_arguments(args) -> tuple[Path, Path | None]:
@@ -144,7 +145,7 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
         raise InputError(f"--accessory-area should be in [0, 1), got {args.accessory_area}")
     if args.preview_frames < 1:
         raise InputError(f"--preview-frames should be >= 1, got {args.preview_frames}")
-    if args.threads < 1:
+    if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads should be >= 1, got {args.threads}")
     png = None
     if not args.no_preview:
@@ -244,7 +245,8 @@ def run_animate(args):
     if args.checkpoint is None:
         args.checkpoint = str(shipped_checkpoint("smf_small_2d" if args.video else "smf_small_full"))
     mesh = load_mesh(args.mesh, units=args.units, up=args.up)
-    torch.set_num_threads(args.threads)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
     model = load_model(args.checkpoint)
     need = model.config.deformation.n_eigen + 2
     if len(mesh.vertices) < need:
