@@ -150,11 +150,11 @@ def quality(args) -> dict:
 
 def markdown(report: dict) -> str:
     lines = ["# A character at an artist's size (`benchmarks/large_mesh.py`)", "",
-             f"Sample body subdivided ({'loop' if report['smooth'] else 'midpoint'}), "
+             (f"Sample body subdivided ({'loop' if report['smooth'] else 'midpoint'}), "
              f"sample walk, checkpoint `{report['checkpoint']}`. fps: best of "
              f"{report['repeats']} runs of {report['frames']} frames after the preparation "
              f"(every face: {report['every_face_frames']} frames, one run). Peak MB: the "
-             "whole process (Python + torch + model included).", "",
+             "whole process (Python + torch + model included)."), "",
              "| vertices | faces | f_D on | threads | prep s | frames/s | peak MB |",
              "|---:|---:|---|---:|---:|---:|---:|"]
     for r in report["sizes"]:
@@ -163,9 +163,9 @@ def markdown(report: dict) -> str:
                      f"{r['prep_s']:.1f} | {r['fps']:.1f} | {r['peak_mb']:.0f} |")
     q = report.get("quality")
     if q and q.get("l2_v_cm"):
-        lines += ["", f"L2-V (cm) against the full-resolution ground truth, dataset "
+        lines += ["", (f"L2-V (cm) against the full-resolution ground truth, dataset "
                   f"`{q['preset']}`, unseen-shape sequences, full Anny body "
-                  f"({q['full_vertices']:,} vertices, {q['full_faces']:,} faces):", "",
+                  f"({q['full_vertices']:,} vertices, {q['full_faces']:,} faces):"), "",
                   "| method | mean | " + " | ".join(s["id"].split("__")[0] + " "
                                                     + s["id"].split("__")[1]
                                                     for s in q["sequences"]) + " |",
