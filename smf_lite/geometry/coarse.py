@@ -15,9 +15,8 @@ fine one; :func:`coarse_mesh` builds that coarse mesh for any triangle mesh:
   ~1e-7) whose float32 Cholesky factor fails: a component whose QSlim result has a face
   below :data:`MIN_QUALITY` is decimated instead by shortest-edge collapse
   (``igl.decimate``: near-uniform triangles, but fine details go first, so the coarse
-  body loses about 8% of the area of Anny's and is worse for f_D: L2-V 2.3 against 1.6 cm
-  on the first 20 frames of the ``tiny`` unseen-shape sequences, ``benchmarks/large_mesh.py``
-  with one or the other);
+  body loses about 8% of the area of Anny's and is worse for f_D: 0.5-1 cm more L2-V
+  than QSlim on two of the ``tiny`` unseen-shape sequences, first 20 frames);
 * the coarse mesh is then translated so that its area-weighted centroid is the fine
   mesh's: SMF places that point (the model's ``anchor + offset``), and the fine mesh
   follows its coarse parents, so the fine mesh's own centroid lands there;
