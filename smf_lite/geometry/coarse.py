@@ -9,8 +9,8 @@ fine one; :func:`coarse_mesh` builds that coarse mesh for any triangle mesh:
 * each connected component is decimated with libigl's QSlim (``igl.qslim``) to a share
   of the face budget proportional to its area, but never below
   :data:`MIN_COMPONENT_FACES` (an eye or a button keeps a few faces; a component that
-  small is kept as it is). QSlim keeps the shape (area within 0.1%, fingers and ears
-  kept). On a flat-shaded or midpoint-subdivided mesh, though, its quadric error is zero
+  small is kept as it is). QSlim keeps the shape (total area within 0.5% on the
+  subdivided sample body). On a flat-shaded or midpoint-subdivided mesh, though, its quadric error is zero
   along whole planes and it can leave flat caps (a vertex on the opposite edge, quality
   ~1e-7) whose float32 Cholesky factor fails: a component whose QSlim result has a face
   below :data:`MIN_QUALITY` is decimated instead by shortest-edge collapse
