@@ -253,3 +253,26 @@ def test_device_follows_the_input():
     back = solver.solve(J, like=X)
     assert J.device.type == "cuda" and back.device.type == "cuda"
     assert _rel_err(back.cpu(), X.cpu()) < 1e-6
+
+
+def test_nearest_rotation_is_the_svd_polar_factor():
+    """Newton's polar iteration gives U @ Vh of the SVD: for sums of two frames up to
+    170 degrees apart (the far ones through its SVD fallback), and for any matrix."""
+    from smf_lite.geometry.frames import nearest_rotation, rotation_matrix
+
+    gen = torch.Generator().manual_seed(0)
+    axes = torch.randn(200, 3, generator=gen, dtype=torch.float64)
+    R1 = torch.stack([rotation_matrix(a, float(d)) for a, d in
+                      zip(axes, torch.rand(200, generator=gen) * 360)])
+    R2 = R1 @ torch.stack([rotation_matrix(a, float(d)) for a, d in
+                           zip(axes.flip(0), torch.linspace(0, 170, 200))])
+    for M in (R1 + R2, torch.randn(50, 3, 3, generator=gen, dtype=torch.float64)):
+        U, _, Vh = torch.linalg.svd(M)
+        torch.testing.assert_close(nearest_rotation(M), U @ Vh, atol=1e-5, rtol=0)
+    half = nearest_rotation(R1 + R2)                                 # half-way: equal turns
+
+    def angle(A, B):
+        trace = (A.transpose(-1, -2) @ B).diagonal(dim1=-2, dim2=-1).sum(-1)
+        return torch.arccos(((trace - 1) / 2).clamp(-1, 1))
+
+    torch.testing.assert_close(angle(R1, half), angle(half, R2), atol=1e-4, rtol=0)

@@ -28,6 +28,7 @@ __all__ = [
     "face_frames",
     "lift_jacobians",
     "moving_face_frames",
+    "nearest_rotation",
     "rest_jacobians",
     "restrict_jacobians",
     "rotation_matrix",
@@ -65,6 +66,34 @@ def moving_face_frames(X: torch.Tensor, F: torch.Tensor) -> torch.Tensor:
     t1 = torch.nn.functional.normalize(b - a, dim=-1)
     n = torch.nn.functional.normalize(torch.linalg.cross(b - a, c - a, dim=-1), dim=-1)
     return torch.stack([t1, torch.linalg.cross(n, t1, dim=-1), n], -1)
+
+
+def nearest_rotation(M: torch.Tensor, iterations: int = 4, tol: float = 1e-5) -> torch.Tensor:
+    """The orthogonal matrix nearest to each of (..., 3, 3) matrices, ``U @ Vh`` of their
+    SVD (the polar decomposition's orthogonal factor): for the sum of two frames less
+    than 180 degrees apart, the rotation half-way between them.
+
+    Newton's iteration ``X <- (X + X^-T) / 2``, with ``X^-T`` from the cofactors, doubles
+    the correct digits each step from a matrix whose singular values lie near 1 (four
+    steps reach float32 precision for two frames up to 90 degrees apart) and costs a few
+    elementwise products; the matrices it leaves more than ``tol`` from orthonormal are
+    done by the SVD instead.
+    """
+    X = M / (M.square().sum((-2, -1), keepdim=True) / 3.0).sqrt().clamp_min(1e-30)
+    for _ in range(iterations):
+        a, b, c = X[..., 0], X[..., 1], X[..., 2]                          # columns
+        cof = torch.stack([torch.linalg.cross(b, c, dim=-1), torch.linalg.cross(c, a, dim=-1),
+                           torch.linalg.cross(a, b, dim=-1)], -1)          # det * X^-T
+        det = (a * cof[..., 0]).sum(-1)[..., None, None]
+        X = 0.5 * (X + cof / det)
+    eye = torch.eye(3, dtype=X.dtype, device=X.device)
+    off = (X.transpose(-1, -2) @ X - eye).abs().amax((-2, -1))
+    bad = ~(off <= tol)
+    if bool(bad.any()):
+        U, _, Vh = torch.linalg.svd(M[bad])
+        X = X.clone()
+        X[bad] = U @ Vh
+    return X
 
 
 def rest_jacobians(V, F) -> np.ndarray:

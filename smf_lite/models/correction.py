@@ -95,6 +95,8 @@ import torch
 from torch import nn
 from torchdiffeq import odeint
 
+from smf_lite.geometry.frames import nearest_rotation
+
 __all__ = [
     "DRIVE_SCALE",
     "SPRING_BANK",
@@ -562,8 +564,8 @@ def local_drive(paths: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
     T = paths.shape[0]
     if T < 3:
         return torch.zeros_like(paths)
-    U, _, Vh = torch.linalg.svd(frames[1:] + frames[:-1])
-    seen = torch.einsum("tmji,tmj->tmi", U @ Vh, paths[1:] - paths[:-1])   # (T-1, m, 3)
+    half_way = nearest_rotation(frames[1:] + frames[:-1])                  # (T-1, m, 3, 3)
+    seen = torch.einsum("tmji,tmj->tmi", half_way, paths[1:] - paths[:-1])  # (T-1, m, 3)
     zero = torch.zeros_like(seen[:1])
     return torch.cat([zero, seen[1:] - seen[:-1], zero]) * DRIVE_SCALE
 
