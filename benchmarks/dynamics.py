@@ -54,7 +54,7 @@ def _peak_p95(offsets, soft):
 def offsets_per_motion(ds, model):
     from data_tools.bodies import get_body
     from data_tools.build import body_soft_tissue, make_motion, pose_learning
-    from data_tools.presets import _spec
+    from data_tools.presets import sample_spec
 
     rows = []
     bodies = {}
@@ -68,7 +68,7 @@ def offsets_per_motion(ds, model):
         s.release()
     for name in EXTRA:
         for body in bodies.values():
-            spec = _spec(body, name, name.split("_", 1)[1], "", "extra", ds[0].n_frames, ds[0].fps,
+            spec = sample_spec(body, name, name.split("_", 1)[1], "", "extra", ds[0].n_frames, ds[0].fps,
                          1, (name,))
             motion = make_motion(spec, model)
             skinned = pose_learning(body, motion, model).astype(np.float64)

@@ -136,7 +136,7 @@ def main(argv=None) -> None:
         GtM = solver._GtM.astype(np.dtype(tag))
         rhs = GtM @ J.permute(1, 3, 0, 2).reshape(3 * m, 3 * B).numpy()
         lu = superlu[np.float32 if dtype == torch.float32 else np.float64][0]
-        cases[f"solve-only {tag}"] = (lambda rhs=rhs: solver._solve_columns(rhs), B)
+        cases[f"solve-only {tag}"] = (lambda rhs=rhs: solver.solve_columns(rhs), B)
         cases[f"superlu-solve-only {tag}"] = (
             lambda rhs=rhs, lu=lu: [lu.solve(rhs[:, 3 * b : 3 * b + 3]) for b in range(B)], B)
 

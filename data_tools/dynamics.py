@@ -726,14 +726,14 @@ def _rest_of(model, phenotype, config):
     """Checked config, full phenotype, rest vertices (n_full, 3) and bone heads (nb, 3)
     (read-only, shared with the build's rest meshes)."""
     from data_tools.bodies import rest_outputs
-    from data_tools.posing import _check_phenotype
+    from data_tools.posing import check_phenotype
 
     config = SoftTissueConfig() if config is None else config
     if not isinstance(config, SoftTissueConfig):
         raise TypeError(f"config must be a SoftTissueConfig, got {type(config).__name__}")
     validate_config(config)
     pheno = {k: 0.5 for k in ("gender", "age", "muscle", "weight", "height", "proportions")}
-    pheno.update(_check_phenotype(phenotype))
+    pheno.update(check_phenotype(phenotype))
     V, heads = rest_outputs(model, pheno)
     return config, pheno, V, heads
 

@@ -27,7 +27,9 @@ from data_tools.rig import AnnyRig
 PHENOTYPE_KEYS = ("gender", "age", "muscle", "weight", "height", "proportions")
 
 
-def _check_phenotype(phenotype, name: str = "phenotype") -> dict:
+def check_phenotype(phenotype, name: str = "phenotype") -> dict:
+    """A phenotype dict (name -> float) checked, or {} for None; a TypeError/ValueError
+    names ``name``."""
     if phenotype is None:
         return {}
     if not isinstance(phenotype, dict):
@@ -42,7 +44,7 @@ def _check_phenotype(phenotype, name: str = "phenotype") -> dict:
 
 def _rest(model, phenotype: dict) -> dict:
     with torch.no_grad():
-        out = model(phenotype_kwargs=_check_phenotype(phenotype))
+        out = model(phenotype_kwargs=check_phenotype(phenotype))
     return {k: out[k][0] for k in ("rest_vertices", "rest_bone_heads", "rest_bone_poses")}
 
 
@@ -80,7 +82,7 @@ def body_rig(model, phenotype: dict | None = None) -> AnnyRig:
     """:class:`~data_tools.rig.AnnyRig` of one body (rest heads, orientations, floor)."""
     from data_tools.rig import anny_rig
 
-    return anny_rig(model, _check_phenotype(phenotype))
+    return anny_rig(model, check_phenotype(phenotype))
 
 
 def _fk_heads(parents, heads, rotations, root):

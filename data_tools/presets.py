@@ -263,8 +263,12 @@ def dynamics_record(dynamics: str) -> dict:
             "parameters": SoftTissueConfig().to_dict() if dynamics == "soft" else None}
 
 
-def _spec(body: Body, motion: str, category: str, source: str, split: str, n_frames: int,
-          fps: float, seed: int, parts: tuple, dynamics: str = "soft") -> SequenceSpec:
+def sample_spec(body: Body, motion: str, category: str, source: str, split: str,
+                n_frames: int, fps: float, seed: int, parts: tuple,
+                dynamics: str = "soft") -> SequenceSpec:
+    """The :class:`SequenceSpec` of one sequence, its id hashed from everything that
+    makes it (format and generator versions, body, motion, split, length, seed, parts,
+    dynamics)."""
     key = json.dumps([FORMAT_VERSION, generator_version(), body.name, body.full_phenotype(), body.topology, motion,
                       split, n_frames, fps, seed, list(parts), dynamics_record(dynamics)],
                      sort_keys=True)
@@ -311,7 +315,7 @@ def plan_sequences(preset: Preset) -> list[SequenceSpec]:
     def variants(body, motion, split):
         category, source = cats[motion]
         n = preset.variations if source == "procedural" else 1
-        return [_spec(body, motion, category, source, split, preset.n_frames, preset.fps,
+        return [sample_spec(body, motion, category, source, split, preset.n_frames, preset.fps,
                       _seed(preset.name, body.name, motion, k) if source == "procedural" else 0,
                       (motion,), preset.dynamics)
                 for k in range(n)]
@@ -329,7 +333,7 @@ def plan_sequences(preset: Preset) -> list[SequenceSpec]:
     for k in range(preset.long_sequences):
         body = train_bodies[k % len(train_bodies)]
         seed = _seed(preset.name, "long", k)
-        specs.append(_spec(body, f"long_{k}", "blend", "blend", "long", preset.long_frames,
+        specs.append(sample_spec(body, f"long_{k}", "blend", "blend", "long", preset.long_frames,
                            preset.fps, seed, tuple(train_motions), preset.dynamics))
     ids = [s.id for s in specs]
     assert len(set(ids)) == len(ids), "sequence ids must be unique"

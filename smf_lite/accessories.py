@@ -22,11 +22,13 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import torch
 
 from smf_lite.geometry.mesh import connected_components, face_areas
+from smf_lite.geometry.rotations import kabsch
 
 __all__ = ["Binding", "animate_with_accessories", "apply_binding", "bind_accessories",
-           "body_mesh", "split_components"]
+           "body_mesh", "rigid_motions", "split_components"]
 
 
 def split_components(V, F, max_area_fraction: float = 0.1):
@@ -105,19 +107,14 @@ def bind_accessories(V, F, max_area_fraction: float = 0.1, min_anchors: int = 12
     return Binding(body=body, parts=parts)
 
 
-def _kabsch(A, B):
-    """Rotations (T, 3, 3) and translations (T, 3) with B_t ~ A R_t^T + t_t.
+def rigid_motions(A, B):
+    """Rotations (T, 3, 3) and translations (T, 3) with B_t ~ A R_t^T + t_t (Kabsch).
 
     A : (k, 3) rest anchors; B : (T, k, 3) animated anchors.
     """
+    A, B = np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
     ca, cb = A.mean(0), B.mean(1)                                     # (3,), (T, 3)
-    H = np.einsum("ki,tkj->tij", A - ca, B - cb[:, None])             # (T, 3, 3)
-    U, _, Vt = np.linalg.svd(H)
-    d = np.sign(np.linalg.det(Vt.transpose(0, 2, 1) @ U.transpose(0, 2, 1)))
-    D = np.zeros_like(H)
-    D[:, 0, 0] = D[:, 1, 1] = 1.0
-    D[:, 2, 2] = d
-    R = Vt.transpose(0, 2, 1) @ D @ U.transpose(0, 2, 1)              # (T, 3, 3)
+    R = kabsch(torch.from_numpy(A - ca), torch.from_numpy(B - cb[:, None])).numpy()
     t = cb - np.einsum("tij,j->ti", R, ca)
     return R, t
 
@@ -129,7 +126,7 @@ def apply_binding(binding: Binding, X_body, n_vertices: int) -> np.ndarray:
     X = np.zeros((T, n_vertices, 3))
     X[:, binding.body] = X_body
     for idx, anchors, P, A in binding.parts:
-        R, t = _kabsch(A, X[:, anchors])
+        R, t = rigid_motions(A, X[:, anchors])
         X[:, idx] = np.einsum("tij,aj->tai", R, P) + t[:, None]
     return X
 

@@ -57,6 +57,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from smf_lite.geometry.rotations import kabsch
+
 __all__ = [
     "acceleration_error",
     "bone_length_error",
@@ -565,12 +567,8 @@ def rigid_fit_residual(vertices, rest, subset) -> np.ndarray:
                          f"[{idx.min()}, {idx.max()}]")
     A = R0[0, idx] - R0[0, idx].mean(0)                      # (k, 3)
     B = X[:, idx] - X[:, idx].mean(1, keepdims=True)          # (T, k, 3)
-    U, _, Vt = np.linalg.svd(np.einsum("ki,tkj->tij", A, B))  # H = A^T B
-    d = np.sign(np.linalg.det(U @ Vt))                        # no reflections
-    D = np.ones((len(X), 3))
-    D[:, 2] = d
-    R = np.einsum("tij,tj,tjk->tik", U, D, Vt)                # A R ~ B
-    return np.sqrt(((A @ R - B) ** 2).sum(-1).mean(-1))
+    R = kabsch(torch.from_numpy(A), torch.from_numpy(B)).numpy()   # (T, 3, 3), A R^T ~ B
+    return np.sqrt(((A @ R.transpose(0, 2, 1) - B) ** 2).sum(-1).mean(-1))
 
 
 def folded_faces(vertices, faces) -> np.ndarray:

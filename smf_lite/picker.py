@@ -284,7 +284,7 @@ class KeypointPicker:
             return None
         import ipywidgets
 
-        from smf_lite.viz import _keep_offline
+        from smf_lite.viz import keep_offline
 
         plotter = self.scene()
         names = ipywidgets.Dropdown(options=self.names, value=self.current,
@@ -304,7 +304,7 @@ class KeypointPicker:
         names.observe(chosen, names="value")
         self._on_change.append(sync)
         sync()
-        _keep_offline()
+        keep_offline()
         viewer = plotter.show(jupyter_backend="trame", return_viewer=True,
                               jupyter_kwargs={"collapse_menu": True})
         return ipywidgets.VBox([ipywidgets.HBox([names, status]), viewer])

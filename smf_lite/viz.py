@@ -50,6 +50,7 @@ __all__ = [
     "default_camera",
     "frame_slider",
     "image_slider",
+    "keep_offline",
     "live_views_available",
     "mesh_slider",
     "notebook_views",
@@ -407,13 +408,13 @@ def notebook_views(mode: str | None = None) -> str:
     import pyvista as pv
 
     if mode == "live":
-        _keep_offline()
+        keep_offline()
     pv.global_theme.jupyter_backend = "trame" if mode == "live" else "static"
     _state["mode"] = mode
     return mode
 
 
-def _keep_offline() -> None:
+def keep_offline() -> None:
     """Stop trame-pyvista from loading trame-vtklocal, which goes online on first use.
 
     When it can import ``trame.widgets.vtklocal``, trame-pyvista registers it with every
@@ -530,7 +531,7 @@ class _LiveScene:
 
     def widget(self):
         """The trame view of this plotter as a Jupyter widget (starts the trame server)."""
-        _keep_offline()
+        keep_offline()
         return self.plotter.show(jupyter_backend="trame", return_viewer=True,
                                  jupyter_kwargs={"collapse_menu": True})
 

@@ -6,10 +6,10 @@ from scipy.spatial import cKDTree
 
 from smf_lite.__main__ import SAMPLE_KEYPOINTS, SAMPLE_MESH, SHIPPED_CHECKPOINT
 from smf_lite.accessories import (
-    _kabsch,
     animate_with_accessories,
     apply_binding,
     bind_accessories,
+    rigid_motions,
     split_components,
 )
 from smf_lite.meshio import read_mesh_file
@@ -45,12 +45,12 @@ def test_rigidly_moved_body_carries_the_accessory_exactly():
     np.testing.assert_allclose(X[0], VH @ R.T + [0.3, -0.2, 0.1], atol=1e-10)
 
 
-def test_kabsch_recovers_a_rotation():
+def testrigid_motions_recovers_a_rotation():
     rng = np.random.default_rng(0)
     A = rng.normal(size=(20, 3))
     q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
     q *= np.sign(np.linalg.det(q))
-    R, t = _kabsch(A, (A @ q.T + [1.0, 2.0, 3.0])[None])
+    R, t = rigid_motions(A, (A @ q.T + [1.0, 2.0, 3.0])[None])
     np.testing.assert_allclose(R[0], q, atol=1e-10)
     np.testing.assert_allclose(t[0], [1.0, 2.0, 3.0], atol=1e-10)
 
@@ -71,8 +71,8 @@ def test_body_plus_hat_with_the_shipped_checkpoint():
     for t in range(len(kp)):
         gap, _ = cKDTree(bound[t, :n]).query(bound[t, n:])
         gaps.append(gap.min())
-        R_head, _ = _kabsch(V[head], alone[t:t + 1, head])
-        R_hat, _ = _kabsch(VH[n:], bound[t:t + 1, n:])
+        R_head, _ = rigid_motions(V[head], alone[t:t + 1, head])
+        R_hat, _ = rigid_motions(VH[n:], bound[t:t + 1, n:])
         turns.append(angle_deg(R_hat[0].T @ R_head[0]))
     gaps, turns = np.asarray(gaps), np.asarray(turns)
     assert np.abs(gaps - 0.01).max() < 0.01, gaps                # within 1 cm of its 1 cm gap

@@ -1,7 +1,9 @@
-"""What several commands share: loading a checkpoint named by a flag, printing warnings,
-checking that an output path can be written before any long work."""
+"""What several commands share: reading a dataset (the command line is the one part of
+``smf_lite`` that imports ``data_tools``), loading a checkpoint named by a flag, printing
+warnings, checking that an output path can be written before any long work."""
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 import tempfile
@@ -9,7 +11,8 @@ from pathlib import Path
 
 from smf_lite.meshio import InputError
 
-__all__ = ["check_output_path", "load_model", "warn"]
+__all__ = ["Parser", "check_output_path", "dataset_hint", "fail", "load_dataset", "load_model",
+           "warn"]
 
 
 def load_model(path, flag: str = "--checkpoint"):
@@ -55,3 +58,47 @@ def check_output_path(path, flag: str) -> Path:
     os.close(fd)
     os.unlink(probe)
     return path
+
+
+def load_dataset(data, preset, build_if_missing=False):
+    """The dataset in folder ``data``, or the ``preset``'s cache (built first if
+    ``build_if_missing``, with a line saying so)."""
+    from data_tools.dataset import load_dataset as open_dataset
+    from data_tools.dataset import resolve_dir
+
+    if data is not None:
+        return open_dataset(data)
+    root = resolve_dir(preset)
+    if build_if_missing and not (root / "manifest.json").is_file():
+        print(f"building the {preset!r} dataset into {root} (once; offline; the tiny preset "
+              "takes about 3 minutes the first time, Anny's body model build included, "
+              "then about 15 s; progress below)", file=sys.stderr, flush=True)
+    return open_dataset(preset, build_if_missing=build_if_missing)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``prog: error: what (see prog --help)``."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def fail(prog: str, exc: BaseException) -> None:
+    """Print one line for a bad input and exit with status 2."""
+    print(f"{prog}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def dataset_hint(exc: BaseException, args) -> str:
+    """One line naming the dataset a command needs and how to get it; other OS errors
+    (a full disk, a permission) are raised as they are."""
+    from data_tools.dataset import DatasetFileError
+
+    if not isinstance(exc, DatasetFileError):
+        raise exc
+    preset = getattr(args, "preset", None)
+    if getattr(args, "data", None) is None and preset:
+        return (f"the {preset!r} dataset is not built ({' '.join(str(exc).split())}); build "
+                f"it with `python -m data_tools build --preset {preset}` or pass --preset "
+                "tiny (the dataset `demo` builds) or --data DIR")
+    return " ".join(str(exc).split())

@@ -5,7 +5,7 @@ Public API::
     validate_mesh, connected_components, face_areas, face_normals, face_centroids
     gradient_operator, mass_matrix, laplacian
     face_frames, moving_face_frames, rest_jacobians, restrict_jacobians, lift_jacobians,
-    stretch_and_rotation, rotation_matrix
+    stretch_and_rotation, rotation_matrix, kabsch
     JacobianOperator (J = G X per face, shared by metrics, losses and the solver)
     PoissonSolver, PoissonSolve, pinned_laplacian
     FineMesh, fine_solve (coarse Jacobians solved on a finer mesh)
@@ -38,6 +38,7 @@ from .mesh import (
     validate_mesh,
 )
 from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
+from .rotations import kabsch
 
 __all__ = [
     "LEARNING_FACES",
@@ -56,6 +57,7 @@ __all__ = [
     "face_normals",
     "fine_solve",
     "gradient_operator",
+    "kabsch",
     "laplacian",
     "laplacian_eigenpairs",
     "lift_jacobians",

@@ -32,7 +32,8 @@ import scipy.sparse.linalg as spla
 from .grad import laplacian
 from .mesh import face_areas, face_centroids, face_normals, validate_mesh
 
-__all__ = ["face_features", "laplacian_eigenpairs", "wave_kernel_signature"]
+__all__ = ["face_features", "face_features_checked", "laplacian_eigenpairs",
+           "wave_kernel_signature"]
 
 
 def _vertex_mass(V, F) -> sp.dia_matrix:
@@ -156,10 +157,10 @@ def face_features(V, F, n_wks: int = 16, n_eigen: int = 64, wks_variance: float 
         columns 6: the WKS averaged over the face's three corners.
     """
     V, F = validate_mesh(V, F, allow_nonmanifold=True)
-    return _face_features(V, F, n_wks, n_eigen, wks_variance)
+    return face_features_checked(V, F, n_wks, n_eigen, wks_variance)
 
 
-def _face_features(V, F, n_wks: int = 16, n_eigen: int = 64, wks_variance: float = 6.0):
+def face_features_checked(V, F, n_wks: int = 16, n_eigen: int = 64, wks_variance: float = 6.0):
     """:func:`face_features` of a mesh already validated (the mesh context's path)."""
     lo, hi = V.min(axis=0), V.max(axis=0)
     centre, diag = 0.5 * (lo + hi), float(np.linalg.norm(hi - lo))

@@ -184,7 +184,7 @@ def fine_solve(fine: FineMesh, J: torch.Tensor, X_coarse: torch.Tensor,
         Z = J_ext.permute(1, 3, 0, 2).reshape(3 * m, 3 * B).cpu().numpy().astype(dtype,
                                                                                 copy=False)
         Xc = X_coarse[s:s + B].detach().permute(1, 0, 2).reshape(-1, 3 * B).cpu().numpy()
-        x = fine.solver._solve_columns(np.asarray(rhs @ Z, dtype=dtype))      # (nf, 3B)
+        x = fine.solver.solve_columns(np.asarray(rhs @ Z, dtype=dtype))      # (nf, 3B)
         shift = (place_coarse @ Xc.astype(dtype, copy=False) + place_jacobian @ Z
                  - place_fine @ x) * inv_weight[:, None]                       # (C, 3B)
         x += shift[labels]

@@ -214,7 +214,7 @@ class PoissonSolver:
             self._torch_cache[key] = torch.as_tensor(array).to(dtype=dtype, device=device)
         return self._torch_cache[key]
 
-    def _solve_columns(self, b: np.ndarray) -> np.ndarray:
+    def solve_columns(self, b: np.ndarray) -> np.ndarray:
         """Solve ``A x = b`` for b of shape (n, k) (float32 or float64), same dtype back."""
         if self.backend == "scipy":
             return self._lu.solve(b.astype(np.float64)).astype(b.dtype, copy=False)
@@ -244,9 +244,10 @@ class PoissonSolver:
         -------
         (..., n, 3) tensor
         """
-        return X - self.component_means(X)[..., self._labels(X), :]
+        return X - self.component_means(X)[..., self.label_tensor(X), :]
 
-    def _labels(self, X: torch.Tensor) -> torch.Tensor:
+    def label_tensor(self, X: torch.Tensor) -> torch.Tensor:
+        """(n,) int64 tensor, each vertex's component, on X's device (made once)."""
         return self._cached("labels", self.component_labels, torch.int64, X.device)
 
     def component_means(self, X) -> torch.Tensor:
@@ -261,7 +262,7 @@ class PoissonSolver:
         means : (..., n_components, 3) tensor
         """
         X = self._as_vertices(X, "X")
-        labels = self._labels(X)
+        labels = self.label_tensor(X)
         sums = torch.zeros(
             X.shape[:-2] + (self.n_components, 3), dtype=X.dtype, device=X.device
         ).index_add_(-2, labels, X)
@@ -271,7 +272,7 @@ class PoissonSolver:
     def centre_components(self, X: torch.Tensor) -> torch.Tensor:
         """(..., n, 3) vertices with each connected component moved to mean zero: what
         :meth:`solve` returns for X's own Jacobians, without a solve (differentiable)."""
-        return X - self.component_means(X)[..., self._labels(X), :]
+        return X - self.component_means(X)[..., self.label_tensor(X), :]
 
     def translate_like(self, X: torch.Tensor, like) -> torch.Tensor:
         """Move each component of X so its mean equals that component's mean in ``like``.
@@ -289,7 +290,7 @@ class PoissonSolver:
         """
         like = self._as_vertices(like, "like").to(dtype=X.dtype, device=X.device)
         shift = self.component_means(like) - self.component_means(X)  # (..., C, 3)
-        return X + shift[..., self._labels(X), :]
+        return X + shift[..., self.label_tensor(X), :]
 
     def _as_vertices(self, X, name: str) -> torch.Tensor:
         if not isinstance(X, torch.Tensor):
@@ -363,7 +364,7 @@ class PoissonSolver:
 
     def _centre_columns(self, x: torch.Tensor, B: int) -> torch.Tensor:
         """Centre each component of x (n, 3B) in place, columns ordered (frame, coord)."""
-        labels = self._labels(x)
+        labels = self.label_tensor(x)
         sums = torch.zeros(self.n_components, 3 * B, dtype=x.dtype).index_add_(0, labels, x)
         sizes = self._cached("sizes", self.component_sizes, x.dtype, x.device)
         return x.sub_((sums / sizes[:, None])[labels])
@@ -375,7 +376,7 @@ class PoissonSolver:
         KT, _ = self._operators(Z.dtype)
         rhs = (Z @ KT).reshape(B, n, 3)  # (B, n, 3) = G^T M J, frame by frame
         b = np.ascontiguousarray(rhs.transpose(1, 0, 2)).reshape(n, 3 * B)  # (n, 3B)
-        x = self._centre_columns(torch.from_numpy(self._solve_columns(b)), B)  # (n, 3B)
+        x = self._centre_columns(torch.from_numpy(self.solve_columns(b)), B)  # (n, 3B)
         X = x.view(n, B, 3).permute(1, 0, 2).contiguous()  # (B, n, 3)
         return X.to(device=J.device)
 
@@ -384,7 +385,7 @@ class PoissonSolver:
         B, m, n = g.shape[0], self.n_faces, self.n_vertices
         b = g.detach().cpu().permute(1, 0, 2).reshape(n, 3 * B).clone()  # (n, 3B), ours
         b = self._centre_columns(b, B).numpy()
-        x = self._solve_columns(b).reshape(n, B, 3).transpose(1, 0, 2)  # (B, n, 3) view
+        x = self.solve_columns(b).reshape(n, B, 3).transpose(1, 0, 2)  # (B, n, 3) view
         _, K = self._operators(b.dtype)
         gJ = np.ascontiguousarray(x).reshape(B, 3 * n) @ K  # (B, 9m) = (B, m, i, j)
         return torch.from_numpy(gJ).view(B, m, 3, 3).to(device=g.device)

@@ -71,7 +71,7 @@ import torch
 from torch import nn
 
 from smf_lite.geometry import PoissonSolver
-from smf_lite.geometry.features import _face_features
+from smf_lite.geometry.features import face_features_checked
 from smf_lite.geometry.mesh import face_areas
 
 __all__ = [
@@ -248,14 +248,14 @@ class MeshContext:
         self.n_vertices, self.n_faces = V.shape[0], F.shape[0]
         self.faces = torch.as_tensor(F, dtype=torch.int64)
         self.vertices = torch.as_tensor(V, dtype=torch.float32)
-        self.features = torch.as_tensor(_face_features(V, F, n_wks=n_wks, n_eigen=n_eigen))
+        self.features = torch.as_tensor(face_features_checked(V, F, n_wks=n_wks, n_eigen=n_eigen))
         J0 = self.solver.jacobians(torch.as_tensor(V))                 # (m, 3, 3), float64
         self.J0 = J0.to(torch.float32)
         a = face_areas(V, F) / 3.0
         w = np.bincount(F.ravel(), weights=np.repeat(a, 3), minlength=V.shape[0])
         self.vertex_weights = torch.as_tensor(w / w.sum(), dtype=torch.float32)
         rest = self.vertices
-        comp_mean = self.solver.component_means(rest)[..., self.solver._labels(rest), :]
+        comp_mean = self.solver.component_means(rest)[..., self.solver.label_tensor(rest), :]
         self.rest_offsets = comp_mean - area_weighted_centroid(rest, self.vertex_weights)
         self.n_components = self.solver.n_components
 

@@ -55,6 +55,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from smf_lite.geometry.rotations import kabsch
+
 __all__ = [
     "KineticAutoencoder",
     "KineticCodeConfig",
@@ -178,15 +180,7 @@ def frame_rotations(keypoints: torch.Tensor, reference: torch.Tensor | None = No
         P = reference.to(keypoints).expand(keypoints.shape[:-3] + (1,) + reference.shape)
     P = P - P.mean(-2, keepdim=True)
     Q = keypoints - keypoints.mean(-2, keepdim=True)                                # (...,T,K,D)
-    H = (P.transpose(-1, -2) @ Q).double()                                          # (...,T,D,D)
-    U, _, Vh = torch.linalg.svd(H)
-    V = Vh.transpose(-1, -2)
-    d = torch.sign(torch.linalg.det(V @ U.transpose(-1, -2)))
-    d = torch.where(d == 0, torch.ones_like(d), d)
-    E = torch.ones(H.shape[:-1], dtype=H.dtype, device=H.device)
-    E[..., -1] = d
-    R = V @ (E[..., :, None] * U.transpose(-1, -2))                                  # V E U^T
-    return R.to(keypoints.dtype)
+    return kabsch(P, Q)                                                             # (...,T,D,D)
 
 
 def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True,
