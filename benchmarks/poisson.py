@@ -105,7 +105,7 @@ def main(argv=None) -> None:
     print(f"SuperLU factorisation alone (scipy splu):         {splu_factor_ms:8.1f} ms")
 
     superlu = {  # dtype -> (factor, G^T M), both in that dtype
-        dt: (spla.splu(A.tocsc().astype(dt)), solver._GtM.astype(dt))
+        dt: (spla.splu(A.tocsc().astype(dt)), solver.GtM.astype(dt))
         for dt in (np.float32, np.float64)
     }
 
@@ -133,7 +133,7 @@ def main(argv=None) -> None:
         cases[f"one-rhs {tag}"] = (lambda J=J: one_rhs_solve(J), B)
         cases[f"superlu {tag}"] = (lambda J=J: superlu_loop(J), B)
         # Back-substitution only, right-hand sides G^T M J precomputed (n, 3B):
-        GtM = solver._GtM.astype(np.dtype(tag))
+        GtM = solver.GtM.astype(np.dtype(tag))
         rhs = GtM @ J.permute(1, 3, 0, 2).reshape(3 * m, 3 * B).numpy()
         lu = superlu[np.float32 if dtype == torch.float32 else np.float64][0]
         cases[f"solve-only {tag}"] = (lambda rhs=rhs: solver.solve_columns(rhs), B)

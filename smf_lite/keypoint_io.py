@@ -41,6 +41,7 @@ from smf_lite.meshio import (
     LoadedMesh,
     detect_units,
     implausible_units,
+    one_line,
     up_rotation,
 )
 
@@ -94,7 +95,8 @@ def _read_array(path: Path, name: str):
 
 def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: str = "auto",
                    name: str = "--keypoints", units_flag: str = "--keypoint-units",
-                   up_flag: str = "--keypoint-up", n_keypoints: int | None = None):
+                   up_flag: str = "--keypoint-up", n_keypoints: int | None = None,
+                   info: dict | None = None):
     """Read a keypoint motion and bring 3D keypoints to metres, z up.
 
     Parameters
@@ -114,6 +116,9 @@ def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: s
         The arguments ``units`` and ``up`` came from, for messages.
     n_keypoints : int, optional
         K the model expects, for a model without ``names``.
+    info : dict, optional
+        Receives ``units`` (the unit used for 3D keypoints) and ``units_detected``
+        (whether it was a guess), for :func:`match_mesh_and_motion`.
 
     Returns
     -------
@@ -178,6 +183,8 @@ def load_keypoints(path, *, names=None, dim: int = 3, units: str = "auto", up: s
         raw = arr
         arr, warnings, units_used = _to_model_frame(arr, names, units, up, label, units_flag,
                                                     up_flag)
+        if info is not None:
+            info.update(units=units_used, units_detected=units == "auto")
         warnings += check_skeleton(arr, names, label=label, units=units_used,
                                    whole_numbers=bool(np.all(raw == np.round(raw))),
                                    units_flag=units_flag)
@@ -217,7 +224,11 @@ def _to_model_frame(arr, names, units, up, label, units_flag, up_flag):
     detected = detect_units(height)
     if units == "auto":
         units_used = detected
-        if units_used != "m":
+        if units_used == "cm":
+            warnings.append(f"{label}: keypoints {height:.4g} units tall, taken as cm "
+                            f"({height * UNITS['cm']:.2f} m); pass {units_flag} in if inches "
+                            f"({height * UNITS['in']:.2f} m), {units_flag} m if metres")
+        elif units_used != "m":
             warnings.append(f"{label}: keypoints {height:.4g} units tall, taken as "
                             f"{units_used} ({height * UNITS[units_used]:.2f} m); pass "
                             f"{units_flag} m to keep them")
@@ -240,9 +251,11 @@ COLLAPSED = 0.05
 """A frame whose keypoints all lie within this fraction of the clip's usual spread of one
 point is refused (a frame written before being filled in)."""
 
-BONE_CHANGE = 0.35
-"""A bone whose length leaves its median by more than this fraction in some frame is
-reported (clean motion capture stays within 7%)."""
+BONE_CHANGE = (0.5, 0.08)
+"""A bone whose length leaves its median by more than this fraction and more than this
+many metres in some frame is reported: a keypoint that jumps to another joint (clean
+motion capture stays within 7%; 1 cm of noise on each coordinate moves a bone's length
+by up to about 5 cm over a clip)."""
 
 
 def skeleton_height(keypoints, names=None) -> float:
@@ -266,6 +279,11 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
     """
     X = np.asarray(keypoints, dtype=np.float64)
     lo, hi = PLAUSIBLE_HEIGHT
+    height = skeleton_height(X, names)
+    if height > hi * 4:  # a unit read as too large comes first: whole millimetres, say
+        raise InputError(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
+                         f"a character of {lo:g} to {hi:g} m is expected: pass "
+                         f"{units_flag} with the file's unit (m, cm, mm, in)")
     if whole_numbers and units == "m":
         raise InputError(f"{label}: every value is a whole number of metres (e.g. "
                          f"{X[0, 0].round(3).tolist()}): the keypoints look truncated to "
@@ -277,8 +295,7 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
         raise InputError(f"{label}: frame {t}'s {X.shape[1]} keypoints all lie within "
                          f"{spread[t] * 100:.2g} cm of one point; a skeleton is expected "
                          "(were they written before being filled in?)")
-    height = skeleton_height(X, names)
-    if not (lo / 4 <= height <= hi * 4):
+    if height < lo / 4:
         raise InputError(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
                          f"a character of {lo:g} to {hi:g} m is expected: pass "
                          f"{units_flag} with the file's unit (m, cm, mm, in)")
@@ -291,12 +308,12 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
     for a, b in bones:
         L = np.linalg.norm(X[:, names.index(a)] - X[:, names.index(b)], axis=-1)
         median = float(np.median(L))
-        change = np.abs(L - median) / max(median, 1e-9)
+        change = np.abs(L - median)
         t = int(np.argmax(change))
         if median < 1e-3:
             warnings.append(f"{label}: {a} and {b} are at one point in most frames (a "
                             "collapsed joint); check how the keypoints were made")
-        elif change[t] > BONE_CHANGE:
+        elif change[t] > max(BONE_CHANGE[0] * median, BONE_CHANGE[1]):
             warnings.append(f"{label}: bone {a}-{b} is {L[t] * 100:.3g} cm long at frame "
                             f"{t} and {median * 100:.3g} cm in most frames: a mislabelled or "
                             "jumping keypoint? (smoothing the keypoints or fixing that frame "
@@ -306,13 +323,18 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
 
 
 def match_mesh_and_motion(mesh: LoadedMesh, keypoints, names=None, *,
-                          mesh_flag: str = "--mesh", units_flag: str = "--units",
-                          fix: str = "--annotation") -> tuple[LoadedMesh, list]:
+                          keypoint_units: str | None = None, mesh_flag: str = "--mesh",
+                          units_flag: str = "--units",
+                          keypoint_units_flag: str = "--keypoint-units",
+                          fix: str = "--annotation") -> tuple[LoadedMesh, np.ndarray, list]:
     """Check that a motion's skeleton fits a character (SMF reads the keypoints as they
     are, so they must lie on the mesh): their standing heights must agree within
-    :data:`HEIGHT_RATIO`. Where the mesh's units were guessed (``mesh.units_detected``) and
-    another unit makes them agree, that unit is taken (the way inches are told from
-    centimetres).
+    :data:`HEIGHT_RATIO`. Where a unit was guessed (the mesh's, ``mesh.units_detected``, or
+    the keypoints', ``keypoint_units``) and another unit of that input makes them agree,
+    that unit is taken, if the character then stands 0.2 to 4 m tall
+    (:data:`~smf_lite.meshio.PLAUSIBLE_HEIGHT`): the way inches are told from
+    centimetres. (Both in inches and both read as centimetres agree with each other: the
+    guesses' warnings name inches.)
 
     Parameters
     ----------
@@ -320,37 +342,55 @@ def match_mesh_and_motion(mesh: LoadedMesh, keypoints, names=None, *,
     keypoints : (T, K, 3) array, metres, z up
     names : the K keypoint names; a layout without :data:`HEIGHT_CHAIN`'s names is not
         checked
+    keypoint_units : the unit the keypoints were read in when it was a guess, else None
 
     Returns
     -------
-    (mesh, possibly in other units; warnings). Raises InputError when the two cannot be
-    the same character in any units.
+    (mesh, keypoints, warnings): the mesh or the keypoints possibly in another unit.
+    Raises InputError naming both heights and the fix when they differ beyond twice
+    :data:`HEIGHT_RATIO`'s bounds.
     """
+    keypoints = np.asarray(keypoints)
     if not all(a in (names or []) and b in names for a, b in HEIGHT_CHAIN):
-        return mesh, []  # not a humanoid layout: no standing height to compare
+        return mesh, keypoints, []  # not a humanoid layout: no standing height to compare
     kp_height = skeleton_height(keypoints, names)
     mesh_height = float(np.ptp(mesh.vertices[:, 2]))
     lo, hi = HEIGHT_RATIO
     ratio = kp_height / max(mesh_height, 1e-12)
     if lo <= ratio <= hi:
-        return mesh, []
+        return mesh, keypoints, []
     label = f"{mesh_flag} {mesh.path.name if mesh.path else 'mesh'}"
-    if mesh.units_detected:
-        best = min(UNITS, key=lambda u: abs(np.log(kp_height / (mesh_height / mesh.scale
-                                                                * UNITS[u]))))
-        h = mesh_height / mesh.scale * UNITS[best]
-        if best != mesh.units and lo <= kp_height / h <= hi:
-            note = (f"{label}: {mesh_height / mesh.scale:.4g} units tall, taken as {best} "
+    revisions = []  # (|log ratio|, which, unit): revisions that agree at a plausible size
+    plausible = PLAUSIBLE_HEIGHT[0] <= mesh_height <= PLAUSIBLE_HEIGHT[1]
+    for unit in UNITS:
+        if mesh.units_detected and unit != mesh.units:
+            h = mesh_height / mesh.scale * UNITS[unit]
+            if lo <= kp_height / h <= hi and PLAUSIBLE_HEIGHT[0] <= h <= PLAUSIBLE_HEIGHT[1]:
+                revisions.append((abs(np.log(kp_height / h)), "mesh", unit))
+        if keypoint_units is not None and unit != keypoint_units and plausible:
+            k = kp_height / UNITS[keypoint_units] * UNITS[unit]
+            if lo <= k / mesh_height <= hi:
+                revisions.append((abs(np.log(k / mesh_height)), "keypoints", unit))
+    if revisions:
+        _, which, unit = min(revisions)
+        if which == "mesh":
+            h = mesh_height / mesh.scale * UNITS[unit]
+            note = (f"{label}: {mesh_height / mesh.scale:.4g} units tall, taken as {unit} "
                     f"({h:.2f} m) to fit the keypoints' {kp_height:.2f} m skeleton; pass "
                     f"{units_flag} to choose")
-            return mesh.with_units(best), [note]
+            return mesh.with_units(unit), keypoints, [note]
+        factor = UNITS[unit] / UNITS[keypoint_units]
+        note = (f"the keypoints: a {kp_height / UNITS[keypoint_units]:.4g}-unit skeleton, "
+                f"taken as {unit} ({kp_height * factor:.2f} m) to fit {label} "
+                f"({mesh_height:.2f} m); pass {keypoint_units_flag} to choose")
+        return mesh, (keypoints * factor).astype(keypoints.dtype), [note]
     text = (f"{label}: the character is {mesh_height:.3g} m tall ({mesh.units}) and the "
             f"keypoints' skeleton {kp_height:.3g} m: the keypoints must lie on this "
-            f"character; check {units_flag} and the keypoints' units, or fit the motion to "
-            f"the character with {fix} (auto, or the character's own keypoints)")
+            f"character; check {units_flag} and {keypoint_units_flag}, or fit the motion "
+            f"to the character with {fix} (auto, or the character's own keypoints)")
     if ratio < lo / 2 or ratio > hi * 2:
         raise InputError(text)
-    return mesh, [text]
+    return mesh, keypoints, [text]
 
 
 HEIGHT_RATIO = (0.6, 1.6)
@@ -405,7 +445,7 @@ def load_annotation(path, mesh, names, *, name: str = "--annotation",
     try:
         doc = json.loads(path.read_text(encoding="utf-8"))
     except Exception as exc:
-        raise InputError(f"{name} {path}: not a JSON annotation ({' '.join(str(exc).split())[:100]})"
+        raise InputError(f"{name} {path}: not a JSON annotation ({one_line(exc, 100)})"
                          ) from exc
     if not isinstance(doc, dict) or doc.get("format") != ANNOTATION_FORMAT \
             or not isinstance(doc.get("keypoints"), dict):

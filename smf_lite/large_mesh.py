@@ -1,8 +1,8 @@
 """A user's character at an artist's size: prepare it once, then animate it fast.
 
 f_D predicts one Jacobian per face; on a 20k-80k-vertex character running it on every
-face is slow (0.2-0.9 frames/s on a 2-core CPU) and takes 3-11 GB. :func:`prepare_large`
-instead decimates the mesh to the learning resolution
+face is slow and takes gigabytes (``benchmarks/large_mesh.py`` measures how much).
+:func:`prepare_large` instead decimates the mesh to the learning resolution
 (:func:`smf_lite.geometry.coarse_mesh`), prepares the model on that coarse mesh and the
 coarse-to-fine Poisson solve on the user's mesh (:class:`smf_lite.geometry.FineMesh`)::
 
@@ -43,8 +43,10 @@ def prepare_large(model, vertices, faces, *, n_faces: int = LEARNING_FACES,
         ``every_face`` or when it has at most ``n_faces`` faces)
     fine : FineMesh or None (None when f_D runs on the mesh itself)
     info : dict with ``vertices``, ``fine_faces`` (m), ``coarse_faces`` (faces f_D runs
-        on), ``every_face`` (bool: whether f_D runs on the mesh itself), ``seconds`` (the
-        whole preparation) and ``seconds_coarse``, ``seconds_context``, ``seconds_fine``.
+        on), ``every_face`` (bool: whether f_D runs on the mesh itself),
+        ``undecimated_faces`` (faces of parts that could not be decimated, see
+        :class:`~smf_lite.geometry.CoarseMesh`), ``seconds`` (the whole preparation) and
+        ``seconds_coarse``, ``seconds_context``, ``seconds_fine``.
 
     Pass ``context=context, fine=fine`` to ``model.animate(vertices, faces, keypoints,
     ...)``: the result is (T, n, 3) on the user's vertices, in their order.
@@ -52,12 +54,13 @@ def prepare_large(model, vertices, faces, *, n_faces: int = LEARNING_FACES,
     if not isinstance(every_face, bool):
         raise TypeError(f"prepare_large: every_face should be True or False, got {every_face!r}")
     t0 = time.perf_counter()
-    info = {"seconds_coarse": 0.0, "seconds_fine": 0.0}
+    info = {"seconds_coarse": 0.0, "seconds_fine": 0.0, "undecimated_faces": 0}
     if every_face:
         V, F = validate_mesh(vertices, faces, allow_nonmanifold=True)
         coarse = None
     else:
         coarse = coarse_mesh(vertices, faces, n_faces)   # validates; small meshes unchanged
+        info["undecimated_faces"] = coarse.undecimated_faces
         V, F = None, None
         if coarse.face_parent.shape[0] <= n_faces:   # returned unchanged: no fine solve
             V, F, coarse = coarse.vertices, coarse.faces, None

@@ -445,12 +445,20 @@ def load_mesh(path, *, units: str = "auto", up: str = "auto", name: str = "--mes
                             "pass --up z to keep it as it is")
     else:
         up_used = up
-        along = float(extent["xyz".index(up[-1])])
-        if along < 0.8 * float(extent.max()):
+        axis = up[-1]
+        # the detection's own rule (the taller of y and z; x: taller than both)
+        rival = {"y": "z", "z": "y"}.get(axis)
+        if rival is not None:
+            lying = axis != tallest
+            along, other = float(extent["xyz".index(axis)]), float(extent["xyz".index(rival)])
+        else:
+            rival = tallest
+            along, other = float(extent[0]), float(extent["xyz".index(tallest)])
+            lying = along < other
+        if lying:
             warnings.append(f"{name} {path.name}: --up {up} as given, but the mesh is "
-                            f"{along:.4g} units along {up[-1]} and {float(extent.max()):.4g} "
-                            f"along {'xyz'[int(np.argmax(extent))]} (detected: {tallest}-up); "
-                            "as given the character lies down")
+                            f"{along:.4g} units along {axis} and {other:.4g} along {rival} "
+                            f"(detected: {tallest}-up); as given the character lies down")
     R = up_rotation(up_used)
     height = float(np.abs(R @ extent)[2])
     detected = detect_units(height)

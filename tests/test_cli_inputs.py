@@ -145,6 +145,8 @@ CASES = {
     "out where nothing can be written": (lambda d: ["--out", "/proc/smf_lite_out.npz"],
                                          ["--out", "/proc", "cannot write in /proc"]),
     "threads not positive": (lambda d: ["--threads", "0"], ["--threads", ">= 1"]),
+    "preview and no preview": (lambda d: ["--preview", str(d / "p.png")],
+                               ["--preview", "not both"]),
     "annotation for another mesh": (
         lambda d: ["--annotation", str(_write(d / "a.json", json.dumps(
             {"format": "smf_lite.annotation/1", "n_faces": 7, "keypoints": {}})))],
@@ -252,7 +254,9 @@ def test_a_file_that_is_no_video_is_named_in_one_whole_line(tmp_path, capsys):
                         str(tmp_path / "o.npz"), "--no-preview"], capsys)
     assert code == 2 and len(lines) == 1, lines
     assert "--video" in lines[0] and "not a video imageio can read" in lines[0]
-    assert lines[0].endswith(")") and not lines[0].endswith("inter)"), lines[0]
+    inner = lines[0][lines[0].index("read (") + 6:-1]               # the library's words
+    assert lines[0].endswith(")") and (inner.endswith("...") or "." not in inner[-3:])
+    assert not inner.endswith(" ") and inner.split()[-1].isprintable(), lines[0]
 
 
 # ---------------------------------------------------------------- doubtful inputs: warned
@@ -314,8 +318,10 @@ def test_an_inch_mesh_is_told_from_centimetres_by_the_skeleton(tmp_path, capsys,
     mesh.export(tmp_path / "inch.obj")
     X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "inch.obj"))
     np.testing.assert_allclose(X * 0.0254, sample_result, atol=2e-4)
-    assert len(warnings) == 1 and "taken as in (1.34 m)" in warnings[0], warnings
-    assert "keypoints' 1.32 m skeleton" in warnings[0]
+    assert len(warnings) == 2, warnings                      # the guess, then its revision
+    assert "taken as cm (0.53 m)" in warnings[0] and "--units in if inches" in warnings[0]
+    assert "taken as in (1.34 m)" in warnings[1]
+    assert "keypoints' 1.32 m skeleton" in warnings[1]
 
 
 def test_given_values_the_shape_contradicts_are_warned(tmp_path, capsys):
@@ -325,10 +331,12 @@ def test_given_values_the_shape_contradicts_are_warned(tmp_path, capsys):
     _, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "cm.obj"),
                            "--units", "cm", "--keypoint-up", "y")
     assert any("--keypoint-up y as given" in w and "along z" in w for w in warnings), warnings
-    code, lines = _run(["animate", "--mesh", str(SAMPLE_MESH), "--keypoints",
-                        str(SAMPLE_KEYPOINTS), "--up", "y", "--no-preview", "--out",
-                        str(tmp_path / "o.npz")], capsys)
-    assert code == 2 and "keypoints' skeleton" in lines[0]
+    with pytest.raises(SystemExit):
+        main(["animate", "--mesh", str(SAMPLE_MESH), "--keypoints", str(SAMPLE_KEYPOINTS),
+              "--up", "y", "--no-preview", "--out", str(tmp_path / "o.npz")])
+    err = capsys.readouterr().err.splitlines()
+    assert any(x.startswith("warning:") and "--up y as given" in x for x in err), err
+    assert "keypoints' skeleton" in err[-1] and "error" in err[-1], err
 
 
 def test_two_bodies_in_one_file_are_warned(tmp_path, capsys):
@@ -339,8 +347,9 @@ def test_two_bodies_in_one_file_are_warned(tmp_path, capsys):
     other.vertices += [0.9, 0.0, 0.0]
     trimesh.util.concatenate([mesh, other]).export(tmp_path / "two.obj")
     _, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "two.obj"))
-    assert any("2 large separate parts (1229 vertices, 1.34 m tall; 1229 vertices, 1.34 m "
-               "tall)" in w and "one character per file" in w for w in warnings), warnings
+    assert any("2 large separate parts (1229 vertices, 1.34 m tall, 100% of the largest's "
+               "area; 1229 vertices" in w and "one character per file" in w
+               for w in warnings), warnings
 
 
 def test_a_large_prop_is_warned_and_binds_when_asked(tmp_path, capsys):
@@ -380,3 +389,77 @@ def test_mp4_without_ffmpeg_is_refused_before_the_animation(tmp_path, capsys, mo
     assert code == 2 and len(lines) == 1, lines
     assert "--out" in lines[0] and "smf_lite[export]" in lines[0]
     assert not list(tmp_path.iterdir())
+
+
+def test_video_refuses_the_keypoint_file_flags(tmp_path, capsys):
+    for extra in (["--annotation", "auto"], ["--keypoint-units", "cm"], ["--keypoint-up", "y"]):
+        code, lines = _run(["animate", "--mesh", str(SAMPLE_MESH), "--video", str(SAMPLE_MESH),
+                            "--out", str(tmp_path / "o.npz"), *extra], capsys)
+        assert code == 2 and len(lines) == 1, lines
+        assert extra[0] in lines[0] and "not to --video" in lines[0], lines[0]
+
+
+def test_a_preview_that_fails_late_takes_the_output_with_it(tmp_path, capsys):
+    """The preview's folder is where --out writes its file: the preview fails after the
+    output was written; the error names --preview and the output is removed."""
+    out = tmp_path / "o.npz"
+    kp = _npy(tmp_path / "walk12.npy", SHORT)
+    code, lines = _run(["animate", "--mesh", str(SAMPLE_MESH), "--keypoints", str(kp),
+                        "--out", str(out), "--preview", str(out / "p.png")], capsys)
+    assert code == 2 and len(lines) == 1, lines
+    assert "--preview" in lines[0] and "could not write it" in lines[0], lines[0]
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["walk12.npy"]
+
+
+def test_keypoints_in_inches_are_settled_by_the_character(tmp_path, capsys, sample_result):
+    inch = SHORT / 0.0254                                  # 52 units tall: read as cm
+    X, warnings = _animate(tmp_path, capsys, keypoints=inch)
+    np.testing.assert_allclose(X, sample_result, atol=2e-4)
+    assert any("taken as in" in w and "--keypoint-units" in w for w in warnings), warnings
+    X, warnings = _animate(tmp_path, capsys, "--keypoint-units", "in", keypoints=inch)
+    np.testing.assert_allclose(X, sample_result, atol=2e-4)
+    assert warnings == []
+
+
+def test_coarse_to_fine_with_a_hat_and_a_repaired_mesh(tmp_path, capsys):
+    """A large mesh with merged duplicate vertices (an STL-like soup) and a bound hat:
+    every file vertex is animated, the hat rigidly, the body coarse-to-fine."""
+    import trimesh
+
+    body = _sample_mesh().subdivide()                            # 9,816 faces
+    top = body.vertices[np.argmax(body.vertices[:, 2])]
+    hat = trimesh.creation.cylinder(radius=0.07, height=0.05, sections=24)
+    hat.apply_translation(top + [0.0, 0.0, 0.035])
+    both = trimesh.util.concatenate([body, hat])
+    soup = trimesh.Trimesh(both.vertices[both.faces.ravel()],
+                           np.arange(3 * len(both.faces)).reshape(-1, 3), process=False)
+    soup.export(tmp_path / "soup.ply")
+    out = tmp_path / "o.npz"
+    kp = _npy(tmp_path / "walk12.npy", SHORT)
+    assert main(["animate", "--mesh", str(tmp_path / "soup.ply"), "--keypoints", str(kp),
+                 "--out", str(out), "--no-preview"]) == 0
+    captured = capsys.readouterr()
+    assert "coarse-to-fine: f_D on 2500 of 9816 faces" in captured.out, captured.out
+    assert "bound 1 small component" in captured.err and "merged" in captured.err
+    X = np.load(out)["vertices"]
+    assert X.shape == (12, len(soup.vertices), 3)
+    corners = X[:, soup.faces]                                  # merged copies move together
+    hat_rows = np.arange(3 * len(body.faces), 3 * len(both.faces))
+    span = np.linalg.norm(X[:, hat_rows[0]] - X[:, hat_rows[-1]], axis=-1)
+    np.testing.assert_allclose(span, span[0], rtol=1e-4)        # the hat stays rigid
+    assert np.isfinite(corners).all()
+
+
+def test_a_large_mesh_that_cannot_be_decimated_is_warned(tmp_path, capsys):
+    """One fin face on an edge of the body (three faces at that edge): decimation refuses
+    the component, f_D then runs on each of its faces, and a warning says why."""
+    import trimesh
+
+    body = _sample_mesh().subdivide()
+    a, b = body.faces[0, :2]
+    fin = np.vstack([body.vertices, body.vertices[[a, b]].mean(0) + [0.0, 0.0, 0.01]])
+    faces = np.vstack([body.faces, [[a, b, len(body.vertices)]]])
+    trimesh.Trimesh(fin, faces, process=False).export(tmp_path / "fin.obj")
+    _, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "fin.obj"))
+    assert any("9817 faces in parts with non-manifold edges could not be decimated" in w
+               for w in warnings), warnings

@@ -125,19 +125,19 @@ def test_the_skeleton_settles_a_guessed_unit_and_refuses_a_given_wrong_one(walk,
     trimesh.Trimesh(V / 0.0254, F, process=False).export(tmp_path / "in.obj")
     guessed = load_mesh(tmp_path / "in.obj")
     assert guessed.units == "cm" and guessed.units_detected
-    settled, notes = match_mesh_and_motion(guessed, walk, NAMES)
+    settled, _, notes = match_mesh_and_motion(guessed, walk, NAMES)
     assert settled.units == "in" and len(notes) == 1 and "taken as in" in notes[0]
     np.testing.assert_allclose(settled.vertices, V, atol=1e-9)
     assert not any("taken as cm" in w for w in settled.warnings)
     given = load_mesh(tmp_path / "in.obj", units="cm")              # given: not revised
-    kept, notes = match_mesh_and_motion(given, walk, NAMES)        # 0.53 m against 1.32 m
+    kept, _, notes = match_mesh_and_motion(given, walk, NAMES)     # 0.53 m against 1.32 m
     assert kept.units == "cm" and "keypoints must lie on this character" in notes[0]
     with pytest.raises(InputError, match="keypoints must lie on this character"):
         match_mesh_and_motion(load_mesh(tmp_path / "in.obj", units="mm"), walk, NAMES)
-    same, notes = match_mesh_and_motion(load_mesh(SAMPLE_MESH), walk, NAMES)
+    same, _, notes = match_mesh_and_motion(load_mesh(SAMPLE_MESH), walk, NAMES)
     assert notes == [] and same.units == "m"
     # a layout without a heel-to-head chain (a custom model) is not compared
-    assert match_mesh_and_motion(given, walk[:, :4], NAMES[:4])[1] == []
+    assert match_mesh_and_motion(given, walk[:, :4], NAMES[:4])[2] == []
 
 
 def test_a_library_error_is_cut_at_its_first_sentence():
@@ -148,3 +148,31 @@ def test_a_library_error_is_cut_at_its_first_sentence():
     assert text == "Could not load meta information: x.mp4 has no moov atom (its index)"
     long = one_line(ValueError("word " * 100), limit=30)
     assert long.endswith(" ...") and len(long) <= 34 and "wor ..." not in long
+
+
+def test_the_skeleton_settles_the_keypoints_guessed_unit(walk):
+    """Metre mesh, keypoints in inches (read as cm from their height): taken as inches."""
+    from smf_lite.keypoint_io import match_mesh_and_motion
+
+    mesh = load_mesh(SAMPLE_MESH)
+    as_cm = walk / 0.0254 * 0.01                          # inches read as centimetres
+    _, kp, notes = match_mesh_and_motion(mesh, as_cm, NAMES, keypoint_units="cm")
+    assert len(notes) == 1 and "taken as in" in notes[0] and "--keypoint-units" in notes[0]
+    np.testing.assert_allclose(kp, walk, rtol=1e-5)
+    _, _, notes = match_mesh_and_motion(mesh, as_cm, NAMES)      # given: only a warning
+    assert len(notes) == 1 and "--keypoint-units" in notes[0]
+
+
+def test_doubtful_skeletons_are_warned(walk):
+    from smf_lite.keypoint_io import check_skeleton
+
+    small = check_skeleton(walk * 0.1, NAMES, label="k")          # 13 cm: a toy?
+    assert len(small) == 1 and "0.133 m tall" in small[0] and "--keypoint-units" in small[0]
+    collapsed = walk.copy()
+    collapsed[:, NAMES.index("toe.L")] = collapsed[:, NAMES.index("ankle.L")]
+    notes = check_skeleton(collapsed, NAMES, label="k")
+    assert any("ankle.L and toe.L are at one point" in w for w in notes), notes
+    noisy = walk + np.random.default_rng(0).normal(0, 0.01, walk.shape)   # 1 cm of noise
+    assert check_skeleton(noisy, NAMES, label="k") == []
+    with pytest.raises(InputError, match="16 m|0.2 to 4 m"):
+        check_skeleton(walk * 1000, NAMES, label="k", whole_numbers=True)  # mm read as m

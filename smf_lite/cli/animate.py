@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from smf_lite.checkpoint import ASSETS, shipped_checkpoint
-from smf_lite.meshio import UNITS, UP_AXES, InputError
+from smf_lite.meshio import UNITS, UP_AXES, InputError, one_line
 
 from .common import check_output_path, load_model, warn
 
 __all__ = ["ANIMATE_EPILOG", "SAMPLE_ANNOTATION", "SAMPLE_KEYPOINTS", "SAMPLE_MESH",
-           "add_animate_arguments", "run_animate"]
+           "add_animate_arguments", "add_parser", "run_animate"]
 
 SAMPLE_MESH = ASSETS / "sample_body.obj"
 SAMPLE_KEYPOINTS = ASSETS / "sample_walk.npy"
@@ -114,6 +114,15 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
 
     if args.video is not None and (args.keypoints is not None or args.sample):
         raise InputError("--video: give either --video or --keypoints/--sample, not both")
+    if args.video is not None:
+        for flag, given in (("--annotation", args.annotation is not None),
+                            ("--keypoint-units", args.keypoint_units != "auto"),
+                            ("--keypoint-up", args.keypoint_up != "auto")):
+            if given:
+                raise InputError(f"{flag}: applies to a 3D keypoint file, not to --video "
+                                 "(its 2D keypoints are in the video's pixels)")
+    if args.preview is not None and args.no_preview:
+        raise InputError("--preview: give either --preview PNG or --no-preview, not both")
     if args.sample:
         if args.mesh or args.keypoints:
             raise InputError("--sample: give either --sample or --mesh/--keypoints, not both")
@@ -123,8 +132,8 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
         if value is None:
             raise InputError(f"{flag} is required (or --sample for the shipped mesh and "
                              "keypoints, --list-keypoints for the names)")
-    for flag, value in (("--checkpoint", args.checkpoint), ("--mesh", args.mesh),
-                        ("--keypoints", args.keypoints), ("--video", args.video),
+    for flag, value in (("--mesh", args.mesh), ("--keypoints", args.keypoints),
+                        ("--video", args.video),
                         ("--annotation", None if args.annotation == "auto" else args.annotation)):
         if value is not None and not Path(value).exists():
             raise InputError(f"{flag} {value}: no such file")
@@ -180,9 +189,11 @@ def _read_motion(args, model, mesh):
         print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
               f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe)")
         return kp, mesh, Path(args.video).name
+    read = {}
     kp, warnings = load_keypoints(args.keypoints, names=names or None,
                                   dim=model.config.keypoint_dim, units=args.keypoint_units,
-                                  up=args.keypoint_up, n_keypoints=model.config.n_keypoints)
+                                  up=args.keypoint_up, n_keypoints=model.config.n_keypoints,
+                                  info=read)
     warn(warnings)
     if args.annotation:
         if model.config.keypoint_dim != 3:
@@ -204,27 +215,33 @@ def _read_motion(args, model, mesh):
         print(f"fitted the motion to {source}: scale {fit['scale']:.3f}, "
               f"turned {fit['yaw_degrees']:.1f} deg about z")
     elif model.config.keypoint_dim == 3:
-        mesh, notes = match_mesh_and_motion(mesh, kp, names or None)
+        mesh, kp, notes = match_mesh_and_motion(
+            mesh, kp, names or None,
+            keypoint_units=read["units"] if read.get("units_detected") else None)
         warn(notes)
     return kp, mesh, Path(args.keypoints).name
 
 
-def _component_warning(mesh, binding, body_faces, path) -> str | None:
-    """One line when the body (what is left after the accessories) has several large
-    parts: SMF moves every part from the one skeleton."""
-    from smf_lite.geometry.mesh import connected_components
+def _component_warning(mesh, area_fraction: float, path) -> str | None:
+    """One line when the mesh has several large parts (each at least ``area_fraction``
+    of the largest one's area, the accessory rule): SMF moves every part from the one
+    skeleton, so a second character or a large prop goes wrong."""
+    from smf_lite.geometry.mesh import connected_components, face_areas
 
-    body = mesh.vertices[binding.body]
-    n, labels = connected_components(body_faces, len(body))
-    if n < 2:
+    V, F = mesh.vertices, mesh.faces
+    n, labels = connected_components(F, len(V))
+    area = np.bincount(labels[F[:, 0]], weights=face_areas(V, F), minlength=n)
+    large = [c for c in np.argsort(-area) if area[c] >= area_fraction * area.max()]
+    if len(large) < 2:
         return None
-    sizes = sorted(((int((labels == c).sum()), float(np.ptp(body[labels == c, 2])))
-                    for c in range(n)), reverse=True)
-    listed = "; ".join(f"{v} vertices, {h:.2f} m tall" for v, h in sizes[:4])
-    more = "; ..." if n > 4 else ""
-    return (f"--mesh {Path(path).name}: {n} large separate parts ({listed}{more}): each is moved by the one skeleton, so a second character or a large prop goes "
+    listed = "; ".join(f"{int((labels == c).sum())} vertices, {np.ptp(V[labels == c, 2]):.2f} m "
+                       f"tall, {area[c] / area.max():.0%} of the largest's area"
+                       for c in large[:4])
+    more = "; ..." if len(large) > 4 else ""
+    return (f"--mesh {Path(path).name}: {len(large)} large separate parts ({listed}{more}): "
+            "each is moved by the one skeleton, so a second character or a large prop goes "
             "wrong; keep one character per file, or bind a prop to the body with "
-            "--accessory-area above its share of the area")
+            "--accessories bind and --accessory-area above its share of the area")
 
 
 def run_animate(args):
@@ -236,15 +253,18 @@ def run_animate(args):
     from smf_lite.meshio import load_mesh
 
     if args.list_keypoints:
-        model = load_model(args.checkpoint or shipped_checkpoint())
+        model = load_model(args.checkpoint or shipped_checkpoint(
+            "smf_small_2d" if args.video else "smf_small_full"))
         names = list(model.config.keypoint_names or [])
         for i, n in enumerate(names or [f"keypoint {k}" for k in range(model.config.n_keypoints)]):
             print(f"{i:2d} {n}")
         return None
     out, png = _check_arguments(args)
     if args.checkpoint is None:
-        args.checkpoint = str(shipped_checkpoint("smf_small_2d" if args.video else "smf_small_full"))
+        name = "smf_small_2d" if args.video else "smf_small_full"
+        args.checkpoint = str(shipped_checkpoint(name))
     mesh = load_mesh(args.mesh, units=args.units, up=args.up)
+    warn(mesh.warnings)
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     model = load_model(args.checkpoint)
@@ -254,21 +274,25 @@ def run_animate(args):
                          f"shape features need at least {need} (subdivide the mesh, e.g. "
                          "trimesh `subdivide()`)")
     kp, mesh, motion_name = _read_motion(args, model, mesh)
-    warn(mesh.warnings)
     area = args.accessory_area if args.accessories == "bind" else 0.0
     binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
     if binding.parts:
         print(f"bound {len(binding.parts)} small component(s) to the body surface "
               "(--accessories solve to let SMF move them)", file=sys.stderr)
+    warn([w for w in [_component_warning(mesh, args.accessory_area or 0.1, args.mesh)] if w])
     Vb, Fb = mesh.vertices[binding.body], body_mesh(binding, mesh.faces)
-    warn([w for w in [_component_warning(mesh, binding, Fb, args.mesh)] if w])
     t0 = time.perf_counter()
     try:  # the one-time mesh preparation: validation, Laplacian eigenpairs, Poisson factor
         context, fine, info = prepare_large(model, Vb, Fb, every_face=args.every_face)
     except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
-        text = " ".join(str(exc).split())[:160]
-        raise InputError(f"--mesh {args.mesh}: SMF could not prepare this mesh ({text}); a "
-                         "closed, evenly triangulated surface is expected") from None
+        raise InputError(f"--mesh {args.mesh}: SMF could not prepare this mesh "
+                         f"({one_line(exc)}); a closed, evenly triangulated surface is "
+                         "expected") from None
+    if info.get("undecimated_faces"):
+        warn([(f"--mesh {Path(args.mesh).name}: {info['undecimated_faces']} faces in parts "
+               "with non-manifold edges could not be decimated, so f_D runs on each of them "
+               "(slow and memory-hungry on a large mesh); repair those edges to animate it "
+               "coarse-to-fine")])
     prepared = time.perf_counter() - t0
     X = animate_with_accessories(model, mesh.vertices, mesh.faces, kp, binding=binding,
                                  context=context, fine=fine)
@@ -295,7 +319,7 @@ def run_animate(args):
         flag = "--preview" if written else "--out"
         target = png if written else out
         raise InputError(f"{flag} {target}: could not write it "
-                         f"({exc.strerror or ' '.join(str(exc).split())[:100]})") from None
+                         f"({exc.strerror or one_line(exc)})") from None
     except BaseException:
         for path in written:
             path.unlink(missing_ok=True)

@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from smf_lite.meshio import InputError
+from smf_lite.meshio import InputError, one_line
 
 __all__ = ["Parser", "check_output_path", "dataset_hint", "fail", "load_dataset", "load_model",
            "warn"]
@@ -26,10 +26,9 @@ def load_model(path, flag: str = "--checkpoint"):
     try:
         return SMF.load(path)
     except Exception as exc:  # torch and our loader raise several types for foreign files
-        text = " ".join(str(exc).split())
-        text = text[:120] + "..." if len(text) > 120 else text
         raise InputError(f"{flag} {path}: not a readable smf_lite checkpoint (a file "
-                         f"written by `python -m smf_lite train` is expected; {text})") from exc
+                         f"written by `python -m smf_lite train` is expected; "
+                         f"{one_line(exc, 120)})") from exc
 
 
 def warn(lines) -> None:

@@ -154,7 +154,8 @@ def run_train(args) -> Path:
                              f"expected a per-frame checkpoint")
         if list(model.config.keypoint_names) != names:
             raise InputError(f"--start-from: {args.start_from} reads keypoints "
-                             f"{model.config.keypoint_names[:3]}...; the dataset has {names[:3]}...")
+                             f"{model.config.keypoint_names[:3]}...; the dataset has "
+                             f"{names[:3]}...")
         config = model.config
         model, third = train_correction(model, train, preset, out_dir=str(work),
                                         progress=not args.quiet, seed=args.seed)

@@ -10,13 +10,14 @@ fine one; :func:`coarse_mesh` builds that coarse mesh for any triangle mesh:
   of the face budget proportional to its area, but never below
   :data:`MIN_COMPONENT_FACES` (an eye or a button keeps a few faces; a component that
   small is kept as it is). QSlim keeps the shape (total area within 0.5% on the
-  subdivided sample body). On a flat-shaded or midpoint-subdivided mesh, though, its quadric error is zero
-  along whole planes and it can leave flat caps (a vertex on the opposite edge, quality
-  ~1e-7) whose float32 Cholesky factor fails: a component whose QSlim result has a face
-  below :data:`MIN_QUALITY` is decimated instead by shortest-edge collapse
-  (``igl.decimate``: near-uniform triangles, but fine details go first, so the coarse
-  body loses about 8% of the area of Anny's and is worse for f_D: 0.5-1 cm more L2-V
-  than QSlim on two of the ``tiny`` unseen-shape sequences, first 20 frames);
+  subdivided sample body). On a flat-shaded or midpoint-subdivided mesh, though, its
+  quadric error is zero along whole planes and it can leave flat caps (a vertex on the
+  opposite edge, quality ~1e-7) whose float32 Cholesky factor fails: a component whose
+  QSlim result has a face below :data:`MIN_QUALITY` is decimated instead by
+  shortest-edge collapse (``igl.decimate``: near-uniform triangles, but fine details go
+  first, so the coarse body loses about 8% of the area of Anny's and is worse for f_D:
+  0.5-1 cm more L2-V than QSlim on two of the ``tiny`` unseen-shape sequences, first 20
+  frames);
 * the coarse mesh is then translated so that its area-weighted centroid is the fine
   mesh's: SMF places that point (the model's ``anchor + offset``), and the fine mesh
   follows its coarse parents, so the fine mesh's own centroid lands there;
@@ -66,11 +67,14 @@ class CoarseMesh:
     vertices : (nc, 3) float64 array
     faces : (mc, 3) int64 array
     face_parent : (m,) int64 array, the coarse face of every fine face
+    undecimated_faces : int, faces of the components above their share that could not be
+        decimated (non-manifold edges) and are kept as they are
     """
 
     vertices: np.ndarray
     faces: np.ndarray
     face_parent: np.ndarray
+    undecimated_faces: int = 0
 
     @property
     def n_faces(self) -> int:
@@ -101,11 +105,11 @@ def _quality(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return 4.0 * np.sqrt(3.0) * face_areas(V, F) / np.maximum(e2, np.finfo(float).tiny)
 
 
-def _decimate(V: np.ndarray, F: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
+def _decimate(V: np.ndarray, F: np.ndarray, target: int):
     """Decimate one component to about ``target`` faces (module docstring: QSlim, or
     shortest-edge collapse where QSlim leaves a flat triangle); unused vertices dropped.
-    Falls back to the component itself if neither gives a usable mesh (e.g. non-manifold
-    edges, which both refuse)."""
+    Returns (vertices, faces, decimated): the component itself and False if neither gives
+    a usable mesh (e.g. non-manifold edges, which both refuse)."""
     import igl
 
     used = np.unique(F)
@@ -120,8 +124,8 @@ def _decimate(V: np.ndarray, F: np.ndarray, target: int) -> tuple[np.ndarray, np
             used = np.unique(G)
             remap = np.full(U.shape[0], -1, dtype=np.int64)
             remap[used] = np.arange(used.size)
-            return U[used], remap[G]
-    return Vc, Fc
+            return U[used], remap[G], True
+    return Vc, Fc, False
 
 
 def _parents(V, F, Vc, Fc) -> np.ndarray:
@@ -163,9 +167,10 @@ def coarse_mesh(vertices, faces, n_faces: int = LEARNING_FACES) -> CoarseMesh:
     Returns
     -------
     CoarseMesh
-        Coarse vertices (nc, 3) float64 (area-weighted centroid that of the fine mesh) and faces (mc, 3) int64 (each component's faces
-        contiguous, components in the fine mesh's order) and ``face_parent`` (m,) int64
-        in ``[0, mc)``. A mesh with at most ``n_faces`` faces comes back unchanged.
+        Coarse vertices (nc, 3) float64 (area-weighted centroid that of the fine mesh) and
+        faces (mc, 3) int64 (each component's faces contiguous, components in the fine
+        mesh's order) and ``face_parent`` (m,) int64 in ``[0, mc)``. A mesh with at most
+        ``n_faces`` faces comes back unchanged.
 
     Raises
     ------
@@ -184,7 +189,7 @@ def coarse_mesh(vertices, faces, n_faces: int = LEARNING_FACES) -> CoarseMesh:
     target = np.maximum(MIN_COMPONENT_FACES,
                         np.rint(n_faces * comp_area / comp_area.sum())).astype(np.int64)
     parent = np.empty(m, dtype=np.int64)
-    out_V, out_F, n_v, n_f = [], [], 0, 0
+    out_V, out_F, n_v, n_f, undecimated = [], [], 0, 0, 0
     for c in range(n_comp):
         idx = np.flatnonzero(face_label == c)
         Fi = F[idx]
@@ -195,8 +200,9 @@ def coarse_mesh(vertices, faces, n_faces: int = LEARNING_FACES) -> CoarseMesh:
             Vc, Fc = V[used], remap[Fi]
             parent[idx] = n_f + np.arange(idx.size)
         else:
-            Vc, Fc = _decimate(V, Fi, int(target[c]))
+            Vc, Fc, decimated = _decimate(V, Fi, int(target[c]))
             parent[idx] = n_f + _parents(V, Fi, Vc, Fc)
+            undecimated += 0 if decimated else int(idx.size)
         out_V.append(Vc)
         out_F.append(Fc + n_v)
         n_v += Vc.shape[0]
@@ -204,4 +210,4 @@ def coarse_mesh(vertices, faces, n_faces: int = LEARNING_FACES) -> CoarseMesh:
     Vc, Fc = np.concatenate(out_V), np.concatenate(out_F)
     ac = face_areas(Vc, Fc)
     shift = (area @ V[F].mean(1)) / area.sum() - (ac @ Vc[Fc].mean(1)) / ac.sum()
-    return CoarseMesh(Vc + shift, Fc, parent)
+    return CoarseMesh(Vc + shift, Fc, parent, undecimated)

@@ -118,7 +118,7 @@ class FineMesh:
         S = sp.csr_matrix((np.ones(3 * mf), (np.arange(3 * mf),
                                               (3 * parent[:, None] + np.arange(3)).ravel())),
                           shape=(3 * mf, 3 * m))
-        rhs = (solver._GtM @ S).tocsr()                                       # (nf, 3m)
+        rhs = (solver.GtM @ S).tocsr()                                       # (nf, 3m)
         C = solver.n_components
         label = solver.component_labels[Ff[:, 0]]                             # (mf,)
         rows3 = np.repeat(label, 3)

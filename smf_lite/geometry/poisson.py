@@ -177,12 +177,13 @@ class PoissonSolver:
         self.G = gradient_operator(V, F)  # (3m, n)
         self.areas = face_areas(V, F)  # (m,)
         self.L = laplacian(V, F, self.G)  # (n, n)
-        self._GtM = (self.G.T @ sp.diags(np.repeat(self.areas, 3))).tocsr()  # (n, 3m)
+        # G^T M (n, 3m): the right-hand side of the solve is GtM @ J, J stacked per face
+        self.GtM = (self.G.T @ sp.diags(np.repeat(self.areas, 3))).tocsr()
         # The same map on flat layouts, so that no frame-sized array is ever transposed:
         # K[(v,i), (f,i,j)] = (G^T M)[v, (f,j)], so that for J of shape (B,m,3,3) viewed
         # as (B, 9m), the right-hand side is  J.view(B, 9m) @ K^T  of shape (B, 3n), i.e.
         # (B, n, 3), and the backward map is  g.view(B, 3n) @ K  of shape (B, 9m).
-        self._K = _expand_coordinates(self._GtM)  # (3n, 9m) csr
+        self._K = _expand_coordinates(self.GtM)  # (3n, 9m) csr
         self._KT = self._K.T.tocsr()  # (9m, 3n) csr
         # Pin weight: the typical diagonal entry, so pinning does not worsen conditioning.
         self.pin_weight = float(self.L.diagonal().mean())
