@@ -39,9 +39,8 @@ from smf_lite.meshio import (
     UP_AXES,
     InputError,
     LoadedMesh,
-    detect_units,
-    implausible_units,
     one_line,
+    resolve_units,
     up_rotation,
 )
 
@@ -221,23 +220,8 @@ def _to_model_frame(arr, names, units, up, label, units_flag, up_flag):
     R = up_rotation(up_used)
     arr = arr @ R.T
     height = float(np.ptp(arr[0, :, 2]))
-    detected = detect_units(height)
-    if units == "auto":
-        units_used = detected
-        if units_used == "cm":
-            warnings.append(f"{label}: keypoints {height:.4g} units tall, taken as cm "
-                            f"({height * UNITS['cm']:.2f} m); pass {units_flag} in if inches "
-                            f"({height * UNITS['in']:.2f} m), {units_flag} m if metres")
-        elif units_used != "m":
-            warnings.append(f"{label}: keypoints {height:.4g} units tall, taken as "
-                            f"{units_used} ({height * UNITS[units_used]:.2f} m); pass "
-                            f"{units_flag} m to keep them")
-    else:
-        units_used = units
-        clash = implausible_units(height, units, detected)
-        if clash:
-            warnings.append(f"{label}: {units_flag} {units} as given, but the keypoints are "
-                            f"{clash}")
+    units_used, notes = resolve_units(height, units, label, units_flag, noun="the skeleton")
+    warnings += notes
     return arr * UNITS[units_used], warnings, units_used
 
 

@@ -51,6 +51,7 @@ __all__ = [
     "load_mesh",
     "one_line",
     "read_mesh_file",
+    "resolve_units",
     "up_rotation",
 ]
 
@@ -86,6 +87,32 @@ def implausible_units(height: float, units: str, detected: str):
         return (f"{height:.4g} units tall: {given:.3g} m in {units} as given, {guess:.3g} m "
                 f"in {detected} as detected")
     return None
+
+
+def resolve_units(height: float, units: str, label: str, flag: str, noun: str = "it"):
+    """The unit of a file whose character (``noun``) is ``height`` file units tall:
+    ``units`` as given, with a warning when that makes it implausible and the detected
+    unit would not (:func:`implausible_units`), or for ``"auto"`` the detected unit
+    (:func:`detect_units`), with a warning that says what was guessed and which values
+    of ``flag`` override it. Returns (unit, warnings)."""
+    detected = detect_units(height)
+    if units != "auto":
+        clash = implausible_units(height, units, detected)
+        return units, ([f"{label}: {flag} {units} as given, but {noun} is {clash}"]
+                       if clash else [])
+    if detected == "cm":
+        note = (f"{label}: {height:.4g}{UNITS_GUESS}cm ({height * UNITS['cm']:.2f} m); pass "
+                f"{flag} in if inches ({height * UNITS['in']:.2f} m), {flag} m if metres")
+    elif detected != "m":
+        note = (f"{label}: {height:.4g}{UNITS_GUESS}{detected} "
+                f"({height * UNITS[detected]:.2f} m); pass {flag} m if it really is "
+                f"{height:.4g} m tall")
+    elif height < 0.05:
+        note = (f"{label}: only {height:.3g} units tall; if these are not metres pass "
+                f"{flag} (cm or mm)")
+    else:
+        return detected, []
+    return detected, [note]
 
 
 def up_rotation(up: str) -> np.ndarray:
@@ -461,26 +488,8 @@ def load_mesh(path, *, units: str = "auto", up: str = "auto", name: str = "--mes
                             f"(detected: {tallest}-up); as given the character lies down")
     R = up_rotation(up_used)
     height = float(np.abs(R @ extent)[2])
-    detected = detect_units(height)
-    if units == "auto":
-        units_used = detected
-        if units_used == "cm":
-            warnings.append(f"{name} {path.name}: {height:.4g}{UNITS_GUESS}cm "
-                            f"({height * UNITS['cm']:.2f} m); pass --units in if inches "
-                            f"({height * UNITS['in']:.2f} m), --units m if metres")
-        elif units_used != "m":
-            warnings.append(f"{name} {path.name}: {height:.4g}{UNITS_GUESS}"
-                            f"{units_used} ({height * UNITS[units_used]:.2f} m); pass "
-                            f"--units m if it really is {height:.4g} m tall")
-        elif height < 0.05:
-            warnings.append(f"{name} {path.name}: only {height:.3g} units tall; if these "
-                            "are not metres pass --units (cm or mm)")
-    else:
-        units_used = units
-        clash = implausible_units(height, units, detected)
-        if clash:
-            warnings.append(f"{name} {path.name}: --units {units} as given, but it is "
-                            f"{clash}")
+    units_used, notes = resolve_units(height, units, f"{name} {path.name}", "--units")
+    warnings += notes
     scale = UNITS[units_used]
     if report.changed:
         warnings.append(f"{name} {path.name}: {report.summary()}")
