@@ -32,7 +32,8 @@ import numpy as np
 
 from data_tools import deepmimic
 from data_tools.motion import Motion
-from data_tools.rig import AnnyRig, matrix_to_rotvec, rotation_between, rotvec_to_matrix
+from data_tools.rig import AnnyRig, matrix_to_rotvec, rotvec_to_matrix
+from smf_lite.geometry.rotations import smallest_rotation
 
 # Columns: DeepMimic's x (forward), y (up), z (right) written in Anny's frame.
 DEEPMIMIC_TO_ANNY = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
@@ -85,7 +86,7 @@ def rest_alignment(rig: AnnyRig, config: RetargetConfig | None = None) -> dict:
             A_parent = np.eye(3)
             for _, bones, end, target in (upper, lower):
                 u = rig.heads[rig.index(end)] - rig.heads[rig.index(bones[0])]
-                A = rotation_between(A_parent @ u, target) @ A_parent
+                A = smallest_rotation(A_parent @ u, target) @ A_parent
                 for b in bones:
                     align[b] = A
                 A_parent = A

@@ -168,28 +168,6 @@ def posed_heads(rig: AnnyRig, rotations: np.ndarray, root_translation: np.ndarra
     return x
 
 
-def rotation_between(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Smallest rotation taking direction ``u`` to direction ``v`` (both (3,), any length).
-
-    Returns
-    -------
-    (3, 3) array
-    """
-    from scipy.spatial.transform import Rotation
-
-    u = u / np.linalg.norm(u)
-    v = v / np.linalg.norm(v)
-    axis = np.cross(u, v)
-    s, c = np.linalg.norm(axis), float(np.dot(u, v))
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        other = np.eye(3)[np.argmin(np.abs(u))]
-        axis = np.cross(u, other)
-        return Rotation.from_rotvec(np.pi * axis / np.linalg.norm(axis)).as_matrix()
-    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
-
-
 def rotvec_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     """Rotation vectors (..., 3) (axis times angle, radians) to matrices (..., 3, 3)."""
     from scipy.spatial.transform import Rotation

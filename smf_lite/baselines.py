@@ -61,6 +61,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from smf_lite.geometry.rotations import axis_angle_matrix, smallest_rotation, unit
 from smf_lite.models.kinetic_codes import frame_rotations
 
 __all__ = [
@@ -177,34 +178,6 @@ def _check(x: np.ndarray, name: str, shape: str, ok: bool) -> None:
         raise ValueError(f"`{name}` should have shape {shape}, got {tuple(x.shape)}")
     if not np.isfinite(x).all():
         raise ValueError(f"`{name}` contains NaN or inf ({int((~np.isfinite(x)).sum())} values)")
-
-
-def _unit(v: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), eps)
-
-
-def _axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rodrigues: (..., 3) unit axes, (...) angles -> (..., 3, 3) rotations."""
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
-    c, s = np.cos(angle), np.sin(angle)
-    C = 1.0 - c
-    R = np.empty(axis.shape[:-1] + (3, 3))
-    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = c + x * x * C, x * y * C - z * s, x * z * C + y * s
-    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = y * x * C + z * s, c + y * y * C, y * z * C - x * s
-    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = z * x * C - y * s, z * y * C + x * s, c + z * z * C
-    return R
-
-
-def _swing(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Smallest rotations taking unit vectors u to unit vectors v, (..., 3) -> (..., 3, 3)."""
-    u, v = np.broadcast_arrays(u, v)
-    axis = np.cross(u, v)
-    s = np.linalg.norm(axis, axis=-1)
-    c = np.clip((u * v).sum(-1), -1.0, 1.0)
-    # opposite directions: turn by pi about any axis perpendicular to u
-    other = np.where(np.abs(u[..., :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
-    axis = np.where((s < 1e-9)[..., None], np.cross(u, other), axis)
-    return _axis_angle(_unit(axis), np.arctan2(s, c))
 
 
 def _perpendicular(v: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -406,9 +379,9 @@ class KeypointRig:
         P = self._keypoints(keypoints, "keypoints", frames=True)
         cfg = self.config
         T, B = P.shape[0], len(self.bones)
-        u0 = _unit(P0[self._tail] - P0[self._head])                  # (B, 3) rest directions
-        u = _unit(P[:, self._tail] - P[:, self._head])               # (T, B, 3) posed
-        swing = _swing(u0[None], u)                                  # (T, B, 3, 3)
+        u0 = unit(P0[self._tail] - P0[self._head])                  # (B, 3) rest directions
+        u = unit(P[:, self._tail] - P[:, self._head])               # (T, B, 3) posed
+        swing = smallest_rotation(u0[None], u)                                  # (T, B, 3, 3)
         if not cfg.twist:
             return swing
         R = np.empty((T, B, 3, 3))
@@ -424,8 +397,8 @@ class KeypointRig:
             r0 = np.cross(u0[b], [1.0, 0, 0] if abs(u0[b, 0]) < 0.9 else [0, 1.0, 0])  # across
             # the parent's rotation, then the smallest turn onto this bone's direction: it
             # maps u0 onto u, so it keeps r0's component across the bone whatever the pose
-            follow = _swing(np.einsum("tij,j->ti", parent, u0[b]), axis) @ parent
-            target = _unit(_perpendicular(np.einsum("tij,j->ti", follow, r0), axis))
+            follow = smallest_rotation(np.einsum("tij,j->ti", parent, u0[b]), axis) @ parent
+            target = unit(_perpendicular(np.einsum("tij,j->ti", follow, r0), axis))
             for i, j in reversed(pairs):
                 q0 = P0[j] - P0[i]                                           # (3,) rest
                 q = P[:, j] - P[:, i]                                        # (T, 3) posed
@@ -437,12 +410,12 @@ class KeypointRig:
                 # where this reference is trusted, the rest vector r0 should turn with it:
                 # its swung image is turned by the angle that takes q0's swung image to q
                 swung = _perpendicular(np.einsum("tij,j->ti", S, q0), axis)
-                turn = _signed_angle(_unit(swung), _unit(want), axis)
-                guess = _unit(_perpendicular(np.einsum("tij,j->ti", _axis_angle(axis, turn) @ S,
+                turn = _signed_angle(unit(swung), unit(want), axis)
+                guess = unit(_perpendicular(np.einsum("tij,j->ti", axis_angle_matrix(axis, turn) @ S,
                                                        r0), axis))
-                target = _unit(trust[:, None] * guess + (1 - trust[:, None]) * target)
-            have = _unit(_perpendicular(np.einsum("tij,j->ti", S, r0), axis))  # swung rest ref
-            R[:, b] = _axis_angle(axis, _signed_angle(have, target, axis)) @ S
+                target = unit(trust[:, None] * guess + (1 - trust[:, None]) * target)
+            have = unit(_perpendicular(np.einsum("tij,j->ti", S, r0), axis))  # swung rest ref
+            R[:, b] = axis_angle_matrix(axis, _signed_angle(have, target, axis)) @ S
         return R
 
     def pose(self, binding: RigBinding, keypoints) -> np.ndarray:

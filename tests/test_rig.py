@@ -1,4 +1,4 @@
-"""Rig maths on a synthetic 4-bone chain: local/world round trip, FK, smallest rotations."""
+"""Rig maths on a synthetic 4-bone chain: local/world round trip, FK."""
 
 import numpy as np
 import pytest
@@ -6,9 +6,7 @@ import pytest
 from data_tools.rig import (
     AnnyRig,
     local_from_world,
-    matrix_to_rotvec,
     posed_heads,
-    rotation_between,
     rotvec_to_matrix,
     world_from_local,
 )
@@ -44,20 +42,6 @@ def test_posed_heads_rotates_children_about_the_parent_head():
     np.testing.assert_allclose(x[0, 3], [0, 1.0, 1.5], atol=1e-12)  # (1, 0) -> (0, 1)
     identity = np.broadcast_to(np.eye(3), (2, 4, 3, 3))
     np.testing.assert_allclose(posed_heads(rig, identity, np.zeros((2, 3)))[1], rig.heads)
-
-
-def test_rotation_between_including_opposite_directions():
-    rng = np.random.default_rng(1)
-    for u, v in [rng.normal(size=(2, 3)) for _ in range(5)] + [
-        (np.array([0, 0, 1.0]), np.array([0, 0, -3.0])),
-        (np.array([1.0, 2, 3]), np.array([2.0, 4, 6])),
-    ]:
-        R = rotation_between(u, v)
-        np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
-        np.testing.assert_allclose(R @ (u / np.linalg.norm(u)), v / np.linalg.norm(v), atol=1e-12)
-        # Smallest: the rotation angle is the angle between the directions.
-        cos = u @ v / np.linalg.norm(u) / np.linalg.norm(v)
-        assert np.isclose(np.linalg.norm(matrix_to_rotvec(R)), np.arccos(np.clip(cos, -1, 1)))
 
 
 def test_unknown_bone_label_is_named():
