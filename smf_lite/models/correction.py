@@ -97,6 +97,8 @@ from torchdiffeq import odeint
 
 from smf_lite.geometry.frames import nearest_rotation
 
+from .encoding import fourier_features, octave_frequencies
+
 __all__ = [
     "DRIVE_SCALE",
     "SPRING_BANK",
@@ -285,10 +287,7 @@ def time_encoding(t: torch.Tensor, n_features: int) -> torch.Tensor:
     -------
     (..., F) tensor, [sin(pi 2^j t), cos(pi 2^j t)] for all j.
     """
-    half = n_features // 2
-    freqs = math.pi * 2.0 ** torch.arange(half, dtype=t.dtype, device=t.device)
-    angles = t[..., None] * freqs  # (..., F/2)
-    return torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1)
+    return fourier_features(t[..., None], octave_frequencies(n_features // 2, t.dtype, t.device))
 
 
 DRIVE_SCALE = 100.0

@@ -74,6 +74,8 @@ from smf_lite.geometry import PoissonSolver
 from smf_lite.geometry.features import face_features_checked
 from smf_lite.geometry.mesh import face_areas
 
+from .encoding import fourier_features, octave_frequencies
+
 __all__ = [
     "DeformationConfig",
     "DeformationNet",
@@ -353,9 +355,7 @@ class DeformationNet(nn.Module):
         parts = [J0.flatten(-2), per_face]
         L = self.config.centroid_frequencies
         if L > 0:  # C and Fourier features of the centroid: sharp detail for a small MLP
-            freq = (2.0 ** torch.arange(L, dtype=C.dtype, device=C.device)) * torch.pi
-            x = C[:, :3, None] * freq                                # (m, 3, L)
-            parts += [C, torch.sin(x).flatten(1), torch.cos(x).flatten(1)]
+            parts += [C, fourier_features(C[:, :3], octave_frequencies(L, C.dtype, C.device))]
         a = torch.cat(parts, dim=-1)                                 # (m, face_dim)
         A = None
         if self.config.keypoint_heads:

@@ -57,6 +57,8 @@ from torch import nn
 
 from smf_lite.geometry.rotations import kabsch
 
+from .encoding import fourier_features, geometric_frequencies
+
 __all__ = [
     "KineticAutoencoder",
     "KineticCodeConfig",
@@ -235,13 +237,8 @@ def sinusoidal_encoding(positions: torch.Tensor, dim: int, period: float = 10000
     """
     positions = positions.to(torch.get_default_dtype()) if not positions.is_floating_point() \
         else positions
-    half = dim // 2
-    freq = torch.exp(
-        -math.log(period) * torch.arange(half, dtype=positions.dtype, device=positions.device)
-        / max(half, 1)
-    )                                                       # (dim/2,)
-    angles = positions.unsqueeze(-1) * freq                 # (..., T, dim/2)
-    enc = torch.cat([torch.sin(angles), torch.cos(angles)], dim=-1)
+    freq = geometric_frequencies(dim // 2, period, positions.dtype, positions.device)
+    enc = fourier_features(positions.unsqueeze(-1), freq)   # (..., T, 2 (dim // 2))
     if dim % 2:
         enc = torch.cat([enc, torch.zeros_like(enc[..., :1])], dim=-1)
     return enc
