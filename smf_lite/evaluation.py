@@ -52,6 +52,7 @@ from smf_lite.results import (
     quality_table,
     save_results,
 )
+from smf_lite.units import CM_PER_M
 
 __all__ = [
     "add_evaluate_arguments",
@@ -66,7 +67,7 @@ __all__ = [
     "sequence_metrics",
 ]
 
-SCALE = 100.0  # the data are in metres: L2-V and L2-dV are reported in centimetres
+SCALE = CM_PER_M  # the data are in metres: L2-V and L2-dV are reported in centimetres
 FOOT_KEYPOINTS = ("toe.L", "heel.L", "toe.R", "heel.R")  # the foot points of foot sliding
 
 

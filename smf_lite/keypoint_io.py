@@ -35,7 +35,6 @@ import numpy as np
 from smf_lite.baselines import HUMANOID_BONES
 from smf_lite.meshio import (
     PLAUSIBLE_HEIGHT,
-    UNITS,
     UP_AXES,
     InputError,
     LoadedMesh,
@@ -43,6 +42,7 @@ from smf_lite.meshio import (
     resolve_units,
     up_rotation,
 )
+from smf_lite.units import CM_PER_M, UNITS
 
 __all__ = ["ANNOTATION_FORMAT", "HEIGHT_CHAIN", "check_skeleton", "fit_motion_to_rest",
            "load_annotation", "load_keypoints", "match_mesh_and_motion", "save_annotation",
@@ -277,7 +277,7 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
     t = int(np.argmin(spread))
     if spread[t] <= COLLAPSED * max(float(np.median(spread)), 1e-6 * np.abs(X).max(), 1e-12):
         raise InputError(f"{label}: frame {t}'s {X.shape[1]} keypoints all lie within "
-                         f"{spread[t] * 100:.2g} cm of one point; a skeleton is expected "
+                         f"{spread[t] * CM_PER_M:.2g} cm of one point; a skeleton is expected "
                          "(were they written before being filled in?)")
     if height < lo / 4:
         raise InputError(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
@@ -298,8 +298,8 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
             warnings.append(f"{label}: {a} and {b} are at one point in most frames (a "
                             "collapsed joint); check how the keypoints were made")
         elif change[t] > max(BONE_CHANGE[0] * median, BONE_CHANGE[1]):
-            warnings.append(f"{label}: bone {a}-{b} is {L[t] * 100:.3g} cm long at frame "
-                            f"{t} and {median * 100:.3g} cm in most frames: a mislabelled or "
+            warnings.append(f"{label}: bone {a}-{b} is {L[t] * CM_PER_M:.3g} cm long at frame "
+                            f"{t} and {median * CM_PER_M:.3g} cm in most frames: a mislabelled or "
                             "jumping keypoint? (smoothing the keypoints or fixing that frame "
                             "helps)")
             break

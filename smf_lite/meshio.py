@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from smf_lite.units import UNITS
+
 __all__ = [
     "MESH_SUFFIXES",
     "PLAUSIBLE_HEIGHT",
@@ -58,8 +60,6 @@ __all__ = [
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 """File types :func:`load_mesh` reads (through trimesh)."""
 
-UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
-"""Length units and their size in metres."""
 
 UNITS_GUESS = " units tall, taken as "
 """The words of :func:`load_mesh`'s units guess, which :meth:`LoadedMesh.with_units`

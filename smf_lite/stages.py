@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from smf_lite.trainer import Trainer, TrainerConfig
+from smf_lite.units import CM_PER_M
 
 if TYPE_CHECKING:
     from smf_lite.models.deformation import MeshContext
@@ -381,7 +382,7 @@ def dynamic_part_loss(model, p, start: int, stop: int, face_term,
     return loss, logs
 
 
-DYNAMIC_LOSS_SCALE = 100.0
+DYNAMIC_LOSS_SCALE = CM_PER_M
 """Stage 3 on the dynamic part measures it in centimetres (see :func:`dynamic_part_loss`)."""
 
 DYNAMIC_JACOBIAN_WEIGHT = 0.0

@@ -45,6 +45,8 @@ from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
+from smf_lite.units import CM_PER_M
+
 __all__ = [
     "VIEW_MODES",
     "default_camera",
@@ -821,7 +823,7 @@ def switch_panel(results: Mapping, predictions: Mapping, faces, ground_truth, *,
         if missing:
             raise ValueError(f"`results['methods'][{name!r}]['mean']` lacks {missing}")
     by_switches = _method_switches()
-    error_cm = {name: 100.0 * np.linalg.norm(X - gt, axis=-1) for name, X in preds.items()}
+    error_cm = {name: CM_PER_M * np.linalg.norm(X - gt, axis=-1) for name, X in preds.items()}
     top = max(float(np.percentile(e, 99)) for e in error_cm.values())
     render_kwargs.setdefault("clim", (0.0, top if top > 0 else 1.0))
     render_kwargs.setdefault("title", "error (cm)")

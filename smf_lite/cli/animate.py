@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from smf_lite.checkpoint import ASSETS, shipped_checkpoint
-from smf_lite.meshio import UNITS, UP_AXES, InputError, one_line
+from smf_lite.meshio import UP_AXES, InputError, one_line
+from smf_lite.units import UNITS
 
 from .common import check_output_path, load_model, warn
 

@@ -96,6 +96,7 @@ from torch import nn
 from torchdiffeq import odeint
 
 from smf_lite.geometry.frames import nearest_rotation
+from smf_lite.units import CM_PER_M
 
 from .encoding import fourier_features, octave_frequencies
 
@@ -290,7 +291,7 @@ def time_encoding(t: torch.Tensor, n_features: int) -> torch.Tensor:
     return fourier_features(t[..., None], octave_frequencies(n_features // 2, t.dtype, t.device))
 
 
-DRIVE_SCALE = 100.0
+DRIVE_SCALE = CM_PER_M
 """Metres per frame^2 -> the units of the drive: cm per frame^2 (at 30 frames/s,
 1 cm/frame^2 = 9 m/s^2, about one g), so a landing reads about 1."""
 

@@ -56,6 +56,7 @@ import torch
 from torch import nn
 
 from smf_lite.geometry.rotations import kabsch
+from smf_lite.units import CM_PER_M
 
 from .encoding import fourier_features, geometric_frequencies
 
@@ -575,7 +576,7 @@ def reconstruction_error(model: KineticAutoencoder, keypoints) -> float:
 
 
 def reconstruction_table(model: KineticAutoencoder, sequences, keypoint_attr: str = "keypoints",
-                         scale: float = 100.0) -> dict:
+                         scale: float = CM_PER_M) -> dict:
     """Mean :func:`reconstruction_error` per motion category (paper Table 3).
 
     ``sequences`` are duck-typed (``category`` or ``motion``, and ``keypoint_attr``).
