@@ -28,7 +28,15 @@ from smf_lite.geometry.mesh import connected_components, face_areas
 from smf_lite.geometry.rotations import kabsch
 
 __all__ = ["Binding", "animate_with_accessories", "apply_binding", "bind_accessories",
-           "body_mesh", "rigid_motions", "split_components"]
+           "body_mesh", "component_areas", "rigid_motions", "split_components"]
+
+
+def component_areas(V, F):
+    """The connected component of every vertex, (n,) int64, and every component's surface
+    area, (C,) float64, of a mesh (V (n, 3), F (m, 3))."""
+    V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+    C, labels = connected_components(F, len(V))
+    return labels, np.bincount(labels[F[:, 0]], weights=face_areas(V, F), minlength=C)
 
 
 def split_components(V, F, max_area_fraction: float = 0.1):
@@ -47,11 +55,9 @@ def split_components(V, F, max_area_fraction: float = 0.1):
     labels : (n,) int64 array, the component of each vertex
     accessory : (C,) bool array, True for the components that are accessories
     """
-    V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
     if not (0.0 <= max_area_fraction < 1.0):
         raise ValueError(f"max_area_fraction should be in [0, 1), got {max_area_fraction!r}")
-    C, labels = connected_components(F, len(V))
-    area = np.bincount(labels[F[:, 0]], weights=face_areas(V, F), minlength=C)
+    labels, area = component_areas(V, F)
     return labels, area < max_area_fraction * area.max()
 
 

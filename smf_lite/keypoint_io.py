@@ -15,8 +15,8 @@ about, with the fix (:func:`check_skeleton`): whole numbers read as metres (keyp
 truncated to integers), all keypoints of a frame at one point, a skeleton a few
 centimetres or tens of metres tall, bones that change length from frame to frame.
 :func:`match_mesh_and_motion` then checks that the skeleton fits the character: their
-heights must agree, and where the mesh's units were guessed this picks them (inches
-against centimetres).
+heights must agree, and where a unit (the mesh's or the keypoints') was guessed this
+picks it (inches against centimetres).
 
 An annotation (``animate --annotation``) places the K keypoints on a character's rest
 mesh: ``{"format": "smf_lite.annotation/1", "n_faces": M, "keypoints": {name: {"faces":
@@ -242,12 +242,18 @@ motion capture stays within 7%; 1 cm of noise on each coordinate moves a bone's 
 by up to about 5 cm over a clip)."""
 
 
+def _has_height_chain(names) -> bool:
+    """Whether a keypoint layout names every bone of :data:`HEIGHT_CHAIN`."""
+    names = list(names or [])
+    return all(a in names and b in names for a, b in HEIGHT_CHAIN)
+
+
 def skeleton_height(keypoints, names=None) -> float:
     """A (T, K, 3) motion's standing height in its units: the median summed length of
     :data:`HEIGHT_CHAIN` when the layout has those names, else frame 0's vertical extent."""
     X = np.asarray(keypoints, dtype=np.float64)
     names = list(names) if names is not None else []
-    if all(a in names and b in names for a, b in HEIGHT_CHAIN):
+    if _has_height_chain(names):
         lengths = [np.linalg.norm(X[:, names.index(a)] - X[:, names.index(b)], axis=-1)
                    for a, b in HEIGHT_CHAIN]
         return float(np.median(np.sum(lengths, axis=0)))
@@ -264,10 +270,11 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
     X = np.asarray(keypoints, dtype=np.float64)
     lo, hi = PLAUSIBLE_HEIGHT
     height = skeleton_height(X, names)
+    wrong_size = (f"{label}: the skeleton is {height:.3g} m tall as read in {units}; a "
+                  f"character of {lo:g} to {hi:g} m is expected: pass {units_flag} with the "
+                  "file's unit (m, cm, mm, in)")
     if height > hi * 4:  # a unit read as too large comes first: whole millimetres, say
-        raise InputError(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
-                         f"a character of {lo:g} to {hi:g} m is expected: pass "
-                         f"{units_flag} with the file's unit (m, cm, mm, in)")
+        raise InputError(wrong_size)
     if whole_numbers and units == "m":
         raise InputError(f"{label}: every value is a whole number of metres (e.g. "
                          f"{X[0, 0].round(3).tolist()}): the keypoints look truncated to "
@@ -280,9 +287,7 @@ def check_skeleton(keypoints, names=None, *, label: str = "keypoints", units: st
                          f"{spread[t] * CM_PER_M:.2g} cm of one point; a skeleton is expected "
                          "(were they written before being filled in?)")
     if height < lo / 4:
-        raise InputError(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
-                         f"a character of {lo:g} to {hi:g} m is expected: pass "
-                         f"{units_flag} with the file's unit (m, cm, mm, in)")
+        raise InputError(wrong_size)
     warnings = []
     if not (lo <= height <= hi):
         warnings.append(f"{label}: the skeleton is {height:.3g} m tall as read in {units}; "
@@ -335,7 +340,7 @@ def match_mesh_and_motion(mesh: LoadedMesh, keypoints, names=None, *,
     :data:`HEIGHT_RATIO`'s bounds.
     """
     keypoints = np.asarray(keypoints)
-    if not all(a in (names or []) and b in names for a, b in HEIGHT_CHAIN):
+    if not _has_height_chain(names):
         return mesh, keypoints, []  # not a humanoid layout: no standing height to compare
     kp_height = skeleton_height(keypoints, names)
     mesh_height = float(np.ptp(mesh.vertices[:, 2]))

@@ -227,11 +227,10 @@ def _component_warning(mesh, area_fraction: float, path) -> str | None:
     """One line when the mesh has several large parts (each at least ``area_fraction``
     of the largest one's area, the accessory rule): SMF moves every part from the one
     skeleton, so a second character or a large prop goes wrong."""
-    from smf_lite.geometry.mesh import connected_components, face_areas
+    from smf_lite.accessories import component_areas
 
-    V, F = mesh.vertices, mesh.faces
-    n, labels = connected_components(F, len(V))
-    area = np.bincount(labels[F[:, 0]], weights=face_areas(V, F), minlength=n)
+    V = mesh.vertices
+    labels, area = component_areas(V, mesh.faces)
     large = [c for c in np.argsort(-area) if area[c] >= area_fraction * area.max()]
     if len(large) < 2:
         return None

@@ -114,9 +114,9 @@ class FineMesh:
         coarse_c = Vc[Fc].mean(1)
         lever = fine_c - coarse_c[parent]                                     # (mf, 3)
         area = face_areas(Vf, Ff)                                             # (mf,)
+        parent_columns = (3 * parent[:, None] + np.arange(3)).ravel()        # (3 mf,)
         # S: fine gradient column (f, j) -> coarse column (parent[f], j)
-        S = sp.csr_matrix((np.ones(3 * mf), (np.arange(3 * mf),
-                                              (3 * parent[:, None] + np.arange(3)).ravel())),
+        S = sp.csr_matrix((np.ones(3 * mf), (np.arange(3 * mf), parent_columns)),
                           shape=(3 * mf, 3 * m))
         rhs = (solver.GtM @ S).tocsr()                                       # (nf, 3m)
         C = solver.n_components
@@ -128,8 +128,7 @@ class FineMesh:
             return sp.csr_matrix((vals, (rows3, cols)), shape=(C, width))
 
         place_coarse = op(Fc[parent].ravel(), third, nc)
-        place_jacobian = op((3 * parent[:, None] + np.arange(3)).ravel(),
-                            (area[:, None] * lever).ravel(), 3 * m)
+        place_jacobian = op(parent_columns, (area[:, None] * lever).ravel(), 3 * m)
         place_fine = op(Ff.ravel(), third, nf)
         return cls(
             solver=solver,
