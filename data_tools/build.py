@@ -396,14 +396,20 @@ def build(preset="tiny", out=None, stop_after: int | None = None, progress: bool
         built.append(spec.id)
     bar.close()
     remaining = len(todo) - len(built)
-    if remaining == 0:
-        _remove_stale(out, specs)
     seconds = time.perf_counter() - t0
     status = "complete" if remaining == 0 else "building"
     manifest_path = out / MANIFEST
-    previous = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-    if built or previous.get("status") != status:
-        write_json_atomic(manifest_path, _manifest(preset, specs, status, seconds))
+    try:
+        previous = json.loads(manifest_path.read_text())
+    except (OSError, ValueError):
+        previous = {}
+    planned = json.loads(json.dumps(_manifest(preset, specs, status, seconds)))
+    # the manifest must list this plan even when every file was already there: a folder
+    # shared by two code versions holds both plans' files, and maybe the other's manifest
+    if built or any(previous.get(k) != v for k, v in planned.items() if k != "build_seconds"):
+        write_json_atomic(manifest_path, planned)
+    if remaining == 0:
+        _remove_stale(out, specs)  # after the manifest: it never lists a deleted file
     return BuildReport(out=out, built=built, skipped=skipped, remaining=remaining,
                        seconds=seconds)
 

@@ -1,4 +1,5 @@
 """Building a micro preset: manifest, atomic files, resuming an interrupted build."""
+import dataclasses
 import json
 import os
 
@@ -169,3 +170,24 @@ def test_cached_long_sequence_is_posed_once_and_read_back(tmp_path, capsys):
     assert first.vertices.shape[0] == 40 and first.keypoints.shape[:2] == (40, 23)
     np.testing.assert_array_equal(first.vertices, again.vertices)
     assert again.motion == first.motion and again.body == first.body
+
+
+def test_a_folder_shared_by_two_plans_always_lists_the_files_it_has(tmp_path):
+    """Two code versions building into one folder (a shared cache): each build's
+    manifest lists its own plan, even when all its files were already there, and the
+    other plan's files, once an hour old, are deleted only after that manifest is written."""
+    other = dataclasses.replace(MICRO, n_frames=10)
+    assert {s.id for s in plan_sequences(other)}.isdisjoint(s.id for s in plan_sequences(MICRO))
+    Bd.build(MICRO, out=tmp_path, progress=False)
+    Bd.build(other, out=tmp_path, progress=False)
+    hours_ago = os.stat(tmp_path / Bd.MANIFEST).st_mtime - 7200
+    for path in (tmp_path / "sequences").glob("*.npz"):
+        os.utime(path, (hours_ago, hours_ago))
+    again = Bd.build(MICRO, out=tmp_path, progress=False)
+    assert again.built == []  # its files were all there
+    manifest = json.loads((tmp_path / Bd.MANIFEST).read_text())
+    assert manifest["sequences"] == [Bd.sequence_entry(s) for s in plan_sequences(MICRO)]
+    for s in load_dataset(tmp_path):
+        assert s.vertices.shape[0] == s.n_frames
+    kept = {p.name for p in (tmp_path / "sequences").glob("*.npz")}
+    assert kept == {os.path.basename(s.file) for s in plan_sequences(MICRO)}
