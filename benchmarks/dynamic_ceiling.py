@@ -54,7 +54,7 @@ sys.path.insert(0, str(ROOT))
 
 from smf_lite.geometry import moving_face_frames
 from smf_lite.io import atomic_write_text
-from smf_lite.models.correction import DRIVE_SCALE, SPRING_BANK, bank_response, local_drive
+from smf_lite.models.springs import DRIVE_SCALE, SPRING_BANK, bank_response, local_drive
 
 SOURCES = (("skinned", "world"), ("skinned", "local"), ("f_D", "world"), ("f_D", "local"),
            ("keypoints", "world"), ("keypoints", "local"))

@@ -40,6 +40,7 @@ sys.path.insert(0, str(ROOT))
 
 from smf_lite import metrics
 from smf_lite.ablations import ablation_config
+from smf_lite.geometry import FineMesh
 from smf_lite.models import SMF, SMFConfig
 
 
@@ -63,12 +64,11 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
     J, offsets = model.posed_jacobians(ctx, motion)
     out["f_D"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    anchor = model.anchor(ctx, motion)
-    if model.correction is not None:
-        J = model.correct(ctx, J, anchor, offsets, motion)
+    if model.correction is not None:  # with the surface it reads, solved here
+        J = model.correct(ctx, J, offsets, motion)
     out["correction"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    model.solve(ctx, J, anchor, offsets)
+    model.solve(ctx, J, motion, offsets)
     out["Poisson + placement"] = time.perf_counter() - t0
     return out
 
@@ -78,10 +78,9 @@ def naive_loop(model: SMF, ctx, kp: torch.Tensor) -> torch.Tensor:
     """The per-frame loop: f_D one frame per call, one Poisson solve per frame."""
     motion = model.motion_inputs(kp)
     J, offsets = model.posed_jacobians(ctx, motion, chunk=1)
-    anchor = model.anchor(ctx, motion)
     if model.correction is not None:  # the correction is window by window in any case
-        J = model.correct(ctx, J, anchor, offsets, motion)
-    return torch.cat([model.solve(ctx, J[k:k + 1], anchor[k:k + 1], offsets[k:k + 1])
+        J = model.correct(ctx, J, offsets, motion)
+    return torch.cat([model.solve(ctx, J[k:k + 1], motion.crop(k, k + 1), offsets[k:k + 1])
                       for k in range(kp.shape[0])])
 
 
@@ -139,7 +138,7 @@ def main(argv=None) -> int:
     ctx_full = model.prepare(Vf, Ff)
     report["prepare_seconds"]["full mesh"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fine = model.fine_context(Vf, Ff, parent, ctx)
+    fine = FineMesh.prepare(Vf, Ff, parent, ctx.vertices.numpy(), ctx.faces.numpy())
     report["prepare_seconds"]["full via coarse (fine solver)"] = time.perf_counter() - t0
 
     def via_coarse():

@@ -30,6 +30,7 @@ sys.path.insert(0, str(ROOT))
 
 from smf_lite import metrics
 from smf_lite.evaluation import evaluate_methods
+from smf_lite.geometry import FineMesh
 from smf_lite.models import SMF
 from smf_lite.models.kinetic_codes import reconstruction_table
 from smf_lite.results import markdown_table
@@ -61,7 +62,7 @@ def speed(model: SMF, seq, frames: int) -> dict:
     Vf = np.asarray(seq.full_rest_vertices, dtype=np.float64)
     Ff = mesh.full_faces
     t0 = time.perf_counter()
-    fine = model.fine_context(Vf, Ff, mesh.face_parent, ctx)
+    fine = FineMesh.prepare(Vf, Ff, mesh.face_parent, ctx.vertices.numpy(), ctx.faces.numpy())
     res["full_trick_prepare_s"] = time.perf_counter() - t0
     res["full_faces"] = len(Ff)
 

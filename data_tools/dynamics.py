@@ -83,6 +83,8 @@ import math
 
 import numpy as np
 
+from smf_lite.models.springs import spring_coefficients
+
 REGIONS = ("belly", "chest", "buttocks", "thighs", "upper_arms", "other")
 """Tissue regions, each with its own frequency, damping and gain; the first five are the
 "soft regions" the figures report."""
@@ -203,10 +205,9 @@ def oscillator_coefficients(frequency_hz, damping, fps: float):
         raise ValueError(f"damping must lie in [0, 1) everywhere, got range "
                          f"[{z.min()!r}, {z.max()!r}]")
     h = 1.0 / float(fps)
-    omega = 2 * np.pi * f
-    omega_d = omega * np.sqrt(1 - z * z)
-    decay = np.exp(-z * omega * h)
-    return 2 * decay * np.cos(omega_d * h), -decay * decay, decay * np.sin(omega_d * h) / omega_d
+    # the model's springs' exact step (time in frames), b back in seconds
+    a1, a2, b = spring_coefficients(2 * np.pi * f * h, z)
+    return a1, a2, b * h
 
 
 def _rotate(q, v, inverse: bool = False):

@@ -224,22 +224,6 @@ def _sequence_quality_inputs(sequence) -> dict:
     return out
 
 
-def _static_prediction(model, sequence, keypoints, predicted, contexts: dict):
-    """A method's quasi-static prediction (its output without its temporal part).
-
-    Per-frame methods (``model.per_frame`` true, or an SMF without correction) return
-    ``predicted`` itself; an SMF with its correction: the same model's Poisson solve of
-    the posed Jacobians before the correction. None for a method of unknown kind."""
-    if getattr(model, "per_frame", False):
-        return predicted
-    if not hasattr(model, "prepare"):
-        return None
-    if getattr(model, "correction", None) is None:
-        return predicted
-    return model.animate(sequence.rest_vertices, sequence.faces, keypoints,
-                         context=_context(model, sequence, contexts), correction=False)
-
-
 _OPERATORS: dict = {}
 
 
@@ -258,16 +242,29 @@ def _jacobian_operator(V, F) -> JacobianOperator:
     return _OPERATORS[key]
 
 
-def _animate(model, sequence, keypoints, contexts: dict):
+def _animate(model, sequence, keypoints, contexts: dict, static: bool = False):
     """model.animate, reusing the model's per-mesh context (features, factorisation) when
     the model offers one (``prepare``) -- it depends on the mesh and the config only.
-    A method with ``animate_sequence`` (the baselines) reads the sequence itself."""
+    A method with ``animate_sequence`` (the baselines) reads the sequence itself.
+
+    With ``static``: (prediction, quasi-static prediction), the method's output without
+    its temporal part: the prediction itself for per-frame methods (``model.per_frame``
+    true, or an SMF without correction), an SMF's uncorrected solve from the same pass,
+    None for a method of unknown kind."""
     if hasattr(model, "animate_sequence"):
-        return model.animate_sequence(sequence, keypoints)
-    if not hasattr(model, "prepare"):
-        return model.animate(sequence.rest_vertices, sequence.faces, keypoints)
-    return model.animate(sequence.rest_vertices, sequence.faces, keypoints,
-                         context=_context(model, sequence, contexts))
+        pred = model.animate_sequence(sequence, keypoints)
+    elif not hasattr(model, "prepare"):
+        pred = model.animate(sequence.rest_vertices, sequence.faces, keypoints)
+    elif static and getattr(model, "correction", None) is not None:
+        return model.animate(sequence.rest_vertices, sequence.faces, keypoints,
+                             context=_context(model, sequence, contexts), return_static=True)
+    else:
+        pred = model.animate(sequence.rest_vertices, sequence.faces, keypoints,
+                             context=_context(model, sequence, contexts))
+    if not static:
+        return pred
+    per_frame = getattr(model, "per_frame", False) or hasattr(model, "prepare")
+    return pred, (pred if per_frame else None)
 
 
 def _context(model, sequence, contexts: dict):
@@ -326,14 +323,13 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
         frames = 0
         for seq in sequences:
             kp = _keypoints_for(seq, _keypoint_dim(model))
+            extra = _sequence_quality_inputs(seq) if quality else {}
             with torch.no_grad():
-                pred = _animate(model, seq, kp, contexts)
+                pred = _animate(model, seq, kp, contexts, static="skinned" in extra)
+            if "skinned" in extra:
+                pred, extra["predicted_static"] = pred
             m = sequence_metrics(pred, seq.vertices, seq.faces, seq.rest_vertices)
             if quality:
-                extra = _sequence_quality_inputs(seq)
-                if "skinned" in extra:
-                    extra["predicted_static"] = _static_prediction(model, seq, kp, pred,
-                                                                   contexts)
                 m.update(quality_metrics(pred, seq.vertices, seq.faces, **extra))
                 m["fps"] = float(getattr(seq, "fps", float("nan")))
             per_sequence.append({"motion": str(seq.motion), "body": str(seq.body), **m})

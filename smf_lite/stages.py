@@ -31,6 +31,11 @@ from typing import TYPE_CHECKING
 import numpy as np
 import torch
 
+from smf_lite.models import SMF
+from smf_lite.models.correction import CorrectionConfig
+from smf_lite.models.deformation import area_weighted_centroid
+from smf_lite.models.kinetic_codes import pad_sequences
+from smf_lite.models.springs import bank_response, spring_drive
 from smf_lite.trainer import Trainer, TrainerConfig
 from smf_lite.units import CM_PER_M
 
@@ -121,7 +126,6 @@ def kinetic_code_stage(autoencoder, keypoint_sequences, config: TrainerConfig,
                            batches=max(1, min(100, config.max_steps)), seed=config.seed)
 
     def step_fn(model, batch):
-        from smf_lite.models.kinetic_codes import pad_sequences
 
         kp, lengths = pad_sequences(batch)
         return model.loss(kp, lengths=lengths)
@@ -268,7 +272,7 @@ def deformation_stage(model, sequences, config: TrainerConfig, crop_frames=16,
     sequence the frozen kinetic codes are computed once, before the loop.
     Returns the :class:`Trainer`.
     """
-    model.freeze_kinetic_codes()
+    model.kinetic.freeze()
     prepared = prepare_sequences(model, sequences)
     meshes = {id(p.ctx): k for k, p in enumerate(prepared)}
     data = FrameCrops([p.n_frames for p in prepared], crop_frames=crop_frames,
@@ -407,13 +411,11 @@ class SpringInputs:
 def spring_inputs(model, p: PreparedSequence) -> SpringInputs:
     """f_D's surface of a whole prepared clip, its springs' drive run through the bank
     from the clip's first frame (as at test time), and the target dynamic part."""
-    from smf_lite.models.correction import bank_response
-
     if p.skinned is None:
         raise ValueError("the spring stage needs sequences with skinned_vertices (a dataset "
                          "built with --dynamics soft)")
-    _, _, surface, _ = model(p.ctx, p.motion, correction=False, return_static=True)
-    drive, frames = model.spring_inputs(p.ctx, surface)
+    surface, _ = model(p.ctx, p.motion, correction=False)
+    drive, frames = spring_drive(surface, p.ctx.faces)
     responses, _ = bank_response(drive)
     return SpringInputs(p.ctx, responses.half(), frames,
                         DYNAMIC_LOSS_SCALE * (p.vertices - p.skinned))
@@ -424,8 +426,6 @@ def spring_dynamic_part(correction, x: SpringInputs, start: int, stop: int) -> t
     its W_p output at zero (as built): the same numbers as the full model's X - X_static
     then (the springs' displacement, balanced, averaged onto the vertices, and centred
     as the Poisson solve of its gradient and the placement centre it)."""
-    from smf_lite.models.deformation import area_weighted_centroid
-
     ctx = x.ctx
     rest = correction.rest_inputs(ctx.J0, ctx.features)
     d = correction.spring_displacement(rest, x.responses[start:stop].float(),
@@ -460,7 +460,7 @@ def spring_stage(model, sequences, config: TrainerConfig, callbacks=(), prepared
     if correction is None or correction.tissue is None:
         raise ValueError("spring_stage trains the correction's springs, but the model has "
                          "none (use_correction=False or CorrectionConfig.spring=False)")
-    model.freeze_kinetic_codes()
+    model.kinetic.freeze()
     if prepared is None:
         prepared = prepare_sequences(model, sequences)
     inputs = [spring_inputs(model, p) for p in prepared]
@@ -523,7 +523,7 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, crop_frames: int |
         raise ValueError(f"target must be one of {STAGE3_TARGETS}, got {target!r}")
     if jacobian_weight is None:
         jacobian_weight = DYNAMIC_JACOBIAN_WEIGHT if target == "dynamic_part" else JACOBIAN_WEIGHT
-    model.freeze_kinetic_codes()
+    model.kinetic.freeze()
     if prepared is None:
         prepared = prepare_sequences(model, sequences)
     if crop_frames is None:
@@ -738,8 +738,6 @@ def train_correction(model, train_sequences, preset: TrainingPreset, out_dir=Non
 
 
 def _default_correction():
-    from smf_lite.models.correction import CorrectionConfig
-
     return CorrectionConfig()
 
 
@@ -748,9 +746,6 @@ def with_correction(model, correction=None):
     CorrectionConfig, default the defaults) and ``model``'s weights; the correction starts
     as built (its output layer at zero: the per-frame result, unchanged)."""
     import dataclasses
-
-    from smf_lite.models import SMF
-    from smf_lite.models.correction import CorrectionConfig
 
     config = dataclasses.replace(model.config, use_correction=True,
                                  correction=correction or model.config.correction

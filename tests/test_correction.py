@@ -4,22 +4,16 @@ import itertools
 import pytest
 import torch
 
-from smf_lite.geometry import moving_face_frames
 from smf_lite.models.correction import (
     DISPLACEMENT_SCALE,
-    DRIVE_SCALE,
-    SPRING_BANK,
     CorrectionConfig,
     TemporalCorrection,
-    bank_response,
-    local_drive,
     split_windows,
-    spring_coefficients,
-    spring_response,
     stitch_windows,
     time_encoding,
     window_bounds,
 )
+from smf_lite.models.springs import bank_response
 
 TINY = {"window": 4, "augment": 3, "width": 4, "heads": 2, "hidden": 8, "depth": 2, "time_features": 4,
         "drive": False, "spring": False, "balance": False, "face_features": False, "leak": 0.0,
@@ -215,18 +209,10 @@ def test_detach_bounds_the_graph():
     assert torch.count_nonzero(J.grad[8:]) > 0
 
 
-def test_dtype_and_bad_inputs():
+def test_dtype_and_bad_configs():
     model = TemporalCorrection(CorrectionConfig(**TINY)).double()
     J, J0 = _posed(3, 2, dtype=torch.float64)
     assert model(J, J0).jacobians.dtype == torch.float64
-    with pytest.raises(ValueError, match="posed_jacobians must have shape"):
-        model(J.reshape(3, 2, 9), J0)
-    with pytest.raises(ValueError, match="rest_jacobians must have shape"):
-        model(J, J0[:1])
-    bad = J.clone()
-    bad[0, 0, 0, 0] = float("nan")
-    with pytest.raises(ValueError, match="NaN"):
-        model(bad, J0)
     with pytest.raises(ValueError, match="heads must divide width"):
         CorrectionConfig(width=6, heads=4)
     with pytest.raises(ValueError, match="augment"):
@@ -375,112 +361,12 @@ def test_drive_and_face_features_are_read():
     assert not torch.allclose(model(J, J0, drive=drive, face_features=-features).correctives, base)
 
 
-def test_missing_drive_or_features_are_named():
-    J, J0, drive, features = _smooth_clip(5, 3)
-    model = TemporalCorrection(CorrectionConfig(**FULL), face_dim=5)
-    with pytest.raises(ValueError, match="drive must have shape"):
-        model(J, J0, face_features=features)
-    with pytest.raises(ValueError, match="face_features must have shape"):
-        model(J, J0, drive=drive)
+def test_face_dim_and_leak_are_checked():
     with pytest.raises(ValueError, match="face_dim"):
         TemporalCorrection(CorrectionConfig(**FULL))
     for bad in (-1.0, float("nan"), 4.0):  # window is 4
         with pytest.raises(ValueError, match="leak"):
             CorrectionConfig(**dict(TINY, leak=bad))
-
-
-def test_surface_acceleration_of_a_parabola():
-    from smf_lite.models.correction import DRIVE_SCALE, surface_acceleration
-
-    t = torch.arange(6, dtype=torch.float32)
-    V = torch.zeros(6, 3, 3)
-    V[:, :, 2] = 0.5 * 0.01 * t[:, None] ** 2  # 1 cm/frame^2 upwards, every vertex
-    a = surface_acceleration(V, torch.tensor([[0, 1, 2]]))
-    assert torch.allclose(a[..., 2], torch.full((6, 1), 0.01 * DRIVE_SCALE), atol=1e-4)
-    assert torch.count_nonzero(surface_acceleration(V[:2], torch.tensor([[0, 1, 2]]))) == 0
-
-
-# ----------------------------------------------------------------- the spring
-
-
-def test_spring_impulse_response_is_the_analytic_damped_sine():
-    """One impulse at frame 0: u(k) = e^(-zeta omega k) sin(omega_d k) / omega_d, exactly."""
-    omega = torch.tensor([0.84, 1.5, 0.3], dtype=torch.float64)
-    zeta = torch.tensor([0.2, 0.05, 0.7], dtype=torch.float64)
-    a1, a2, b = spring_coefficients(omega, zeta)
-    T = 60
-    drive = torch.zeros(T, 3, 3, dtype=torch.float64)
-    drive[0] = 1.0
-    u, _ = spring_response(drive, (a1, a2, b))
-    k = torch.arange(T, dtype=torch.float64)[:, None]
-    omega_d = omega * torch.sqrt(1 - zeta ** 2)
-    analytic = torch.exp(-zeta * omega * k) * torch.sin(omega_d * k) / omega_d
-    assert torch.allclose(u[:, :, 0], analytic, rtol=1e-6, atol=1e-12)
-
-
-def test_spring_is_stable_for_any_parameters():
-    grid = torch.cartesian_prod(torch.linspace(0.01, 3.1, 41), torch.linspace(0.0, 0.99, 41))
-    a1, a2, b = spring_coefficients(grid[:, 0], grid[:, 1])
-    assert torch.isfinite(torch.stack([a1, a2, b])).all()
-    # roots of z^2 - a1 z - a2: modulus sqrt(-a2) = e^(-zeta omega) <= 1
-    assert (a2 < 0).all() and (-a2 <= 1).all()
-
-
-def test_bank_response_is_each_spring_in_turn_and_carries_its_state():
-    g = torch.Generator().manual_seed(0)
-    drive = torch.randn(20, 4, 3, generator=g, dtype=torch.float64)
-    whole, _ = bank_response(drive)
-    assert whole.shape == (20, 4, 3 * len(SPRING_BANK))
-    for s, (omega, zeta) in enumerate(SPRING_BANK):
-        c = spring_coefficients(torch.full((4,), omega, dtype=torch.float64),
-                                torch.full((4,), zeta, dtype=torch.float64))
-        alone, _ = spring_response(drive, c)
-        assert torch.allclose(whole[..., 3 * s:3 * s + 3], alone)
-    first, state = bank_response(drive[:7])
-    rest, _ = bank_response(drive[7:], state)
-    assert torch.allclose(torch.cat([first, rest]), whole)
-
-
-def _spinning_faces(T=12, rate=0.2, drift=None):
-    """Two triangles of a rigid body turning steadily about z (optionally also drifting)."""
-    V0 = torch.tensor([[1.0, 0, 0], [1.5, 0, 0], [1.0, 0.5, 0], [0, 2, 1], [0, 2.5, 1],
-                       [0.5, 2, 1.5]], dtype=torch.float64)
-    F = torch.tensor([[0, 1, 2], [3, 4, 5]])
-    t = torch.arange(T, dtype=torch.float64)
-    c, s = torch.cos(rate * t), torch.sin(rate * t)
-    R = torch.zeros(T, 3, 3, dtype=torch.float64)
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1
-    X = torch.einsum("tij,nj->tni", R, V0)
-    if drift is not None:
-        X = X + t[:, None, None] ** 2 * torch.tensor(drift, dtype=torch.float64)
-    return X, F
-
-
-def test_face_frames_are_rotations_that_turn_with_the_face():
-    X, F = _spinning_faces()
-    frames = moving_face_frames(X, F)
-    eye = torch.eye(3, dtype=X.dtype).expand_as(frames)
-    assert torch.allclose(frames.transpose(-1, -2) @ frames, eye, atol=1e-12)
-    assert torch.allclose(torch.linalg.det(frames), torch.ones(frames.shape[:2], dtype=X.dtype))
-    # between frames the frame turns by the body's own step
-    step = frames[1:] @ frames[:-1].transpose(-1, -2)
-    assert torch.allclose(step, step[:1, :1].expand_as(step), atol=1e-12)
-
-
-def test_local_drive_is_zero_for_a_steady_spin_and_sees_a_push():
-    """A rigid body turning steadily drives no spring (in world axes its faces accelerate
-    towards the axis); a change of velocity does, by its size, turned into the face."""
-    X, F = _spinning_faces()
-    paths = X[:, F].mean(2)
-    frames = moving_face_frames(X, F)
-    assert local_drive(paths, frames).abs().max() < 1e-10
-    world = paths[2:] - 2 * paths[1:-1] + paths[:-2]
-    assert world.norm(dim=-1).min() > 1e-3
-    pushed, _ = _spinning_faces(rate=0.0, drift=[0.0, 0.0, 0.005])
-    a = local_drive(pushed[:, F].mean(2), moving_face_frames(pushed, F))
-    assert a[0].abs().max() == 0 and a[-1].abs().max() == 0
-    assert torch.allclose(a[1:-1].norm(dim=-1), torch.full((10, 2), 0.01 * DRIVE_SCALE,
-                                                           dtype=a.dtype))
 
 
 def _spring_model(carry_state=True, seed=0, **switches):
@@ -535,15 +421,9 @@ def test_springs_run_on_through_window_borders():
     assert torch.all(u[::W] == 0) and u[1::W].abs().max() > 0
 
 
-def test_springs_need_a_displacement_and_their_inputs():
+def test_springs_need_a_displacement():
     with pytest.raises(ValueError, match="spring adds a displacement"):
         CorrectionConfig(spring=True, balance=False, output="jacobian")
-    J, J0, drive, features, inputs = _spring_clip(5, 3)
-    with pytest.raises(ValueError, match="displacement_jacobians is needed"):
-        _spring_model()(J, J0, drive=drive, face_features=features, **inputs)
-    with pytest.raises(ValueError, match=r"frames must have shape \(5, 3, 3, 3\)"):
-        _recorded_displacements(_spring_model(), J, J0, drive, features,
-                                spring_drive=inputs["spring_drive"])
 
 
 def test_springs_start_at_zero():
@@ -592,12 +472,6 @@ def test_balance_keeps_the_centroid_and_shifts_in_proportion_to_softness():
     assert torch.allclose(shift, shift[:, :1].expand_as(shift), atol=1e-4)
 
 
-def test_balance_needs_areas_and_a_displacement():
+def test_balance_needs_a_displacement():
     with pytest.raises(ValueError, match="balance acts on a displacement"):
         CorrectionConfig(balance=True, spring=False, output="jacobian")
-    J, J0, drive, features = _smooth_clip(5, 3)
-    model = TemporalCorrection(CorrectionConfig(**dict(FULL, output="displacement",
-                                                       balance=True)), face_dim=5)
-    with pytest.raises(ValueError, match="face_areas must have shape"):
-        model(J, J0, drive=drive, face_features=features,
-              displacement_jacobians=lambda d: d[..., :, None] * torch.ones(3))

@@ -4,8 +4,8 @@ import pytest
 import torch
 import trimesh
 
-from smf_lite.geometry import fine_solve
-from smf_lite.models import SMF, SMFConfig
+from smf_lite.geometry import FineMesh, fine_solve
+from smf_lite.models import SMF, MotionInputs, SMFConfig
 from smf_lite.models.deformation import DeformationConfig
 from smf_lite.models.kinetic_codes import KineticCodeConfig
 
@@ -136,9 +136,13 @@ def test_full_resolution_trick_is_exact_for_a_linear_deformation(mesh):
     A = torch.tensor([[1.1, 0.2, 0.0], [-0.1, 0.9, 0.3], [0.05, 0.0, 1.2]])
     T = 2
     J = (A @ ctx.J0).expand(T, -1, -1, -1)
-    anchor, offsets = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]]), torch.zeros(T, 3)
-    Xc = model.solve(ctx, J, anchor, offsets)
-    Xf = fine_solve(model.fine_context(Vf, Ff, parent, ctx), J, Xc)
+    # keypoints at the origin, so the offsets alone place the mesh
+    motion = MotionInputs(torch.zeros(T, K, 3), None, None, None, None)
+    offsets = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0]])
+    Xc = model.solve(ctx, J, motion, offsets)
+    fine = FineMesh.prepare(Vf, Ff, parent, ctx.vertices.numpy(), ctx.faces.numpy())
+    Xf = fine_solve(fine, J, Xc)
+    torch.testing.assert_close(Xc.mean(1)[1] - Xc.mean(1)[0], offsets[1], atol=1e-5, rtol=0)
     expect = torch.as_tensor(Vf, dtype=torch.float32) @ A.T
     for k in range(T):
         got = Xf[k] - Xf[k].mean(0)
@@ -323,7 +327,7 @@ def test_review_cases_of_the_one_forward_path(mesh):
     ctx = model.prepare(V, F)
     motion = model.motion_inputs(_keypoints())                      # numpy in: checked
     J, offsets = model.posed_jacobians(ctx, motion)
-    assert model.correct(ctx, J, model.anchor(ctx, motion), offsets, motion) is J
+    assert model.correct(ctx, J, offsets, motion) is J
     with pytest.raises(ValueError, match="K = 3 keypoints per frame"):
         model.motion_inputs(np.zeros((5, 3, 3), np.float32))
     with pytest.raises(TypeError, match="SMFConfig.correction must be a CorrectionConfig"):

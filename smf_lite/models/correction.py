@@ -24,9 +24,9 @@ parts also moves the centroid, which the placement puts back by shifting every f
 rigid head and feet too. By default:
 
 - ``drive``: a face's token at frame k is its posed Jacobian J_k (9 numbers) and its
-  *drive* (3 numbers), the acceleration of the face (``SMF.face_drive``: on f_D's own
+  *drive* (3 numbers), the acceleration of the face (on f_D's own
   per-frame surface, ``drive_source="surface"``, or of the keypoints it attends to in f_D,
-  ``"keypoints"``), in cm/frame^2 (:data:`DRIVE_SCALE`); f_C also reads the
+  ``"keypoints"``), in cm/frame^2 (`smf_lite.models.springs.DRIVE_SCALE`); f_C also reads the
   token of the frame it steps from, and adds a per-face 3x3 gain times the drive (the gain
   from the face's rest features: how much that part of the body lags), fed into the state
   by a learned map. The rate can then follow the motion frame by frame.
@@ -48,19 +48,12 @@ rigid head and feet too. By default:
   itself. With ``output="jacobian"`` W_p reads a free 3x3 per face, applied in the rest
   frame, J^C_k = (W_p hat J^C_k) J_0 (J_0 is the tangent projector: ``J n = 0``).
 
-- ``spring``: soft tissue rings (it overshoots and swings back after a landing), a
-  second-order response that a first-order state can lag but not reproduce. Every face
-  also carries a small bank of damped springs (:data:`SPRING_BANK`, 2.55, 4 and 5.56 Hz
-  at 30 frames/s), driven by the change of the face's velocity *seen in the face's own frame*
-  on f_D's surface (`local_drive`: what a vertex riding on the limb feels, so a steady
-  swing or spin drives nothing), their responses turned back with the face; a 3 x 9 gain
-  per face, from its rest features (J_0, C) alone, mixes the nine responses into a
-  displacement added to W_p's. The springs are linear and stepped exactly, once per frame
-  (`spring_coefficients`; Euler's step would be unstable for springs faster than 2 zeta
-  radians per frame), and carried across windows. The bank is fixed, so with f_D frozen
-  the responses of a training clip are computed once and the gains fitted cheaply
-  (``smf_lite.stages.spring_stage``). ``benchmarks/dynamic_ceiling.py`` measures how
-  much of the dynamic part such springs can predict.
+- ``spring``: every face also carries a small bank of damped springs
+  (:mod:`smf_lite.models.springs`) driven by its velocity changes seen in its own frame
+  on f_D's surface; a 3 x 3S gain per face, from its rest features (J_0, C) alone, mixes
+  their responses into a displacement added to W_p's. The bank is fixed, so with f_D
+  frozen the responses of a training clip are computed once and the gains fitted cheaply
+  (``smf_lite.stages.spring_stage``).
 
 Other choices where the paper is silent:
 
@@ -95,28 +88,18 @@ import torch
 from torch import nn
 from torchdiffeq import odeint
 
-from smf_lite.geometry.frames import nearest_rotation
-from smf_lite.units import CM_PER_M
-
 from .encoding import fourier_features, octave_frequencies
+from .springs import SPRING_BANK, bank_response
 
 __all__ = [
-    "DRIVE_SCALE",
-    "SPRING_BANK",
     "CorrectionConfig",
     "CorrectionOutput",
     "CorrectiveDynamics",
     "TemporalCorrection",
     "WindowEncoder",
-    "acceleration",
-    "bank_response",
     "euler_unrolled",
-    "local_drive",
     "split_windows",
-    "spring_coefficients",
-    "spring_response",
     "stitch_windows",
-    "surface_acceleration",
     "time_encoding",
     "window_bounds",
 ]
@@ -291,35 +274,6 @@ def time_encoding(t: torch.Tensor, n_features: int) -> torch.Tensor:
     return fourier_features(t[..., None], octave_frequencies(n_features // 2, t.dtype, t.device))
 
 
-DRIVE_SCALE = CM_PER_M
-"""Metres per frame^2 -> the units of the drive: cm per frame^2 (at 30 frames/s,
-1 cm/frame^2 = 9 m/s^2, about one g), so a landing reads about 1."""
-
-
-def acceleration(x: torch.Tensor) -> torch.Tensor:
-    """Second difference over time, x_{k+1} - 2 x_k + x_{k-1}, times :data:`DRIVE_SCALE`.
-
-    Parameters
-    ----------
-    x : (T, ...) tensor of positions (metres)
-
-    Returns
-    -------
-    (T, ...) tensor; the first and last frames take their neighbour's value; zeros if
-    T < 3 (no acceleration can be read).
-    """
-    if x.shape[0] < 3:
-        return torch.zeros_like(x)
-    a = x[2:] - 2 * x[1:-1] + x[:-2]
-    return torch.cat([a[:1], a, a[-1:]]) * DRIVE_SCALE
-
-
-def surface_acceleration(vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
-    """(T, n, 3) surface over time, (m, 3) faces -> (T, m, 3) :func:`acceleration` of the
-    face centroids."""
-    return acceleration(vertices[:, faces].mean(2))
-
-
 # ----------------------------------------------------------------------------- encoders
 
 
@@ -465,109 +419,6 @@ class CorrectiveDynamics(nn.Module):
         for layer in self.rest[:-1]:
             h = layer(h)
         return h
-
-
-def spring_coefficients(omega: torch.Tensor, zeta: torch.Tensor):
-    """The exact one-frame step of damped springs of natural frequency ``omega`` (radians
-    per frame, in (0, pi)) and damping ratio ``zeta`` (in [0, 1)), any matching shapes.
-
-    For u'' + 2 zeta omega u' + omega^2 u = a(t), time in frames, driven by impulses at
-    the frames (a[k]: the change of velocity at frame k, what the second difference of a
-    path that is linear between frames measures), the spring one frame later is, exactly,
-    u[k+1] = a1 u[k] + a2 u[k-1] + b a[k], with a1 = 2 e^(-zeta omega) cos(omega_d),
-    a2 = -e^(-2 zeta omega), b = e^(-zeta omega) sin(omega_d) / omega_d and
-    omega_d = omega sqrt(1 - zeta^2). Unlike Euler's step (unstable for omega > 2 zeta
-    per frame) it is stable for every omega and zeta, and rings at the right frequency.
-
-    Returns (a1, a2, b), each of the inputs' shape.
-    """
-    omega_d = omega * torch.sqrt(1 - zeta ** 2)
-    decay = torch.exp(-zeta * omega)
-    return 2 * decay * torch.cos(omega_d), -decay ** 2, decay * torch.sin(omega_d) / omega_d
-
-
-def spring_response(drive: torch.Tensor, coefficients, state=None):
-    """Run the damped springs of :func:`spring_coefficients` over w frames.
-
-    Parameters
-    ----------
-    drive : (w, m, 3) tensor, each face's drive (cm per frame^2)
-    coefficients : (a1, a2, b) of :func:`spring_coefficients`, each (m,)
-    state : (u[k-1], u[k-2], a[k-1]), each (m, 3), the springs just before the first frame
-        (None: at rest, no drive: u = 0 at the first frame)
-
-    Returns
-    -------
-    u : (w, m, 3) tensor, the springs' displacements at the w frames (cm)
-    state : the same triple just before the frame after the last
-    """
-    a1, a2, b = (c[:, None] for c in coefficients[:3])
-    if state is None:
-        zero = torch.zeros_like(drive[0])
-        state = (zero, zero, zero)
-    prev, prev2, pushed = state
-    us = []
-    for k in range(drive.shape[0]):
-        u = a1 * prev + a2 * prev2 + b * pushed
-        us.append(u)
-        prev, prev2, pushed = u, prev, drive[k]
-    return torch.stack(us), (prev, prev2, pushed)
-
-
-SPRING_BANK = ((0.534, 0.2), (0.84, 0.2), (1.165, 0.2))
-"""The damped springs every face carries with ``CorrectionConfig.spring``: (natural
-frequency omega in radians per frame, damping ratio zeta), 2.55, 4 and 5.56 Hz at 30
-frames/s, soft tissue's range. Fixed: only the gains that mix their responses are
-learned."""
-
-
-def bank_response(drive: torch.Tensor, state=None):
-    """Every face's drive through each spring of :data:`SPRING_BANK`.
-
-    Parameters
-    ----------
-    drive : (w, m, 3) tensor, each face's impulses (:func:`local_drive`)
-    state : what the previous call returned (the springs just before the first frame), or
-        None (at rest)
-
-    Returns
-    -------
-    responses : (w, m, 3 S) tensor, spring s's displacement in columns 3s:3s+3 (S springs)
-    state : the springs just before the frame after the last
-    """
-    w, m, _ = drive.shape
-    bank = torch.tensor(SPRING_BANK, dtype=drive.dtype, device=drive.device)      # (S, 2)
-    coefficients = spring_coefficients(bank[:, 0], bank[:, 1])                    # (S,) each
-    S = len(SPRING_BANK)
-    per_face = tuple(c.repeat_interleave(m) for c in coefficients)                # (S m,)
-    u, state = spring_response(drive.repeat(1, S, 1), per_face, state)           # (w, S m, 3)
-    return u.reshape(w, S, m, 3).permute(0, 2, 1, 3).reshape(w, m, 3 * S), state
-
-
-def local_drive(paths: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
-    """The change of each face's velocity seen in its own frame: what drives its springs.
-
-    Parameters
-    ----------
-    paths : (T, m, 3) tensor, the face centroids over time (metres)
-    frames : (T, m, 3, 3) tensor, the faces' frames
-        (:func:`smf_lite.geometry.moving_face_frames`)
-
-    Returns
-    -------
-    (T, m, 3) tensor, the impulse at each frame in cm per frame^2 (:data:`DRIVE_SCALE`):
-    the velocity over the interval after the frame minus the one before, each seen in the
-    face's frame half-way through its interval (the nearest rotation to the mean of its
-    two ends); zero at the first and last frames. A face moving steadily, or turning
-    steadily with its limb, feels nothing, as in the ground truth's soft tissue.
-    """
-    T = paths.shape[0]
-    if T < 3:
-        return torch.zeros_like(paths)
-    half_way = nearest_rotation(frames[1:] + frames[:-1])                  # (T-1, m, 3, 3)
-    seen = torch.einsum("tmji,tmj->tmi", half_way, paths[1:] - paths[:-1])  # (T-1, m, 3)
-    zero = torch.zeros_like(seen[:1])
-    return torch.cat([zero, seen[1:] - seen[:-1], zero]) * DRIVE_SCALE
 
 
 def euler_unrolled(field, y0: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
@@ -739,7 +590,8 @@ class TemporalCorrection(nn.Module):
                 spring_drive: torch.Tensor | None = None,
                 frames: torch.Tensor | None = None,
                 return_states: bool = False) -> CorrectionOutput:
-        """Correct a sequence of per-frame Jacobians, window by window.
+        """Correct a sequence of per-frame Jacobians, window by window. The inputs are not
+        checked here: `smf_lite.models.SMF` checks what it is given once and builds them.
 
         Parameters
         ----------
@@ -759,7 +611,7 @@ class TemporalCorrection(nn.Module):
         face_areas : (m,) tensor, needed with ``config.balance``
             The faces' areas (any unit), for the area-weighted mean of the displacement.
         spring_drive : (T, m, 3) tensor, needed with ``config.spring``
-            Each face's velocity changes seen in its own frame (:func:`local_drive`).
+            Each face's velocity changes seen in its own frame (`smf_lite.models.springs.local_drive`).
         frames : (T, m, 3, 3) tensor, needed with ``config.spring``
             The faces' frames (``smf_lite.geometry.moving_face_frames``) in the frame of
             `posed_jacobians`:
@@ -771,46 +623,8 @@ class TemporalCorrection(nn.Module):
         -------
         CorrectionOutput
         """
-        J, J0 = posed_jacobians, rest_jacobians
-        if not isinstance(J, torch.Tensor) or J.dim() != 4 or J.shape[-2:] != (3, 3):
-            raise ValueError(
-                f"posed_jacobians must have shape (T, m, 3, 3), got "
-                f"{tuple(J.shape) if isinstance(J, torch.Tensor) else type(J).__name__}"
-            )
+        J, J0, cfg = posed_jacobians, rest_jacobians, self.config
         T, m = J.shape[:2]
-        if T < 1 or m < 1:
-            raise ValueError(f"posed_jacobians needs T >= 1 and m >= 1, got shape {tuple(J.shape)}")
-        if not isinstance(J0, torch.Tensor) or J0.shape != (m, 3, 3):
-            raise ValueError(
-                f"rest_jacobians must have shape ({m}, 3, 3) to match posed_jacobians, got "
-                f"{tuple(J0.shape) if isinstance(J0, torch.Tensor) else type(J0).__name__}"
-            )
-        if not torch.isfinite(J).all():
-            raise ValueError("posed_jacobians contains NaN or inf")
-        cfg = self.config
-        if cfg.drive and (not isinstance(drive, torch.Tensor) or drive.shape != (T, m, 3)):
-            raise ValueError(f"drive must have shape ({T}, {m}, 3) (the faces' surface "
-                             f"acceleration, CorrectionConfig.drive is on), got "
-                             f"{tuple(drive.shape) if isinstance(drive, torch.Tensor) else drive}")
-        if self.face_dim and (not isinstance(face_features, torch.Tensor)
-                              or face_features.shape != (m, self.face_dim)):
-            raise ValueError(
-                f"face_features must have shape ({m}, {self.face_dim}) (CorrectionConfig."
-                f"face_features is on), got {tuple(face_features.shape) if isinstance(face_features, torch.Tensor) else face_features}")
-
-        if cfg.output == "displacement" and displacement_jacobians is None:
-            raise ValueError("displacement_jacobians is needed with CorrectionConfig.output = "
-                             "'displacement' (per-face displacements -> their Jacobians)")
-        if cfg.spring:
-            for name, value, shape in (("spring_drive", spring_drive, (T, m, 3)),
-                                       ("frames", frames, (T, m, 3, 3))):
-                if not isinstance(value, torch.Tensor) or value.shape != shape:
-                    raise ValueError(
-                        f"{name} must have shape {shape} (CorrectionConfig.spring is on), got "
-                        f"{tuple(value.shape) if isinstance(value, torch.Tensor) else value}")
-        if cfg.balance and (not isinstance(face_areas, torch.Tensor) or face_areas.shape != (m,)):
-            raise ValueError(f"face_areas must have shape ({m},) (CorrectionConfig.balance is "
-                             f"on), got {tuple(face_areas.shape) if isinstance(face_areas, torch.Tensor) else face_areas}")
         W = cfg.window
         opts = {"dtype": J.dtype, "device": J.device}
         rest = self.rest_inputs(J0, face_features)

@@ -506,6 +506,13 @@ class KineticAutoencoder(nn.Module):
         rec = self.decode(z, mask)
         return (z[0], rec[0]) if single else (z, rec)
 
+    def freeze(self) -> None:
+        """Stage 2 and later: the autoencoder is fixed (paper Sec. 3.2, last sentence); it
+        then stays in eval mode inside an `smf_lite.models.SMF` put in training mode."""
+        for p in self.parameters():
+            p.requires_grad_(False)
+        self.eval()
+
     def loss(self, keypoints, lengths=None, padding_mask=None) -> torch.Tensor:
         """L_gamma (Eq. 6) per valid frame, in squared scaled units (see reconstruction_loss)."""
         kp, _, mask = self._prepare(keypoints, lengths, padding_mask)

@@ -39,10 +39,8 @@ import torch
 from torch import nn
 
 from smf_lite.geometry.fine import FineMesh, fine_solve
-from smf_lite.geometry.frames import moving_face_frames
 
 from .config import SMFConfig
-from .correction import acceleration, local_drive, surface_acceleration
 from .deformation import (
     DeformationNet,
     MeshContext,
@@ -51,6 +49,7 @@ from .deformation import (
 )
 from .inputs import MotionInputs, check_keypoints
 from .kinetic_codes import KineticAutoencoder
+from .springs import acceleration, spring_drive, surface_acceleration
 
 __all__ = ["CHUNK_FRAMES", "SMF", "SMFConfig"]
 
@@ -92,14 +91,9 @@ class SMF(nn.Module):
                              "(faces of shape (m, 3), m >= 1)")
         return prepare_mesh(rest_vertices, faces, self.config.deformation)
 
-    def check_keypoints(self, keypoints, name: str = "keypoints") -> torch.Tensor:
-        """(T, K, D) array/tensor -> float32 tensor, or an error saying what is wrong."""
-        c = self.config
-        return check_keypoints(keypoints, c.n_keypoints, c.keypoint_dim, c.keypoint_names, name)
-
     def motion_inputs(self, keypoints) -> MotionInputs:
         """Everything f_D and the correction read of (T, K, D) keypoints (array or tensor;
-        checked here, the one check of a call: :meth:`check_keypoints`).
+        checked here, the one check of a call).
 
         The rotations R_k (canonical frame -> world: the Kabsch rotation of the reference
         layout, or of frame 0, onto frame k; None when ``canonical_rotation`` is off) are
@@ -107,7 +101,9 @@ class SMF(nn.Module):
         works in the canonical frame; its Jacobians and offsets are turned forward by R_k.
         """
         cfg = self.config
-        keypoints = self.kinetic.in_body_units(self.check_keypoints(keypoints))
+        keypoints = check_keypoints(keypoints, cfg.n_keypoints, cfg.keypoint_dim,
+                                    cfg.keypoint_names)
+        keypoints = self.kinetic.in_body_units(keypoints)
         scale = self.kinetic.scale.to(keypoints)
         R = self.kinetic.rotations(keypoints)                                   # (T, D, D)
         per_frame = self.kinetic.displacements(keypoints, R)                    # (T, K*D)
@@ -127,18 +123,6 @@ class SMF(nn.Module):
             motion = (R.transpose(-1, -2) @ motion[..., None])[..., 0]
         return MotionInputs(keypoints, torch.cat(parts, -1), motion, R, acceleration(keypoints))
 
-    def canonical_reference(self) -> torch.Tensor:
-        """(K, D) reference layout in the units of f_D's canonical keypoints (/ scale)."""
-        return self.kinetic.reference / self.kinetic.scale
-
-    def anchor(self, ctx: MeshContext, motion: MotionInputs) -> torch.Tensor:
-        """(T, 3) point where the mesh's area-weighted centroid goes, before the offset."""
-        keypoints = motion.keypoints
-        if self.config.keypoint_dim == 3:
-            return keypoints.mean(dim=1)                                        # (T, 3)
-        rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights)
-        return rest.to(keypoints).expand(keypoints.shape[0], 3)
-
     # ------------------------------------------------------------------ the model
     def posed_jacobians(self, ctx: MeshContext, motion: MotionInputs, face_term=None,
                         chunk: int | None = None):
@@ -152,11 +136,12 @@ class SMF(nn.Module):
         chunk = chunk or CHUNK_FRAMES
         if face_term is None:
             face_term = self.deformation.face_term(ctx)
+        reference = self.kinetic.reference / self.kinetic.scale  # in f_D's canonical units
         Js, offs = [], []
         for s in range(0, motion.n_frames, chunk):
             part = motion.crop(s, s + chunk)
             J, o = self.deformation(ctx, part.frame_inputs, part.centroid_motion,
-                                    face_term=face_term, reference=self.canonical_reference())
+                                    face_term=face_term, reference=reference)
             if part.rotations is not None:
                 R = part.rotations.to(J)
                 J, o = R[:, None] @ J, (R @ o[..., None])[..., 0]
@@ -164,31 +149,64 @@ class SMF(nn.Module):
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
 
-    def correct(self, ctx: MeshContext, J_posed: torch.Tensor, anchor: torch.Tensor,
-                offsets: torch.Tensor, motion: MotionInputs) -> torch.Tensor:
-        """Temporal correction of (T, m, 3, 3) posed Jacobians (Sec. 3.4).
+    def solve(self, ctx: MeshContext, J: torch.Tensor, motion: MotionInputs,
+              offsets: torch.Tensor) -> torch.Tensor:
+        """(T, m, 3, 3) Jacobians -> (T, n, 3) vertices, placed (see module docstring):
+        the mesh's area-weighted centroid goes to the frame's anchor plus ``offsets``."""
+        keypoints = motion.keypoints
+        if self.config.keypoint_dim == 3:  # the keypoints' centroid
+            anchor = keypoints.mean(dim=1)                                      # (T, 3)
+        else:                              # the rest mesh's centroid
+            rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights)
+            anchor = rest.to(keypoints).expand(keypoints.shape[0], 3)
+        X = ctx.solver.solve(J)                                                  # (T, n, 3)
+        X = X + ctx.rest_offsets.to(X)                                           # components
+        X = X - area_weighted_centroid(X, ctx.vertex_weights)[:, None, :]
+        return X + (anchor.to(X) + offsets)[:, None, :]
+
+    def _reads_surface(self) -> bool:
+        """Whether the correction reads f_D's own surface (its springs, or its drive)."""
+        cfg = self.correction.config
+        return cfg.spring or (cfg.drive and not self._keypoint_drive())
+
+    def _keypoint_drive(self) -> bool:
+        """``drive_source="keypoints"`` where it applies (3D keypoints, keypoint heads)."""
+        return (self.correction.config.drive_source == "keypoints"
+                and self.config.keypoint_dim == 3 and self.config.deformation.keypoint_heads)
+
+    def correct(self, ctx: MeshContext, J_posed: torch.Tensor, offsets: torch.Tensor,
+                motion: MotionInputs, surface: torch.Tensor | None = None) -> torch.Tensor:
+        """Temporal correction of (T, m, 3, 3) posed Jacobians (Sec. 3.4): J_posed + J^C.
 
         The correction works in the canonical frame of the keypoints (each frame turned
-        back by R_k^T, like f_D), so turning the input turns its correctives too. With
-        ``drive`` it reads how each face accelerates (:meth:`face_drive`).
+        back by R_k^T, like f_D), so turning the input turns its correctives too. Its
+        drive is each face's acceleration (`smf_lite.models.springs.surface_acceleration`
+        on f_D's own surface ``surface``, the placed solve of ``J_posed``, computed here
+        unless given; or, with ``drive_source="keypoints"``, the acceleration of the
+        keypoints the face attends to in f_D), and its springs read the same surface.
+        Both are inputs: nothing is trained through them.
         """
         if self.correction is None:  # switched off: the per-frame Jacobians
             return J_posed
         R = None if motion.rotations is None else motion.rotations.to(J_posed)
         J_can = J_posed if R is None else R.transpose(-1, -2)[:, None] @ J_posed
         cfg = self.correction.config
-        surface = None  # f_D's own surface, what the drives are read off (an input only)
-        if cfg.spring or (cfg.drive and cfg.drive_source == "surface"):
+        if surface is None and self._reads_surface():
             with torch.no_grad():
-                surface = self.solve(ctx, J_posed.detach(), anchor, offsets.detach())
-        drive = spring_drive = frames = None
+                surface = self.solve(ctx, J_posed.detach(), motion, offsets.detach())
+        drive = spring = frames = None
         if cfg.drive:
-            drive = self.face_drive(ctx, J_posed, anchor, offsets, motion.acceleration,
-                                    surface=surface)
+            with torch.no_grad():
+                if self._keypoint_drive():
+                    weights = self.deformation.face_term(ctx)[2].mean(1)         # (m, K)
+                    drive = torch.einsum("mk,tkd->tmd", weights,
+                                         motion.acceleration.to(weights))
+                else:
+                    drive = surface_acceleration(surface, ctx.faces)
             if R is not None:
                 drive = drive @ R                                             # R_k^T a
         if cfg.spring:
-            spring_drive, frames = self.spring_inputs(ctx, surface)
+            spring, frames = spring_drive(surface, ctx.faces)
             if R is not None:
                 frames = R.transpose(-1, -2)[:, None] @ frames
         G = ctx.solver.jacobian                                          # J = G X
@@ -196,52 +214,16 @@ class SMF(nn.Module):
                               face_features=ctx.features.to(J_posed),
                               displacement_jacobians=G.of_face_displacements,
                               face_areas=G.as_tensor("face_areas", J_posed.dtype, J_posed.device),
-                              spring_drive=spring_drive, frames=frames)
+                              spring_drive=spring, frames=frames)
         corr = out.correctives if R is None else R[:, None] @ out.correctives
         return J_posed + corr
-
-    @torch.no_grad()
-    def spring_inputs(self, ctx: MeshContext, surface: torch.Tensor):
-        """What the correction's springs read of f_D's (T, n, 3) surface: each face's
-        velocity changes seen in its own frame (:func:`~smf_lite.models.correction.local_drive`,
-        (T, m, 3)) and the faces' frames in world axes ((T, m, 3, 3)). Inputs only."""
-        frames = moving_face_frames(surface, ctx.faces)
-        return local_drive(surface[:, ctx.faces].mean(2), frames), frames
-
-    @torch.no_grad()
-    def face_drive(self, ctx: MeshContext, J_posed, anchor, offsets,
-                   keypoint_acceleration=None, surface=None) -> torch.Tensor:
-        """(T, m, 3) acceleration of every face, in world axes: what drives soft tissue.
-
-        By default (``CorrectionConfig.drive_source = "surface"``) the acceleration of the
-        faces on f_D's uncorrected surface, the Poisson solve of ``J_posed`` placed at
-        ``anchor + offsets``: a face on the thigh swings with the thigh.
-        ``drive_source="keypoints"`` with 3D keypoints and f_D's per-face attention
-        (``keypoint_heads``): the acceleration of the keypoints each face attends to (the
-        mean of its heads' weights), the input's own motion, but a blend of joints that
-        follows a limb's swing less closely (``benchmarks/dynamic_ceiling.py`` compares
-        the two). An input: nothing is trained through it.
-        """
-        if keypoint_acceleration is not None and self.config.keypoint_dim == 3 \
-                and self.config.deformation.keypoint_heads and self.correction is not None \
-                and self.correction.config.drive_source == "keypoints":
-            weights = self.deformation.face_term(ctx)[2].mean(1)                  # (m, K)
-            return torch.einsum("mk,tkd->tmd", weights, keypoint_acceleration.to(weights))
-        if surface is None:  # f_D's surface, unless the caller has it already
-            surface = self.solve(ctx, J_posed.detach(), anchor, offsets.detach())
-        return surface_acceleration(surface, ctx.faces)
-
-    def solve(self, ctx: MeshContext, J: torch.Tensor, anchor: torch.Tensor,
-              offsets: torch.Tensor) -> torch.Tensor:
-        """(T, m, 3, 3) Jacobians -> (T, n, 3) vertices, placed (see module docstring)."""
-        X = ctx.solver.solve(J)                                                  # (T, n, 3)
-        X = X + ctx.rest_offsets.to(X)                                           # components
-        X = X - area_weighted_centroid(X, ctx.vertex_weights)[:, None, :]
-        return X + (anchor + offsets)[:, None, :]
 
     def forward(self, ctx: MeshContext, motion: MotionInputs, *, correction: bool = True,
                 face_term=None, return_static: bool = False):
         """The model, top to bottom: keypoint inputs -> f_D -> [correction] -> Poisson -> X.
+
+        One Poisson solve per output: the correction's drive is read off the quasi-static
+        surface, which is also ``X_static`` where that needs no gradient.
 
         Parameters
         ----------
@@ -257,21 +239,27 @@ class SMF(nn.Module):
         X (T, n, 3) and J (T, m, 3, 3) [, X_static, J_posed]
         """
         J_posed, offsets = self.posed_jacobians(ctx, motion, face_term)      # f_D, per frame
-        anchor = self.anchor(ctx, motion)                                    # (T, 3)
-        J = J_posed
-        if correction and self.correction is not None:
-            J = self.correct(ctx, J_posed, anchor, offsets, motion)          # + J^C
-        X = self.solve(ctx, J, anchor, offsets)                              # Poisson, placed
-        if return_static:
-            X_static = X if J is J_posed else self.solve(ctx, J_posed, anchor, offsets)
-            return X, J, X_static, J_posed
-        return X, J
+        if not correction or self.correction is None:
+            X = self.solve(ctx, J_posed, motion, offsets)                    # Poisson, placed
+            return (X, J_posed, X, J_posed) if return_static else (X, J_posed)
+        surface = None  # f_D's own surface: what the correction reads (no gradient)
+        if self._reads_surface() or (return_static and not J_posed.requires_grad):
+            with torch.no_grad():
+                surface = self.solve(ctx, J_posed.detach(), motion, offsets.detach())
+        J = self.correct(ctx, J_posed, offsets, motion, surface=surface)     # + J^C
+        X = self.solve(ctx, J, motion, offsets)                              # Poisson, placed
+        if not return_static:
+            return X, J
+        X_static = surface if not J_posed.requires_grad else self.solve(ctx, J_posed, motion,
+                                                                         offsets)
+        return X, J, X_static, J_posed
 
     # ------------------------------------------------------------------ public API
     @torch.no_grad()
     def animate(self, rest_vertices, faces, keypoints, *, fine_vertices=None, fine_faces=None,
                 face_parent=None, context: MeshContext | None = None,
-                fine: FineMesh | None = None, correction: bool = True):
+                fine: FineMesh | None = None, correction: bool = True,
+                return_static: bool = False):
         """Animate a rest mesh of any triangulation with a keypoint sequence.
 
         Parameters
@@ -286,14 +274,16 @@ class SMF(nn.Module):
             ``face_parent[f]`` and solve Poisson on the fine mesh (n_fine, 3)/(m_fine, 3)
             (`smf_lite.geometry.fine_solve`).
         context : optional MeshContext of (rest_vertices, faces) to skip :meth:`prepare`
-        fine : optional `smf_lite.geometry.FineMesh` (:meth:`fine_context`) to skip
+        fine : optional `smf_lite.geometry.FineMesh` (``FineMesh.prepare``) to skip
             preparing the fine mesh; replaces the three fine arguments
         correction : False skips the temporal correction (what f_D alone predicts)
+        return_static : also return the quasi-static prediction (the output without the
+            correction), from the same pass
 
         Returns
         -------
         X : (T, n, 3) float32, or (T, n_fine, 3) with the fine mesh; numpy if ``keypoints``
-            is numpy, else a torch tensor.
+            is numpy, else a torch tensor. With ``return_static``, (X, X_static).
         """
         as_numpy = not isinstance(keypoints, torch.Tensor)
         if isinstance(keypoints, (list, tuple)):
@@ -308,33 +298,25 @@ class SMF(nn.Module):
                 raise ValueError("animate: give fine (a prepared FineMesh) or fine_vertices, "
                                  "fine_faces and face_parent, not both")
             if fine is None and given:
-                fine = self.fine_context(fine_vertices, fine_faces, face_parent, ctx)
+                if fine_vertices is None or fine_faces is None or face_parent is None:
+                    raise ValueError("the full-resolution trick needs fine_vertices, "
+                                     "fine_faces and face_parent together")
+                fine = FineMesh.prepare(fine_vertices, fine_faces, face_parent,
+                                        ctx.vertices.numpy(), ctx.faces.numpy())
             if fine is not None and tuple(fine.coarse_faces.shape) != (ctx.n_faces, 3):
                 raise ValueError(f"animate: fine was prepared for a coarse mesh of "
                                  f"{fine.coarse_faces.shape[0]} faces, this mesh has "
                                  f"{ctx.n_faces}")
-            X, J = self(ctx, motion, correction=correction)
+            out = self(ctx, motion, correction=correction, return_static=return_static)
+            outputs = [out[:2], out[2:]] if return_static else [out]
             if fine is not None:
-                X = fine_solve(fine, J, X)
+                outputs = [(fine_solve(fine, J_, X_), J_) for X_, J_ in outputs]
         finally:
             self.train(was_training)
-        return X.numpy() if as_numpy else X
-
-    def fine_context(self, fine_vertices, fine_faces, face_parent, ctx: MeshContext) -> FineMesh:
-        """The full-resolution trick's fine mesh, prepared once (`FineMesh.prepare`)."""
-        if fine_vertices is None or fine_faces is None or face_parent is None:
-            raise ValueError("the full-resolution trick needs fine_vertices, fine_faces and "
-                             "face_parent together")
-        return FineMesh.prepare(fine_vertices, fine_faces, face_parent, ctx.vertices.numpy(),
-                                ctx.faces.numpy())
+        outputs = [X_.numpy() if as_numpy else X_ for X_, _ in outputs]
+        return tuple(outputs) if return_static else outputs[0]
 
     # ------------------------------------------------------------------ training support
-    def freeze_kinetic_codes(self) -> None:
-        """Stage 2 and later: the autoencoder is fixed (paper Sec. 3.2, last sentence)."""
-        for p in self.kinetic.parameters():
-            p.requires_grad_(False)
-        self.kinetic.eval()
-
     def train(self, mode: bool = True):
         super().train(mode)
         if mode and not any(p.requires_grad for p in self.kinetic.parameters()):
