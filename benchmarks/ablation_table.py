@@ -1,8 +1,8 @@
-"""Train every method of `smf_lite.ablations` with several seeds and rank them.
+"""Train every method of `smf_lite.evaluation.ablations` with several seeds and rank them.
 
     python benchmarks/ablation_table.py --preset small --seeds 0 1 2 --out runs/ablations
 
-1. **Train** (per seed, `smf_lite.ablations.train_methods`): the methods that read the
+1. **Train** (per seed, `smf_lite.evaluation.ablations.train_methods`): the methods that read the
    same motion input share stages 1-2, a per-frame "trunk" that is exactly what
    ``python -m smf_lite train --preset small --seed S [--no-kinetic-codes]
    [--keypoint-dim 2]`` trains; each method with a correction then gets stage 3 (the
@@ -12,11 +12,11 @@
    ``--work`` folder to ``OUT/seed<S>/stages/trunk_<codes|raw>_<3|2>d``).
 2. **Evaluate** (cached per seed: only the methods a seed's ``unseen_motion.json`` lacks,
    and those named with ``--fresh``, are evaluated and merged in) every method and the
-   two references without training (`smf_lite.baselines`): the keypoint rig and the
+   two references without training (`smf_lite.evaluation.baselines`): the keypoint rig and the
    skinned oracle (the ground truth without its dynamic part: what a perfect per-frame
    model scores) on the unseen-motion split: ``OUT/seed<S>/unseen_motion.json`` (L2-V, L2-dV, L2-J, L2-N
    and the quality metrics, among them the acceleration error and the dynamic-part error).
-3. **Rank** (`smf_lite.ranking`): per method and metric the mean over seeds and the seeds'
+3. **Rank** (`smf_lite.evaluation.ranking`): per method and metric the mean over seeds and the seeds'
    range (``OUT/methods.md``); for each comparison of the paper the paired difference
    over seeds and sequences with a 95% bootstrap interval and its verdict
    (``OUT/ranking.md``, ``OUT/ranking.json``).
@@ -41,9 +41,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite.ablations import SWITCHES, train_methods
+from smf_lite.evaluation.ablations import SWITCHES, train_methods
 from smf_lite.io import atomic_write_text
-from smf_lite.stages import TRAINING_PRESETS
+from smf_lite.training.stages import TRAINING_PRESETS
 
 METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "per_frame_2d", "smf_2d",
            "smf_3d"]
@@ -141,8 +141,8 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
     the methods the cache lacks (and those named in ``fresh``, retrained since) are
     evaluated, and merged into it."""
     from smf_lite.evaluation import baseline_methods, evaluate_methods
+    from smf_lite.evaluation.results import load_results, save_results
     from smf_lite.models import SMF
-    from smf_lite.results import load_results, save_results
 
     sequences = list(dataset.split("unseen_motion"))
     results = {}
@@ -175,7 +175,7 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
 
 def rank(results: dict, methods) -> dict:
     """Seed summaries per method and metric, and the paired comparisons."""
-    from smf_lite.ranking import comparison_table, paired_difference, seed_summary
+    from smf_lite.evaluation.ranking import comparison_table, paired_difference, seed_summary
 
     names = [m for m in methods] + list(REFERENCES)
     summary = {m: {k: seed_summary(results, m, k) for k in TABLE_METRICS} for m in names}

@@ -3,7 +3,7 @@
     python benchmarks/baselines.py --preset tiny      # or small; --checkpoint CKPT
 
 Methods: ``standing_still`` (the rest mesh moved with the keypoint centroid),
-``keypoint_rig`` (smf_lite.baselines.KeypointRig: bones between the keypoints, inverse
+``keypoint_rig`` (smf_lite.evaluation.baselines.KeypointRig: bones between the keypoints, inverse
 distance weights, swing + twist, linear blend skinning), ``keypoint_rig_swing`` (the same
 rig without twist) and the checkpoint (default: the shipped ``smf_small.pt``). The rig
 needs what SMF does not: the keypoints located on the rest mesh and a humanoid bone tree.
@@ -31,11 +31,11 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite.baselines import KeypointRig, KeypointRigConfig, StandingStill
 from smf_lite.evaluation import evaluate_methods
+from smf_lite.evaluation.baselines import KeypointRig, KeypointRigConfig, StandingStill
+from smf_lite.evaluation.results import markdown_table, quality_table, save_results
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.models import SMF
-from smf_lite.results import markdown_table, quality_table, save_results
 
 SPLITS = ("unseen_motion", "unseen_shape")
 

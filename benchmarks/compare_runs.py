@@ -9,7 +9,7 @@ Each ``--run LABEL=PATTERN:METHOD`` names, per seed (``{seed}`` in the pattern),
 file written by ``python -m smf_lite evaluate --json`` or ``benchmarks/ablation_table.py``
 and the method in it. ``--compare A B`` (repeatable) prints A - B per metric: the mean
 paired difference over seeds and sequences with a 95% bootstrap interval and its verdict
-(`smf_lite.ranking.paired_difference`). For results files from other commits, check them
+(`smf_lite.evaluation.ranking.paired_difference`). For results files from other commits, check them
 out first (``git show COMMIT:PATH > FILE``).
 """
 from __future__ import annotations
@@ -33,9 +33,9 @@ def main(argv=None) -> int:
     p.add_argument("--markdown", default=None, help="also write the table here")
     args = p.parse_args(argv)
 
+    from smf_lite.evaluation.ranking import comparison_table, paired_difference
+    from smf_lite.evaluation.results import load_results
     from smf_lite.io import atomic_write_text
-    from smf_lite.ranking import comparison_table, paired_difference
-    from smf_lite.results import load_results
 
     runs = {}
     for item in args.run:

@@ -10,7 +10,7 @@ Each seed S trains the default correction on the per-frame checkpoint, exactly w
 seed, so the comparison isolates the correction, and its spread is the correction's own:
 initial weights and the order of clips and crops).
 Every model and its per-frame twin are evaluated on the unseen-motion split; the paired
-differences over seeds and sequences get 95% bootstrap intervals (``smf_lite.ranking``).
+differences over seeds and sequences get 95% bootstrap intervals (``smf_lite.evaluation.ranking``).
 A trunk's own seed spread is not in here: ``benchmarks/ablation_table.py`` trains whole
 methods per seed.
 
@@ -55,10 +55,10 @@ def main(argv=None) -> int:
 
     from data_tools.dataset import load_dataset
     from smf_lite.evaluation import evaluate_methods
+    from smf_lite.evaluation.ranking import comparison_table, paired_difference, seed_summary
+    from smf_lite.evaluation.results import load_results, save_results
     from smf_lite.models import SMF
-    from smf_lite.ranking import comparison_table, paired_difference, seed_summary
-    from smf_lite.results import load_results, save_results
-    from smf_lite.stages import TRAINING_PRESETS, train_correction
+    from smf_lite.training.stages import TRAINING_PRESETS, train_correction
 
     out = Path(args.out)
     dataset = load_dataset(args.preset, build_if_missing=True)

@@ -38,8 +38,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite import metrics
-from smf_lite.ablations import ablation_config
+from smf_lite.evaluation import metrics
+from smf_lite.evaluation.ablations import ablation_config
 from smf_lite.geometry import FineMesh
 from smf_lite.models import SMF, SMFConfig
 

@@ -110,7 +110,7 @@ def quality(args) -> dict:
     """L2-V (cm) at full resolution on the unseen-shape sequences (module docstring)."""
     from benchmarks.inference import full_resolution_ground_truth
     from data_tools.dataset import load_dataset
-    from smf_lite import metrics
+    from smf_lite.evaluation import metrics
     from smf_lite.large_mesh import prepare_large
     from smf_lite.models import SMF
 

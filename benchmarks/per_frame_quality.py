@@ -6,7 +6,7 @@
     python benchmarks/per_frame_quality.py overfit
 
 ``train`` runs exactly what ``python -m smf_lite train --preset small --seed S`` runs
-(``smf_lite.stages.train_smf`` with ``TRAINING_PRESETS["small"]``) and also records
+(``smf_lite.training.stages.train_smf`` with ``TRAINING_PRESETS["small"]``) and also records
 learning curves: every ``--every`` steps of stage 2, L2-V on a fixed subset of training and
 of unseen-motion sequences (every ``--every`` steps of stage 1, the autoencoder's
 reconstruction error on both). It writes ``<out>/seed<S>.pt`` and ``<out>/curves_seed<S>.json``.
@@ -17,7 +17,7 @@ metrics and of the quality metrics of ``smf_lite.evaluation`` (volume ratio, bon
 error, foot sliding) and the **error split** (global placement: distance between
 predicted and true centroids; local shape: L2-V after moving both to their centroids), the
 ratio to
-the keypoint rig (``smf_lite.baselines``), and **robustness** on the unseen-motion split:
+the keypoint rig (``smf_lite.evaluation.baselines``), and **robustness** on the unseen-motion split:
 the input turned by 90 and 180 degrees about the vertical, played backwards, with 1 cm of
 keypoint noise, and twice slower (every input change applied to the ground truth too).
 It writes ``summary.json``, ``summary.md`` and ``curves.png`` to ``--out``.
@@ -41,12 +41,11 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite import metrics
-from smf_lite.evaluation import error_split
+from smf_lite.evaluation import error_split, metrics
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.models import SMF, SMFConfig
-from smf_lite.stages import TRAINING_PRESETS, TrainingPreset, train_smf
-from smf_lite.trainer import Callback
+from smf_lite.training.stages import TRAINING_PRESETS, TrainingPreset, train_smf
+from smf_lite.training.trainer import Callback
 
 SPLITS = ("train", "unseen_motion", "unseen_shape")
 TRAIN_STRIDE = 8  # every 8th training sequence is scored (22 of 176 on small)

@@ -10,7 +10,7 @@ held out of ``tiny`` but one of ``small``'s training categories, here another ra
 of it; and the child's walk, a body none saw), the body is
 posed at full resolution and rendered through the sequence's own camera
 (`data_tools.camera_video`, 512 x 512 pixels), written as an MP4 file and read back
-(what a user gives ``animate --video``); `smf_lite.video.video_keypoints` turns it into
+(what a user gives ``animate --video``); `smf_lite.io.video.video_keypoints` turns it into
 keypoints, scored against the sequence's projected keypoints (``keypoints_2d``): RMS
 pixel distance over frames and keypoints. Then the 2D checkpoint animates the
 sequence's rest mesh from the video's keypoints and, for comparison, from the true
@@ -53,11 +53,11 @@ def main(argv=None):
 
     from data_tools.camera_video import sequence_video
     from data_tools.dataset import load_dataset
-    from smf_lite.export import write_mp4
+    from smf_lite.evaluation.metrics import l2_v
     from smf_lite.io import atomic_write
-    from smf_lite.metrics import l2_v
+    from smf_lite.io.export import write_mp4
+    from smf_lite.io.video import video_keypoints
     from smf_lite.models import SMF
-    from smf_lite.video import video_keypoints
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", default="tiny", help="dataset preset or folder")

@@ -258,7 +258,7 @@ def write_character(fig: Figure, out) -> list[Path]:
     """Build a figure and write ``<out>/<name>.obj`` (metres, z up) and its annotation
     ``<out>/<name>_keypoints.json``, each atomically; returns the two paths."""
     from smf_lite.io import atomic_write_text
-    from smf_lite.keypoint_io import save_annotation
+    from smf_lite.io.keypoints import save_annotation
 
     from .samples import obj_text
 

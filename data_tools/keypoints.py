@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from smf_lite.baselines import HUMANOID_BONES
+from smf_lite.io.keypoints import HUMANOID_BONES
 
 ASSET = os.path.join(os.path.dirname(__file__), "assets", "anny_keypoints.json")
 
@@ -34,7 +34,7 @@ KEYPOINT_NAMES = (
 
 SKELETON = HUMANOID_BONES
 """Pairs of keypoint names to draw as lines (a stick figure): the bone tree of
-:data:`smf_lite.baselines.HUMANOID_BONES`, the keypoint rig's."""
+:data:`smf_lite.io.keypoints.HUMANOID_BONES`, the keypoint rig's."""
 
 
 def skeleton_indices() -> np.ndarray:

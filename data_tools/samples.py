@@ -37,7 +37,7 @@ def obj_text(V, F, header: str = "smf_lite sample character") -> str:
 def write_samples(out, data="tiny") -> list[Path]:
     """Write the four sample files into ``out``; returns their paths."""
     from smf_lite.io import atomic_write, atomic_write_text
-    from smf_lite.keypoint_io import save_annotation
+    from smf_lite.io.keypoints import save_annotation
 
     from .dataset import load_dataset
     from .keypoints import KEYPOINT_NAMES

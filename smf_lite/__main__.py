@@ -1,4 +1,4 @@
-"""Command line: ``python -m smf_lite {train, animate, evaluate, demo}``.
+"""Command line: ``python -m smf_lite {train, animate, evaluate, demo, upgrade}``.
 
     python -m smf_lite train --preset tiny|small [--data DIR] [--out CKPT]
     python -m smf_lite animate [--checkpoint CKPT] --mesh REST.obj --keypoints KP.npy \
@@ -6,6 +6,7 @@
     python -m smf_lite animate --sample --out walk.gif
     python -m smf_lite evaluate --checkpoint CKPT --split unseen-motion|unseen-shape [--json OUT]
     python -m smf_lite demo [--out DIR]
+    python -m smf_lite upgrade OLD.pt NEW.pt
 
 Each command is a module of :mod:`smf_lite.cli`; this one only dispatches. The command
 line is the one part of ``smf_lite`` that imports ``data_tools`` (to read datasets).
@@ -15,19 +16,14 @@ from __future__ import annotations
 import json
 import sys
 
-from smf_lite.checkpoint import shipped_checkpoint
-from smf_lite.cli import animate, demo, evaluate, train
+from smf_lite.cli import animate, demo, evaluate, train, upgrade
 from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH
 from smf_lite.cli.common import Parser, dataset_hint, fail
 
-__all__ = ["SAMPLE_ANNOTATION", "SAMPLE_KEYPOINTS", "SAMPLE_MESH", "SHIPPED_CHECKPOINT",
-           "build_parser", "main"]
+__all__ = ["SAMPLE_ANNOTATION", "SAMPLE_KEYPOINTS", "SAMPLE_MESH", "build_parser", "main"]
 
-SHIPPED_CHECKPOINT = shipped_checkpoint()
-"""The pretrained checkpoint the demo and ``animate`` use: the full model, f_D of
-``smf_small.pt`` plus the temporal correction (see README: how each was trained)."""
-
-COMMANDS = {"train": train.run_train, "animate": animate.run_animate, "demo": demo.run_demo}
+COMMANDS = {"train": train.run_train, "animate": animate.run_animate, "demo": demo.run_demo,
+            "upgrade": upgrade.run_upgrade}
 
 
 def build_parser() -> Parser:
@@ -35,7 +31,7 @@ def build_parser() -> Parser:
                     description="Self-supervised Motion Fields, smf_lite: animate any "
                                 "character mesh from keypoints, no rig, no template.")
     sub = parser.add_subparsers(dest="command", required=True)
-    for command in (train, animate, evaluate, demo):
+    for command in (train, animate, evaluate, demo, upgrade):
         command.add_parser(sub)
     return parser
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.meshio import InputError
+from smf_lite.io.meshes import InputError
 
 
 def faces_around(vertices, faces, point, ring: float = 0.02) -> np.ndarray:
@@ -148,7 +148,7 @@ class KeypointPicker:
         self.ring = float(ring)
         # the joint search needs outward normals: a mesh wound inwards (negative enclosed
         # volume) is searched with its faces turned (the annotation's indices are the same)
-        from smf_lite.metrics import enclosed_volume
+        from smf_lite.evaluation.metrics import enclosed_volume
 
         volume = float(enclosed_volume(self.vertices, self.faces)[0])
         self._outward = self.faces if volume >= 0 else self.faces[:, ::-1].copy()
@@ -222,7 +222,7 @@ class KeypointPicker:
 
     def save(self, path) -> Path:
         """Write the annotation JSON (``animate --annotation``), once every name is placed."""
-        from smf_lite.keypoint_io import save_annotation
+        from smf_lite.io.keypoints import save_annotation
 
         missing = self.missing()
         if missing:

@@ -744,8 +744,8 @@ _PANEL_SWITCHES = ("kinetic codes", "correction", "2D keypoints")
 
 
 def _method_switches() -> dict:
-    """(kinetic codes, correction, 2D) -> method name, from ``smf_lite.ablations.SWITCHES``."""
-    from smf_lite.ablations import SWITCHES
+    """(kinetic codes, correction, 2D) -> method name, from ``smf_lite.evaluation.ablations.SWITCHES``."""
+    from smf_lite.evaluation.ablations import SWITCHES
 
     table = {}
     for name, sw in SWITCHES.items():
@@ -761,7 +761,7 @@ def switch_panel(results: Mapping, predictions: Mapping, faces, ground_truth, *,
                  digits: int = 2, show: bool = True, **render_kwargs):
     """Turn kinetic codes / the correction / 2D keypoints on or off and see what changes.
 
-    Three toggles pick the method of ``smf_lite.ablations.SWITCHES`` with those switches
+    Three toggles pick the method of ``smf_lite.evaluation.ablations.SWITCHES`` with those switches
     (all on but 2D is ``smf_3d``; codes off is ``smf_no_codes``; correction off is
     ``per_frame_codes``; both off is ``njf_per_frame``; 2D on is ``smf_2d``, and without
     the correction ``per_frame_2d``). Above the views, the table of ``results`` with that

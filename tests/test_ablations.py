@@ -1,4 +1,4 @@
-"""Tests for smf_lite.ablations: the methods are switches on one config, and training works."""
+"""Tests for smf_lite.evaluation.ablations: the methods are switches on one config, and training works."""
 import dataclasses
 from dataclasses import dataclass
 
@@ -7,11 +7,17 @@ import pytest
 import torch
 import trimesh
 
-from smf_lite.ablations import ABLATIONS, SWITCHES, ablation_config, method_name, train_methods
+from smf_lite.evaluation.ablations import (
+    ABLATIONS,
+    SWITCHES,
+    ablation_config,
+    method_name,
+    train_methods,
+)
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
-from smf_lite.stages import (
+from smf_lite.training.stages import (
     CorrectionCrops,
     TrainingPreset,
     end_to_end_stage,
@@ -21,7 +27,7 @@ from smf_lite.stages import (
     spring_stage,
     train_correction,
 )
-from smf_lite.trainer import TrainerConfig
+from smf_lite.training.trainer import TrainerConfig
 
 K = 4
 SMALL_CORRECTION = CorrectionConfig(window=4, augment=8, width=8, heads=2, hidden=16, leak=2.0)

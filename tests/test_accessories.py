@@ -1,18 +1,19 @@
-"""smf_lite.accessories: a hat stays on the head, the body is animated as if it were alone."""
+"""smf_lite.geometry.accessories: a hat stays on the head, the body is animated as if it were alone."""
 import numpy as np
 import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from smf_lite.__main__ import SAMPLE_KEYPOINTS, SAMPLE_MESH, SHIPPED_CHECKPOINT
-from smf_lite.accessories import (
+from smf_lite.__main__ import SAMPLE_KEYPOINTS, SAMPLE_MESH
+from smf_lite.geometry.accessories import (
     animate_with_accessories,
     apply_binding,
     bind_accessories,
     rigid_motions,
     split_components,
 )
-from smf_lite.meshio import read_mesh_file
+from smf_lite.io.checkpoint import shipped_checkpoint
+from smf_lite.io.meshes import read_mesh_file
 
 
 def body_and_hat():
@@ -59,7 +60,7 @@ def test_body_plus_hat_with_the_shipped_checkpoint():
     """The hat keeps its 1 cm gap and turns with the head; the body is untouched by it."""
     from smf_lite.models import SMF
 
-    model = SMF.load(SHIPPED_CHECKPOINT)
+    model = SMF.load(shipped_checkpoint())
     kp = np.load(SAMPLE_KEYPOINTS)
     V, F, VH, FH = body_and_hat()
     n = len(V)

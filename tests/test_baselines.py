@@ -1,4 +1,4 @@
-"""Tests for smf_lite.baselines: the keypoint rig, standing still and the skinned oracle."""
+"""Tests for smf_lite.evaluation.baselines: the keypoint rig, standing still and the skinned oracle."""
 from dataclasses import dataclass
 
 import numpy as np
@@ -7,8 +7,7 @@ import torch
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from smf_lite.baselines import (
-    HUMANOID_BONES,
+from smf_lite.evaluation.baselines import (
     TWIST_REFERENCES,
     KeypointRig,
     KeypointRigConfig,
@@ -16,6 +15,7 @@ from smf_lite.baselines import (
     StandingStill,
     point_segment_distances,
 )
+from smf_lite.io.keypoints import HUMANOID_BONES
 
 NAMES = (
     "pelvis", "spine", "chest", "neck", "head",
@@ -177,7 +177,7 @@ def test_standing_still_moves_with_the_keypoint_centroid(body):
 
 def test_evaluate_methods_lists_the_rig_as_a_method(body):
     from smf_lite.evaluation import evaluate_methods
-    from smf_lite.results import quality_table
+    from smf_lite.evaluation.results import quality_table
 
     @dataclass
     class Seq:

@@ -92,8 +92,8 @@ def test_bad_figures_say_what_is_wrong(change, message):
 
 def test_written_files_load_as_a_users_character(tmp_path, capsys):
     from data_tools.characters import main
-    from smf_lite.keypoint_io import load_annotation
-    from smf_lite.meshio import load_mesh
+    from smf_lite.io.keypoints import load_annotation
+    from smf_lite.io.meshes import load_mesh
 
     assert main(["--out", str(tmp_path), "--figure", "chibi"]) == 0
     assert "chibi_keypoints.json" in capsys.readouterr().out

@@ -2,7 +2,8 @@
 import pytest
 import torch
 
-from smf_lite.checkpoint import FORMAT, load_checkpoint, save_checkpoint
+from smf_lite.__main__ import main
+from smf_lite.io.checkpoint import FORMAT, load_checkpoint, save_checkpoint
 
 
 def _save(path, extra=None, **kw):
@@ -72,13 +73,16 @@ def _format_1(path, config_edit=None):
 
 
 def test_a_format_1_file_is_refused_with_the_fix_and_upgrades(tmp_path):
+    from smf_lite.io.upgrade import upgrade_checkpoint
     from smf_lite.models import SMF
-    from smf_lite.upgrade import upgrade_checkpoint
 
     old = _format_1(tmp_path / "old.pt")
-    with pytest.raises(ValueError, match=r"format-1 checkpoint .*`python -m smf_lite.upgrade .* NEW.pt`"):
+    with pytest.raises(ValueError, match=r"format-1 checkpoint .*`python -m smf_lite upgrade .* NEW.pt`"):
         SMF.load(tmp_path / "old.pt")
     upgrade_checkpoint(tmp_path / "old.pt", tmp_path / "new.pt")
+    new, extra = SMF.load(tmp_path / "new.pt", return_extra=True)
+    (tmp_path / "new.pt").unlink()  # the same by the command line
+    assert main(["upgrade", str(tmp_path / "old.pt"), str(tmp_path / "new.pt")]) == 0
     new, extra = SMF.load(tmp_path / "new.pt", return_extra=True)
     assert extra == {"method": "m"} and new.config.kinetic.canonical_rotation
     for k, v in old.state_dict().items():
@@ -86,8 +90,8 @@ def test_a_format_1_file_is_refused_with_the_fix_and_upgrades(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["new.pt", "old.pt"]
 
 
-def test_a_format_1_file_older_than_a_field_is_not_guessed(tmp_path):
-    from smf_lite.upgrade import upgrade_checkpoint
+def test_a_format_1_file_older_than_a_field_is_not_guessed(tmp_path, capsys):
+    from smf_lite.io.upgrade import upgrade_checkpoint
 
     _format_1(tmp_path / "old.pt", lambda c: c["deformation"].pop("jacobian_form"))
     with pytest.raises(ValueError, match=r"predates .*deformation.jacobian_form.* retrain"):
@@ -97,4 +101,7 @@ def test_a_format_1_file_older_than_a_field_is_not_guessed(tmp_path):
         upgrade_checkpoint(tmp_path / "odd.pt", tmp_path / "new.pt")
     with pytest.raises(ValueError, match="could not read"):
         upgrade_checkpoint(tmp_path / "missing.pt", tmp_path / "new.pt")
+    with pytest.raises(SystemExit):
+        main(["upgrade", str(tmp_path / "missing.pt"), str(tmp_path / "new.pt")])
+    assert "could not read" in capsys.readouterr().err
     assert not (tmp_path / "new.pt").exists()

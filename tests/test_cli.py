@@ -153,7 +153,7 @@ def test_train_2d_sees_each_clip_from_several_sides(tmp_path, capsys):
 def test_animate_places_the_keypoints_automatically(tmp_path, capsys):
     """--annotation auto on the sample body, whose keypoints are the reference: the walk
     (of the same body) fits them at scale 1 and no turn."""
-    from smf_lite.checkpoint import ASSETS
+    from smf_lite.io.checkpoint import ASSETS
 
     out = tmp_path / "walk.npz"
     assert main(["animate", "--mesh", str(ASSETS / "sample_body.obj"), "--keypoints",
@@ -170,7 +170,7 @@ def test_animate_places_the_keypoints_automatically(tmp_path, capsys):
 def test_a_large_mesh_is_animated_coarse_to_fine_in_its_own_vertex_order(tmp_path, capsys):
     """Above the learning resolution f_D runs on a decimated copy and the Poisson solve on
     the user's mesh; --every-face runs f_D on every face. Both give the file's vertices."""
-    from smf_lite.checkpoint import ASSETS
+    from smf_lite.io.checkpoint import ASSETS
 
     mesh = trimesh.load(ASSETS / "sample_body.obj", process=False, maintain_order=True)
     big = mesh.subdivide()                                           # 4,910 vertices

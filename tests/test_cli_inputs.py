@@ -1,6 +1,6 @@
 """Bad inputs to ``python -m smf_lite animate`` / ``evaluate``: each gives one line on
 stderr that names the argument or file and says what was expected (no traceback), and
-exit status 2. The same loaders back the API (smf_lite.meshio, smf_lite.keypoint_io)."""
+exit status 2. The same loaders back the API (smf_lite.io.meshes, smf_lite.io.keypoints)."""
 import json
 
 import numpy as np
@@ -302,7 +302,7 @@ def test_mesh_units_do_not_touch_metre_keypoints(tmp_path, capsys, sample_result
 
 
 def test_mesh_up_axis_does_not_turn_z_up_keypoints(tmp_path, capsys, sample_result):
-    from smf_lite.meshio import up_rotation
+    from smf_lite.io.meshes import up_rotation
 
     mesh = _sample_mesh()
     mesh.vertices = mesh.vertices @ up_rotation("y")          # the file: y up

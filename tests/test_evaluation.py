@@ -8,18 +8,16 @@ import pytest
 import torch
 import trimesh
 
-from smf_lite import metrics
 from smf_lite.evaluation import (
     drift_statistics,
     evaluate_methods,
     long_sequence_errors,
+    metrics,
     plot_drift,
     quality_metrics,
     sequence_metrics,
 )
-from smf_lite.models import SMF, SMFConfig
-from smf_lite.models.deformation import DeformationConfig
-from smf_lite.results import (
+from smf_lite.evaluation.results import (
     METRICS,
     QUALITY_METRICS,
     SCHEMA,
@@ -29,6 +27,8 @@ from smf_lite.results import (
     save_results,
     validate_results,
 )
+from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.deformation import DeformationConfig
 
 K = 4
 
@@ -248,7 +248,7 @@ def test_results_without_quality_metrics_still_load(mesh, tmp_path):
 
 
 def _clean_copy(results):
-    from smf_lite.results import _clean
+    from smf_lite.evaluation.results import _clean
 
     return _clean(results)
 

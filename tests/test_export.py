@@ -1,4 +1,4 @@
-"""smf_lite.export: GLB morph-target animation read back frame-exact, GIF and MP4 frame
+"""smf_lite.io.export: GLB morph-target animation read back frame-exact, GIF and MP4 frame
 counts, the preview strip, and the CLI's --out by suffix."""
 import imageio.v2 as iio2
 import imageio.v3 as iio
@@ -8,7 +8,7 @@ import trimesh
 from PIL import Image
 
 from smf_lite.__main__ import main
-from smf_lite.export import (
+from smf_lite.io.export import (
     export_animation,
     read_glb,
     render_frames,

@@ -10,8 +10,8 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from smf_lite.keypoint_io import load_keypoints
-from smf_lite.meshio import MESH_SUFFIXES, InputError, load_mesh
+from smf_lite.io.keypoints import load_keypoints
+from smf_lite.io.meshes import MESH_SUFFIXES, InputError, load_mesh
 
 NAMES = [f"k{i}" for i in range(4)]
 CASES = {"mesh": 0, "keypoints": 0}

@@ -1,17 +1,17 @@
-"""smf_lite.keypoint_io: keypoint files, their units and up axis, annotations, the fit."""
+"""smf_lite.io.keypoints: keypoint files, their units and up axis, annotations, the fit."""
 import json
 
 import numpy as np
 import pytest
 
 from smf_lite.__main__ import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH, main
-from smf_lite.keypoint_io import (
+from smf_lite.io.keypoints import (
     fit_motion_to_rest,
     load_annotation,
     load_keypoints,
     save_annotation,
 )
-from smf_lite.meshio import InputError, load_mesh, up_rotation
+from smf_lite.io.meshes import InputError, load_mesh, up_rotation
 
 NAMES = ["pelvis", "spine", "chest", "neck", "head",
          "shoulder.L", "elbow.L", "wrist.L", "hand.L", "hip.L", "knee.L", "ankle.L", "toe.L",
@@ -92,7 +92,7 @@ def test_list_keypoints_prints_the_checkpoints_order(capsys):
 
 # ------------------------------------------------------- a skeleton, and one that fits the mesh
 def test_the_standing_height_does_not_depend_on_the_pose(walk):
-    from smf_lite.keypoint_io import skeleton_height
+    from smf_lite.io.keypoints import skeleton_height
 
     h = skeleton_height(walk, NAMES)
     per_frame = [skeleton_height(walk[t:t + 1], NAMES) for t in range(len(walk))]
@@ -102,7 +102,7 @@ def test_the_standing_height_does_not_depend_on_the_pose(walk):
 
 
 def test_a_frame_at_one_point_is_named_and_whole_centimetres_are_fine(walk):
-    from smf_lite.keypoint_io import check_skeleton
+    from smf_lite.io.keypoints import check_skeleton
 
     broken = walk.copy()
     broken[7] = broken[7].mean(0)
@@ -118,7 +118,7 @@ def test_a_frame_at_one_point_is_named_and_whole_centimetres_are_fine(walk):
 def test_the_skeleton_settles_a_guessed_unit_and_refuses_a_given_wrong_one(walk, tmp_path):
     import trimesh
 
-    from smf_lite.keypoint_io import match_mesh_and_motion
+    from smf_lite.io.keypoints import match_mesh_and_motion
 
     V = load_mesh(SAMPLE_MESH).vertices
     F = load_mesh(SAMPLE_MESH).faces
@@ -141,7 +141,7 @@ def test_the_skeleton_settles_a_guessed_unit_and_refuses_a_given_wrong_one(walk,
 
 
 def test_a_library_error_is_cut_at_its_first_sentence():
-    from smf_lite.meshio import one_line
+    from smf_lite.io.meshes import one_line
 
     text = one_line(ValueError("Could not load meta information: x.mp4 has no moov atom "
                                "(its index). The recording was probably interrupted."))
@@ -152,7 +152,7 @@ def test_a_library_error_is_cut_at_its_first_sentence():
 
 def test_the_skeleton_settles_the_keypoints_guessed_unit(walk):
     """Metre mesh, keypoints in inches (read as cm from their height): taken as inches."""
-    from smf_lite.keypoint_io import match_mesh_and_motion
+    from smf_lite.io.keypoints import match_mesh_and_motion
 
     mesh = load_mesh(SAMPLE_MESH)
     as_cm = walk / 0.0254 * 0.01                          # inches read as centimetres
@@ -164,7 +164,7 @@ def test_the_skeleton_settles_the_keypoints_guessed_unit(walk):
 
 
 def test_doubtful_skeletons_are_warned(walk):
-    from smf_lite.keypoint_io import check_skeleton
+    from smf_lite.io.keypoints import check_skeleton
 
     small = check_skeleton(walk * 0.1, NAMES, label="k")          # 13 cm: a toy?
     assert len(small) == 1 and "0.133 m tall" in small[0] and "--keypoint-units" in small[0]

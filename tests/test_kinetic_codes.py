@@ -15,8 +15,8 @@ from smf_lite.models.kinetic_codes import (
     pad_sequences,
     reconstruction_loss,
 )
-from smf_lite.stages import kinetic_code_stage
-from smf_lite.trainer import TrainerConfig
+from smf_lite.training.stages import kinetic_code_stage
+from smf_lite.training.trainer import TrainerConfig
 
 
 def _motion(T, K=5, D=3, seed=0, freq=1.0):

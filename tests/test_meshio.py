@@ -1,10 +1,10 @@
-"""smf_lite.meshio: the file's vertex order, the repair report, units and up axis."""
+"""smf_lite.io.meshes: the file's vertex order, the repair report, units and up axis."""
 import numpy as np
 import pytest
 import trimesh
 
 from smf_lite.__main__ import SAMPLE_KEYPOINTS, SAMPLE_MESH, main
-from smf_lite.meshio import InputError, load_mesh, read_mesh_file, up_rotation
+from smf_lite.io.meshes import InputError, load_mesh, read_mesh_file, up_rotation
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +171,7 @@ def test_the_sliver_would_break_the_eigen_solve_without_the_repair(sample):
 
 
 def test_units_detection_thresholds():
-    from smf_lite.meshio import detect_units
+    from smf_lite.io.meshes import detect_units
 
     assert [detect_units(h) for h in (0.9, 1.8, 4.9, 170.0, 1700.0)] == \
         ["m", "m", "m", "cm", "mm"]

@@ -1,10 +1,10 @@
-"""Tests for smf_lite.metrics against hand-computed values and naive loops."""
+"""Tests for smf_lite.evaluation.metrics against hand-computed values and naive loops."""
 import numpy as np
 import pytest
 import torch
 import trimesh
 
-from smf_lite.metrics import (
+from smf_lite.evaluation.metrics import (
     acceleration_error,
     bone_length_error,
     boundary_loops,

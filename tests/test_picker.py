@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from smf_lite.keypoint_io import load_annotation
-from smf_lite.meshio import InputError, load_mesh
+from smf_lite.io.keypoints import load_annotation
+from smf_lite.io.meshes import InputError, load_mesh
 from smf_lite.picker import KeypointPicker, faces_around, front_click, joint_under, ray_hits
 
 

@@ -1,8 +1,8 @@
-"""Tests for smf_lite.ranking: paired differences and their bootstrap intervals."""
+"""Tests for smf_lite.evaluation.ranking: paired differences and their bootstrap intervals."""
 import numpy as np
 import pytest
 
-from smf_lite.ranking import comparison_table, paired_difference, seed_summary
+from smf_lite.evaluation.ranking import comparison_table, paired_difference, seed_summary
 
 
 def _results(values_by_method, seed):

@@ -1,10 +1,10 @@
-"""Tests of smf_lite.results: the results layout, its JSON file and its markdown table."""
+"""Tests of smf_lite.evaluation.results: the results layout, its JSON file and its markdown table."""
 import json
 import math
 
 import pytest
 
-from smf_lite.results import (
+from smf_lite.evaluation.results import (
     METRICS,
     SCHEMA,
     load_results,

@@ -217,7 +217,7 @@ def test_two_triangulations_of_one_body_get_the_same_motion():
     agree to within 3 cm (measured: 0.32 cm on the walk), far below the motion itself and
     below either one's error against the ground truth (about 5 cm)."""
     from data_tools.dataset import load_dataset
-    from smf_lite.checkpoint import shipped_checkpoint
+    from smf_lite.io.checkpoint import shipped_checkpoint
 
     model = SMF.load(shipped_checkpoint("smf_small"))
     ds = load_dataset("tiny", build_if_missing=True, progress=False)
@@ -320,7 +320,7 @@ def test_model_moves_between_devices_and_dtypes():
 def test_review_cases_of_the_one_forward_path(mesh):
     """Public entry points check their input; switches off stay off."""
     from smf_lite.models.correction import CorrectionConfig
-    from smf_lite.stages import with_correction
+    from smf_lite.training.stages import with_correction
 
     V, F = mesh
     model = _model(randomise=True)

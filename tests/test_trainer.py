@@ -2,7 +2,13 @@
 import pytest
 import torch
 
-from smf_lite.trainer import LambdaCallback, Trainer, TrainerConfig, plot_history, shard_batch
+from smf_lite.training.trainer import (
+    LambdaCallback,
+    Trainer,
+    TrainerConfig,
+    plot_history,
+    shard_batch,
+)
 
 
 def _problem(seed=0):

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smf_lite.meshio import InputError
-from smf_lite.video import (
+from smf_lite.io.meshes import InputError
+from smf_lite.io.video import (
     CHEST_AT,
     NECK_AT,
     SPINE_AT,
@@ -117,8 +117,8 @@ def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
     pytest.importorskip("mediapipe", reason="the video extra")
     from data_tools.camera_video import sequence_video
     from data_tools.dataset import load_dataset
-    from smf_lite.export import write_mp4
-    from smf_lite.video import video_keypoints
+    from smf_lite.io.export import write_mp4
+    from smf_lite.io.video import video_keypoints
 
     ds = load_dataset("tiny", build_if_missing=True, progress=False)
     seq = next(s for s in ds.split("unseen_motion")
@@ -155,7 +155,7 @@ def test_sides_are_fixed_across_frames_without_a_person():
 
 
 def test_resampling_keeps_the_timing():
-    from smf_lite.video import resample
+    from smf_lite.io.video import resample
 
     t = np.arange(50) / 25.0  # 2 s at 25 frames/s
     K = np.stack([np.sin(t), t], -1)[:, None, :]
@@ -170,7 +170,7 @@ def test_resampling_keeps_the_timing():
 
 
 def test_frame_size_warning():
-    from smf_lite.video import frame_size_warning
+    from smf_lite.io.video import frame_size_warning
 
     hd = np.zeros((2, 1080, 1920, 3), np.uint8)
     assert frame_size_warning(hd) is None  # keypoints read in body units: any size

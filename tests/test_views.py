@@ -5,7 +5,7 @@ import pytest
 from data_tools.dataset import load_dataset
 from data_tools.keypoints import project
 from data_tools.views import TurnedSequence, turn_matrix
-from smf_lite.stages import turned_views
+from smf_lite.training.stages import turned_views
 
 
 @pytest.fixture(scope="module")
@@ -88,8 +88,8 @@ def test_turned_views_name_what_a_sequence_lacks():
 def test_a_rotation_equivariant_method_scores_the_same_on_a_turned_motion(sequences):
     """The keypoint rig turns with its keypoints, so the turned copy (ground truth turned
     alike) must score what the original does: the copy is a consistent whole."""
-    from smf_lite.baselines import KeypointRig
     from smf_lite.evaluation import evaluate_methods
+    from smf_lite.evaluation.baselines import KeypointRig
 
     seq = sequences[0]
     rig = {"rig": KeypointRig(list(load_dataset("tiny").keypoint_names))}

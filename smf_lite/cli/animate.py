@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.checkpoint import ASSETS, shipped_checkpoint
-from smf_lite.meshio import UP_AXES, InputError, one_line
+from smf_lite.io.checkpoint import ASSETS, shipped_checkpoint
+from smf_lite.io.meshes import UP_AXES, InputError, one_line
 from smf_lite.units import UNITS
 
 from .common import check_output_path, load_model, warn
@@ -111,7 +111,7 @@ def add_animate_arguments(p):
 def _check_arguments(args) -> tuple[Path, Path | None]:
     """Every check that needs no file read: flags, combinations, paths that must exist,
     output locations. Returns the output and preview paths."""
-    from smf_lite.export import EXPORT_SUFFIXES
+    from smf_lite.io.export import EXPORT_SUFFIXES
 
     if args.video is not None and (args.keypoints is not None or args.sample):
         raise InputError("--video: give either --video or --keypoints/--sample, not both")
@@ -169,20 +169,20 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
 def _read_motion(args, model, mesh):
     """(T, K, D) keypoints in metres and z up (3D) fitted to the character if asked, the
     mesh (its units possibly settled by the skeleton), and a title for the preview."""
-    from smf_lite.keypoint_io import (
+    from smf_lite.io.keypoints import (
         fit_motion_to_rest,
         load_annotation,
         load_keypoints,
         match_mesh_and_motion,
     )
-    from smf_lite.meshio import load_mesh
+    from smf_lite.io.meshes import load_mesh
 
     names = list(model.config.keypoint_names or [])
     if args.video is not None:
         if model.config.keypoint_dim != 2:
             raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
                              "reads 3D; use a checkpoint trained with --keypoint-dim 2")
-        from smf_lite.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
+        from smf_lite.io.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
 
         frames, video_fps = read_video(args.video)
         warn([w for w in [frame_size_warning(frames, model.config.kinetic.image_scale)] if w])
@@ -227,7 +227,7 @@ def _component_warning(mesh, area_fraction: float, path) -> str | None:
     """One line when the mesh has several large parts (each at least ``area_fraction``
     of the largest one's area, the accessory rule): SMF moves every part from the one
     skeleton, so a second character or a large prop goes wrong."""
-    from smf_lite.accessories import component_areas
+    from smf_lite.geometry.accessories import component_areas
 
     V = mesh.vertices
     labels, area = component_areas(V, mesh.faces)
@@ -247,10 +247,10 @@ def _component_warning(mesh, area_fraction: float, path) -> str | None:
 def run_animate(args):
     import torch
 
-    from smf_lite.accessories import animate_with_accessories, bind_accessories, body_mesh
-    from smf_lite.export import export_animation, write_preview
+    from smf_lite.geometry.accessories import animate_with_accessories, bind_accessories, body_mesh
+    from smf_lite.io.export import export_animation, write_preview
+    from smf_lite.io.meshes import load_mesh
     from smf_lite.large_mesh import prepare_large
-    from smf_lite.meshio import load_mesh
 
     if args.list_keypoints:
         model = load_model(args.checkpoint or shipped_checkpoint(

@@ -9,7 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from smf_lite.meshio import InputError, one_line
+from smf_lite.io.meshes import InputError, one_line
 
 __all__ = ["Parser", "check_output_path", "dataset_hint", "fail", "load_dataset", "load_model",
            "warn"]

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.checkpoint import shipped_checkpoint
 from smf_lite.io import atomic_savefig, atomic_savez
+from smf_lite.io.checkpoint import shipped_checkpoint
 
 from .common import load_dataset
 

@@ -62,7 +62,7 @@ def _join_process_group() -> tuple[int, int]:
 
     if not dist.is_initialized():  # rank 0 may first build a dataset: a long timeout
         dist.init_process_group("gloo", timeout=datetime.timedelta(hours=3))
-    from smf_lite.trainer import process_group
+    from smf_lite.training.trainer import process_group
 
     return process_group()
 
@@ -92,10 +92,10 @@ def run_train(args) -> Path:
     import torch
 
     from smf_lite import __version__
-    from smf_lite.ablations import method_name
-    from smf_lite.meshio import InputError
+    from smf_lite.evaluation.ablations import method_name
+    from smf_lite.io.meshes import InputError
     from smf_lite.models import SMF, SMFConfig
-    from smf_lite.stages import TRAINING_PRESETS, train_correction, train_smf
+    from smf_lite.training.stages import TRAINING_PRESETS, train_correction, train_smf
 
     torch.set_num_threads(max(1, args.threads))
     t0 = time.perf_counter()

@@ -53,7 +53,7 @@ rigid head and feet too. By default:
   on f_D's surface; a 3 x 3S gain per face, from its rest features (J_0, C) alone, mixes
   their responses into a displacement added to W_p's. The bank is fixed, so with f_D
   frozen the responses of a training clip are computed once and the gains fitted cheaply
-  (``smf_lite.stages.spring_stage``).
+  (``smf_lite.training.stages.spring_stage``).
 
 Other choices where the paper is silent:
 

@@ -325,8 +325,8 @@ class SMF(nn.Module):
 
     # ------------------------------------------------------------------ checkpoints
     def save(self, path, extra: dict | None = None):
-        """Write config (with the keypoint layout) and weights (:mod:`smf_lite.checkpoint`)."""
-        from smf_lite.checkpoint import save_checkpoint
+        """Write config (with the keypoint layout) and weights (:mod:`smf_lite.io.checkpoint`)."""
+        from smf_lite.io.checkpoint import save_checkpoint
 
         return save_checkpoint(path, self, self.config.to_dict(), extra=extra)
 
@@ -338,7 +338,7 @@ class SMF(nn.Module):
         ``n_keypoints`` / ``keypoint_dim`` / ``keypoint_names``, if given, must match the
         checkpoint's keypoint layout (else ValueError naming both).
         """
-        from smf_lite.checkpoint import load_checkpoint
+        from smf_lite.io.checkpoint import load_checkpoint
 
         payload = load_checkpoint(path, n_keypoints=n_keypoints, keypoint_dim=keypoint_dim,
                                   keypoint_names=keypoint_names)
@@ -349,7 +349,7 @@ class SMF(nn.Module):
 
     def load_weights(self, payload, source: str = "checkpoint") -> None:
         """Load a checkpoint's weights into this model; a config mismatch is named."""
-        from smf_lite.checkpoint import load_checkpoint
+        from smf_lite.io.checkpoint import load_checkpoint
 
         if not isinstance(payload, dict):
             payload = load_checkpoint(payload)

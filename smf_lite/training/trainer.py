@@ -6,7 +6,7 @@ history (``trainer.history``, a list of dicts ready for matplotlib: :func:`plot_
 shows a ``tqdm.auto`` progress bar, calls callbacks after every step and epoch, writes a
 checkpoint every ``checkpoint_every`` steps and on an interruption (Ctrl-C), and resumes
 from the last checkpoint when started again with the same ``out_dir``. SMF's stages are
-in :mod:`smf_lite.stages`.
+in :mod:`smf_lite.training.stages`.
 
 Several processes (``torchrun --nproc_per_node=N``, on one machine or several): when a
 ``torch.distributed`` process group is initialised (``python -m smf_lite train`` starts
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from smf_lite.checkpoint import atomic_torch_save
+from smf_lite.io.checkpoint import atomic_torch_save
 
 __all__ = ["Callback", "LambdaCallback", "Trainer", "TrainerConfig", "plot_history",
            "process_group", "shard_batch"]

@@ -7,10 +7,10 @@ The paper (Sec. 4.2, Tables 1-2) reports, per unseen motion and per method,
 - L2-J   Jacobian error (local deformation),
 - L2-N   angle between predicted and ground-truth face normals, in degrees,
 
-all computed here by :mod:`smf_lite.metrics` (see there for the exact definitions and
+all computed here by :mod:`smf_lite.evaluation.metrics` (see there for the exact definitions and
 units). :func:`evaluate_methods` runs any number of trained models ("methods") over a list
 of sequences and averages per motion category (over bodies and clips); the results'
-tables and JSON file are :mod:`smf_lite.results`. :func:`drift_statistics` fits a
+tables and JSON file are :mod:`smf_lite.evaluation.results`. :func:`drift_statistics` fits a
 least-squares line to per-frame L2-V over a long sequence (the paper's Fig. 8) and
 :func:`plot_drift` draws it.
 
@@ -28,7 +28,7 @@ truth without soft-tissue dynamics) and ``fps``; what a sequence lacks is report
 (``null`` in JSON, ``n/a`` in tables). A method is anything with
 ``animate(rest_vertices, faces, keypoints)``, or with ``animate_sequence(sequence,
 keypoints)`` when it needs more of the sequence (the baselines of
-:mod:`smf_lite.baselines` read ``rest_keypoints``).
+:mod:`smf_lite.evaluation.baselines` read ``rest_keypoints``).
 """
 from __future__ import annotations
 
@@ -39,10 +39,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from smf_lite import metrics
-from smf_lite.geometry import JacobianOperator
-from smf_lite.io import atomic_savefig, atomic_write_text
-from smf_lite.results import (
+from smf_lite.evaluation import metrics
+from smf_lite.evaluation.results import (
     METRICS,
     QUALITY_METRICS,
     QUALITY_UNITS,
@@ -52,6 +50,8 @@ from smf_lite.results import (
     quality_table,
     save_results,
 )
+from smf_lite.geometry import JacobianOperator
+from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.units import CM_PER_M
 
 __all__ = [
@@ -100,7 +100,7 @@ def sequence_metrics(predicted, ground_truth, faces, rest_vertices,
     Returns
     -------
     dict with float values for the keys of :data:`METRICS` (units: see
-    :mod:`smf_lite.metrics`), and ``"frames"``.
+    :mod:`smf_lite.evaluation.metrics`), and ``"frames"``.
     """
     X = _as_tensor(predicted, "predicted")
     X_gt = _as_tensor(ground_truth, "ground_truth")
@@ -155,13 +155,13 @@ def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
         Faces of each keypoint on this mesh (a keypoint is the centroid of its faces);
         with ``keypoint_names`` it gives the bone-length error and foot sliding.
     keypoint_names : sequence of K str, optional
-        Bones are the pairs of :data:`smf_lite.baselines.HUMANOID_BONES` whose names are
+        Bones are the pairs of :data:`smf_lite.io.keypoints.HUMANOID_BONES` whose names are
         all present; feet are :data:`FOOT_KEYPOINTS`.
     skinned : (T, n, 3) array, optional
         The ground truth without soft-tissue dynamics (for the dynamic-part error).
     predicted_static : (T, n, 3) array, optional
         The method's own quasi-static prediction (default: ``predicted``, a method with no
-        dynamic part). See :func:`smf_lite.metrics.dynamic_part_error`.
+        dynamic part). See :func:`smf_lite.evaluation.metrics.dynamic_part_error`.
 
     Returns
     -------
@@ -170,7 +170,7 @@ def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
     step) pairs the ground truth keeps planted (the weight of ``"Foot slide"`` when
     averaging).
     """
-    from smf_lite.baselines import HUMANOID_BONES
+    from smf_lite.io.keypoints import HUMANOID_BONES
 
     X = _as_tensor(predicted, "predicted")
     X_gt = _as_tensor(ground_truth, "ground_truth")
@@ -496,7 +496,7 @@ def add_evaluate_arguments(parser) -> None:
                              "to the method stored in the checkpoint, else the file name")
     parser.add_argument("--baseline", action="append", default=None,
                         choices=["keypoint_rig", "standing_still", "skinned_oracle"],
-                        help="also evaluate a method without learning (smf_lite.baselines; "
+                        help="also evaluate a method without learning (smf_lite.evaluation.baselines; "
                              "the rig and standing still need the keypoints located on the "
                              "rest mesh, the rig a humanoid bone tree; skinned_oracle is the "
                              "ground truth without its dynamic part, a reference); repeat "
@@ -541,9 +541,9 @@ def _load_methods(specs) -> dict:
 
 
 def baseline_methods(names, keypoint_names) -> dict:
-    """name -> a new method of :mod:`smf_lite.baselines` (``keypoint_rig``,
+    """name -> a new method of :mod:`smf_lite.evaluation.baselines` (``keypoint_rig``,
     ``standing_still``, ``skinned_oracle``), for the names given, each once."""
-    from smf_lite.baselines import KeypointRig, SkinnedOracle, StandingStill
+    from smf_lite.evaluation.baselines import KeypointRig, SkinnedOracle, StandingStill
 
     make = {"keypoint_rig": lambda: KeypointRig(keypoint_names), "standing_still": StandingStill,
             "skinned_oracle": SkinnedOracle}

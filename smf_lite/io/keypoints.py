@@ -6,7 +6,7 @@ stored as ``.npy``, ``.npz`` (the array ``keypoints``, or its only array) or ``.
 (``{"names": [...K names...], "keypoints": [[[x, y, z], ...K...], ...T...]}``; with names,
 the columns are put into the checkpoint's order, so any order works).
 
-3D keypoints get the same units and up-axis treatment as meshes (:mod:`smf_lite.meshio`),
+3D keypoints get the same units and up-axis treatment as meshes (:mod:`smf_lite.io.meshes`),
 with flags of their own (``--keypoint-units``, ``--keypoint-up``: a mesh in centimetres
 often comes with a motion in metres): the up axis is the one the pelvis -> head direction
 of the first frame points along (when the layout has those names), the units follow from
@@ -32,8 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.baselines import HUMANOID_BONES
-from smf_lite.meshio import (
+from smf_lite.io.meshes import (
     PLAUSIBLE_HEIGHT,
     UP_AXES,
     InputError,
@@ -44,9 +43,21 @@ from smf_lite.meshio import (
 )
 from smf_lite.units import CM_PER_M, UNITS
 
-__all__ = ["ANNOTATION_FORMAT", "HEIGHT_CHAIN", "check_skeleton", "fit_motion_to_rest",
-           "load_annotation", "load_keypoints", "match_mesh_and_motion", "save_annotation",
-           "skeleton_height"]
+__all__ = ["ANNOTATION_FORMAT", "HEIGHT_CHAIN", "HUMANOID_BONES", "check_skeleton",
+           "fit_motion_to_rest", "load_annotation", "load_keypoints", "match_mesh_and_motion",
+           "save_annotation", "skeleton_height"]
+
+HUMANOID_BONES = (
+    ("pelvis", "spine"), ("spine", "chest"), ("chest", "neck"), ("neck", "head"),
+    ("chest", "shoulder.L"), ("shoulder.L", "elbow.L"), ("elbow.L", "wrist.L"),
+    ("wrist.L", "hand.L"), ("pelvis", "hip.L"), ("hip.L", "knee.L"), ("knee.L", "ankle.L"),
+    ("ankle.L", "toe.L"), ("ankle.L", "heel.L"),
+    ("chest", "shoulder.R"), ("shoulder.R", "elbow.R"), ("elbow.R", "wrist.R"),
+    ("wrist.R", "hand.R"), ("pelvis", "hip.R"), ("hip.R", "knee.R"), ("knee.R", "ankle.R"),
+    ("ankle.R", "toe.R"), ("ankle.R", "heel.R"),
+)
+"""A humanoid bone tree as (parent keypoint, child keypoint) name pairs: 22 bones over
+23 keypoints, rooted at ``pelvis``. ``.L`` is the body's own left."""
 
 ANNOTATION_FORMAT = "smf_lite.annotation/1"
 KEYPOINT_SUFFIXES = (".npy", ".npz", ".json")
@@ -321,7 +332,7 @@ def match_mesh_and_motion(mesh: LoadedMesh, keypoints, names=None, *,
     :data:`HEIGHT_RATIO`. Where a unit was guessed (the mesh's, ``mesh.units_detected``, or
     the keypoints', ``keypoint_units``) and another unit of that input makes them agree,
     that unit is taken, if the character then stands 0.2 to 4 m tall
-    (:data:`~smf_lite.meshio.PLAUSIBLE_HEIGHT`): the way inches are told from
+    (:data:`~smf_lite.io.meshes.PLAUSIBLE_HEIGHT`): the way inches are told from
     centimetres. (Both in inches and both read as centimetres agree with each other: the
     guesses' warnings name inches.)
 
@@ -415,7 +426,7 @@ def load_annotation(path, mesh, names, *, name: str = "--annotation",
     Parameters
     ----------
     path : str or Path
-    mesh : smf_lite.meshio.LoadedMesh
+    mesh : smf_lite.io.meshes.LoadedMesh
         The character the annotation belongs to (faces index ``mesh.file_faces``).
     names : sequence of str
         The K names the model needs; all must be placed.

@@ -7,7 +7,7 @@ accepts them as methods). Both are pure numpy and per frame.
 **The keypoint rig** (:class:`KeypointRig`, method name ``keypoint_rig``). Its honest
 caveat: it needs two things SMF does not, (1) the keypoints *located on the target's rest
 mesh* (``rest_keypoints``, (K, 3)) and (2) a *humanoid bone tree* keyed by keypoint names
-(:data:`HUMANOID_BONES`). SMF sees only the rest mesh and the keypoint motion. The rig:
+(`smf_lite.io.keypoints.HUMANOID_BONES`). SMF sees only the rest mesh and the keypoint motion. The rig:
 
 1. bones are segments between keypoints (22 bones for the 23 keypoints of the smf_lite
    datasets, a tree rooted at the pelvis);
@@ -62,10 +62,10 @@ import numpy as np
 import torch
 
 from smf_lite.geometry.rotations import axis_angle_matrix, smallest_rotation, unit
+from smf_lite.io.keypoints import HUMANOID_BONES
 from smf_lite.models.kinetic_codes import frame_rotations
 
 __all__ = [
-    "HUMANOID_BONES",
     "TWIST_REFERENCES",
     "KeypointRig",
     "KeypointRigConfig",
@@ -75,18 +75,6 @@ __all__ = [
     "best_fit_rotations",
     "point_segment_distances",
 ]
-
-HUMANOID_BONES = (
-    ("pelvis", "spine"), ("spine", "chest"), ("chest", "neck"), ("neck", "head"),
-    ("chest", "shoulder.L"), ("shoulder.L", "elbow.L"), ("elbow.L", "wrist.L"),
-    ("wrist.L", "hand.L"), ("pelvis", "hip.L"), ("hip.L", "knee.L"), ("knee.L", "ankle.L"),
-    ("ankle.L", "toe.L"), ("ankle.L", "heel.L"),
-    ("chest", "shoulder.R"), ("shoulder.R", "elbow.R"), ("elbow.R", "wrist.R"),
-    ("wrist.R", "hand.R"), ("pelvis", "hip.R"), ("hip.R", "knee.R"), ("knee.R", "ankle.R"),
-    ("ankle.R", "toe.R"), ("ankle.R", "heel.R"),
-)
-"""A humanoid bone tree as (parent keypoint, child keypoint) name pairs: 22 bones over
-23 keypoints, rooted at ``pelvis``. ``.L`` is the body's own left."""
 
 TWIST_REFERENCES = {
     "spine": ("hip.R", "hip.L"),            # pelvis: the hip line

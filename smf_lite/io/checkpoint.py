@@ -18,8 +18,8 @@ Files are written atomically (a temporary file in the same folder, then ``os.rep
 so an interrupted save never leaves a half-written checkpoint behind.
 
 Format 1 (before the configs had one place per value) stored the keypoint layout twice and
-copies of it in the parts' configs; :func:`smf_lite.upgrade.upgrade_checkpoint` rewrites
-such a file as format 2 with the same weights (``python -m smf_lite.upgrade OLD.pt NEW.pt``).
+copies of it in the parts' configs; :func:`smf_lite.io.upgrade.upgrade_checkpoint` rewrites
+such a file as format 2 with the same weights (``python -m smf_lite upgrade OLD.pt NEW.pt``).
 """
 from __future__ import annotations
 
@@ -122,7 +122,7 @@ def load_checkpoint(path, *, n_keypoints: int | None = None, keypoint_dim: int |
         raise ValueError(f"could not read checkpoint {path}: {exc}") from exc
     if isinstance(payload, dict) and payload.get("format") == FORMAT_1:
         raise ValueError(f"{path} is a format-1 checkpoint (an older smf_lite); rewrite it "
-                         f"with `python -m smf_lite.upgrade {path} NEW.pt`")
+                         f"with `python -m smf_lite upgrade {path} NEW.pt`")
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         got = payload.get("format") if isinstance(payload, dict) else type(payload).__name__
         raise ValueError(f"{path} is not an smf_lite checkpoint (format {FORMAT!r} expected, "
@@ -165,7 +165,7 @@ def check_keypoint_layout(payload: dict, *, n_keypoints=None, keypoint_dim=None,
             )
 
 
-ASSETS = Path(__file__).resolve().parent / "assets"
+ASSETS = Path(__file__).resolve().parents[1] / "assets"
 
 
 def shipped_checkpoint(name: str = "smf_small_full") -> Path:

@@ -36,7 +36,7 @@ from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import area_weighted_centroid
 from smf_lite.models.kinetic_codes import pad_sequences
 from smf_lite.models.springs import bank_response, spring_drive
-from smf_lite.trainer import Trainer, TrainerConfig
+from smf_lite.training.trainer import Trainer, TrainerConfig
 from smf_lite.units import CM_PER_M
 
 if TYPE_CHECKING:

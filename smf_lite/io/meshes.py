@@ -25,7 +25,7 @@ a map back to the file:
    is a given value that the shape contradicts (an up axis the character is not tall
    along, a unit that makes it shorter than 20 cm or taller than 4 m). Inches cannot be
    told from centimetres by the height alone (a 1.5 m person is 59 in, a 0.59 m one
-   59 cm): :func:`smf_lite.keypoint_io.match_mesh_and_motion` settles it with the
+   59 cm): :func:`smf_lite.io.keypoints.match_mesh_and_motion` settles it with the
    keypoints' skeleton, which has to fit the character.
 
 :meth:`LoadedMesh.to_file` maps animated vertices (T, n, 3), in metres and z up, back to
@@ -139,7 +139,7 @@ def detect_units(height: float) -> str:
 
     A person is 0.5 to 2.5 m tall; 5 to 500 units is far more likely a body in centimetres
     than a 5 m giant, and above 500 millimetres. Inches are never guessed from a height
-    alone (see :func:`smf_lite.keypoint_io.match_mesh_and_motion`).
+    alone (see :func:`smf_lite.io.keypoints.match_mesh_and_motion`).
     """
     if height > 500.0:
         return "mm"
@@ -229,7 +229,7 @@ class LoadedMesh:
         The units and up axis used (given or detected).
     units_detected : bool
         True when ``units`` is a guess (``units="auto"``), which
-        :func:`smf_lite.keypoint_io.match_mesh_and_motion` may revise.
+        :func:`smf_lite.io.keypoints.match_mesh_and_motion` may revise.
     report : RepairReport
     warnings : list of str
         One line per guess (units, up axis) or repair, for the user to read.

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smf_lite.meshio import InputError, one_line
+from smf_lite.io.meshes import InputError, one_line
 
 # MediaPipe Pose landmark indices (the 33 of BlazePose)
 _MP = {"left_ear": 7, "right_ear": 8, "left_shoulder": 11, "right_shoulder": 12,

@@ -1,9 +1,8 @@
-"""Rewrite a format-1 checkpoint (an older smf_lite) as format 2, with the same weights.
-
-    python -m smf_lite.upgrade OLD.pt NEW.pt
+"""Rewrite a format-1 checkpoint (an older smf_lite) as format 2, with the same weights
+(the command line: ``python -m smf_lite upgrade OLD.pt NEW.pt``).
 
 Format 1 stored the keypoint layout twice and copies of it in the parts' configs, and
-three speed-only switches in the model config; format 2 (:mod:`smf_lite.checkpoint`) has
+three speed-only switches in the model config; format 2 (:mod:`smf_lite.io.checkpoint`) has
 every value once.
 """
 from __future__ import annotations
@@ -13,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from smf_lite.checkpoint import FORMAT, FORMAT_1, atomic_torch_save
+from smf_lite.io.checkpoint import FORMAT, FORMAT_1, atomic_torch_save
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.config import config_parts
 
@@ -70,13 +69,3 @@ def upgrade_checkpoint(src, dst) -> Path:
            "config": config}
     return atomic_torch_save(out, dst)
 
-
-if __name__ == "__main__":
-    import sys
-
-    if len(sys.argv) != 3:
-        sys.exit("usage: python -m smf_lite.upgrade OLD.pt NEW.pt  (checkpoint format 1 -> 2)")
-    try:
-        print(f"wrote {upgrade_checkpoint(sys.argv[1], sys.argv[2])}")
-    except (OSError, ValueError) as exc:
-        sys.exit(f"python -m smf_lite.upgrade: error: {exc}")
