@@ -169,9 +169,9 @@ def figure_distance(fig: Figure, points) -> np.ndarray:
 
 
 def _annotation(V, F, skeleton) -> dict:
-    """Each keypoint's faces: the ring around its skeleton point (`smf_lite.picker.faces_around`,
+    """Each keypoint's faces: the ring around its skeleton point (`smf_lite.viz.picker.faces_around`,
     the rule the keypoint picker uses for a click)."""
-    from smf_lite.picker import faces_around
+    from smf_lite.viz.picker import faces_around
 
     return {name: faces_around(V, F, p) for name, p in zip(KEYPOINT_NAMES, skeleton)}
 

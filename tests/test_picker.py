@@ -8,7 +8,7 @@ import trimesh
 
 from smf_lite.io.keypoints import load_annotation
 from smf_lite.io.meshes import InputError, load_mesh
-from smf_lite.picker import KeypointPicker, faces_around, front_click, joint_under, ray_hits
+from smf_lite.viz.picker import KeypointPicker, faces_around, front_click, joint_under, ray_hits
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +103,7 @@ def test_the_scene_draws_the_character_and_the_placed_keypoints(limb):
 
 
 def test_automatic_placement_carries_a_reference_by_its_bounding_box(limb):
-    from smf_lite.picker import _inside, automatic_joints
+    from smf_lite.viz.picker import _inside, automatic_joints
 
     V, F = limb
     reference_joints = np.array([[0.0, 0.0, 0.2], [0.0, 0.0, V[:, 2].max() - 0.05]])

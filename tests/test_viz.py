@@ -68,7 +68,7 @@ def test_frame_slider_renders_the_first_frame(monkeypatch):
         seen.append((np.asarray(X).copy(), kwargs["camera"]))
         return real_render(X, *args, **kwargs)
 
-    monkeypatch.setattr(viz, "render_mesh", spy)
+    monkeypatch.setattr(viz.live, "render_mesh", spy)  # what the slider calls
     viz.frame_slider(frames, F, window_size=(40, 40))
     assert len(seen) == 1 and np.array_equal(seen[0][0], frames[0])
     # one camera for all frames: it frames the largest (last) frame too
@@ -89,10 +89,10 @@ def clean_mode(monkeypatch):
         monkeypatch.delenv(var, raising=False)
     import sys
 
-    backend, mode = pv.global_theme.jupyter_backend, viz._state["mode"]
+    backend, mode = pv.global_theme.jupyter_backend, viz.modes._state["mode"]
     vtklocal = sys.modules.pop("trame.widgets.vtklocal", "absent")
     yield viz
-    pv.global_theme.jupyter_backend, viz._state["mode"] = backend, mode
+    pv.global_theme.jupyter_backend, viz.modes._state["mode"] = backend, mode
     sys.modules.pop("trame.widgets.vtklocal", None)
     if vtklocal != "absent":
         sys.modules["trame.widgets.vtklocal"] = vtklocal
@@ -131,7 +131,7 @@ def test_notebook_views_bad_input(clean_mode, monkeypatch):
     monkeypatch.setenv("SMF_VIEWS", "yes")
     with pytest.raises(ValueError, match="`SMF_VIEWS` should be 'live' or 'static'; got 'yes'"):
         viz.notebook_views()
-    monkeypatch.setattr(viz, "_LIVE_MODULES", ("ipywidgets", "no_such_module_smf"))
+    monkeypatch.setattr(viz.modes, "_LIVE_MODULES", ("ipywidgets", "no_such_module_smf"))
     assert not viz.live_views_available()
     with pytest.raises(ImportError, match=r"`mode`='live' needs the interactive extra .*"
                                           r"missing: no_such_module_smf"):
@@ -142,12 +142,12 @@ def test_main_thread_caller_hands_widget_callbacks_to_the_loop_thread():
     import asyncio
     import threading
 
-    from smf_lite.viz import _main_thread_caller
+    from smf_lite.viz.modes import main_thread_caller
 
     ran_on = []
 
     async def main():
-        call = _main_thread_caller()  # made on this (the "kernel main") thread
+        call = main_thread_caller()  # made on this (the "kernel main") thread
         worker = threading.Thread(target=call, args=(lambda: ran_on.append(
             threading.current_thread()),))
         worker.start()
@@ -163,11 +163,11 @@ def test_main_thread_caller_hands_widget_callbacks_to_the_loop_thread():
 
 
 def test_live_scene_moves_meshes_and_colours_in_place():
-    from smf_lite.viz import _LiveScene
+    from smf_lite.viz.live import LiveScene
 
     V, F = _sphere()
     cam = default_camera(np.concatenate([V, 1.6 * V]))
-    scene = _LiveScene([(V, None), (V, V[:, 2])], [F, F], ["a", None], cam, (80, 80),
+    scene = LiveScene([(V, None), (V, V[:, 2])], [F, F], ["a", None], cam, (80, 80),
                        {"clim": (-2.0, 2.0), "scalar_bar": False}, off_screen=True)
     first = scene.screenshot()
     assert first.shape == (80, 160, 3)
@@ -198,7 +198,7 @@ def _spy_renders(monkeypatch):
         seen.append(np.asarray(X).copy())
         return real(X, *args, **kwargs)
 
-    monkeypatch.setattr(viz, "render_mesh", spy)
+    monkeypatch.setattr(viz.live, "render_mesh", spy)  # what the sliders call
     return seen
 
 

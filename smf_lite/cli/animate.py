@@ -201,7 +201,7 @@ def _read_motion(args, model, mesh):
             raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")
         notes = []
         if args.annotation == "auto":
-            from smf_lite.picker import KeypointPicker
+            from smf_lite.viz.picker import KeypointPicker
 
             sample = load_mesh(SAMPLE_MESH)
             picker = KeypointPicker(mesh.vertices, mesh.faces, names)

@@ -8,7 +8,7 @@ for the kernel to be idle, runs all cells, saves the notebook and reads it back 
 traceback in the page looks like any other output, so errors are read from the saved
 file), then drags a slider and checks, by a pixel difference of two screenshots of the
 3D view, that the view changed. A last test clicks on a character in the live keypoint
-picker of notebook 06 (`smf_lite.picker`) and checks that the click placed a keypoint
+picker of notebook 06 (`smf_lite.viz.picker`) and checks that the click placed a keypoint
 (the panel's count and the view). Screenshots go to ``ci-artifacts/browser/`` (or
 ``$SMF_BROWSER_ARTIFACTS``). Kernels are shut down through the REST API and the server is
 stopped by its process id.
@@ -377,7 +377,7 @@ PICKER_NOTEBOOK = {
                "outputs": [], "source": [
                    "from data_tools.characters import CHIBI, build_figure\n",
                    "from data_tools.keypoints import KEYPOINT_NAMES\n",
-                   "from smf_lite.picker import KeypointPicker\n",
+                   "from smf_lite.viz.picker import KeypointPicker\n",
                    "from smf_lite.viz import notebook_views\n",
                    "\n",
                    "notebook_views()\n",
