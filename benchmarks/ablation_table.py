@@ -43,7 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from smf_lite.evaluation.ablations import SWITCHES, train_methods
 from smf_lite.io import atomic_write_text
-from smf_lite.training.stages import TRAINING_PRESETS
+from smf_lite.training.recipes import TRAINING_PRESETS
 
 METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "per_frame_2d", "smf_2d",
            "smf_3d"]

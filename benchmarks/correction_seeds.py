@@ -58,7 +58,7 @@ def main(argv=None) -> int:
     from smf_lite.evaluation.ranking import comparison_table, paired_difference, seed_summary
     from smf_lite.evaluation.results import load_results, save_results
     from smf_lite.models import SMF
-    from smf_lite.training.stages import TRAINING_PRESETS, train_correction
+    from smf_lite.training.recipes import TRAINING_PRESETS, train_correction
 
     out = Path(args.out)
     dataset = load_dataset(args.preset, build_if_missing=True)

@@ -6,7 +6,7 @@
     python benchmarks/per_frame_quality.py overfit
 
 ``train`` runs exactly what ``python -m smf_lite train --preset small --seed S`` runs
-(``smf_lite.training.stages.train_smf`` with ``TRAINING_PRESETS["small"]``) and also records
+(``smf_lite.training.recipes.train_smf`` with ``TRAINING_PRESETS["small"]``) and also records
 learning curves: every ``--every`` steps of stage 2, L2-V on a fixed subset of training and
 of unseen-motion sequences (every ``--every`` steps of stage 1, the autoencoder's
 reconstruction error on both). It writes ``<out>/seed<S>.pt`` and ``<out>/curves_seed<S>.json``.
@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 from smf_lite.evaluation import error_split, metrics
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.models import SMF, SMFConfig
-from smf_lite.training.stages import TRAINING_PRESETS, TrainingPreset, train_smf
+from smf_lite.training.recipes import TRAINING_PRESETS, TrainingPreset, train_smf
 from smf_lite.training.trainer import Callback
 
 SPLITS = ("train", "unseen_motion", "unseen_shape")

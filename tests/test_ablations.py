@@ -17,15 +17,13 @@ from smf_lite.evaluation.ablations import (
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
+from smf_lite.training.data import CorrectionCrops, prepare_sequences
+from smf_lite.training.recipes import TrainingPreset, train_correction
 from smf_lite.training.stages import (
-    CorrectionCrops,
-    TrainingPreset,
     end_to_end_stage,
-    prepare_sequences,
     spring_dynamic_part,
     spring_inputs,
     spring_stage,
-    train_correction,
 )
 from smf_lite.training.trainer import TrainerConfig
 

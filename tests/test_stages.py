@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from smf_lite.training.stages import FrameCrops, vertex_jacobian_loss
+from smf_lite.training.data import FrameCrops
+from smf_lite.training.losses import vertex_jacobian_loss
 
 
 def test_vertex_jacobian_loss_is_the_papers_weighted_sum():

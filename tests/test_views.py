@@ -5,7 +5,7 @@ import pytest
 from data_tools.dataset import load_dataset
 from data_tools.keypoints import project
 from data_tools.views import TurnedSequence, turn_matrix
-from smf_lite.training.stages import turned_views
+from smf_lite.training.data import turned_views
 
 
 @pytest.fixture(scope="module")

@@ -95,7 +95,7 @@ def run_train(args) -> Path:
     from smf_lite.evaluation.ablations import method_name
     from smf_lite.io.meshes import InputError
     from smf_lite.models import SMF, SMFConfig
-    from smf_lite.training.stages import TRAINING_PRESETS, train_correction, train_smf
+    from smf_lite.training.recipes import TRAINING_PRESETS, train_correction, train_smf
 
     torch.set_num_threads(max(1, args.threads))
     t0 = time.perf_counter()

@@ -19,9 +19,9 @@ name                        what it is                                          
 (sizes stay those of the base), :data:`ABLATIONS` holds them applied to the defaults.
 
 Training (:func:`train_methods`): stage 1, the kinetic-code autoencoder, then frozen;
-stage 2, f_D with the per-frame loss (both :func:`smf_lite.training.stages.train_smf`, exactly
+stage 2, f_D with the per-frame loss (both :func:`smf_lite.training.recipes.train_smf`, exactly
 what ``python -m smf_lite train`` runs); stage 3 for the methods with correction,
-:func:`smf_lite.training.stages.correction_stages`: the correction (its springs first) trained on
+:func:`smf_lite.training.recipes.correction_stages`: the correction (its springs first) trained on
 the ground truth's dynamic part with f_D frozen. Methods that read the same motion input share stages 1 and
 2, so a method with correction differs from its per-frame twin by the correction alone.
 ``TrainingPreset(correction_target="vertices")`` trains the paper's way instead (f_D and
@@ -37,11 +37,11 @@ import torch
 
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.correction import CorrectionConfig
-from smf_lite.training.stages import (
+from smf_lite.training.data import prepare_sequences
+from smf_lite.training.recipes import (
     TRAINING_PRESETS,
     TrainingPreset,
     correction_stages,
-    prepare_sequences,
     train_smf,
 )
 
@@ -126,9 +126,9 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
 
     Methods that read the same motion input (codes or raw displacements, D = 2 or 3)
     share stages 1 and 2: both are trained once into a per-frame "trunk", exactly what
-    ``python -m smf_lite train --seed SEED`` trains (:func:`smf_lite.training.stages.train_smf`).
+    ``python -m smf_lite train --seed SEED`` trains (:func:`smf_lite.training.recipes.train_smf`).
     A method with a correction then gets stage 3 from the trunk's weights
-    (:func:`~smf_lite.training.stages.correction_stages`: its springs, then
+    (:func:`~smf_lite.training.recipes.correction_stages`: its springs, then
     ``preset.correction_steps`` steps on crops of ``preset.correction_crop_frames`` frames). On the dynamic part (the default
     ``preset.correction_target``) f_D stays frozen, so a per-frame method *is* its trunk
     and each SMF method differs from its per-frame twin by the correction alone; with
