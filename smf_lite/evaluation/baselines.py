@@ -66,12 +66,14 @@ from smf_lite.io.keypoints import HUMANOID_BONES
 from smf_lite.models.kinetic_codes import frame_rotations
 
 __all__ = [
+    "BASELINES",
     "TWIST_REFERENCES",
     "KeypointRig",
     "KeypointRigConfig",
     "RigBinding",
     "SkinnedOracle",
     "StandingStill",
+    "baseline_methods",
     "best_fit_rotations",
     "point_segment_distances",
 ]
@@ -510,3 +512,15 @@ def _like(X: np.ndarray, reference):
 
         return torch.as_tensor(X, device=reference.device)
     return X
+
+
+BASELINES = ("keypoint_rig", "standing_still", "skinned_oracle")
+"""The baselines by name (``evaluate --baseline NAME``)."""
+
+
+def baseline_methods(names, keypoint_names) -> dict:
+    """name -> a new method of this module (``keypoint_rig``, ``standing_still``,
+    ``skinned_oracle``), for the names given, each once."""
+    make = {"keypoint_rig": lambda: KeypointRig(keypoint_names), "standing_still": StandingStill,
+            "skinned_oracle": SkinnedOracle}
+    return {name: make[name]() for name in dict.fromkeys(names)}
