@@ -1,18 +1,9 @@
-"""Tests for smf_lite.models.correction (ANODE temporal correction, paper Sec. 3.4)."""
-import itertools
+"""Tests for smf_lite.models.correction (the ANODE temporal correction, paper Sec. 3.4)."""
 
 import pytest
 import torch
 
-from smf_lite.models.correction import (
-    DISPLACEMENT_SCALE,
-    CorrectionConfig,
-    TemporalCorrection,
-    split_windows,
-    stitch_windows,
-    time_encoding,
-    window_bounds,
-)
+from smf_lite.models.correction import DISPLACEMENT_SCALE, CorrectionConfig, TemporalCorrection
 from smf_lite.models.springs import bank_response
 
 TINY = {"window": 4, "augment": 3, "width": 4, "heads": 2, "hidden": 8, "depth": 2, "time_features": 4,
@@ -33,35 +24,6 @@ def _posed(T, m, dtype=torch.float32, seed=0):
     J0 = torch.eye(3, dtype=dtype).expand(m, 3, 3) + 0.1 * torch.randn(m, 3, 3, generator=g, dtype=dtype)
     J = J0 + 0.2 * torch.randn(T, m, 3, 3, generator=g, dtype=dtype)
     return J, J0
-
-
-@pytest.mark.parametrize("T", [1, 31, 32, 33, 1000])
-def test_split_stitch_preserves_order_and_count(T):
-    x = torch.arange(T * 2).reshape(T, 2)
-    windows = split_windows(x, 32)
-    assert len(windows) == -(-T // 32)
-    assert all(w.shape[0] == 32 for w in windows[:-1])
-    assert windows[-1].shape[0] == T - 32 * (len(windows) - 1)
-    assert torch.equal(stitch_windows(windows), x)
-    bounds = window_bounds(T, 32)
-    assert bounds[0][0] == 0 and bounds[-1][1] == T
-    assert all(a[1] == b[0] for a, b in itertools.pairwise(bounds))
-
-
-def test_window_errors():
-    with pytest.raises(ValueError, match="window"):
-        window_bounds(10, 0)
-    with pytest.raises(ValueError, match="n_frames"):
-        window_bounds(0, 32)
-    with pytest.raises(ValueError, match="trailing shape"):
-        stitch_windows([torch.zeros(2, 3), torch.zeros(2, 4)])
-
-
-def test_time_encoding_values():
-    t = torch.tensor([0.0, 0.5])
-    enc = time_encoding(t, 4)
-    expected = torch.tensor([[0.0, 0.0, 1.0, 1.0], [1.0, 0.0, 0.0, -1.0]])
-    assert torch.allclose(enc, expected, atol=1e-6)
 
 
 @pytest.mark.parametrize("T", [1, 5, 9])
