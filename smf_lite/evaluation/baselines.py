@@ -443,12 +443,17 @@ class KeypointRig:
     def animate_sequence(self, sequence, keypoints=None):
         """:meth:`animate` reading ``rest_vertices``, ``faces``, ``rest_keypoints`` (and,
         unless given, ``keypoints``) from a dataset sequence; how the evaluation calls it."""
-        if getattr(sequence, "rest_keypoints", None) is None:
-            raise ValueError("`sequence` has no rest_keypoints: the keypoint rig needs the "
-                             "keypoints located on the rest mesh")
-        kp = sequence.keypoints if keypoints is None else keypoints
-        return self.animate(sequence.rest_vertices, sequence.faces, kp,
-                            rest_keypoints=sequence.rest_keypoints)
+        return _animate_sequence(self, sequence, keypoints, "the keypoint rig")
+
+
+def _animate_sequence(method, sequence, keypoints, what: str):
+    """``method.animate`` on a dataset sequence, with its rest keypoints."""
+    if getattr(sequence, "rest_keypoints", None) is None:
+        raise ValueError(f"`sequence` has no rest_keypoints: {what} needs the keypoints "
+                         "located on the rest mesh")
+    kp = sequence.keypoints if keypoints is None else keypoints
+    return method.animate(sequence.rest_vertices, sequence.faces, kp,
+                          rest_keypoints=sequence.rest_keypoints)
 
 
 class StandingStill:
@@ -473,12 +478,7 @@ class StandingStill:
 
     def animate_sequence(self, sequence, keypoints=None):
         """:meth:`animate` on a dataset sequence (see :meth:`KeypointRig.animate_sequence`)."""
-        if getattr(sequence, "rest_keypoints", None) is None:
-            raise ValueError("`sequence` has no rest_keypoints: standing still needs the "
-                             "keypoints located on the rest mesh")
-        kp = sequence.keypoints if keypoints is None else keypoints
-        return self.animate(sequence.rest_vertices, sequence.faces, kp,
-                            rest_keypoints=sequence.rest_keypoints)
+        return _animate_sequence(self, sequence, keypoints, "standing still")
 
 
 class SkinnedOracle:
