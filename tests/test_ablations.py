@@ -41,10 +41,10 @@ def test_every_method_is_the_base_with_its_switches():
     for name, switches in SWITCHES.items():
         cfg = ablation_config(name, base)
         assert cfg.use_kinetic_codes == switches["use_kinetic_codes"]
-        assert cfg.use_correction == switches["use_correction"]
+        assert (cfg.correction is not None) == switches["use_correction"]
         assert cfg.keypoint_dim == switches.get("keypoint_dim", 3)
         assert cfg.deformation.hidden == 16 and cfg.n_keypoints == K  # sizes kept
-        if cfg.use_correction:
+        if cfg.correction is not None:
             assert cfg.correction.state_feedback == switches.get("state_feedback", False)
             assert cfg.correction.window == 4
         else:
@@ -52,7 +52,7 @@ def test_every_method_is_the_base_with_its_switches():
     # only the switches differ between full SMF and the NJF-style baseline
     a, b = ablation_config("smf_3d", base).to_dict(), ablation_config("njf_per_frame", base).to_dict()
     differ = {k for k in a if a[k] != b[k] and k not in ("deformation",)}
-    assert differ == {"use_kinetic_codes", "use_correction", "correction"}
+    assert differ == {"use_kinetic_codes", "correction"}
     assert set(ABLATIONS) == set(SWITCHES)
     assert ABLATIONS["smf_3d_state_feedback"].correction.state_feedback is True
     assert ABLATIONS["smf_3d"].correction.augment == 256  # the paper's A

@@ -28,6 +28,7 @@ from smf_lite.evaluation.results import (
     validate_results,
 )
 from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.correction import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
 
 K = 4
@@ -93,8 +94,8 @@ def test_sequence_metrics_match_the_metric_functions(mesh):
 def test_evaluate_methods_schema_and_grouping(mesh, tmp_path):
     seqs = [_sequence(mesh, "walk", "a", seed=0), _sequence(mesh, "walk", "b", seed=1),
             _sequence(mesh, "jump", "a", T=5, seed=2)]
-    methods = {"per_frame": _model(use_correction=False),
-               "smf_2d": _model(use_correction=True, keypoint_dim=2)}
+    methods = {"per_frame": _model(),
+               "smf_2d": _model(correction=CorrectionConfig(), keypoint_dim=2)}
     res = evaluate_methods(methods, seqs, progress=False)
     validate_results(res)
     assert res["schema"] == SCHEMA and res["metrics"] == list(METRICS)
@@ -137,7 +138,7 @@ def test_long_sequence_errors_and_plot(mesh, tmp_path):
 
     matplotlib.use("Agg")
     seq = _sequence(mesh, "long", "a", T=40)
-    model = _model(use_correction=True)
+    model = _model(correction=CorrectionConfig())
     e = long_sequence_errors(model, seq)
     pred = model.animate(seq.rest_vertices, seq.faces, seq.keypoints)
     assert e.shape == (40,)
@@ -193,11 +194,11 @@ def test_evaluate_methods_reports_the_quality_metrics(mesh, tmp_path):
     seqs = [_rich_sequence(mesh, "walk", "a", seed=0), _rich_sequence(mesh, "jump", "b", seed=1)]
     import copy
 
-    smf = _model(use_correction=True)
+    smf = _model(correction=CorrectionConfig())
     with torch.no_grad():  # an untrained correction starts at zero: give it some output
         for p in smf.correction.parameters():
             p.add_(0.05 * torch.randn(p.shape, generator=torch.Generator().manual_seed(0)))
-    methods = {"per_frame": _model(use_correction=False), "smf_3d": smf}
+    methods = {"per_frame": _model(), "smf_3d": smf}
     res = evaluate_methods(methods, seqs, progress=False)
     assert res["quality_metrics"] == list(QUALITY_METRICS)
     for name in methods:
@@ -261,7 +262,7 @@ def test_evaluate_command_line(tmp_path, capsys):
 
     dataset = load_dataset("tiny", build_if_missing=True, progress=False)
     seq = next(iter(dataset.split("unseen_motion")))
-    model = SMF(SMFConfig(n_keypoints=seq.keypoints.shape[1], use_correction=True,
+    model = SMF(SMFConfig(n_keypoints=seq.keypoints.shape[1], correction=CorrectionConfig(),
                           deformation=DeformationConfig(n_wks=4, n_eigen=12, hidden=16)))
     model.kinetic.fit_scale([seq.keypoints])
     ckpt = model.save(tmp_path / "m.pt", extra={"method": "untrained_smf"})

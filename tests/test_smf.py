@@ -336,5 +336,13 @@ def test_review_cases_of_the_one_forward_path(mesh):
     assert type(cfg.n_keypoints) is int and type(cfg.keypoint_dim) is int
     assert not SMFConfig(n_keypoints=K, keypoint_dim=2).kinetic.canonical_rotation
     small = CorrectionConfig(window=16, augment=4, width=8, heads=2, hidden=8)
-    kept = with_correction(SMF(SMFConfig(n_keypoints=K, correction=small)))
-    assert kept.config.use_correction and kept.config.correction.window == 16
+    kept = with_correction(SMF(SMFConfig(n_keypoints=K)), small)
+    assert kept.correction is not None and kept.config.correction.window == 16
+    # a checkpoint's config with the switch it had beside the correction's sizes
+    on = SMFConfig(n_keypoints=K, correction=small).to_dict()
+    assert SMFConfig.from_dict({**on, "use_correction": False}).correction is None
+    assert SMFConfig.from_dict({**on, "use_correction": True}).correction == small
+    assert SMFConfig.from_dict({**on, "use_correction": True, "correction": None}).correction \
+        == CorrectionConfig()
+    assert SMF(SMFConfig(n_keypoints=K, correction=small)).config.mismatches(
+        {**on, "use_correction": True}) == []

@@ -63,7 +63,9 @@ SWITCHES: dict[str, dict] = {
     "smf_3d_state_feedback": {"use_kinetic_codes": True, "use_correction": True,
                               "state_feedback": True},
 }
-"""Method name -> the switches it flips (``state_feedback`` goes to the CorrectionConfig)."""
+"""Method name -> the switches it flips: ``use_kinetic_codes`` and ``keypoint_dim`` are
+SMFConfig fields, ``use_correction`` whether ``SMFConfig.correction`` is set,
+``state_feedback`` goes to the CorrectionConfig."""
 
 
 def ablation_config(name: str, base: SMFConfig | None = None) -> SMFConfig:
@@ -90,8 +92,8 @@ def ablation_config(name: str, base: SMFConfig | None = None) -> SMFConfig:
     feedback = switches.pop("state_feedback", False)
     correction = base.correction if base.correction is not None else CorrectionConfig()
     correction = dataclasses.replace(correction, state_feedback=feedback)
-    return dataclasses.replace(base, correction=correction if switches["use_correction"] else None,
-                               **switches)
+    return dataclasses.replace(base, correction=correction if switches.pop("use_correction")
+                               else None, **switches)
 
 
 ABLATIONS: dict[str, SMFConfig] = {name: ablation_config(name) for name in SWITCHES}
@@ -101,10 +103,10 @@ ABLATIONS: dict[str, SMFConfig] = {name: ablation_config(name) for name in SWITC
 def method_name(config: SMFConfig) -> str | None:
     """The key of :data:`SWITCHES` whose switches ``config`` has, or None (a config with
     a switch combination no method of the table has, e.g. 2D keypoints without codes)."""
-    feedback = bool(config.correction is not None and config.use_correction
-                    and config.correction.state_feedback)
+    corrected = config.correction is not None
+    feedback = bool(corrected and config.correction.state_feedback)
     have = {"use_kinetic_codes": config.use_kinetic_codes,
-            "use_correction": config.use_correction, "keypoint_dim": config.keypoint_dim,
+            "use_correction": corrected, "keypoint_dim": config.keypoint_dim,
             "state_feedback": feedback}
     for name, switches in SWITCHES.items():
         if have == {"keypoint_dim": 3, "state_feedback": False, **switches}:
@@ -183,7 +185,7 @@ def train_methods(names, sequences, base: SMFConfig | None = None,
             continue
         codes, D = key
         tag = f"trunk_{'codes' if codes else 'raw'}_{D}d"
-        cfg = dataclasses.replace(configs[name], use_correction=False, correction=None)
+        cfg = dataclasses.replace(configs[name], correction=None)
         torch.manual_seed(seed)
         trunk = SMF(cfg)
         result = train_smf(trunk, sequences, preset,

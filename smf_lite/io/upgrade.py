@@ -50,7 +50,7 @@ def upgrade_checkpoint(src, dst) -> Path:
     config.pop("chunk_frames", None)
     for name in ("fold_projection", "integrator"):  # speed only: arguments of the module now
         (config.get("correction") or {}).pop(name, None)
-    if not config.get("use_correction"):
+    if not config.pop("use_correction", False):
         config["correction"] = None
     # a field the file does not name: it predates the field, and today's default may not be
     # what it was trained with (no guessing)

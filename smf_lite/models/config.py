@@ -13,16 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .correction import CorrectionConfig
 from .deformation import DeformationConfig
 from .kinetic_codes import KineticCodeConfig
 
 __all__ = ["SMFConfig"]
-
-
-def _correction_config_class():
-    from .correction import CorrectionConfig  # lazy: the correction lives in its own module
-
-    return CorrectionConfig
 
 
 @dataclass
@@ -37,10 +32,10 @@ class SMFConfig:
     keypoint_dim: int = 3                 # D, 3 (3D keypoints) or 2 (image keypoints)
     keypoint_names: list | None = None    # the documented keypoint order (length K)
     use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)
-    use_correction: bool = False          # add the ANODE temporal correction (Sec. 3.4)
     kinetic: KineticCodeConfig = field(default_factory=KineticCodeConfig)
     deformation: DeformationConfig = field(default_factory=DeformationConfig)
-    correction: object | None = None      # CorrectionConfig (default one when use_correction)
+    correction: CorrectionConfig | None = None  # the ANODE temporal
+    # correction (Sec. 3.4), its sizes and switches; None: the per-frame model
 
     def __post_init__(self):
         for name in ("n_keypoints", "keypoint_dim"):  # numpy ints too, stored as int
@@ -74,19 +69,9 @@ class SMFConfig:
         if self.deformation.keypoint_swing and self.keypoint_dim != 3:
             raise ValueError("SMFConfig: deformation.keypoint_swing=True needs 3D keypoints "
                              f"(keypoint_dim = 3), got {self.keypoint_dim}")
-        if self.use_correction:
-            cls = _correction_config_class()
-            if self.correction is None:
-                self.correction = cls()
-            elif isinstance(self.correction, dict):
-                self.correction = cls(**self.correction)
-            elif not isinstance(self.correction, cls):
-                raise TypeError(f"SMFConfig.correction must be a CorrectionConfig, got "
-                                f"{type(self.correction).__name__}")
-        elif isinstance(self.correction, dict):  # sizes kept for when the switch is on
-            self.correction = _correction_config_class()(**self.correction)
-        elif self.correction is not None and not isinstance(self.correction,
-                                                           _correction_config_class()):
+        if isinstance(self.correction, dict):
+            self.correction = CorrectionConfig(**self.correction)
+        if self.correction is not None and not isinstance(self.correction, CorrectionConfig):
             raise TypeError(f"SMFConfig.correction must be a CorrectionConfig or None, got "
                             f"{type(self.correction).__name__}")
 
@@ -104,7 +89,7 @@ class SMFConfig:
         ``"field: checkpoint X, model Y"`` lines (the keypoint names are not compared:
         the checkpoint's layout check names them). Fields it does not name are newer than
         it (:meth:`from_dict` fills them in)."""
-        mine, theirs = _flatten(self.to_dict()), _flatten(d)
+        mine, theirs = _flatten(self.to_dict()), _flatten(_current(d))
         return [f"{k}: checkpoint {theirs.get(k)!r}, model {mine.get(k)!r}"
                 for k in sorted(theirs) if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
 
@@ -112,11 +97,8 @@ class SMFConfig:
     def from_dict(cls, d: dict) -> SMFConfig:
         """The config :meth:`to_dict` wrote (a checkpoint's); unknown fields are named.
 
-        A checkpoint written before the 2D inputs were read in body units
-        (``kinetic.image_scale`` absent) keeps what it was trained with: pixels."""
-        d = dict(d)
-        if isinstance(d.get("kinetic"), dict):
-            d["kinetic"] = {"image_scale": False, **d["kinetic"]}
+        Older checkpoints' fields are read as they were meant (:func:`_current`)."""
+        d = _current(d)
         for _, part, part_cls in config_parts(d):
             known = {f.name for f in dataclasses.fields(part_cls)}
             unknown = set(part) - known
@@ -126,12 +108,29 @@ class SMFConfig:
         return cls(**d)
 
 
+def _current(d: dict) -> dict:
+    """A config dict (a checkpoint's) in today's fields.
+
+    - ``use_correction`` (a switch beside the correction's config): when true, the
+      correction it configures (the defaults if none); when false, ``correction`` is None
+      (the sizes it kept for the switch are dropped);
+    - ``kinetic.image_scale`` absent (written before the 2D inputs were read in body
+      units): what it was trained with, pixels.
+    """
+    d = dict(d)
+    if "use_correction" in d:
+        d["correction"] = (d.get("correction") or {}) if d.pop("use_correction") else None
+    if isinstance(d.get("kinetic"), dict):
+        d["kinetic"] = {"image_scale": False, **d["kinetic"]}
+    return d
+
+
 def config_parts(d: dict):
     """(name, dict, dataclass) of a config dict (``SMFConfig.to_dict``) and of each of its
     parts it holds: ``("", d, SMFConfig)``, ``("kinetic", ..., KineticCodeConfig)``, ..."""
     yield "", d, SMFConfig
     for name, part_cls in (("kinetic", KineticCodeConfig), ("deformation", DeformationConfig),
-                           ("correction", _correction_config_class())):
+                           ("correction", CorrectionConfig)):
         if isinstance(d.get(name), dict):
             yield name, d[name], part_cls
 

@@ -41,6 +41,7 @@ from torch import nn
 from smf_lite.geometry.fine import FineMesh, fine_solve
 
 from .config import SMFConfig
+from .correction import TemporalCorrection
 from .deformation import (
     DeformationNet,
     MeshContext,
@@ -75,13 +76,10 @@ class SMF(nn.Module):
         K, D = config.n_keypoints, config.keypoint_dim
         self.kinetic = KineticAutoencoder(config.kinetic, K, D)
         self.deformation = DeformationNet(config.deformation, K, D)
-        if config.use_correction:  # integration point for the temporal correction (Sec. 3.4)
-            from .correction import TemporalCorrection
-
+        self.correction = None  # the temporal correction (Sec. 3.4), when configured
+        if config.correction is not None:
             self.correction = TemporalCorrection(config.correction,
                                                  face_dim=config.deformation.feature_dim)
-        else:
-            self.correction = None
 
     # ------------------------------------------------------------------ inputs
     def prepare(self, rest_vertices, faces) -> MeshContext:

@@ -217,7 +217,7 @@ def spring_stage(model, sequences, config: TrainerConfig, callbacks=(), prepared
     correction = model.correction
     if correction is None or correction.tissue is None:
         raise ValueError("spring_stage trains the correction's springs, but the model has "
-                         "none (use_correction=False or CorrectionConfig.spring=False)")
+                         "none (SMFConfig.correction=None or CorrectionConfig.spring=False)")
     model.kinetic.freeze()
     if prepared is None:
         prepared = prepare_sequences(model, sequences)
@@ -293,7 +293,7 @@ def end_to_end_stage(model, sequences, config: TrainerConfig, crop_frames: int |
         return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks)
     if model.correction is None:
         raise ValueError("stage 3 with target='dynamic_part' trains the correction, but the "
-                         "model has none (use_correction=False)")
+                         "model has none (SMFConfig.correction=None)")
     for p in model.deformation.parameters():
         p.requires_grad_(False)
 
@@ -325,8 +325,7 @@ def with_correction(model, correction=None):
     as built (its output layer at zero: the per-frame result, unchanged)."""
     import dataclasses
 
-    config = dataclasses.replace(model.config, use_correction=True,
-                                 correction=correction or model.config.correction
+    config = dataclasses.replace(model.config, correction=correction or model.config.correction
                                  or CorrectionConfig())
     out = SMF(config)
     result = out.load_state_dict(model.state_dict(), strict=False)
