@@ -64,6 +64,7 @@ the per-frame input.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -211,6 +212,19 @@ class DeformationConfig:
             raise ValueError(f"DeformationConfig.offset_reads_centroid_motion must be None, "
                              f"True or False, got {self.offset_reads_centroid_motion!r}")
 
+    def resolved(self, keypoint_dim: int) -> DeformationConfig:
+        """This config with its two automatic switches (None) decided for ``keypoint_dim``
+        keypoint values: the offset head reads the centroid motion for 2D keypoints only,
+        and faces turn by their bone's swing for 3D keypoints with at least two heads.
+        The model decides them when it is built (:class:`DeformationNet`); the config keeps
+        None, so that a config copied with another ``keypoint_dim`` decides them anew."""
+        reads = self.offset_reads_centroid_motion
+        swing = self.keypoint_swing
+        return dataclasses.replace(
+            self, offset_reads_centroid_motion=keypoint_dim == 2 if reads is None else reads,
+            keypoint_swing=(keypoint_dim == 3 and self.keypoint_heads >= 2) if swing is None
+            else swing)
+
     @property
     def feature_dim(self) -> int:
         """Per-face feature size: centroid 3 + normal 3 + E WKS values."""
@@ -308,16 +322,12 @@ class DeformationNet(nn.Module):
         if config.keypoint_swing and keypoint_dim != 3:
             raise ValueError("DeformationConfig.keypoint_swing=True needs 3D keypoints, got "
                              f"keypoint_dim={keypoint_dim}")
-        self.config = c = config
+        self.config = c = config.resolved(keypoint_dim)
         self.n_keypoints, self.keypoint_dim = K, D = n_keypoints, keypoint_dim
         self.code_size = K * D
-        # the offset head reads c_k - c_0 (None: only for 2D keypoints, so that 3D offsets
-        # do not depend on where the body is)
-        self.reads_centroid_motion = (D == 2 if c.offset_reads_centroid_motion is None
-                                      else c.offset_reads_centroid_motion)
-        # faces turned by their bone's swing (None: 3D keypoints with at least two heads)
-        self.swing = (D == 3 and c.keypoint_heads >= 2 if c.keypoint_swing is None
-                      else c.keypoint_swing)
+        # the offset head reads c_k - c_0 (by default only for 2D keypoints, so that 3D
+        # offsets do not depend on where the body is); faces turned by their bone's swing
+        self.reads_centroid_motion, self.swing = c.offset_reads_centroid_motion, c.keypoint_swing
         # per-frame input: code (K*D) + first-frame context (K*D, optional) + the frame's
         # canonical centred keypoints (K*D, with keypoint_heads; last)
         self.frame_dim = self.code_size * (1 + int(c.use_first_frame) + int(c.keypoint_heads > 0))
