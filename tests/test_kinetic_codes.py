@@ -193,7 +193,10 @@ def test_bad_inputs_give_clear_errors():
     with pytest.raises(ValueError, match=r"\(T, K, D\)"):
         model.encode(torch.zeros(5, 3))
     with pytest.raises(TypeError, match="torch.Tensor"):
-        model.encode(np.zeros((10, 5, 3)))
+        model.encode([[0.0] * 3] * 5)
+    with pytest.raises(TypeError, match="floating point"):
+        model.encode(np.zeros((10, 5, 3), dtype=np.int64))
+    assert model.encode(np.zeros((10, 5, 3))).dtype == torch.float32  # an array: float32
     with pytest.raises(ValueError, match="lengths"):
         model.encode(torch.zeros(2, 10, 5, 3), lengths=[10, 11])
     with pytest.raises(ValueError, match="divisible"):

@@ -12,34 +12,38 @@ import torch
 __all__ = ["MotionInputs", "check_keypoints"]
 
 
-def check_keypoints(keypoints, K: int, D: int, names=None, name: str = "keypoints"
-                    ) -> torch.Tensor:
-    """(T, K, D) array/tensor -> float32 tensor, or an error naming ``name``, what was
-    expected (K keypoints in the order ``names``, D values each) and what came."""
+def check_keypoints(keypoints, K: int | None = None, D: int | None = None, names=None,
+                    name: str = "keypoints", batched: bool = False) -> torch.Tensor:
+    """(T, K, D) keypoints (with ``batched`` also (B, T, K, D)), an array or a tensor ->
+    a tensor (an array read as float32, a tensor kept as it is), or an error naming
+    ``name``, what was expected (K keypoints in the order ``names``, D values each; None:
+    any) and what came. The one check of keypoints, at the model's entry points."""
     if isinstance(keypoints, np.ndarray):
         keypoints = torch.from_numpy(np.ascontiguousarray(keypoints))
+        if keypoints.is_floating_point():
+            keypoints = keypoints.float()
     if not isinstance(keypoints, torch.Tensor):
-        raise TypeError(f"{name} must be a numpy array or torch tensor, got "
+        raise TypeError(f"{name} must be a numpy array or torch.Tensor, got "
                         f"{type(keypoints).__name__}")
-    if keypoints.dim() != 3:
-        raise ValueError(f"{name} should have shape (T, K, D) = (T, {K}, {D}), got "
+    shapes = "(T, K, D) or (B, T, K, D)" if batched else "(T, K, D)"
+    if keypoints.dim() not in ((3, 4) if batched else (3,)):
+        raise ValueError(f"{name} should have shape {shapes} with K = {K}, D = {D}, got "
                          f"{tuple(keypoints.shape)}")
-    T, k, d = keypoints.shape
-    if k != K:
-        raise ValueError(f"{name} has K = {k} keypoints per frame, but this model was "
-                         f"trained with K = {K} (order: {names})")
-    if d != D:
-        raise ValueError(f"{name} has D = {d} values per keypoint, but this model was "
-                         f"trained with D = {D}")
+    T, k, d = keypoints.shape[-3:]
+    if K is not None and k != K:
+        order = f" (in the order {list(names)})" if names else ""
+        raise ValueError(f"{name} has K = {k} keypoints per frame, expected K = {K}{order}")
+    if D is not None and d != D:
+        raise ValueError(f"{name} has D = {d} values per keypoint, expected D = {D}")
     if T < 1:
         raise ValueError(f"{name} has no frames (shape {tuple(keypoints.shape)})")
     if not keypoints.is_floating_point():
         raise TypeError(f"{name} must be floating point, got {keypoints.dtype}")
     if not torch.isfinite(keypoints).all():
         bad = (~torch.isfinite(keypoints)).nonzero()[0].tolist()
-        raise ValueError(f"{name} contains NaN or inf (first at frame {bad[0]}, "
-                         f"keypoint {bad[1]})")
-    return keypoints.to(torch.float32)
+        raise ValueError(f"{name} contains NaN or inf (first at frame {bad[-3]}, "
+                         f"keypoint {bad[-2]})")
+    return keypoints
 
 
 @dataclass

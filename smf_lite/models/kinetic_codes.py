@@ -59,6 +59,7 @@ from smf_lite.geometry.rotations import kabsch
 from smf_lite.units import CM_PER_M
 
 from .encoding import fourier_features, geometric_frequencies
+from .inputs import check_keypoints
 
 __all__ = [
     "KineticAutoencoder",
@@ -135,29 +136,6 @@ def image_size(keypoints: torch.Tensor) -> torch.Tensor:
     return size[..., None, None, None]
 
 
-def _check_keypoints(keypoints: torch.Tensor, name: str = "keypoints", K=None, D=None):
-    if not isinstance(keypoints, torch.Tensor):
-        raise TypeError(f"{name} must be a torch.Tensor, got {type(keypoints).__name__}")
-    if keypoints.dim() not in (3, 4):
-        raise ValueError(
-            f"{name} should have shape (T, K, D) or (B, T, K, D), got {tuple(keypoints.shape)}"
-        )
-    if K is not None and keypoints.shape[-2] != K:
-        raise ValueError(
-            f"{name} has {keypoints.shape[-2]} keypoints per frame, expected K = {K} "
-            f"(shape {tuple(keypoints.shape)})"
-        )
-    if D is not None and keypoints.shape[-1] != D:
-        raise ValueError(
-            f"{name} has keypoint dimension D = {keypoints.shape[-1]}, expected D = {D} "
-            f"(shape {tuple(keypoints.shape)})"
-        )
-    if keypoints.shape[-3] < 1:
-        raise ValueError(f"{name} has no frames (shape {tuple(keypoints.shape)})")
-    if not torch.isfinite(keypoints).all():
-        raise ValueError(f"{name} contains NaN or inf values")
-
-
 def frame_rotations(keypoints: torch.Tensor, reference: torch.Tensor | None = None
                     ) -> torch.Tensor:
     """Best-fit rotation of a reference layout onto every frame's centred keypoints (Kabsch).
@@ -210,7 +188,7 @@ def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True,
         c_k, the mean keypoint of every frame (the global trajectory).
     R : (..., T, D, D) tensor, only if ``rotation``
     """
-    _check_keypoints(keypoints)
+    keypoints = check_keypoints(keypoints, batched=True)
     if rotation and not centre:
         raise ValueError("rotation=True needs centre=True")
     centroid = keypoints.mean(dim=-2)                       # (..., T, D)
@@ -374,7 +352,7 @@ class KineticAutoencoder(nn.Module):
         return torch.arange(T, device=lengths.device)[None, :] >= lengths[:, None]
 
     def _prepare(self, keypoints, lengths, padding_mask):
-        _check_keypoints(keypoints, K=self.n_keypoints, D=self.keypoint_dim)
+        keypoints = check_keypoints(keypoints, self.n_keypoints, self.keypoint_dim, batched=True)
         single = keypoints.dim() == 3
         kp = keypoints.unsqueeze(0) if single else keypoints          # (B, T, K, D)
         B, T = kp.shape[:2]

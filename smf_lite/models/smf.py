@@ -100,7 +100,7 @@ class SMF(nn.Module):
         """
         cfg = self.config
         keypoints = check_keypoints(keypoints, cfg.n_keypoints, cfg.keypoint_dim,
-                                    cfg.keypoint_names)
+                                    cfg.keypoint_names).to(torch.float32)
         keypoints = self.kinetic.in_body_units(keypoints)
         scale = self.kinetic.scale.to(keypoints)
         R = self.kinetic.rotations(keypoints)                                   # (T, D, D)
