@@ -14,7 +14,8 @@ is reported (the machine may be shared; interleaving gives every case the same l
 The main rows are end to end, Jacobians in, vertices out: both paths include the
 right-hand side G^T M J, and ours also centres each component. The last rows time the
 back-substitution alone (the right-hand sides given), for comparison with figures quoted
-for the sparse solve only.
+for the sparse solve only, and the end-to-end solve's ratio to it (what the right-hand
+side, the centring and the batching cost on top of cholespy).
 """
 from __future__ import annotations
 
@@ -171,6 +172,9 @@ def main(argv=None) -> None:
     print(f"{'  speed-up':<44}"
           f"{best['superlu-solve-only float32'] / best['solve-only float32']:>9.1f}x"
           f"{best['superlu-solve-only float64'] / best['solve-only float64']:>9.1f}x")
+    print(f"{'end to end over the bare back-substitution':<44}"
+          f"{best['batched float32'] / best['solve-only float32']:>9.2f}x"
+          f"{best['batched float64'] / best['solve-only float64']:>9.2f}x")
 
     t = time.perf_counter()
     C = face_features(V, F)
