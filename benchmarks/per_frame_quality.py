@@ -41,7 +41,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite.evaluation import error_split, metrics
+from smf_lite.evaluation import error_split, metrics, quality
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.training.recipes import TRAINING_PRESETS, TrainingPreset, train_smf
@@ -168,7 +168,7 @@ def _robustness(model, seqs, seed=0) -> dict:
             kp, gt = change(np.asarray(s.keypoints, np.float32), np.asarray(s.vertices), rng)
             X = model.animate(s.rest_vertices, s.faces, kp)
             errs.append(metrics.l2_v(X, gt, scale=100))
-            vols.append(float(metrics.volume_ratios(X, gt, s.faces).min()))
+            vols.append(float(quality.volume_ratios(X, gt, s.faces).min()))
         out[name] = {"L2-V": float(np.mean(errs)), "Vol worst": float(np.min(vols))}
     return out
 

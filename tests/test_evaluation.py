@@ -14,6 +14,7 @@ from smf_lite.evaluation import (
     long_sequence_errors,
     metrics,
     plot_drift,
+    quality,
     quality_metrics,
     sequence_metrics,
 )
@@ -181,7 +182,7 @@ def test_quality_metrics_of_a_scaled_copy(mesh):
     assert set(QUALITY_METRICS) <= set(out)
     assert out["Vol mean"] == pytest.approx(0.729) and out["Vol worst"] == pytest.approx(0.729)
     assert out["Bone-len"] == pytest.approx(10.0)  # one bone, pelvis-spine
-    accel = metrics.acceleration_error(pred, seq.vertices, scale=100)
+    accel = quality.acceleration_error(pred, seq.vertices, scale=100)
     assert out["Accel"] == pytest.approx(accel)
     # a method without a temporal part: the error is the size of the dynamic part
     size = 100 * np.linalg.norm(seq.vertices - seq.skinned_vertices, axis=-1).mean()
@@ -219,7 +220,7 @@ def test_evaluate_methods_reports_the_quality_metrics(mesh, tmp_path):
         pred = smf.animate(s.rest_vertices, s.faces, s.keypoints)
         static = static_model.animate(s.rest_vertices, s.faces, s.keypoints)
         assert np.abs(pred - static).max() > 1e-6  # the correction does something
-        expected.append(metrics.dynamic_part_error(pred, s.vertices, s.skinned_vertices,
+        expected.append(quality.dynamic_part_error(pred, s.vertices, s.skinned_vertices,
                                                    pred_static=static, scale=100))
     smf = res["methods"]["smf_3d"]["mean"]
     assert smf["Dyn-part"] == pytest.approx(np.mean(expected), rel=1e-5)

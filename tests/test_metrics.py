@@ -1,10 +1,11 @@
-"""Tests for smf_lite.evaluation.metrics against hand-computed values and naive loops."""
+"""Tests for smf_lite.evaluation.metrics and .quality against hand-computed values and loops."""
 import numpy as np
 import pytest
 import torch
 import trimesh
 
-from smf_lite.evaluation.metrics import (
+from smf_lite.evaluation.metrics import l2_dv, l2_j, l2_n, l2_v
+from smf_lite.evaluation.quality import (
     acceleration_error,
     bone_length_error,
     boundary_loops,
@@ -14,10 +15,6 @@ from smf_lite.evaluation.metrics import (
     folded_faces,
     foot_contacts,
     foot_sliding,
-    l2_dv,
-    l2_j,
-    l2_n,
-    l2_v,
     rigid_fit_residual,
     volume_ratios,
 )

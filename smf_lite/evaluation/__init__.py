@@ -1,7 +1,8 @@
 """Measuring methods on held-out clips.
 
-- ``metrics``: the paper's error measures (L2-V, L2-dV, L2-J, ...) and the quality checks
-  (volume, limb lengths, foot sliding, the dynamic part).
+- ``metrics``: the paper's four error measures (L2-V, L2-dV, L2-J, L2-N);
+- ``quality``: what the averages hide (volume, limb lengths, foot sliding, the dynamic
+  part, rigid parts, folded faces).
 - ``runner``: every method on every sequence (`evaluate_methods`), long-sequence drift,
   re-exported here.
 - ``baselines``: methods without learning (the keypoint rig, the skinned oracle, ...),

@@ -38,7 +38,7 @@ from collections.abc import Mapping
 import numpy as np
 import torch
 
-from smf_lite.evaluation import metrics
+from smf_lite.evaluation import metrics, quality
 from smf_lite.evaluation.results import (
     METRICS,
     QUALITY_METRICS,
@@ -153,7 +153,7 @@ def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
         The ground truth without soft-tissue dynamics (for the dynamic-part error).
     predicted_static : (T, n, 3) array, optional
         The method's own quasi-static prediction (default: ``predicted``, a method with no
-        dynamic part). See :func:`smf_lite.evaluation.metrics.dynamic_part_error`.
+        dynamic part). See :func:`smf_lite.evaluation.quality.dynamic_part_error`.
 
     Returns
     -------
@@ -170,29 +170,29 @@ def quality_metrics(predicted, ground_truth, faces, *, keypoint_faces=None,
         raise ValueError(f"predicted and ground_truth must both have shape (T, n, 3), got "
                          f"{tuple(X.shape)} and {tuple(X_gt.shape)}")
     nan = float("nan")
-    ratios = metrics.volume_ratios(X, X_gt, np.asarray(faces))
+    ratios = quality.volume_ratios(X, X_gt, np.asarray(faces))
     out = {**error_split(X, X_gt),
            "Vol mean": float(ratios.mean()), "Vol worst": float(ratios.min()),
            "Bone-len": nan, "Foot slide": nan, "Foot contacts": 0,
-           "Accel": metrics.acceleration_error(X, X_gt, scale=SCALE) if len(X) > 2 else nan,
+           "Accel": quality.acceleration_error(X, X_gt, scale=SCALE) if len(X) > 2 else nan,
            "Dyn-part": nan}
     if keypoint_faces is not None and keypoint_names is not None:
         names = [str(n) for n in keypoint_names]
         if len(names) != len(keypoint_faces):
             raise ValueError(f"keypoint_names has {len(names)} names, keypoint_faces "
                              f"{len(keypoint_faces)} face sets")
-        P = metrics.face_set_centroids(X, faces, keypoint_faces)            # (T, K, 3)
-        P_gt = metrics.face_set_centroids(X_gt, faces, keypoint_faces)
+        P = quality.face_set_centroids(X, faces, keypoint_faces)            # (T, K, 3)
+        P_gt = quality.face_set_centroids(X_gt, faces, keypoint_faces)
         bones = [(names.index(a), names.index(b)) for a, b in HUMANOID_BONES
                  if a in names and b in names]
         if bones:
-            out["Bone-len"] = metrics.bone_length_error(P, P_gt, np.array(bones))
+            out["Bone-len"] = quality.bone_length_error(P, P_gt, np.array(bones))
         feet = [names.index(n) for n in FOOT_KEYPOINTS if n in names]
         if feet and len(X) > 1:
-            out["Foot contacts"] = int(metrics.foot_contacts(P_gt[:, feet]).sum())
-            out["Foot slide"] = metrics.foot_sliding(P[:, feet], P_gt[:, feet], scale=SCALE)
+            out["Foot contacts"] = int(quality.foot_contacts(P_gt[:, feet]).sum())
+            out["Foot slide"] = quality.foot_sliding(P[:, feet], P_gt[:, feet], scale=SCALE)
     if skinned is not None:
-        out["Dyn-part"] = metrics.dynamic_part_error(
+        out["Dyn-part"] = quality.dynamic_part_error(
             X, X_gt, _as_tensor(skinned, "skinned"),
             pred_static=X if predicted_static is None else _as_tensor(predicted_static,
                                                                       "predicted_static"),

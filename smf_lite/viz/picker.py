@@ -148,7 +148,7 @@ class KeypointPicker:
         self.ring = float(ring)
         # the joint search needs outward normals: a mesh wound inwards (negative enclosed
         # volume) is searched with its faces turned (the annotation's indices are the same)
-        from smf_lite.evaluation.metrics import enclosed_volume
+        from smf_lite.evaluation.quality import enclosed_volume
 
         volume = float(enclosed_volume(self.vertices, self.faces)[0])
         self._outward = self.faces if volume >= 0 else self.faces[:, ::-1].copy()
