@@ -1,8 +1,9 @@
 """The learned parts of SMF: kinetic codes, per-frame deformation, the assembled model.
 
-(The temporal correction lives in :mod:`smf_lite.models.correction`, the configuration in
-:mod:`smf_lite.models.config`, what the model reads of the keypoints in
-:mod:`smf_lite.models.inputs`.)
+(The temporal correction lives in :mod:`smf_lite.models.correction`, its ANODE parts in
+:mod:`smf_lite.models.anode` and its springs and drives in :mod:`smf_lite.models.springs`;
+the configuration in :mod:`smf_lite.models.config`, what the model reads of the keypoints
+in :mod:`smf_lite.models.inputs`.)
 """
 from .config import SMFConfig
 from .deformation import DeformationConfig, DeformationNet, MeshContext, prepare_mesh
