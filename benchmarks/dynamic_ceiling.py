@@ -22,7 +22,7 @@ For each drive source and frame convention (table rows):
   skinned mesh for ``skinned``, on f_D's surface otherwise);
 
 each face's drive goes through the correction's bank of three springs
-(``smf_lite.models.correction.SPRING_BANK``: 2.55, 4 and 5.56 Hz at 30 frames/s, damping
+(``smf_lite.models.springs.SPRING_BANK``: 2.55, 4 and 5.56 Hz at 30 frames/s, damping
 ratio 0.2, each stepped exactly), the responses
 are averaged onto the vertices, and every vertex gets its own least-squares 3 x 9 gain
 (ridge 1e-3), fitted on the body's **training** motions. Reported on the body's

@@ -209,7 +209,10 @@ def _seed(*parts) -> int:
 
 _GENERATOR_FILES = ("bodies.py", "keypoints.py", "build.py", "motion.py", "motions.py",
                     "retarget.py", "procedural.py", "deepmimic.py", "posing.py", "rig.py",
-                    "dynamics.py", "assets/anny_keypoints.json")
+                    "dynamics.py", "assets/anny_keypoints.json",
+                    # the smf_lite code the data are made with: the soft tissue's spring
+                    # step and the retargeting's rotations
+                    "../smf_lite/models/springs.py", "../smf_lite/geometry/rotations.py")
 
 
 def _code_fingerprint(source: bytes) -> bytes:

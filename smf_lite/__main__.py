@@ -39,7 +39,7 @@ def build_parser() -> Parser:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    if argv and argv[0] == "evaluate":  # its arguments belong to smf_lite.evaluation
+    if argv and argv[0] == "evaluate":  # its arguments are smf_lite.cli.evaluate's
         return evaluate.main(argv[1:])
     args = parser.parse_args(argv)
     prog = f"{parser.prog} {args.command}"

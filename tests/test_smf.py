@@ -346,3 +346,7 @@ def test_review_cases_of_the_one_forward_path(mesh):
         == CorrectionConfig()
     assert SMF(SMFConfig(n_keypoints=K, correction=small)).config.mismatches(
         {**on, "use_correction": True}) == []
+    per_frame = SMFConfig(n_keypoints=K)
+    assert per_frame.mismatches(on)[0] == "correction: checkpoint one, model none"
+    assert SMFConfig(n_keypoints=K, correction=small).mismatches(
+        per_frame.to_dict())[0] == "correction: checkpoint none, model one"

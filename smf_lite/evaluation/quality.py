@@ -206,7 +206,7 @@ def face_set_centroids(vertices, faces, face_sets) -> np.ndarray:
     return np.stack(out, axis=1)
 
 
-def _pointspaired(pred, gt, what: str) -> tuple[np.ndarray, np.ndarray]:
+def _points_pair(pred, gt, what: str) -> tuple[np.ndarray, np.ndarray]:
     p, g = as_float64(pred, "pred").cpu().numpy(), as_float64(gt, "gt").cpu().numpy()
     for name, x in (("pred", p), ("gt", g)):
         if x.ndim != 3 or x.shape[-1] != 3:
@@ -234,7 +234,7 @@ def bone_length_error(pred, gt, bones) -> float:
     -------
     float, percent.
     """
-    p, g = _pointspaired(pred, gt, "K")
+    p, g = _points_pair(pred, gt, "K")
     E = np.asarray(bones)
     if E.ndim != 2 or E.shape[1] != 2 or not np.issubdtype(E.dtype, np.integer) or len(E) == 0:
         raise ValueError(f"`bones` should be a non-empty (B, 2) integer array, got shape {E.shape}")
@@ -302,7 +302,7 @@ def foot_sliding(pred, gt, up_axis: int = 2, still_speed: float = 0.005,
     -------
     float, units per frame times ``scale``.
     """
-    p, g = _pointspaired(pred, gt, "P")
+    p, g = _points_pair(pred, gt, "P")
     planted = foot_contacts(g, up_axis, still_speed, contact_height)
     if not planted.any():
         return float("nan")

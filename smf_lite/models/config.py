@@ -89,9 +89,15 @@ class SMFConfig:
         ``"field: checkpoint X, model Y"`` lines (the keypoint names are not compared:
         the checkpoint's layout check names them). Fields it does not name are newer than
         it (:meth:`from_dict` fills them in)."""
-        mine, theirs = _flatten(self.to_dict()), _flatten(_current(d))
-        return [f"{k}: checkpoint {theirs.get(k)!r}, model {mine.get(k)!r}"
-                for k in sorted(theirs) if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
+        d = _current(d)
+        mine, theirs = _flatten(self.to_dict()), _flatten(d)
+        lines = [f"{k}: checkpoint {theirs.get(k)!r}, model {mine.get(k)!r}"
+                 for k in sorted(theirs) if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
+        if (d.get("correction") is None) != (self.correction is None):  # not one flat key
+            have = {True: "none", False: "one"}
+            lines.insert(0, f"correction: checkpoint {have[d.get('correction') is None]}, "
+                            f"model {have[self.correction is None]}")
+        return lines
 
     @classmethod
     def from_dict(cls, d: dict) -> SMFConfig:
@@ -109,7 +115,7 @@ class SMFConfig:
 
 
 def _current(d: dict) -> dict:
-    """A config dict (a checkpoint's) in today's fields.
+    """A config dict (a checkpoint's) in the current SMFConfig fields.
 
     - ``use_correction`` (a switch beside the correction's config): when true, the
       correction it configures (the defaults if none); when false, ``correction`` is None

@@ -304,7 +304,7 @@ class TemporalCorrection(nn.Module):
             J_0 of the rest mesh (same frame convention as `posed_jacobians`).
         drive : (T, m, 3) tensor, needed with ``config.drive``
             Each face's acceleration on the uncorrected surface (see
-            :func:`surface_acceleration`), in the frame of `posed_jacobians`.
+            `smf_lite.models.springs.surface_acceleration`), in the frame of `posed_jacobians`.
         face_features : (m, face_dim) tensor, needed with ``config.face_features``
             The rest mesh's per-face features C.
         displacement_jacobians : callable, needed with ``config.output = "displacement"``

@@ -59,7 +59,7 @@ class MotionInputs:
     frame_inputs: torch.Tensor       # (T, frame_dim): codes (or raw displacements) + context
     centroid_motion: torch.Tensor    # (T, D), (c_k - c_0) / scale, turned by R_k^T
     rotations: torch.Tensor | None   # (T, 3, 3) R_k canonical -> world, or None (switched off)
-    acceleration: torch.Tensor       # (T, K, D) the keypoints' acceleration (`acceleration`)
+    acceleration: torch.Tensor       # (T, K, D) the keypoints' acceleration (`smf_lite.models.springs.acceleration`)
 
     @property
     def n_frames(self) -> int:

@@ -91,7 +91,7 @@ class SMF(nn.Module):
 
     def motion_inputs(self, keypoints) -> MotionInputs:
         """Everything f_D and the correction read of (T, K, D) keypoints (array or tensor;
-        checked here, the one check of a call).
+        checked here, once for the call).
 
         The rotations R_k (canonical frame -> world: the Kabsch rotation of the reference
         layout, or of frame 0, onto frame k; None when ``canonical_rotation`` is off) are
@@ -240,16 +240,17 @@ class SMF(nn.Module):
         if not correction or self.correction is None:
             X = self.solve(ctx, J_posed, motion, offsets)                    # Poisson, placed
             return (X, J_posed, X, J_posed) if return_static else (X, J_posed)
+        # the static output needs its own solve only where a gradient flows through it
+        static_grad = torch.is_grad_enabled() and (J_posed.requires_grad or offsets.requires_grad)
         surface = None  # f_D's own surface: what the correction reads (no gradient)
-        if self._reads_surface() or (return_static and not J_posed.requires_grad):
+        if self._reads_surface() or (return_static and not static_grad):
             with torch.no_grad():
                 surface = self.solve(ctx, J_posed.detach(), motion, offsets.detach())
         J = self.correct(ctx, J_posed, offsets, motion, surface=surface)     # + J^C
         X = self.solve(ctx, J, motion, offsets)                              # Poisson, placed
         if not return_static:
             return X, J
-        X_static = surface if not J_posed.requires_grad else self.solve(ctx, J_posed, motion,
-                                                                         offsets)
+        X_static = self.solve(ctx, J_posed, motion, offsets) if static_grad else surface
         return X, J, X_static, J_posed
 
     # ------------------------------------------------------------------ public API

@@ -78,7 +78,7 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
     ``correction`` stage 3 (:func:`end_to_end_stage`, on the dynamic part). A 2D model's
     stages 1-2 see each clip from ``preset.views_2d`` sides (:func:`turned_views`) and
     its stage 2 adds ``preset.stretch_weight_2d`` times the stretch loss
-    (:func:`vertex_jacobian_loss`).
+    (`smf_lite.training.losses.vertex_jacobian_loss`).
 
     With ``out_dir`` every stage checkpoints there and resumes after an interruption.
     With ``correction`` a model without one gets the default correction after stage 2

@@ -19,7 +19,7 @@ frames; W means only the correction's window (``CorrectionConfig.window``).
 
 The stages take *sequences* duck-typed: any object with ``keypoints`` (T, K, D)
 (and, for stages 2-3, ``vertices`` (T, n, 3), ``rest_vertices`` (n, 3), ``faces`` (m, 3)).
-A 2D model's training sequences also need ``turned(degrees)`` (:func:`turned_views`).
+A 2D model's training sequences also need ``turned(degrees)`` (`smf_lite.training.data.turned_views`).
 ``data_tools`` sequences fit, but this module never imports ``data_tools``.
 """
 from __future__ import annotations

@@ -4,7 +4,7 @@ are live 3D views in JupyterLab and static images everywhere else.
 
 **Two modes, one helper.** Each notebook calls :func:`notebook_views` once near the top.
 With the ``interactive`` extra installed (``pip install "smf_lite[interactive]"``: pyvista's
-trame backend) and outside CI it returns ``"live"``: the sliders of this module
+trame backend) and outside CI it returns ``"live"``: the sliders of this package
 (:func:`frame_slider`, :func:`mesh_slider`, :func:`switch_panel`) then show a trame view
 of the mesh that can be rotated and zoomed, and moving a slider updates that view. Without
 the extra, under CI (``CI`` set) or when ``PYVISTA_JUPYTER_BACKEND=static`` (the test

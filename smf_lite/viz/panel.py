@@ -59,7 +59,7 @@ def switch_panel(results: Mapping, predictions: Mapping, faces, ground_truth, *,
     show : bool
         False returns the widget instead of displaying it.
     **render_kwargs
-        :func:`render_mesh`'s styling (e.g. ``window_size`` of each view).
+        `smf_lite.viz.render.render_mesh`'s styling (e.g. ``window_size`` of each view).
 
     Returns
     -------
