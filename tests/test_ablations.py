@@ -41,7 +41,7 @@ def test_every_method_is_the_base_with_its_switches():
     for name, switches in SWITCHES.items():
         cfg = ablation_config(name, base)
         assert cfg.use_kinetic_codes == switches["use_kinetic_codes"]
-        assert (cfg.correction is not None) == switches["use_correction"]
+        assert (cfg.correction is not None) == switches["correction"]
         assert cfg.keypoint_dim == switches.get("keypoint_dim", 3)
         assert cfg.deformation.hidden == 16 and cfg.n_keypoints == K  # sizes kept
         if cfg.correction is not None:

@@ -54,17 +54,17 @@ __all__ = [
 ]
 
 SWITCHES: dict[str, dict] = {
-    "njf_per_frame": {"use_kinetic_codes": False, "use_correction": False},
-    "per_frame_codes": {"use_kinetic_codes": True, "use_correction": False},
-    "smf_no_codes": {"use_kinetic_codes": False, "use_correction": True},
-    "per_frame_2d": {"use_kinetic_codes": True, "use_correction": False, "keypoint_dim": 2},
-    "smf_2d": {"use_kinetic_codes": True, "use_correction": True, "keypoint_dim": 2},
-    "smf_3d": {"use_kinetic_codes": True, "use_correction": True},
-    "smf_3d_state_feedback": {"use_kinetic_codes": True, "use_correction": True,
+    "njf_per_frame": {"use_kinetic_codes": False, "correction": False},
+    "per_frame_codes": {"use_kinetic_codes": True, "correction": False},
+    "smf_no_codes": {"use_kinetic_codes": False, "correction": True},
+    "per_frame_2d": {"use_kinetic_codes": True, "correction": False, "keypoint_dim": 2},
+    "smf_2d": {"use_kinetic_codes": True, "correction": True, "keypoint_dim": 2},
+    "smf_3d": {"use_kinetic_codes": True, "correction": True},
+    "smf_3d_state_feedback": {"use_kinetic_codes": True, "correction": True,
                               "state_feedback": True},
 }
 """Method name -> the switches it flips: ``use_kinetic_codes`` and ``keypoint_dim`` are
-SMFConfig fields, ``use_correction`` whether ``SMFConfig.correction`` is set,
+SMFConfig fields, ``correction`` whether ``SMFConfig.correction`` is set (a CorrectionConfig),
 ``state_feedback`` goes to the CorrectionConfig."""
 
 
@@ -92,7 +92,7 @@ def ablation_config(name: str, base: SMFConfig | None = None) -> SMFConfig:
     feedback = switches.pop("state_feedback", False)
     correction = base.correction if base.correction is not None else CorrectionConfig()
     correction = dataclasses.replace(correction, state_feedback=feedback)
-    return dataclasses.replace(base, correction=correction if switches.pop("use_correction")
+    return dataclasses.replace(base, correction=correction if switches.pop("correction")
                                else None, **switches)
 
 
@@ -106,7 +106,7 @@ def method_name(config: SMFConfig) -> str | None:
     corrected = config.correction is not None
     feedback = bool(corrected and config.correction.state_feedback)
     have = {"use_kinetic_codes": config.use_kinetic_codes,
-            "use_correction": corrected, "keypoint_dim": config.keypoint_dim,
+            "correction": corrected, "keypoint_dim": config.keypoint_dim,
             "state_feedback": feedback}
     for name, switches in SWITCHES.items():
         if have == {"keypoint_dim": 3, "state_feedback": False, **switches}:

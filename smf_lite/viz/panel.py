@@ -21,7 +21,7 @@ def _method_switches() -> dict:
     for name, sw in SWITCHES.items():
         if sw.get("state_feedback"):
             continue  # a fourth switch the panel does not show
-        table[(bool(sw["use_kinetic_codes"]), bool(sw["use_correction"]),
+        table[(bool(sw["use_kinetic_codes"]), bool(sw["correction"]),
                sw.get("keypoint_dim", 3) == 2)] = name
     return table
 
