@@ -177,9 +177,8 @@ def main(argv=None) -> int:
             kp_n = torch.as_tensor(seq.keypoints[:n])
             Xc = model.animate(V, F, kp_n, context=ctx).numpy()
             quality = {
-                "full, via coarse": metrics.l2_v(model.animate(V, F, kp_n, fine_vertices=Vf,
-                                                               fine_faces=Ff, face_parent=parent,
-                                                               context=ctx), gt_full, scale=100),
+                "full, via coarse": metrics.l2_v(model.animate(V, F, kp_n, context=ctx,
+                                                               fine=fine), gt_full, scale=100),
                 "full, direct": metrics.l2_v(model.animate(Vf, Ff, kp_n, context=ctx_full),
                                              gt_full, scale=100),
                 "learning, lifted to full": metrics.l2_v(mesh.lift_vertices(Xc), gt_full,

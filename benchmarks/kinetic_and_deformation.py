@@ -29,10 +29,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from smf_lite.evaluation import evaluate_methods, metrics
+from smf_lite.evaluation.reconstruction import reconstruction_table
 from smf_lite.evaluation.results import markdown_table
 from smf_lite.geometry import FineMesh
 from smf_lite.models import SMF
-from smf_lite.models.kinetic_codes import reconstruction_table
 
 
 def _timed(fn, repeat=3):

@@ -76,7 +76,7 @@ class CurveRecorder(Callback):
     def on_step_end(self, trainer, step, logs):
         if step % self.every and step != trainer.config.max_steps:
             return
-        from smf_lite.models.kinetic_codes import reconstruction_error
+        from smf_lite.evaluation.reconstruction import reconstruction_error
 
         stage = trainer.config.name
         was = self.model.training

@@ -4,18 +4,15 @@ import itertools
 import pytest
 import torch
 
-from smf_lite.models.anode import split_windows, stitch_windows, time_encoding, window_bounds
+from smf_lite.models.anode import time_encoding, window_bounds
 
 
 @pytest.mark.parametrize("T", [1, 31, 32, 33, 1000])
-def test_split_stitch_preserves_order_and_count(T):
-    x = torch.arange(T * 2).reshape(T, 2)
-    windows = split_windows(x, 32)
-    assert len(windows) == -(-T // 32)
-    assert all(w.shape[0] == 32 for w in windows[:-1])
-    assert windows[-1].shape[0] == T - 32 * (len(windows) - 1)
-    assert torch.equal(stitch_windows(windows), x)
+def test_windows_cover_every_frame_in_order(T):
     bounds = window_bounds(T, 32)
+    assert len(bounds) == -(-T // 32)
+    assert all(e - s == 32 for s, e in bounds[:-1])
+    assert bounds[-1][1] - bounds[-1][0] == T - 32 * (len(bounds) - 1)
     assert bounds[0][0] == 0 and bounds[-1][1] == T
     assert all(a[1] == b[0] for a, b in itertools.pairwise(bounds))
 
@@ -25,8 +22,6 @@ def test_window_errors():
         window_bounds(10, 0)
     with pytest.raises(ValueError, match="n_frames"):
         window_bounds(0, 32)
-    with pytest.raises(ValueError, match="trailing shape"):
-        stitch_windows([torch.zeros(2, 3), torch.zeros(2, 4)])
 
 
 def test_time_encoding_values():

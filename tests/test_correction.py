@@ -36,9 +36,7 @@ def test_zero_dynamics_returns_per_frame_jacobians(T, feedback):
         model.dynamics.rest[-1].weight.zero_()
         model.dynamics.rest[-1].bias.zero_()
     J, J0 = _posed(T, 6)
-    out = model(J, J0, return_states=True)
-    assert torch.equal(out.jacobians, J)
-    assert torch.count_nonzero(out.states) == 0
+    assert torch.count_nonzero(model(J, J0)) == 0
 
 
 @pytest.mark.parametrize("carry", [True, False])
@@ -52,14 +50,12 @@ def test_constant_dynamics_integrate_linearly(carry):
         model.dynamics.rest[-1].bias.copy_(c)
     T, W = 10, cfg.window
     J, J0 = _posed(T, 3)
-    out = model(J, J0, return_states=True)
     k = torch.arange(T, dtype=torch.float32)
     start = torch.zeros(T) if carry else (k // W) * W
-    expected = ((k - start) / W)[:, None, None] * c  # (T, 1, 9+A)
-    assert torch.allclose(out.states, expected.expand(T, 3, -1), atol=1e-5)
-    Wp = model.project(out.states).reshape(T, 3, 3, 3)
-    assert torch.allclose(out.correctives, Wp @ J0, atol=1e-6)
-    assert torch.allclose(out.jacobians, J + out.correctives)
+    states = ((k - start) / W)[:, None, None] * c  # (T, 1, 9+A)
+    with torch.no_grad():
+        Wp = model.project(states.expand(T, 3, -1)).reshape(T, 3, 3, 3)
+        assert torch.allclose(model(J, J0), Wp @ J0, atol=1e-5)
 
 
 @pytest.mark.parametrize("feedback", [False, True])
@@ -68,20 +64,20 @@ def test_state_starts_at_zero(feedback):
     model = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback))
     _random_last_layer(model)
     J, J0 = _posed(7, 5)
-    out = model(J, J0, return_states=True)
-    assert torch.count_nonzero(out.states[0]) == 0
-    assert torch.count_nonzero(out.correctives[0]) == 0
-    assert torch.count_nonzero(out.states[1:]) > 0
+    out = model(J, J0)
+    assert torch.count_nonzero(out[0]) == 0
+    assert torch.count_nonzero(out[1:]) > 0
 
 
 def test_euler_matches_a_hand_written_loop():
-    """odeint(method='euler') equals y_{i+1} = y_i + dt f(t_i, y_i), written out here."""
+    """odeint(method='euler') equals y_{i+1} = y_i + dt f(t_i, y_i), written out here
+    (with state feedback: the whole augmented state is integrated, then projected)."""
     torch.manual_seed(2)
     cfg = CorrectionConfig(**TINY, state_feedback=True, carry_state=False)
     model = TemporalCorrection(cfg)
     _random_last_layer(model)
     J, J0 = _posed(4, 5, seed=3)  # one window
-    out = model(J, J0, return_states=True)
+    out = model(J, J0)
     W = cfg.window
     times = torch.arange(4.0) / W
     enc_p = model.encode_pose(J.reshape(4, 5, 9).transpose(0, 1), times)
@@ -92,7 +88,8 @@ def test_euler_matches_a_hand_written_loop():
     for i in range(3):
         y = y + (times[i + 1] - times[i]) * model.dynamics(times[i], y, ctx)
         ys.append(y)
-    assert torch.allclose(out.states, torch.stack(ys), atol=1e-6)
+    expected = model.project(torch.stack(ys)).reshape(4, 5, 3, 3) @ J0
+    assert torch.allclose(out, expected, atol=1e-6)
 
 
 def test_state_feedback_switch():
@@ -106,9 +103,9 @@ def test_state_feedback_switch():
     J, J0 = _posed(9, 4)
     with torch.no_grad():
         on.dynamics.first_state.weight.zero_()
-        assert torch.allclose(on(J, J0).jacobians, off(J, J0).jacobians, atol=1e-6)
+        assert torch.allclose(on(J, J0), off(J, J0), atol=1e-6)
         on.dynamics.first_state.weight.normal_()
-        assert not torch.allclose(on(J, J0).jacobians, off(J, J0).jacobians, atol=1e-4)
+        assert not torch.allclose(on(J, J0), off(J, J0), atol=1e-4)
 
 
 def test_previous_window_conditions_the_next():
@@ -121,10 +118,10 @@ def test_previous_window_conditions_the_next():
     J2 = J.clone()
     J2[1] += 3.0
     a, b = model(J, J0), model(J2, J0)
-    assert (a.correctives[4:] - b.correctives[4:]).abs().max() > 1e-6
+    assert (a[4:] - b[4:]).abs().max() > 1e-6
     model.encode_correctives.embed.weight.data.zero_()  # cut E_C's input: no link left
     a, b = model(J, J0), model(J2, J0)
-    assert torch.equal(a.correctives[4:], b.correctives[4:])
+    assert torch.equal(a[4:], b[4:])
 
 
 @pytest.mark.parametrize("feedback", [False, True])
@@ -136,7 +133,7 @@ def test_gradcheck_float64(feedback):
     model.double()
     J, J0 = _posed(6, 3, dtype=torch.float64)  # two windows of W = 4
     J.requires_grad_(True)
-    assert torch.autograd.gradcheck(lambda x: model(x, J0).jacobians, (J,), eps=1e-6, atol=1e-5,
+    assert torch.autograd.gradcheck(lambda x: model(x, J0), (J,), eps=1e-6, atol=1e-5,
                                     fast_mode=True)
     # and through the parameters of f_C's time input and W_p, by functional_call
     names = ["dynamics.first_time.weight", "project.weight"]
@@ -144,7 +141,7 @@ def test_gradcheck_float64(feedback):
                    for n in names)
 
     def through_params(*ps):
-        return torch.func.functional_call(model, dict(zip(names, ps)), (J.detach(), J0)).jacobians
+        return torch.func.functional_call(model, dict(zip(names, ps)), (J.detach(), J0))
 
     assert torch.autograd.gradcheck(through_params, params, eps=1e-6, atol=1e-5, fast_mode=True)
 
@@ -154,7 +151,7 @@ def test_gradient_reaches_all_parameters():
     model = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=True))
     _random_last_layer(model)
     J, J0 = _posed(9, 4)
-    model(J, J0).jacobians.square().sum().backward()
+    model(J, J0).square().sum().backward()
     for name, p in model.named_parameters():
         assert p.grad is not None and torch.count_nonzero(p.grad) > 0, name
 
@@ -166,7 +163,7 @@ def test_detach_bounds_the_graph():
     _random_last_layer(model)
     J, J0 = _posed(12, 3)
     J.requires_grad_(True)
-    model(J, J0).correctives[8:].sum().backward()
+    model(J, J0)[8:].sum().backward()
     assert torch.count_nonzero(J.grad[:4]) == 0
     assert torch.count_nonzero(J.grad[8:]) > 0
 
@@ -174,7 +171,7 @@ def test_detach_bounds_the_graph():
 def test_dtype_and_bad_configs():
     model = TemporalCorrection(CorrectionConfig(**TINY)).double()
     J, J0 = _posed(3, 2, dtype=torch.float64)
-    assert model(J, J0).jacobians.dtype == torch.float64
+    assert model(J, J0).dtype == torch.float64
     with pytest.raises(ValueError, match="heads must divide width"):
         CorrectionConfig(width=6, heads=4)
     with pytest.raises(ValueError, match="augment"):
@@ -192,48 +189,34 @@ def test_correctives_stay_tangent_when_J0_is_a_projector():
     P = torch.eye(3) - n[:, :, None] * n[:, None, :]
     J = P + 0.2 * torch.randn(6, 5, 3, 3)
     out = model(J, P)
-    assert out.correctives.abs().max() > 1e-4
-    assert (out.correctives @ n[None, :, :, None]).abs().max() < 1e-6
-
-
-@pytest.mark.parametrize("feedback", [False, True])
-def test_unrolled_integrator_equals_odeint(feedback):
-    torch.manual_seed(9)
-    a = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback), integrator="odeint")
-    _random_last_layer(a)
-    b = TemporalCorrection(CorrectionConfig(**TINY, state_feedback=feedback), integrator="unrolled")
-    b.load_state_dict(a.state_dict())
-    J, J0 = _posed(11, 4)
-    J.requires_grad_(True)
-    out_a, out_b = a(J, J0, return_states=True), b(J, J0, return_states=True)
-    assert torch.allclose(out_a.states, out_b.states, atol=1e-6)
-    ga = torch.autograd.grad(out_a.jacobians.square().sum(), J)[0]
-    gb = torch.autograd.grad(out_b.jacobians.square().sum(), J)[0]
-    assert torch.allclose(ga, gb, atol=1e-5)
-    with pytest.raises(ValueError, match="integrator"):
-        TemporalCorrection(CorrectionConfig(**TINY), integrator="rk4")
+    assert out.abs().max() > 1e-4
+    assert (out @ n[None, :, :, None]).abs().max() < 1e-6
 
 
 @pytest.mark.parametrize("carry", [True, False])
 def test_folded_projection_equals_the_augmented_integral(carry):
     """Eq. 9: integrating W_p f_C (9 numbers) gives the same correctives and gradients as
-    integrating the 9 + A state and projecting it. (With detach_between_windows the
-    values still agree, but the truncated gradient of W_p differs: the full path also
-    differentiates W_p through the carried, detached state.)"""
+    integrating the 9 + A state and projecting it (the path state feedback takes, here
+    with its state weights at zero). (With detach_between_windows the values still agree,
+    but the truncated gradient of W_p differs: the full path also differentiates W_p
+    through the carried, detached state.)"""
     torch.manual_seed(10)
     cfg = dict(TINY, augment=16, carry_state=carry, detach_between_windows=False)
-    full = TemporalCorrection(CorrectionConfig(**cfg), fold_projection=False)
-    _random_last_layer(full)
-    folded = TemporalCorrection(CorrectionConfig(**cfg), fold_projection=True)
-    folded.load_state_dict(full.state_dict())
+    folded = TemporalCorrection(CorrectionConfig(**cfg))
+    _random_last_layer(folded)
+    full = TemporalCorrection(CorrectionConfig(**cfg, state_feedback=True))
+    full.load_state_dict(folded.state_dict(), strict=False)
+    with torch.no_grad():
+        full.dynamics.first_state.weight.zero_()
     J, J0 = _posed(10, 4)
     a, b = full(J, J0), folded(J, J0)
-    assert torch.allclose(a.correctives, b.correctives, atol=1e-6)
-    assert a.correctives.abs().max() > 1e-3
-    a.jacobians.square().sum().backward()
-    b.jacobians.square().sum().backward()
-    for (name, pa), (_, pb) in zip(full.named_parameters(), folded.named_parameters()):
-        assert torch.allclose(pa.grad, pb.grad, atol=1e-5), name
+    assert torch.allclose(a, b, atol=1e-6)
+    assert a.abs().max() > 1e-3
+    (J + a).square().sum().backward()
+    (J + b).square().sum().backward()
+    grads = dict(full.named_parameters())
+    for name, pb in folded.named_parameters():
+        assert torch.allclose(grads[name].grad, pb.grad, atol=1e-5), name
 
 
 def test_gradcheck_sees_the_truncation():
@@ -244,7 +227,7 @@ def test_gradcheck_sees_the_truncation():
     first = J[:4].clone().requires_grad_(True)
 
     def window1(model):
-        return lambda x: model(torch.cat([x, J[4:]]), J0).correctives[4:]
+        return lambda x: model(torch.cat([x, J[4:]]), J0)[4:]
 
     for detach, expected in ((False, True), (True, False)):
         torch.manual_seed(5)
@@ -276,20 +259,23 @@ def _smooth_clip(T, m, seed=0):
 
 def test_leak_bounds_the_carried_state():
     """d y / dt = c - lambda y: y tends to c / lambda, never beyond, over any length."""
-    cfg = CorrectionConfig(**dict(TINY, leak=2.0, carry_state=True))
+    cfg = CorrectionConfig(**dict(TINY, leak=2.0, carry_state=True, augment=0))
     model = TemporalCorrection(cfg)
     c = torch.linspace(-1, 1, cfg.state_dim)
     with torch.no_grad():
         model.dynamics.rest[-1].weight.zero_()
         model.dynamics.rest[-1].bias.copy_(c)
-    J, J0 = _posed(200, 2)
-    states = model(J, J0, return_states=True).states
+        model.project.weight.copy_(torch.eye(9))  # with J_0 = I the correctives are the state
+    J, _ = _posed(200, 2)
+    J0 = torch.eye(3).expand(2, 3, 3)
+    states = model(J, J0).detach().reshape(200, 2, 9)
     limit = (c / cfg.leak).abs()
     assert (states.abs() <= limit + 1e-5).all()
     assert torch.allclose(states[-1, 0], c / cfg.leak, atol=1e-3)  # reached
-    undamped = TemporalCorrection(CorrectionConfig(**dict(TINY, leak=0.0, carry_state=True)))
+    undamped = TemporalCorrection(CorrectionConfig(**dict(TINY, leak=0.0, carry_state=True,
+                                                          augment=0)))
     undamped.load_state_dict(model.state_dict())
-    assert undamped(J, J0, return_states=True).states.abs().max() > 10 * limit.max()
+    assert undamped(J, J0).abs().max() > 10 * limit.max()
 
 
 def test_corrective_is_continuous_across_window_borders():
@@ -300,7 +286,7 @@ def test_corrective_is_continuous_across_window_borders():
     J, J0, drive, features = _smooth_clip(T, m)
     model = TemporalCorrection(CorrectionConfig(**FULL), face_dim=5)
     _random_last_layer(model, scale=0.5)
-    C = model(J, J0, drive=drive, face_features=features).correctives
+    C = model(J, J0, drive=drive, face_features=features)
     steps = (C[1:] - C[:-1]).flatten(1).norm(dim=-1)  # step k -> k + 1
     W = FULL["window"]
     border = torch.zeros(T - 1, dtype=torch.bool)
@@ -308,7 +294,7 @@ def test_corrective_is_continuous_across_window_borders():
     assert steps[border].max() <= steps[~border].max()
     reset = TemporalCorrection(CorrectionConfig(**dict(FULL, carry_state=False)), face_dim=5)
     reset.load_state_dict(model.state_dict())
-    C = reset(J, J0, drive=drive, face_features=features).correctives
+    C = reset(J, J0, drive=drive, face_features=features)
     steps = (C[1:] - C[:-1]).flatten(1).norm(dim=-1)
     assert steps[border].max() > 1.5 * steps[~border].max()
 
@@ -318,9 +304,9 @@ def test_drive_and_face_features_are_read():
     J, J0, drive, features = _smooth_clip(9, 4)
     model = TemporalCorrection(CorrectionConfig(**FULL), face_dim=5)
     _random_last_layer(model)
-    base = model(J, J0, drive=drive, face_features=features).correctives
-    assert not torch.allclose(model(J, J0, drive=-drive, face_features=features).correctives, base)
-    assert not torch.allclose(model(J, J0, drive=drive, face_features=-features).correctives, base)
+    base = model(J, J0, drive=drive, face_features=features)
+    assert not torch.allclose(model(J, J0, drive=-drive, face_features=features), base)
+    assert not torch.allclose(model(J, J0, drive=drive, face_features=-features), base)
 
 
 def test_face_dim_and_leak_are_checked():
@@ -384,7 +370,7 @@ def test_springs_run_on_through_window_borders():
 
 
 def test_springs_need_a_displacement():
-    with pytest.raises(ValueError, match="spring adds a displacement"):
+    with pytest.raises(ValueError, match="spring acts on a displacement"):
         CorrectionConfig(spring=True, balance=False, output="jacobian")
 
 

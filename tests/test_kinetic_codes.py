@@ -12,9 +12,8 @@ from smf_lite.models.kinetic_codes import (
     frame_rotations,
     image_size,
     keypoint_displacements,
-    pad_sequences,
-    reconstruction_loss,
 )
+from smf_lite.training.data import pad_sequences
 from smf_lite.training.stages import kinetic_code_stage
 from smf_lite.training.trainer import TrainerConfig
 
@@ -162,7 +161,7 @@ def test_image_keypoints_are_read_in_body_units():
     model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5, keypoint_dim=2)
     near, far = model.in_body_units(kp), model.in_body_units(0.5 * kp + 40.0)
     assert float(image_size(near)) == pytest.approx(1.0, rel=1e-5)
-    assert torch.allclose(model._delta(near), model._delta(far), atol=1e-5)
+    assert torch.allclose(model.delta(near), model.delta(far), atol=1e-5)
     assert torch.equal(model.in_body_units(near), near / image_size(near))   # idempotent
     assert model.fit_scale([kp]) == pytest.approx(model.fit_scale([0.5 * kp]), rel=1e-5)
     assert isinstance(model.in_body_units(kp.numpy()), np.ndarray)
@@ -172,12 +171,22 @@ def test_image_keypoints_are_read_in_body_units():
     assert KineticAutoencoder(KineticCodeConfig(), n_keypoints=5).in_body_units(kp3) is kp3
 
 
-def test_reconstruction_loss_is_eq6_per_frame():
-    a, b = torch.zeros(1, 2, 3, 2), torch.ones(1, 2, 3, 2)
-    assert float(reconstruction_loss(a, b)) == pytest.approx(6.0)
-    mask = torch.tensor([[False, True]])
-    b[0, 1] = 5.0  # padded frame: ignored
-    assert float(reconstruction_loss(a, b, mask)) == pytest.approx(6.0)
+def test_loss_is_eq6_per_valid_frame():
+    """L_gamma: per valid frame, the squared error of the decoded displacements summed over
+    keypoints and values (in scaled units); padded frames count for nothing."""
+    torch.manual_seed(0)
+    model = KineticAutoencoder(KineticCodeConfig(), n_keypoints=5)
+    seqs = [_motion(20, seed=0), _motion(12, seed=1)]
+    model.fit_scale(seqs)
+    batch, lengths = pad_sequences(seqs)
+    with torch.no_grad():
+        _, rec = model(batch, lengths=lengths)
+        per_frame = ((rec - model.delta(batch)) / model.scale).pow(2).sum((-1, -2))
+        valid = torch.arange(20)[None] < lengths[:, None]
+        expected = float(per_frame[valid].mean())
+        assert float(model.loss(batch, lengths=lengths)) == pytest.approx(expected, rel=1e-5)
+        batch[1, 12:] += 100.0                                      # padding: ignored
+        assert float(model.loss(batch, lengths=lengths)) == pytest.approx(expected, rel=1e-5)
 
 
 def test_bad_inputs_give_clear_errors():

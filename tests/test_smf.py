@@ -5,6 +5,7 @@ import torch
 import trimesh
 
 from smf_lite.geometry import FineMesh, fine_solve
+from smf_lite.io.checkpoint import current_config
 from smf_lite.models import SMF, MotionInputs, SMFConfig
 from smf_lite.models.deformation import DeformationConfig
 from smf_lite.models.kinetic_codes import KineticCodeConfig
@@ -95,7 +96,7 @@ def test_2d_keypoints_keep_the_rest_frame(mesh):
                                np.broadcast_to((V * w[:, None]).sum(0), (6, 3)), atol=1e-5)
     old = SMFConfig(keypoint_dim=2).to_dict()  # a checkpoint from before image_scale
     del old["kinetic"]["image_scale"]
-    assert not SMFConfig.from_dict(old).kinetic.image_scale  # read pixels, as trained
+    assert not SMFConfig.from_dict(current_config(old)).kinetic.image_scale  # pixels, as trained
 
 
 def test_2d_keypoints_do_not_depend_on_the_camera_distance(mesh):
@@ -151,14 +152,13 @@ def test_full_resolution_trick_is_exact_for_a_linear_deformation(mesh):
     torch.testing.assert_close(Xf[:, : len(V)], Xc, atol=1e-4, rtol=0)
 
 
-def test_full_resolution_inputs_are_checked(mesh):
+def test_a_fine_mesh_of_another_coarse_mesh_is_named(mesh):
     V, F = mesh
     model = _model()
-    with pytest.raises(ValueError, match="together"):
-        model.animate(V, F, _keypoints(), fine_vertices=V)
-    with pytest.raises(ValueError, match="face_parent"):
-        model.animate(V, F, _keypoints(), fine_vertices=V, fine_faces=F,
-                      face_parent=np.zeros(3, dtype=int))
+    other = np.concatenate([V, V + 2.0]), np.concatenate([F, F + len(V)])
+    fine = FineMesh.prepare(*other, np.arange(2 * len(F)), *other)
+    with pytest.raises(ValueError, match=f"coarse mesh of {2 * len(F)} faces, this mesh has"):
+        model.animate(V, F, _keypoints(), fine=fine)
 
 
 def test_bad_inputs_give_clear_errors(mesh):
@@ -340,12 +340,15 @@ def test_review_cases_of_the_one_forward_path(mesh):
     assert kept.correction is not None and kept.config.correction.window == 16
     # a checkpoint's config with the switch it had beside the correction's sizes
     on = SMFConfig(n_keypoints=K, correction=small).to_dict()
-    assert SMFConfig.from_dict({**on, "use_correction": False}).correction is None
-    assert SMFConfig.from_dict({**on, "use_correction": True}).correction == small
-    assert SMFConfig.from_dict({**on, "use_correction": True, "correction": None}).correction \
+    def read(d):
+        return SMFConfig.from_dict(current_config(d))
+
+    assert read({**on, "use_correction": False}).correction is None
+    assert read({**on, "use_correction": True}).correction == small
+    assert read({**on, "use_correction": True, "correction": None}).correction \
         == CorrectionConfig()
     assert SMF(SMFConfig(n_keypoints=K, correction=small)).config.mismatches(
-        {**on, "use_correction": True}) == []
+        current_config({**on, "use_correction": True})) == []
     per_frame = SMFConfig(n_keypoints=K)
     assert per_frame.mismatches(on)[0] == "correction: checkpoint one, model none"
     assert SMFConfig(n_keypoints=K, correction=small).mismatches(

@@ -1,4 +1,4 @@
-"""Evaluation: the paper's metrics per motion and method, tables, and long-sequence drift.
+"""Evaluation: the paper's metrics per motion and method.
 
 The paper (Sec. 4.2, Tables 1-2) reports, per unseen motion and per method,
 
@@ -10,9 +10,8 @@ The paper (Sec. 4.2, Tables 1-2) reports, per unseen motion and per method,
 all computed here by :mod:`smf_lite.evaluation.metrics` (see there for the exact definitions and
 units). :func:`evaluate_methods` runs any number of trained models ("methods") over a list
 of sequences and averages per motion category (over bodies and clips); the results'
-tables and JSON file are :mod:`smf_lite.evaluation.results`. :func:`drift_statistics` fits a
-least-squares line to per-frame L2-V over a long sequence (the paper's Fig. 8) and
-:func:`plot_drift` draws it.
+tables and JSON file are :mod:`smf_lite.evaluation.results`; long-sequence drift is
+:mod:`smf_lite.evaluation.drift`.
 
 Sequences are duck-typed (``vertices`` (T, n, 3), ``faces`` (m, 3), ``rest_vertices``
 (n, 3), ``keypoints`` (T, K, 3), ``keypoints_2d`` (T, K, 2), ``motion``, ``body``); this
@@ -50,11 +49,9 @@ from smf_lite.geometry import JacobianOperator
 from smf_lite.units import CM_PER_M
 
 __all__ = [
-    "drift_statistics",
     "error_split",
     "evaluate_methods",
-    "long_sequence_errors",
-    "plot_drift",
+    "predict",
     "quality_metrics",
     "sequence_metrics",
 ]
@@ -341,6 +338,14 @@ def evaluate_methods(methods: Mapping, sequences, progress: bool = True,
     return results
 
 
+def predict(model, sequence, keypoint_dim: int | None = None):
+    """A method's (T, n, 3) prediction on one sequence, from the keypoints it reads
+    (``keypoint_dim`` 2 or 3; default the model's ``config.keypoint_dim``)."""
+    D = keypoint_dim if keypoint_dim is not None else _keypoint_dim(model)
+    with torch.no_grad():
+        return _animate(model, sequence, _keypoints_for(sequence, D), {})
+
+
 def _keypoint_dim(model) -> int:
     cfg = getattr(model, "config", None)
     return int(getattr(cfg, "keypoint_dim", 3))
@@ -373,102 +378,3 @@ def _average_by(rows, key) -> dict:
     for r in rows:
         groups.setdefault(r[key], []).append(r)
     return {g: _average(groups[g]) for g in sorted(groups)}
-
-
-# ----------------------------------------------------------------------------- drift
-
-
-def long_sequence_errors(model, sequence, keypoint_dim: int | None = None) -> np.ndarray:
-    """Per-frame L2-V (cm) of one model on one (long) sequence.
-
-    Parameters
-    ----------
-    model : object with ``animate(rest_vertices, faces, keypoints) -> (T, n, 3)``
-    sequence : duck-typed sequence (see the module docstring)
-    keypoint_dim : int, optional
-        2 or 3; default ``model.config.keypoint_dim``.
-
-    Returns
-    -------
-    (T,) float64 array, L2-V of every frame in centimetres.
-    """
-    D = keypoint_dim if keypoint_dim is not None else _keypoint_dim(model)
-    with torch.no_grad():
-        if hasattr(model, "animate_sequence"):  # the baselines read the rest keypoints
-            pred = model.animate_sequence(sequence, _keypoints_for(sequence, D))
-        else:
-            pred = model.animate(sequence.rest_vertices, sequence.faces,
-                                 _keypoints_for(sequence, D))
-    X = _as_tensor(pred, "predicted")
-    X_gt = _as_tensor(sequence.vertices, "sequence.vertices")
-    if X.shape != X_gt.shape:
-        raise ValueError(f"model returned shape {tuple(X.shape)}, ground truth is {tuple(X_gt.shape)}")
-    return np.array([metrics.l2_v(X[k], X_gt[k], scale=SCALE) for k in range(X.shape[0])])
-
-
-def drift_statistics(errors, per_frames: int = 1000) -> dict:
-    """Least-squares line through per-frame errors: is there an upward trend?
-
-    Parameters
-    ----------
-    errors : (T,) array
-        Per-frame error (e.g. L2-V), T >= 2.
-    per_frames : int
-        The slope is reported per this many frames.
-
-    Returns
-    -------
-    dict with ``frames`` T, ``mean`` error, ``slope`` (error change per ``per_frames``
-    frames), ``intercept`` (the fitted error at frame 0), ``relative_slope`` (slope / mean;
-    the acceptance test of the long run asks for < 0.10), ``per_frames``.
-    """
-    e = np.asarray(errors, dtype=np.float64)
-    if e.ndim != 1 or e.shape[0] < 2:
-        raise ValueError(f"errors must be a (T,) array with T >= 2, got shape {e.shape}")
-    if not np.isfinite(e).all():
-        raise ValueError("errors contains NaN or inf")
-    k = np.arange(e.shape[0], dtype=np.float64)
-    slope, intercept = np.polyfit(k, e, 1)
-    mean = float(e.mean())
-    return {"frames": int(e.shape[0]), "mean": mean, "slope": float(slope * per_frames),
-            "intercept": float(intercept),
-            "relative_slope": float(slope * per_frames / mean) if mean > 0 else float("nan"),
-            "per_frames": int(per_frames)}
-
-
-def plot_drift(errors: Mapping, ax=None, fps: float | None = None, smooth: int = 1):
-    """Per-frame error curves with their least-squares lines (the paper's Fig. 8).
-
-    Parameters
-    ----------
-    errors : mapping name -> (T,) array of per-frame L2-V (cm)
-    ax : matplotlib axes, optional
-    fps : float, optional
-        Label the x axis in seconds instead of frames.
-    smooth : int
-        Moving-average width for the drawn curve (the fit uses the raw errors).
-
-    Returns
-    -------
-    matplotlib axes
-    """
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=(8, 3.5))
-    for name, e in errors.items():
-        e = np.asarray(e, dtype=float)
-        stats = drift_statistics(e)
-        x = np.arange(len(e), dtype=float)
-        xs = x / fps if fps else x
-        curve = np.convolve(e, np.ones(smooth) / smooth, mode="same") if smooth > 1 else e
-        (line,) = ax.plot(xs, curve, lw=0.8,
-                          label=f"{name} (mean {stats['mean']:.2f} cm, slope "
-                                f"{100 * stats['relative_slope']:+.1f}% of mean / 1000 frames)")
-        fit = stats["intercept"] + stats["slope"] / stats["per_frames"] * x
-        ax.plot(xs, fit, color=line.get_color(), ls="--", lw=1.5)
-    ax.set_xlabel("time (s)" if fps else "frame")
-    ax.set_ylabel("L2-V (cm)")
-    ax.set_ylim(bottom=0)
-    ax.legend(fontsize=8)
-    return ax

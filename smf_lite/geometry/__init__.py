@@ -10,6 +10,8 @@ Public API::
     PoissonSolver, PoissonSolve, pinned_laplacian
     FineMesh, fine_solve (coarse Jacobians solved on a finer mesh)
     CoarseMesh, coarse_mesh, LEARNING_FACES (the learning-resolution mesh of a user's mesh)
+    MeshContext (what the model reads of a rest mesh, computed once)
+    frame_rotations, image_size (where a frame of keypoints stands)
     wave_kernel_signature, laplacian_eigenpairs, face_features
 
 Jacobian convention: ``J[f, i, j] = dX_i/dx_j`` (m,3,3), zero along the rest normal;
@@ -29,6 +31,7 @@ from .frames import (
 )
 from .grad import gradient_operator, laplacian, mass_matrix
 from .jacobians import JacobianOperator
+from .keypoint_frames import frame_rotations, image_size
 from .mesh import (
     connected_components,
     edge_face_counts,
@@ -37,6 +40,7 @@ from .mesh import (
     face_normals,
     validate_mesh,
 )
+from .mesh_context import MeshContext
 from .poisson import PoissonSolve, PoissonSolver, pinned_laplacian
 from .rotations import kabsch
 
@@ -45,6 +49,7 @@ __all__ = [
     "CoarseMesh",
     "FineMesh",
     "JacobianOperator",
+    "MeshContext",
     "PoissonSolve",
     "PoissonSolver",
     "coarse_mesh",
@@ -56,7 +61,9 @@ __all__ = [
     "face_frames",
     "face_normals",
     "fine_solve",
+    "frame_rotations",
     "gradient_operator",
+    "image_size",
     "kabsch",
     "laplacian",
     "laplacian_eigenpairs",

@@ -44,19 +44,16 @@ except ImportError:  # pragma: no cover
 __all__ = ["PoissonSolve", "PoissonSolver", "pinned_laplacian"]
 
 
-def _expand_coordinates(GtM: sp.csr_matrix) -> sp.csr_matrix:
-    """From ``G^T M`` (n, 3m), columns (f, j), the map K (3n, 9m) acting on flat Jacobians.
-
-    ``K[3v+i, 9f+3i+j] = (G^T M)[v, 3f+j]`` for each output coordinate i: applied to a
-    Jacobian field flattened in its natural (f, i, j) order it gives ``G^T M J`` flattened
-    in (v, i) order. Three copies of the nonzeros of G^T M.
-    """
-    C = GtM.tocoo()
-    f, j = np.divmod(C.col, 3)
-    rows = np.concatenate([3 * C.row + i for i in range(3)])
-    cols = np.concatenate([9 * f + 3 * i + j for i in range(3)])
-    n, three_m = GtM.shape
-    return sp.csr_matrix((np.tile(C.data, 3), (rows, cols)), shape=(3 * n, 3 * three_m))
+def corner_weights(GtM: sp.csr_matrix, F: np.ndarray) -> np.ndarray:
+    """``G^T M`` (n, 3m) read per face corner: W (m, 3, 3) with ``W[f, c, j] =
+    (G^T M)[F[f, c], 3f + j]``, the area-weighted gradient of corner c's hat function on
+    face f. Then ``(G^T M J)[v, i] = sum over (f, c) with F[f, c] = v of
+    sum_j W[f, c, j] J[f, i, j]``."""
+    m = F.shape[0]
+    cols = 3 * np.arange(m)[:, None, None] + np.arange(3)[None, None, :]       # (m, 1, 3)
+    rows = np.broadcast_to(F[:, :, None], (m, 3, 3))
+    return np.asarray(GtM[rows.ravel(), np.broadcast_to(cols, (m, 3, 3)).ravel()]
+                      ).reshape(m, 3, 3)
 
 
 def pinned_laplacian(L: sp.spmatrix, pins, weight: float = 1.0) -> sp.coo_matrix:
@@ -179,12 +176,9 @@ class PoissonSolver:
         self.L = laplacian(V, F, self.G)  # (n, n)
         # G^T M (n, 3m): the right-hand side of the solve is GtM @ J, J stacked per face
         self.GtM = (self.G.T @ sp.diags(np.repeat(self.areas, 3))).tocsr()
-        # The same map on flat layouts, so that no frame-sized array is ever transposed:
-        # K[(v,i), (f,i,j)] = (G^T M)[v, (f,j)], so that for J of shape (B,m,3,3) viewed
-        # as (B, 9m), the right-hand side is  J.view(B, 9m) @ K^T  of shape (B, 3n), i.e.
-        # (B, n, 3), and the backward map is  g.view(B, 3n) @ K  of shape (B, 9m).
-        self._K = _expand_coordinates(self.GtM)  # (3n, 9m) csr
-        self._KT = self._K.T.tocsr()  # (9m, 3n) csr
+        # the same map per face corner (m, 3, 3): the right-hand side of B frames is then
+        # one product and one scatter, straight into the solve's (n, 3B) layout
+        self.corner_weights = corner_weights(self.GtM, F)
         # Pin weight: the typical diagonal entry, so pinning does not worsen conditioning.
         self.pin_weight = float(self.L.diagonal().mean())
         A = pinned_laplacian(self.L, self.pins, self.pin_weight)
@@ -206,7 +200,6 @@ class PoissonSolver:
 
             self._lu = spla.splu(A.tocsc())
         self._torch_cache: dict = {}
-        self._ops: dict = {}
 
     # ------------------------------------------------------------------ helpers
     def _cached(self, name: str, array: np.ndarray, dtype, device) -> torch.Tensor:
@@ -355,14 +348,7 @@ class PoissonSolver:
         X = X[0] if single else X
         return X if like is None else self.translate_like(X, like)
 
-    # Used by PoissonSolve: the linear map and its transpose on raw tensors.
-    def _operators(self, dtype: np.dtype):
-        """K^T (9m, 3n) and K (3n, 9m) in the requested dtype (cached); see __init__."""
-        key = np.dtype(dtype).name
-        if key not in self._ops:
-            self._ops[key] = (self._KT.astype(dtype), self._K.astype(dtype))
-        return self._ops[key]
-
+    # ------------------------------------------------------------------ the solve and its transpose
     def _centre_columns(self, x: torch.Tensor, B: int) -> torch.Tensor:
         """Centre each component of x (n, 3B) in place, columns ordered (frame, coord)."""
         labels = self.label_tensor(x)
@@ -370,26 +356,27 @@ class PoissonSolver:
         sizes = self._cached("sizes", self.component_sizes, x.dtype, x.device)
         return x.sub_((sums / sizes[:, None])[labels])
 
-    def _solve_forward(self, J: torch.Tensor) -> torch.Tensor:
-        """(B,m,3,3) -> (B,n,3), no autograd: centre(A^-1 G^T M J)."""
-        B, m, n = J.shape[0], self.n_faces, self.n_vertices
-        Z = J.detach().cpu().contiguous().view(B, 9 * m).numpy()  # (B, 9m), no copy
-        KT, _ = self._operators(Z.dtype)
-        rhs = (Z @ KT).reshape(B, n, 3)  # (B, n, 3) = G^T M J, frame by frame
-        b = np.ascontiguousarray(rhs.transpose(1, 0, 2)).reshape(n, 3 * B)  # (n, 3B)
-        x = self._centre_columns(torch.from_numpy(self.solve_columns(b)), B)  # (n, 3B)
-        X = x.view(n, B, 3).permute(1, 0, 2).contiguous()  # (B, n, 3)
-        return X.to(device=J.device)
+    def solve_batch(self, J: torch.Tensor) -> torch.Tensor:
+        """(B, m, 3, 3) -> (B, n, 3) without autograd (:meth:`solve` is the checked,
+        differentiable entry): centre(A^-1 G^T M J)."""
+        B, n = J.shape[0], self.n_vertices
+        Jc = J.detach().cpu()
+        W = self._cached("corners", self.corner_weights, Jc.dtype, Jc.device)      # (m, 3, 3)
+        F = self._cached("faces", self.faces.ravel(), torch.int64, Jc.device)      # (3m,)
+        per_corner = torch.einsum("bfij,fcj->fcbi", Jc, W).reshape(-1, 3 * B)     # (3m, 3B)
+        rhs = Jc.new_zeros(n, 3 * B).index_add_(0, F, per_corner)                 # (n, 3B)
+        x = self._centre_columns(torch.from_numpy(self.solve_columns(rhs.numpy())), B)
+        return x.view(n, B, 3).permute(1, 0, 2).to(device=J.device)               # (B, n, 3)
 
-    def _solve_backward(self, g: torch.Tensor) -> torch.Tensor:
-        """(B,n,3) -> (B,m,3,3): the transpose map, M G A^-1 centre(g)."""
-        B, m, n = g.shape[0], self.n_faces, self.n_vertices
+    def solve_transpose(self, g: torch.Tensor) -> torch.Tensor:
+        """(B, n, 3) -> (B, m, 3, 3), the transpose map M G A^-1 centre(g): the gradient
+        of :meth:`solve_batch`, one more solve with the same factor."""
+        B, n = g.shape[0], self.n_vertices
         b = g.detach().cpu().permute(1, 0, 2).reshape(n, 3 * B).clone()  # (n, 3B), ours
-        b = self._centre_columns(b, B).numpy()
-        x = self.solve_columns(b).reshape(n, B, 3).transpose(1, 0, 2)  # (B, n, 3) view
-        _, K = self._operators(b.dtype)
-        gJ = np.ascontiguousarray(x).reshape(B, 3 * n) @ K  # (B, 9m) = (B, m, i, j)
-        return torch.from_numpy(gJ).view(B, m, 3, 3).to(device=g.device)
+        x = torch.from_numpy(self.solve_columns(self._centre_columns(b, B).numpy()))
+        W = self._cached("corners", self.corner_weights, x.dtype, x.device)        # (m, 3, 3)
+        at_corners = x.view(n, B, 3)[torch.from_numpy(self.faces)]                 # (m, 3, B, 3)
+        return torch.einsum("fcbi,fcj->bfij", at_corners, W).to(device=g.device)
 
 
 class PoissonSolve(torch.autograd.Function):
@@ -403,8 +390,8 @@ class PoissonSolve(torch.autograd.Function):
     @staticmethod
     def forward(ctx, J, solver):
         ctx.solver = solver
-        return solver._solve_forward(J)
+        return solver.solve_batch(J)
 
     @staticmethod
     def backward(ctx, g):
-        return ctx.solver._solve_backward(g.contiguous()), None
+        return ctx.solver.solve_transpose(g.contiguous()), None

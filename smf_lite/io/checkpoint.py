@@ -34,6 +34,7 @@ __all__ = [
     "FORMAT",
     "atomic_torch_save",
     "check_keypoint_layout",
+    "current_config",
     "load_checkpoint",
     "save_checkpoint",
     "shipped_checkpoint",
@@ -135,7 +136,21 @@ def load_checkpoint(path, *, n_keypoints: int | None = None, keypoint_dim: int |
             raise ValueError(f"checkpoint {path} lacks the config's {key!r} (keypoint layout)")
     check_keypoint_layout(payload, n_keypoints=n_keypoints, keypoint_dim=keypoint_dim,
                           keypoint_names=keypoint_names, source=str(path))
+    payload["config"] = current_config(payload["config"])
     return payload
+
+
+def current_config(d: dict) -> dict:
+    """A checkpoint's config dict in the current fields: ``use_correction`` (once a switch
+    beside the correction's config) becomes ``correction`` (its config, the defaults if
+    none, or None); a missing ``kinetic.image_scale`` (older than reading 2D keypoints in
+    body units) is False, pixels, what the model was trained with."""
+    d = dict(d)
+    if "use_correction" in d:
+        d["correction"] = (d.get("correction") or {}) if d.pop("use_correction") else None
+    if isinstance(d.get("kinetic"), dict):
+        d["kinetic"] = {"image_scale": False, **d["kinetic"]}
+    return d
 
 
 def check_keypoint_layout(payload: dict, *, n_keypoints=None, keypoint_dim=None,

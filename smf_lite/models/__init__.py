@@ -5,8 +5,10 @@
 the configuration in :mod:`smf_lite.models.config`, what the model reads of the keypoints
 in :mod:`smf_lite.models.inputs`.)
 """
+from smf_lite.geometry.mesh_context import MeshContext
+
 from .config import SMFConfig
-from .deformation import DeformationConfig, DeformationNet, MeshContext, prepare_mesh
+from .deformation import DeformationConfig, DeformationNet, prepare_mesh
 from .inputs import MotionInputs
 from .kinetic_codes import KineticAutoencoder, KineticCodeConfig, keypoint_displacements
 from .smf import SMF

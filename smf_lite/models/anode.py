@@ -1,10 +1,9 @@
 """The ANODE parts of the temporal correction (paper Sec. 3.4, Eqs. 9-13), each one small
-piece: the windows a sequence is cut into, the attention encoders E_P and E_C, the rate
-f_C of the augmented corrective state and the vector field one window integrates.
+piece: the windows a sequence is cut into, the attention encoders E_P and E_C, the rate f_C of
+the augmented corrective state and the vector field one window integrates.
 :class:`smf_lite.models.correction.TemporalCorrection` puts them together.
 
-Shapes: T frames, m faces, w frames of a window (W at most), A augmented dimensions, d
-encoder width.
+Shapes: T frames, m faces, w frames of a window (W at most), A augmented dims, d encoder width.
 """
 from __future__ import annotations
 
@@ -19,111 +18,32 @@ from .encoding import fourier_features, octave_frequencies
 if TYPE_CHECKING:
     from .correction import CorrectionConfig
 
-__all__ = [
-    "CorrectiveDynamics",
-    "WindowEncoder",
-    "WindowField",
-    "euler_unrolled",
-    "split_windows",
-    "stitch_windows",
-    "time_encoding",
-    "window_bounds",
-]
+__all__ = ["CorrectiveDynamics", "WindowEncoder", "WindowField", "time_encoding", "window_bounds"]
 
 
 def window_bounds(n_frames: int, window: int) -> list[tuple[int, int]]:
-    """Split frames 0..T-1 into consecutive windows of at most W frames.
-
-    Parameters
-    ----------
-    n_frames : int
-        T >= 1, number of frames.
-    window : int
-        W >= 1, frames per window. The last window holds the T mod W leftover frames.
-
-    Returns
-    -------
-    list of (start, stop) tuples, ceil(T / W) of them, covering 0..T-1 in order.
-    """
+    """Frames 0..T-1 cut into ceil(T / W) consecutive (start, stop) windows of W frames
+    (``window``), the last holding the T mod W leftover frames."""
     for name, value in (("n_frames", n_frames), ("window", window)):
         if not isinstance(value, int) or isinstance(value, bool) or value < 1:
             raise ValueError(f"{name} must be a positive int, got {value!r}")
     return [(s, min(s + window, n_frames)) for s in range(0, n_frames, window)]
 
 
-def split_windows(x: torch.Tensor, window: int) -> list[torch.Tensor]:
-    """Split a sequence along its first (time) axis into windows (views, no copy).
-
-    Parameters
-    ----------
-    x : (T, ...) tensor
-    window : int
-        W, frames per window.
-
-    Returns
-    -------
-    list of (W_i, ...) tensors, W_i = W except maybe the last.
-    """
-    if not isinstance(x, torch.Tensor) or x.dim() < 1:
-        raise TypeError(f"x must be a tensor with a time axis, got {type(x).__name__}")
-    return [x[s:e] for s, e in window_bounds(x.shape[0], window)]
-
-
-def stitch_windows(windows: list[torch.Tensor]) -> torch.Tensor:
-    """Concatenate windows back into one sequence, the inverse of `split_windows`.
-
-    Parameters
-    ----------
-    windows : list of (W_i, ...) tensors with equal trailing shapes
-
-    Returns
-    -------
-    (sum W_i, ...) tensor
-    """
-    if not isinstance(windows, (list, tuple)) or len(windows) == 0:
-        raise ValueError("windows must be a non-empty list of tensors")
-    tail = windows[0].shape[1:]
-    for i, w in enumerate(windows):
-        if w.shape[1:] != tail:
-            raise ValueError(
-                f"windows[{i}] has trailing shape {tuple(w.shape[1:])}, expected {tuple(tail)}"
-            )
-    return torch.cat(list(windows), dim=0)
-
-
 def time_encoding(t: torch.Tensor, n_features: int) -> torch.Tensor:
-    """Sinusoidal encoding of times t in about [-1, 1] (positional encoding).
-
-    Parameters
-    ----------
-    t : (...,) tensor
-        Times (fractions of a window).
-    n_features : int
-        F, even; frequencies pi * 2^j for j = 0..F/2-1.
-
-    Returns
-    -------
-    (..., F) tensor, [sin(pi 2^j t), cos(pi 2^j t)] for all j.
-    """
+    """(...,) times t (fractions of a window, about [-1, 1]) -> (..., F) positional
+    encoding, sin and cos of pi 2^j t for j < F/2 (``n_features`` = F, even)."""
     return fourier_features(t[..., None], octave_frequencies(n_features // 2, t.dtype, t.device))
-
-
-# ----------------------------------------------------------------------------- encoders
 
 
 class WindowEncoder(nn.Module):
     """Multi-head attention over one window of per-face values -> one vector per face.
 
-    Used twice: as E_P over the posed Jacobians of the current window and as E_C over the
-    correctives of the previous window (paper Eq. 13). Each face's W frames are W
-    tokens (value embedding + positional time encoding); one self-attention layer mixes
-    them; one learned query token, shared by all faces, pools them.
-
-    Parameters
-    ----------
-    in_dim : int
-        Values per face and frame (9 for flattened 3x3 Jacobians).
-    config : CorrectionConfig
+    Used twice (paper Eq. 13): as E_P over the posed Jacobians of the current window and as E_C
+    over the correctives of the previous window. Each face's w frames are w tokens (value
+    embedding + positional time encoding); one self-attention layer mixes them; one learned
+    query token, shared by all faces, pools them. ``in_dim``: values per face and frame (9 for
+    flattened 3x3 Jacobians).
     """
 
     def __init__(self, in_dim: int, config: CorrectionConfig):
@@ -138,21 +58,11 @@ class WindowEncoder(nn.Module):
         self.pool = nn.MultiheadAttention(d, config.heads, batch_first=True)
 
     def forward(self, values: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
-        """Encode a window.
-
-        Parameters
-        ----------
-        values : (m, w, in_dim) tensor
-            Per face, the w frames of the window.
-        times : (w,) tensor
-            Their times (fractions of a window).
-
-        Returns
-        -------
-        (m, 2 d) tensor: per-face encoding, then the mean over faces (same for all faces).
-        """
+        """(m, w, in_dim) values of each face's w frames, (w,) their times (fractions of a
+        window) -> (m, 2 d): each face's encoding, then the mean over faces (same for all)."""
         m, _w, _ = values.shape
-        x = self.embed(values) + self.embed_time(time_encoding(times, self.time_features))  # (m, w, d)
+        x = (self.embed(values)                                            # (m, w, d)
+             + self.embed_time(time_encoding(times, self.time_features)))
         mixed, _ = self.mix(x, x, x, need_weights=False)  # (m, w, d)
         x = self.norm(x + mixed)
         q = self.query.expand(m, 1, -1)  # (m, 1, d)
@@ -161,23 +71,17 @@ class WindowEncoder(nn.Module):
         return torch.cat([pooled, pooled.mean(dim=0, keepdim=True).expand(m, -1)], dim=-1)
 
 
-# ----------------------------------------------------------------------------- dynamics
-
-
 class CorrectiveDynamics(nn.Module):
     """f_C: the rate of change of the augmented corrective state (paper Eq. 9).
 
     d hat J^C / dt = f_C(J_0, E_P, E_C, t)               (state_feedback=False, Eq. 9)
     d hat J^C / dt = f_C(J_0, E_P, E_C, t, hat J^C)      (state_feedback=True, ANODE)
 
-    The conditioning (J_0, E_P, E_C) is constant over a window, so its share of the first
-    layer is computed once per window (`condition`); each Euler step only adds the time
-    term (and the state term with feedback). The output layer starts at zero, so an
-    untrained correction leaves the per-frame Jacobians unchanged.
-
-    Parameters
-    ----------
-    config : CorrectionConfig
+    The conditioning (J_0, E_P, E_C and the face's ``face_dim`` rest features C) is constant over
+    a window, so its share of the first layer is computed once per window (`condition`); each
+    Euler step adds only the time term (and the frame token with ``drive``, the state with
+    feedback). The output layer starts at zero, so an untrained correction leaves the
+    per-frame Jacobians unchanged.
     """
 
     def __init__(self, config: CorrectionConfig, face_dim: int = 0):
@@ -189,9 +93,8 @@ class CorrectiveDynamics(nn.Module):
         self.first_time = nn.Linear(config.time_features, h, bias=False)
         # with drive: the current frame's token (J_k and the face's acceleration)
         self.first_frame = nn.Linear(12, h, bias=False) if config.drive else None
-        self.first_state = (
-            nn.Linear(config.state_dim, h, bias=False) if config.state_feedback else None
-        )
+        self.first_state = (nn.Linear(config.state_dim, h, bias=False) if config.state_feedback
+                            else None)
         layers = []
         for _ in range(config.depth - 1):
             layers += [nn.SiLU(), nn.Linear(h, h)]
@@ -199,9 +102,8 @@ class CorrectiveDynamics(nn.Module):
         self.rest = nn.Sequential(*layers)
         nn.init.zeros_(self.rest[-1].weight)
         nn.init.zeros_(self.rest[-1].bias)
-        if config.drive:  # a per-face 3x3 gain on the face's drive, from its rest features
-            # only (where on the body: how much it lags), fed into the state by a fixed-size
-            # map; the gain starts at zero
+        if config.drive:  # a per-face 3x3 gain on the drive (starts at zero), from the rest
+            # features only (where on the body: how much it lags), to the state by a fixed-size map
             self.gain = nn.Sequential(nn.Linear(9 + face_dim, 32), nn.SiLU(), nn.Linear(32, 9))
             nn.init.zeros_(self.gain[-1].weight)
             nn.init.zeros_(self.gain[-1].bias)
@@ -211,35 +113,16 @@ class CorrectiveDynamics(nn.Module):
 
     def condition(self, rest: torch.Tensor, enc_pose: torch.Tensor,
                   enc_correctives: torch.Tensor) -> torch.Tensor:
-        """First-layer term of the window's constant inputs.
-
-        Parameters
-        ----------
-        rest : (m, 9 + face_dim) tensor, J_0 flattened (and the face's rest features C)
-        enc_pose : (m, 2 d) tensor, E_P of the current window
-        enc_correctives : (m, 2 d) tensor, E_C of the previous window
-
-        Returns
-        -------
-        (m, hidden) tensor
-        """
+        """First-layer term of the window's constant inputs: (m, 9 + face_dim) rest, J_0
+        flattened (and the face's rest features C); (m, 2 d) E_P of the current window;
+        (m, 2 d) E_C of the previous one -> (m, hidden)."""
         return self.first_condition(torch.cat([rest, enc_pose, enc_correctives], -1))
 
     def forward(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor,
                 frame: torch.Tensor | None = None) -> torch.Tensor:
-        """Evaluate f_C.
-
-        Parameters
-        ----------
-        t : () tensor, time (fraction of a window)
-        state : (m, 9 + A) tensor, hat J^C(t); read only when state_feedback is on
-        context : (m, hidden) tensor from `condition`
-        frame : (m, 12) tensor, the token of the frame at time t (read with ``drive``)
-
-        Returns
-        -------
-        (m, 9 + A) tensor, d hat J^C / dt
-        """
+        """f_C at () time t (fraction of a window) -> (m, 9 + A) d hat J^C / dt. ``state``:
+        (m, 9 + A) hat J^C(t), read only with state_feedback; ``context``: (m, hidden) from
+        `condition`; ``frame``: (m, 12) token of the frame at time t, read with ``drive``."""
         return self.rest[-1](self.features(t, state, context, frame))
 
     def features(self, t: torch.Tensor, state: torch.Tensor, context: torch.Tensor,
@@ -253,27 +136,6 @@ class CorrectiveDynamics(nn.Module):
         for layer in self.rest[:-1]:
             h = layer(h)
         return h
-
-
-def euler_unrolled(field, y0: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
-    """Euler's method written out: y_{i+1} = y_i + (t_{i+1} - t_i) f(t_i, y_i).
-
-    The same steps as ``torchdiffeq.odeint(field, y0, times, method="euler")``.
-
-    Parameters
-    ----------
-    field : callable f(t, y)
-    y0 : (...) tensor, the state at ``times[0]``
-    times : (N,) tensor, increasing
-
-    Returns
-    -------
-    (N, ...) tensor, the state at every time.
-    """
-    states = [y0]
-    for i in range(times.shape[0] - 1):
-        states.append(states[-1] + (times[i + 1] - times[i]) * field(times[i], states[-1]))
-    return torch.stack(states)
 
 
 class WindowField(nn.Module):
@@ -301,6 +163,7 @@ class WindowField(nn.Module):
             if gain_in is not None:
                 gain_in = project.weight @ gain_in
         self.gain_map = gain_in  # drive -> rate of the (folded) state
+
     def forward(self, t, y):
         frame = None
         if self.frames is not None:  # Euler evaluates f at the grid's frames

@@ -1,32 +1,191 @@
-"""The whole model's configuration: :class:`SMFConfig` and its three parts.
+"""Every size and switch of the model, in one place: :class:`SMFConfig` and its three parts.
 
-``SMFConfig`` holds the keypoint layout (K, D, the names) and the switches an instructor
-turns (kinetic codes, canonical rotation, correction); its parts configure the kinetic-code
-autoencoder (:class:`~smf_lite.models.kinetic_codes.KineticCodeConfig`), f_D
-(:class:`~smf_lite.models.deformation.DeformationConfig`) and the temporal correction
-(:class:`~smf_lite.models.correction.CorrectionConfig`).
+A switch's default is smf_lite's recipe; :meth:`SMFConfig.paper` sets every switch to the
+paper's reading. ``docs/model.md`` explains each choice beyond the paper and what it buys.
+Each field is checked once, here, when the config is made.
 """
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+import math
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .correction import CorrectionConfig
-from .deformation import DeformationConfig
-from .kinetic_codes import KineticCodeConfig
+__all__ = ["CorrectionConfig", "DeformationConfig", "KineticCodeConfig", "SMFConfig"]
 
-__all__ = ["SMFConfig"]
+ROTATION_TARGETS = ("first_frame", "reference")
+JACOBIAN_FORMS = {"residual": 9, "rotation_stretch": 12}
+"""f_D's output form -> numbers per face (`deformation.jacobians_from_output`)."""
+OUTPUTS = ("jacobian", "displacement")
+DRIVE_SOURCES = ("surface", "keypoints")
+
+
+def _ints(cfg, *names, minimum: int = 1) -> None:
+    for name in names:
+        v = getattr(cfg, name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
+            raise ValueError(f"{type(cfg).__name__}.{name} must be an int >= {minimum}, "
+                             f"got {v!r}")
+
+
+def _one_of(cfg, name: str, choices) -> None:
+    v = getattr(cfg, name)
+    if v not in choices:
+        raise ValueError(f"{type(cfg).__name__}.{name} must be one of {sorted(choices)}, "
+                         f"got {v!r}")
+
+
+def _fail(cfg, message: str) -> None:
+    raise ValueError(f"{type(cfg).__name__}: {message}")
+
+
+@dataclass
+class KineticCodeConfig:
+    """The kinetic-code autoencoder (paper Sec. 3.2)."""
+
+    d_model: int = 64                 # width of the attention layers
+    n_heads: int = 4                  # attention heads (must divide d_model)
+    n_layers: int = 2                 # self-attention layers in the encoder and in the decoder
+    d_ff: int = 128                   # hidden width of each layer's feed-forward block
+    dropout: float = 0.0              # small data: dropout hurt more than it helped
+    time_period: float = 10000.0      # longest period of the sinusoidal frame encoding
+    # ours (docs/model.md, "Kinetic codes"):
+    centre_keypoints: bool = True     # keypoints relative to their per-frame centroid
+    canonical_rotation: bool = True   # each frame turned back by its best-fit rotation (3D)
+    rotation_target: str = "reference"  # onto a layout fitted on the data, or "first_frame"
+    max_context: int | None = 128     # frames attended at once (longer: chunks); None: all
+    image_scale: bool = True          # 2D keypoints divided by the body's size in the image
+
+    def __post_init__(self):
+        _ints(self, "d_model", "n_heads", "n_layers", "d_ff")
+        if self.d_model % self.n_heads:
+            _fail(self, f"d_model ({self.d_model}) must be divisible by n_heads ({self.n_heads})")
+        _one_of(self, "rotation_target", ROTATION_TARGETS)
+        if not 0.0 <= self.dropout < 1.0:
+            _fail(self, f"dropout must be in [0, 1), got {self.dropout}")
+        if self.max_context is not None:
+            _ints(self, "max_context", minimum=8)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class DeformationConfig:
+    """f_D and its per-face PointNet (paper Sec. 3.3)."""
+
+    n_wks: int = 16                   # E, Wave Kernel Signature energies in C
+    n_eigen: int = 64                 # Laplacian eigenpairs behind the WKS
+    pointnet_width: int = 64          # per-face MLP width of the PointNet
+    pointnet_out: int = 32            # per-face and global feature size of the PointNet
+    hidden: int = 128                 # width of f_D's MLP (per face, per frame)
+    n_layers: int = 3                 # Linear layers of f_D (first split, last the output)
+    offset_hidden: int = 64           # width of the global-offset head
+    # ours (docs/model.md, "Per-frame deformation"):
+    use_first_frame: bool = True      # the centred first-frame keypoints as a context
+    centroid_frequencies: int = 6     # L octaves of Fourier features of the centroid (0: off)
+    keypoint_heads: int = 8           # per-face attention heads over the keypoints (0: off)
+    global_frame_input: bool = False  # every face also reads the whole code (the paper's f_D)
+    keypoint_swing: bool | None = None  # faces turned by their bone; None: 3D with >= 2 heads
+    offset_reads_centroid_motion: bool | None = None  # offsets read c_k - c_0; None: 2D only
+    jacobian_form: str = "rotation_stretch"  # J = Q (I + S) J0; "residual": (J0 + R) J0
+
+    def __post_init__(self):
+        _ints(self, "pointnet_width", "pointnet_out", "hidden", "offset_hidden")
+        _ints(self, "n_layers", minimum=2)
+        _ints(self, "n_wks", "keypoint_heads", "centroid_frequencies", minimum=0)
+        if not self.global_frame_input and self.keypoint_heads < 1:
+            _fail(self, "with global_frame_input=False the Jacobians need keypoint_heads >= 1 "
+                        "(else they would read no motion)")
+        _one_of(self, "keypoint_swing", (None, True, False))
+        _one_of(self, "offset_reads_centroid_motion", (None, True, False))
+        if self.keypoint_swing and self.keypoint_heads < 2:
+            _fail(self, f"keypoint_swing=True needs keypoint_heads >= 2, got "
+                        f"keypoint_heads={self.keypoint_heads}")
+        _one_of(self, "jacobian_form", JACOBIAN_FORMS)
+
+    def resolved(self, keypoint_dim: int) -> DeformationConfig:
+        """This config with its automatic switches (None) decided for D = ``keypoint_dim``:
+        the offsets read the centroid motion for 2D keypoints only, faces turn by their
+        bone's swing for 3D keypoints with two heads or more. The model resolves when it is
+        built; the config keeps None, so a copy with another D decides anew."""
+        reads, swing = self.offset_reads_centroid_motion, self.keypoint_swing
+        return dataclasses.replace(
+            self, offset_reads_centroid_motion=keypoint_dim == 2 if reads is None else reads,
+            keypoint_swing=(keypoint_dim == 3 and self.keypoint_heads >= 2) if swing is None
+            else swing)
+
+    @property
+    def feature_dim(self) -> int:
+        """Per-face features C: centroid 3 + normal 3 + E WKS values."""
+        return 6 + self.n_wks
+
+    @property
+    def face_dim(self) -> int:
+        """The first layer's face part: J0 (9), PointNet (2P) and, with L > 0, C and its
+        6L Fourier features."""
+        L = self.centroid_frequencies
+        return 9 + 2 * self.pointnet_out + (self.feature_dim + 6 * L if L > 0 else 0)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class CorrectionConfig:
+    """The temporal correction, an augmented neural ODE (paper Sec. 3.4)."""
+
+    window: int = 32                  # W, frames per window (the paper's 32)
+    augment: int = 256                # A, extra state dimensions (the paper's 256)
+    width: int = 32                   # d, token width of the encoders E_P and E_C
+    heads: int = 4                    # attention heads of E_P and E_C (must divide width)
+    hidden: int = 64                  # width of f_C's hidden layers
+    depth: int = 2                    # hidden layers of f_C
+    time_features: int = 8            # sinusoidal features of the time t (even)
+    state_feedback: bool = False      # f_C reads its own state (Dupont's ANODE); False: Eq. 9
+    detach_between_windows: bool = True  # truncate gradients at window borders
+    # ours (docs/model.md, "Temporal correction"):
+    carry_state: bool = True          # one trajectory through the windows; False: reset each
+    leak: float = 10.0                # lambda, the state's decay per window (0: Eq. 9)
+    drive: bool = True                # E_P and f_C read each face's acceleration
+    drive_source: str = "surface"     # of f_D's own surface, or "keypoints" the face attends
+    face_features: bool = True        # f_C reads the face's rest features C
+    output: str = "displacement"      # W_p reads a displacement (cm); "jacobian": Eq. 12
+    balance: bool = True              # soft faces take up the displacement's net shift
+    spring: bool = True               # a bank of damped springs per face, gains learned
+
+    def __post_init__(self):
+        _ints(self, "window", "width", "heads", "hidden", "depth", "time_features")
+        _ints(self, "augment", minimum=0)
+        if self.width % self.heads:
+            _fail(self, f"heads must divide width, got width={self.width}, heads={self.heads}")
+        if self.time_features % 2:
+            _fail(self, f"time_features must be even (sin and cos pairs), got "
+                        f"{self.time_features}")
+        if (not isinstance(self.leak, (int, float)) or isinstance(self.leak, bool)
+                or not math.isfinite(self.leak) or not 0 <= self.leak < self.window):
+            _fail(self, f"leak must be a number in [0, window), got {self.leak!r}")
+        _one_of(self, "output", OUTPUTS)
+        _one_of(self, "drive_source", DRIVE_SOURCES)
+        for name in ("balance", "spring"):
+            if getattr(self, name) and self.output == "jacobian":
+                _fail(self, f"{name} acts on a displacement: it needs output='displacement', "
+                            f"got output='jacobian'")
+
+    @property
+    def state_dim(self) -> int:
+        """9 + A, the augmented corrective state per face (Eq. 11)."""
+        return 9 + self.augment
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 @dataclass
 class SMFConfig:
-    """The whole model: the keypoint layout, the instructor's switches and the three parts.
-
-    Every value has one place: the keypoint layout (K, D, names) is here and is handed to
-    the parts' modules when they are built; the canonical rotation is the kinetic codes'
-    switch (``kinetic.canonical_rotation``, 3D keypoints only)."""
+    """The whole model: the keypoint layout (K, D, names), the kinetic codes switch and the
+    three parts. The layout is handed to the parts when they are built."""
 
     n_keypoints: int = 23                 # K, keypoints per frame (data_tools annotates 23)
     keypoint_dim: int = 3                 # D, 3 (3D keypoints) or 2 (image keypoints)
@@ -34,62 +193,62 @@ class SMFConfig:
     use_kinetic_codes: bool = True        # False: f_D reads raw displacements (NJF-style)
     kinetic: KineticCodeConfig = field(default_factory=KineticCodeConfig)
     deformation: DeformationConfig = field(default_factory=DeformationConfig)
-    correction: CorrectionConfig | None = None  # the ANODE temporal
-    # correction (Sec. 3.4), its sizes and switches; None: the per-frame model
+    correction: CorrectionConfig | None = None  # None: the per-frame model
 
     def __post_init__(self):
         for name in ("n_keypoints", "keypoint_dim"):  # numpy ints too, stored as int
             value = getattr(self, name)
-            if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+            if isinstance(value, np.integer):
                 setattr(self, name, int(value))
-        if not isinstance(self.n_keypoints, int) or self.n_keypoints < 1:
-            raise ValueError(f"SMFConfig.n_keypoints must be a positive int, got "
-                             f"{self.n_keypoints!r}")
-        if self.keypoint_dim not in (2, 3):
-            raise ValueError(f"SMFConfig.keypoint_dim must be 2 or 3, got {self.keypoint_dim!r}")
+        _ints(self, "n_keypoints")
+        _one_of(self, "keypoint_dim", (2, 3))
         if self.keypoint_names is not None:
             self.keypoint_names = [str(n) for n in self.keypoint_names]
             if len(self.keypoint_names) != self.n_keypoints:
-                raise ValueError(f"SMFConfig.keypoint_names has {len(self.keypoint_names)} "
-                                 f"names, expected n_keypoints = {self.n_keypoints}")
-        if isinstance(self.kinetic, dict):
-            self.kinetic = KineticCodeConfig(**self.kinetic)
-        if isinstance(self.deformation, dict):
-            self.deformation = DeformationConfig(**self.deformation)
-        if not isinstance(self.kinetic, KineticCodeConfig):
-            raise TypeError(f"SMFConfig.kinetic must be a KineticCodeConfig, got "
-                            f"{type(self.kinetic).__name__}")
-        if not isinstance(self.deformation, DeformationConfig):
-            raise TypeError(f"SMFConfig.deformation must be a DeformationConfig, got "
-                            f"{type(self.deformation).__name__}")
+                _fail(self, f"keypoint_names has {len(self.keypoint_names)} names, expected "
+                            f"n_keypoints = {self.n_keypoints}")
+        for name, part_cls, optional in _PARTS:
+            part = getattr(self, name)
+            if isinstance(part, dict):
+                setattr(self, name, part := part_cls(**part))
+            if not isinstance(part, part_cls) and not (optional and part is None):
+                raise TypeError(f"SMFConfig.{name} must be a {part_cls.__name__}"
+                                f"{' or None' if optional else ''}, got {type(part).__name__}")
         if self.keypoint_dim == 2 and self.kinetic.canonical_rotation:
-            # an image has no rotation to factor out: the switch means nothing for D = 2,
-            # and a 2D checkpoint stores it off
+            # an image has no rotation to factor out: a 2D model stores the switch off
             self.kinetic = dataclasses.replace(self.kinetic, canonical_rotation=False)
         if self.deformation.keypoint_swing and self.keypoint_dim != 3:
-            raise ValueError("SMFConfig: deformation.keypoint_swing=True needs 3D keypoints "
-                             f"(keypoint_dim = 3), got {self.keypoint_dim}")
-        if isinstance(self.correction, dict):
-            self.correction = CorrectionConfig(**self.correction)
-        if self.correction is not None and not isinstance(self.correction, CorrectionConfig):
-            raise TypeError(f"SMFConfig.correction must be a CorrectionConfig or None, got "
-                            f"{type(self.correction).__name__}")
+            _fail(self, f"deformation.keypoint_swing=True needs 3D keypoints (keypoint_dim "
+                        f"= 3), got {self.keypoint_dim}")
+
+    @classmethod
+    def paper(cls, **fields) -> SMFConfig:
+        """The paper's model as written, every switch beyond it off (sizes stay ours):
+        displacements from frame 0 (no centring, no canonical rotation, the whole sequence
+        attended at once, pixels as they come); f_D reads J_0, the PointNet of C and the
+        frame's code, and predicts a free 3x3 residual (Eq. 8); the ANODE correction's
+        windows each start at zero and integrate Eq. 9 as written, and W_p reads a 3x3
+        corrective (Eq. 12). ``fields`` override SMFConfig fields (``keypoint_dim=2``)."""
+        return cls(**{
+            "kinetic": KineticCodeConfig(centre_keypoints=False, canonical_rotation=False,
+                                         max_context=None, image_scale=False),
+            "deformation": DeformationConfig(use_first_frame=False, centroid_frequencies=0,
+                                             keypoint_heads=0, global_frame_input=True,
+                                             jacobian_form="residual"),
+            "correction": CorrectionConfig(carry_state=False, leak=0.0, drive=False,
+                                           face_features=False, output="jacobian",
+                                           balance=False, spring=False),
+            **fields})
 
     def to_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        d["kinetic"] = dataclasses.asdict(self.kinetic)
-        d["deformation"] = dataclasses.asdict(self.deformation)
-        d["correction"] = (dataclasses.asdict(self.correction)
-                           if self.correction is not None else None)
+        d = asdict(self)
         d["keypoint_names"] = list(self.keypoint_names) if self.keypoint_names else None
         return d
 
     def mismatches(self, d: dict) -> list[str]:
-        """Fields a config dict (a checkpoint's) sets differently from this one, as
-        ``"field: checkpoint X, model Y"`` lines (the keypoint names are not compared:
-        the checkpoint's layout check names them). Fields it does not name are newer than
-        it (:meth:`from_dict` fills them in)."""
-        d = _current(d)
+        """Fields a checkpoint's config dict sets differently from this one, as
+        ``"field: checkpoint X, model Y"`` lines (keypoint names aside: the checkpoint's
+        layout check names them). Fields it lacks are newer than it (:meth:`from_dict`)."""
         mine, theirs = _flatten(self.to_dict()), _flatten(d)
         lines = [f"{k}: checkpoint {theirs.get(k)!r}, model {mine.get(k)!r}"
                  for k in sorted(theirs) if mine.get(k) != theirs.get(k) and k != "keypoint_names"]
@@ -101,10 +260,8 @@ class SMFConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> SMFConfig:
-        """The config :meth:`to_dict` wrote (a checkpoint's); unknown fields are named.
-
-        Older checkpoints' fields are read as they were meant (:func:`_current`)."""
-        d = _current(d)
+        """The config :meth:`to_dict` wrote (a checkpoint's, read by
+        :func:`smf_lite.io.checkpoint.load_checkpoint`); unknown fields are named."""
         for _, part, part_cls in config_parts(d):
             known = {f.name for f in dataclasses.fields(part_cls)}
             unknown = set(part) - known
@@ -114,29 +271,15 @@ class SMFConfig:
         return cls(**d)
 
 
-def _current(d: dict) -> dict:
-    """A config dict (a checkpoint's) in the current SMFConfig fields.
-
-    - ``use_correction`` (a switch beside the correction's config): when true, the
-      correction it configures (the defaults if none); when false, ``correction`` is None
-      (the sizes it kept for the switch are dropped);
-    - ``kinetic.image_scale`` absent (written before the 2D inputs were read in body
-      units): what it was trained with, pixels.
-    """
-    d = dict(d)
-    if "use_correction" in d:
-        d["correction"] = (d.get("correction") or {}) if d.pop("use_correction") else None
-    if isinstance(d.get("kinetic"), dict):
-        d["kinetic"] = {"image_scale": False, **d["kinetic"]}
-    return d
+_PARTS = (("kinetic", KineticCodeConfig, False), ("deformation", DeformationConfig, False),
+          ("correction", CorrectionConfig, True))
 
 
 def config_parts(d: dict):
-    """(name, dict, dataclass) of a config dict (``SMFConfig.to_dict``) and of each of its
-    parts it holds: ``("", d, SMFConfig)``, ``("kinetic", ..., KineticCodeConfig)``, ..."""
+    """(name, dict, dataclass) of a config dict and of each part it holds:
+    ``("", d, SMFConfig)``, ``("kinetic", ..., KineticCodeConfig)``, ..."""
     yield "", d, SMFConfig
-    for name, part_cls in (("kinetic", KineticCodeConfig), ("deformation", DeformationConfig),
-                           ("correction", CorrectionConfig)):
+    for name, part_cls, _ in _PARTS:
         if isinstance(d.get(name), dict):
             yield name, d[name], part_cls
 

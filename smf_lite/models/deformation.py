@@ -1,114 +1,46 @@
-"""Per-frame deformation f_D: rest mesh + per-frame motion -> per-face Jacobians.
+"""Per-frame deformation f_D: rest mesh + one frame's motion -> per-face Jacobians.
 
-Paper Sec. 3.3, Eq. 8:  J_k = J_0 + f_D(J_0, z_k, C); here, by default (switches below),
-J_k = B_k Q_k (I + S_k) J_0 from each face's own keypoints.
+Paper Sec. 3.3, Eq. 8: J_k = J_0 + f_D(J_0, z_k, C). For every face f of the rest mesh the
+network reads J_0[f] (the tangent projector, 9 numbers), C[f] (normalised centroid, normal
+and Wave Kernel Signature) through a shared per-face PointNet (a per-face MLP, max-pooled
+to a global feature that goes back to every face), and the frame's motion.
 
-For every face f of the rest mesh X0 the network reads
+The first layer is linear in [face part, frame part], so it is split:
+``W [a_f; b_k] = W_face a_f + W_frame b_k``, (m, H) + (T, H) -> (T, m, H); the face part
+(features, PointNet, W_face, the attention over keypoints) is computed once per mesh, not
+once per frame. The output is always multiplied by J_0 on the right (``J n = 0``, like the
+ground truth) and the last layer starts at zero: an untrained f_D returns the rest pose.
+An offset head places the mesh (:class:`smf_lite.models.SMF` explains the placement).
 
-* J_0[f], the rest Jacobian (the tangent projector P_f = I - n_f n_f^T, i.e. the identity
-  in the face frame; see :mod:`smf_lite.geometry.frames`), flattened to 9 numbers;
-* C[f], per-face features of X0: normalised centroid, normal and Wave Kernel Signature,
-  passed through a shallow *shared per-face PointNet* (a per-face MLP, a max-pool over
-  all faces to a global feature, the global feature concatenated back to every face),
-  trained jointly with f_D; C itself is also passed on, with (our addition, switch
-  ``centroid_frequencies``) sin/cos Fourier features of the centroid at L octaves, which
-  let a small MLP vary its output sharply over the body (at joints): fitting one training
-  walk for 600 steps reached 2.6 cm L2-V with L = 6, 5.7 cm with C alone and 6.2 cm with
-  neither (L = 0, the PointNet only);
-* the frame's motion: with ``keypoint_heads`` (default) the face's own attention-weighted
-  means of the frame's canonical keypoints (see "Reading the keypoints near a face");
-  with ``global_frame_input`` (the paper's route) also z_k, the frame's kinetic code (K*D
-  numbers; or, with ``use_kinetic_codes=False``, the raw scaled keypoint displacements,
-  the NJF-style baseline) and a per-sequence context (the first frame's centred
-  keypoints, see below). The offset head always reads the code and the context.
+Beyond the paper (switches of :class:`DeformationConfig`, explained in docs/model.md):
+each face reads its own attention-weighted means of the frame's keypoints
+(``keypoint_heads``) and turns with the swing of its "bone" (``keypoint_swing``); the
+output is a rotation times a stretch (``jacobian_form``); the centroid's Fourier features
+and the first frame's keypoints are inputs too.
 
-The first layer of the MLP is linear in the concatenation [face part, frame part], so it
-is split into Linear maps whose outputs are added by broadcasting:
-``W [a_f; b_k] = W_face a_f + W_frame b_k`` -> (m, H) + (T, H) -> (T, m, H). The face part
-(features, PointNet, W_face, the attention weights) is computed once per mesh and forward
-pass, not once per frame. The output (:func:`jacobians_from_output`) is a residual or a
-rotation and a stretch, always multiplied by J_0 on the right, so predicted and
-ground-truth Jacobians share the convention ``J n = 0``. The last layer starts at zero:
-an untrained f_D returns the rest pose.
-
-Global position (a choice beyond the paper; the Poisson solve only fixes shape): the
-network also predicts a per-frame offset o_k (3 numbers) from the global PointNet feature
-and the motion inputs; the mesh is then placed with its area-weighted centroid at
-``anchor_k + o_k`` (see :class:`smf_lite.models.SMF`). With 3D keypoints o_k is a small,
-pose-dependent gap and is predicted from the pose alone, so a character that walks 20 m
-gets the same offsets as one walking on the spot; with 2D keypoints it carries the whole
-translation and also reads the scaled 2D centroid motion c_k - c_0
-(``offset_reads_centroid_motion``, default: only for D = 2; reading it for D = 3 too makes
-the placement extrapolate on long walks, ``tests/test_smf.py`` shows it).
-
-Reading the keypoints near a face (a choice beyond the paper, switch ``keypoint_heads``):
-the paper's first layer adds one linear map of the frame's code to every face, so every
-face reads the same mix of the whole pose and only deeper layers can specialise it. With
-``keypoint_heads`` h > 0, every face also gets h attention distributions over the K
-keypoints, computed from its rest-mesh features alone (so they are fixed per mesh, like
-learned soft skinning weights over keypoints, but nobody gives them: they are trained with
-f_D, no rig and no template), and reads the h weighted means of the frame's canonical,
-centred keypoint positions. A forearm face can then pick its elbow and its wrist and turn
-with the line between them, whatever the rest of the body does: this is what carries the
-per-frame fit over to unseen combinations of limb motions.
-
-Jacobian form (a choice beyond the paper, switch ``jacobian_form``): the paper's free 3x3
-residual, trained with an L2 loss, averages rotations where the data are ambiguous, and an
-average of rotations is a shrink (limbs thin out). ``rotation_stretch`` predicts a rotation
-and a symmetric stretch instead (:func:`jacobians_from_output`).
-
-Why a first-frame context: the codes describe gamma_k - gamma_0 only. If a clip does not
-start in the rest pose of X0, nothing else tells f_D the absolute pose of frame 0, so by
-default (``use_first_frame=True``) the centred, scaled first-frame keypoints are added to
-the per-frame input.
+Shapes: T frames, m faces, n vertices, K keypoints, D values each, H hidden width.
 """
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import asdict, dataclass
-
-import numpy as np
 import torch
 from torch import nn
 
-from smf_lite.geometry import PoissonSolver
-from smf_lite.geometry.features import face_features_checked
-from smf_lite.geometry.mesh import face_areas
+from smf_lite.geometry.mesh_context import MeshContext, area_weighted_centroid
 
+from .config import JACOBIAN_FORMS, DeformationConfig
 from .encoding import fourier_features, octave_frequencies
 
-__all__ = [
-    "DeformationConfig",
-    "DeformationNet",
-    "MeshContext",
-    "PerFacePointNet",
-    "area_weighted_centroid",
-    "jacobians_from_output",
-    "prepare_mesh",
-]
-
-
-JACOBIAN_FORMS = {"residual": 9, "rotation_stretch": 12}
-"""f_D's output form -> numbers per face (see :func:`jacobians_from_output`)."""
+__all__ = ["DeformationConfig", "DeformationNet", "MeshContext", "PerFacePointNet",
+           "area_weighted_centroid", "jacobians_from_output", "prepare_mesh"]
 
 
 def jacobians_from_output(out: torch.Tensor, J0: torch.Tensor, form: str) -> torch.Tensor:
-    """f_D's raw per-face output -> posed Jacobians; zero output gives J0 (the rest pose).
-
-    Parameters
-    ----------
-    out : (..., m, 9) or (..., m, 12) tensor
-    J0 : (m, 3, 3) rest Jacobians (tangent projectors)
-    form : "residual" (9 numbers R: J = (J0 + R) J0, the paper's Eq. 8) or
-        "rotation_stretch" (12 numbers: a rotation Q from two vectors e1 + u, e2 + v by
-        Gram-Schmidt, the continuous 6D representation, and a symmetric stretch S from
-        6 numbers; J = Q (I + S) J0: an average of such outputs is still a rotation times
-        a stretch, never the shrink an average of free 3x3 matrices is)
-
-    Returns
-    -------
-    J : (..., m, 3, 3) tensor
-    """
+    """f_D's raw per-face output (..., m, 9 or 12) and the (m, 3, 3) rest Jacobians J0 (tangent
+    projectors) -> posed Jacobians (..., m, 3, 3); zero output gives J0, the rest pose.
+    ``form="residual"``: 9 numbers R, J = (J0 + R) J0 (Eq. 8). ``"rotation_stretch"``: 12
+    numbers, a rotation Q by Gram-Schmidt from e1 + u, e2 + v (the continuous 6D representation)
+    and a symmetric stretch S from 6, J = Q (I + S) J0; an average of such outputs is still a
+    rotation times a stretch, never the shrink an average of free 3x3 matrices is."""
     if form == "residual":
         return (J0 + out.unflatten(-1, (3, 3))) @ J0
     eye = torch.eye(3, dtype=out.dtype, device=out.device)
@@ -126,20 +58,11 @@ def jacobians_from_output(out: torch.Tensor, J0: torch.Tensor, form: str) -> tor
 
 
 def bone_swing(d_ref: torch.Tensor, d: torch.Tensor, eps: float = 0.05) -> torch.Tensor:
-    """The smallest rotation taking direction ``d_ref`` to ``d``, faded out for short lines.
-
-    Parameters
-    ----------
-    d_ref : (m, 3) tensor, a face's bone in the reference layout
-    d : (T, m, 3) tensor, the same bone in each frame
-    eps : length below which a bone is too short to say where it points: the angle is
-        scaled by |d_ref|^2 |d|^2 / ((|d_ref|^2 + eps^2)(|d|^2 + eps^2)), so zero-length
-        bones (uniform attention, at the start of training) give the identity.
-
-    Returns
-    -------
-    R : (T, m, 3, 3) tensor of rotations (Rodrigues' formula about d_ref x d)
-    """
+    """Each face's bone in the reference layout ``d_ref`` (m, 3) and in every frame ``d``
+    (T, m, 3) -> (T, m, 3, 3) smallest rotations taking d_ref to d (Rodrigues' formula about
+    d_ref x d). Bones shorter than ``eps`` cannot say where they point, so the angle is scaled
+    by |d_ref|^2 |d|^2 / ((|d_ref|^2 + eps^2)(|d|^2 + eps^2)): zero-length bones (uniform
+    attention, at the start of training) give the identity."""
     la, lb = (d_ref ** 2).sum(-1, keepdim=True), (d ** 2).sum(-1, keepdim=True)
     a = d_ref * torch.rsqrt(la + 1e-12)        # (the small constants keep gradients finite
     b = d * torch.rsqrt(lb + 1e-12)            # at zero-length bones)
@@ -156,146 +79,15 @@ def bone_swing(d_ref: torch.Tensor, d: torch.Tensor, eps: float = 0.05) -> torch
     return eye + sin_c * K + cos_c * (K @ K)
 
 
-@dataclass
-class DeformationConfig:
-    """Hyperparameters of f_D and its per-face PointNet."""
-
-    use_first_frame: bool = True    # add the centred first-frame keypoints to the input
-    n_wks: int = 16                 # E, Wave Kernel Signature energies in C
-    n_eigen: int = 64               # Laplacian eigenpairs behind the WKS
-    pointnet_width: int = 64        # per-face MLP width of the PointNet
-    pointnet_out: int = 32          # per-face and global feature size from the PointNet
-    hidden: int = 128               # width of f_D's MLP (per face, per frame)
-    n_layers: int = 3               # Linear layers of f_D (first split, last -> 9)
-    offset_hidden: int = 64         # width of the global-offset head
-    centroid_frequencies: int = 6   # L: sin/cos of the centroid at 2^0..2^(L-1) pi (0: off)
-    offset_reads_centroid_motion: bool | None = None  # offset head reads c_k - c_0;
-    # None: only for 2D keypoints (3D offsets then do not depend on where the body is)
-    keypoint_heads: int = 8         # per-face attention heads over the K keypoints (0: off,
-    # the paper's f_D reads the frame's code only); see "Reading the keypoints near a face"
-    global_frame_input: bool = False  # the paper's route: every face's first layer also
-    # reads the frame's whole input (code z_k, first frame); False: with keypoint_heads the
-    # Jacobians read each face's own keypoints only (the code still drives the offset head)
-    keypoint_swing: bool | None = None  # turn every face by the swing of its own "bone":
-    # the line between its first two attention heads' keypoint means, from the reference
-    # layout to the frame; f_D's output on top. None: on for 3D keypoints with
-    # keypoint_heads >= 2 (True demands it, False switches it off)
-    jacobian_form: str = "rotation_stretch"  # "residual": J = (J0 + R) J0, the paper's free
-    # 3x3 residual; "rotation_stretch": J = Q (I + S) J0, a rotation Q (6D representation)
-    # times a symmetric stretch S, both in the rest frame (limbs stay rigid, no shrinking)
-
-    def __post_init__(self):
-        for name in ("pointnet_width", "pointnet_out", "hidden", "offset_hidden"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or v < 1:
-                raise ValueError(f"DeformationConfig.{name} must be a positive int, got {v!r}")
-        if self.n_layers < 2:
-            raise ValueError(f"DeformationConfig.n_layers must be >= 2, got {self.n_layers}")
-        if not isinstance(self.keypoint_heads, int) or self.keypoint_heads < 0:
-            raise ValueError(f"DeformationConfig.keypoint_heads must be an int >= 0, got "
-                             f"{self.keypoint_heads!r}")
-        if not self.global_frame_input and self.keypoint_heads < 1:
-            raise ValueError("DeformationConfig: with global_frame_input=False the Jacobians "
-                             "need keypoint_heads >= 1 (else they would read no motion)")
-        if self.keypoint_swing not in (None, True, False):
-            raise ValueError(f"DeformationConfig.keypoint_swing must be None, True or False, "
-                             f"got {self.keypoint_swing!r}")
-        if self.keypoint_swing and self.keypoint_heads < 2:
-            raise ValueError(f"DeformationConfig.keypoint_swing=True needs keypoint_heads >= 2, "
-                             f"got keypoint_heads={self.keypoint_heads}")
-        if self.n_wks < 0:
-            raise ValueError(f"DeformationConfig.n_wks must be >= 0, got {self.n_wks}")
-        if self.jacobian_form not in JACOBIAN_FORMS:
-            raise ValueError(f"DeformationConfig.jacobian_form must be one of "
-                             f"{sorted(JACOBIAN_FORMS)}, got {self.jacobian_form!r}")
-        if self.offset_reads_centroid_motion not in (None, True, False):
-            raise ValueError(f"DeformationConfig.offset_reads_centroid_motion must be None, "
-                             f"True or False, got {self.offset_reads_centroid_motion!r}")
-
-    def resolved(self, keypoint_dim: int) -> DeformationConfig:
-        """This config with its two automatic switches (None) decided for ``keypoint_dim``
-        keypoint values: the offset head reads the centroid motion for 2D keypoints only,
-        and faces turn by their bone's swing for 3D keypoints with at least two heads.
-        The model decides them when it is built (:class:`DeformationNet`); the config keeps
-        None, so that a config copied with another ``keypoint_dim`` decides them anew."""
-        reads = self.offset_reads_centroid_motion
-        swing = self.keypoint_swing
-        return dataclasses.replace(
-            self, offset_reads_centroid_motion=keypoint_dim == 2 if reads is None else reads,
-            keypoint_swing=(keypoint_dim == 3 and self.keypoint_heads >= 2) if swing is None
-            else swing)
-
-    @property
-    def feature_dim(self) -> int:
-        """Per-face feature size: centroid 3 + normal 3 + E WKS values."""
-        return 6 + self.n_wks
-
-    @property
-    def face_dim(self) -> int:
-        """Face-part input of the first layer: J0 (9), PointNet (2P), and with
-        ``centroid_frequencies`` L > 0 also C and the centroid's 6L Fourier features."""
-        L = self.centroid_frequencies
-        return 9 + 2 * self.pointnet_out + (self.feature_dim + 6 * L if L > 0 else 0)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-class MeshContext:
-    """Everything about one rest mesh that does not change over time, computed once.
-
-    Attributes
-    ----------
-    vertices : (n, 3) float32 tensor, the rest vertices X0
-    faces : (m, 3) int64 tensor
-    solver : PoissonSolver (factorised once)
-    features : (m, 6 + E) float32 tensor, C = [centroid, normal, WKS]
-    J0 : (m, 3, 3) float32 tensor, rest Jacobians (tangent projectors)
-    vertex_weights : (n,) float32 tensor, lumped area per vertex, summing to 1
-        (for a triangulation-independent centroid)
-    rest_offsets : (n, 3) float32 tensor
-        Each vertex's component mean minus the whole mesh's weighted centroid at rest: keeps
-        the relative placement of separate components (eyes, ...) after the solve.
-    """
-
-    def __init__(self, vertices, faces, n_wks: int = 16, n_eigen: int = 64):
-        self.solver = PoissonSolver(vertices, faces)  # validates the mesh, the one check
-        V, F = self.solver.vertices, self.solver.faces
-        self.n_vertices, self.n_faces = V.shape[0], F.shape[0]
-        self.faces = torch.as_tensor(F, dtype=torch.int64)
-        self.vertices = torch.as_tensor(V, dtype=torch.float32)
-        self.features = torch.as_tensor(face_features_checked(V, F, n_wks=n_wks, n_eigen=n_eigen))
-        J0 = self.solver.jacobians(torch.as_tensor(V))                 # (m, 3, 3), float64
-        self.J0 = J0.to(torch.float32)
-        a = face_areas(V, F) / 3.0
-        w = np.bincount(F.ravel(), weights=np.repeat(a, 3), minlength=V.shape[0])
-        self.vertex_weights = torch.as_tensor(w / w.sum(), dtype=torch.float32)
-        rest = self.vertices
-        comp_mean = self.solver.component_means(rest)[..., self.solver.label_tensor(rest), :]
-        self.rest_offsets = comp_mean - area_weighted_centroid(rest, self.vertex_weights)
-        self.n_components = self.solver.n_components
-
-    def __repr__(self):
-        return (f"MeshContext(n={self.n_vertices}, m={self.n_faces}, "
-                f"components={self.n_components}, features={tuple(self.features.shape)})")
-
-
 def prepare_mesh(rest_vertices, faces, config: DeformationConfig | None = None) -> MeshContext:
     """Validate a rest mesh and build its :class:`MeshContext` (features, J0, solver)."""
     config = config or DeformationConfig()
     return MeshContext(rest_vertices, faces, n_wks=config.n_wks, n_eigen=config.n_eigen)
 
 
-def area_weighted_centroid(X: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
-    """(..., n, 3) vertices, (n,) weights summing to 1 -> (..., 3) centroid."""
-    return (X * weights.to(X)[:, None]).sum(-2)
-
-
 class PerFacePointNet(nn.Module):
-    """Shallow shared PointNet over faces: per-face MLP, max-pool, concatenate back.
-
-    (m, F_in) features -> (m, 2 * pointnet_out) per-face codes, (pointnet_out,) global code.
-    """
+    """Shallow shared PointNet over faces (per-face MLP, max-pool, concatenate back): (m, F_in)
+    features -> (m, 2 * pointnet_out) per-face codes, (pointnet_out,) global code."""
 
     def __init__(self, in_dim: int, width: int, out_dim: int):
         super().__init__()
@@ -375,25 +167,13 @@ class DeformationNet(nn.Module):
 
     def forward(self, ctx: MeshContext, frame_inputs: torch.Tensor, centroid_motion: torch.Tensor,
                 face_term=None, reference=None):
-        """Posed Jacobians and global offsets for T frames.
-
-        Parameters
-        ----------
-        ctx : MeshContext
-        frame_inputs : (T, frame_dim) tensor
-            Per-frame code (and first-frame context) from :meth:`SMF.motion_inputs`.
-        centroid_motion : (T, D) tensor
-            c_k - c_0, the keypoint centroid's motion (scaled); read by the offset head
-            only with ``offset_reads_centroid_motion``.
-        face_term : optional tuple from :meth:`face_term` (reuse it across windows).
-        reference : (K, D) tensor, the reference layout in the units of the canonical
-            keypoints of ``frame_inputs`` (needed by ``keypoint_swing``).
-
-        Returns
-        -------
-        J : (T, m, 3, 3) tensor (see :func:`jacobians_from_output`)
-        offsets : (T, 3) tensor, o_k
-        """
+        """Posed Jacobians J (T, m, 3, 3) (:func:`jacobians_from_output`) and global offsets
+        o_k (T, 3) of T frames on mesh ``ctx``. ``frame_inputs`` (T, frame_dim): per-frame codes
+        (and first-frame context) from :meth:`SMF.motion_inputs`; ``centroid_motion`` (T, D):
+        c_k - c_0, the keypoint centroid's motion (scaled), read by the offset head only with
+        ``offset_reads_centroid_motion``; ``face_term``: :meth:`face_term`'s tuple, to reuse
+        across windows; ``reference`` (K, D): the reference layout in the units of the canonical
+        keypoints of ``frame_inputs`` (needed by ``keypoint_swing``)."""
         c = self.config
         T = frame_inputs.shape[0]
         a, g, A = face_term if face_term is not None else self.face_term(ctx)  # (m, H), (P,)
@@ -401,7 +181,8 @@ class DeformationNet(nn.Module):
         if c.global_frame_input:
             pre = pre + self.frame_layer(frame_inputs).unsqueeze(1)           # + (T, 1, H)
         if A is not None:  # each face reads its own mix of the frame's keypoints, per head
-            P = frame_inputs[:, -self.code_size:].unflatten(-1, (self.n_keypoints, self.keypoint_dim))
+            P = frame_inputs[:, -self.code_size:].unflatten(-1, (self.n_keypoints,
+                                                                 self.keypoint_dim))
             near = torch.einsum("mhk,tkd->tmhd", A, P)                        # (T, m, heads, D)
             pre = pre + self.local_layer(near.flatten(2))                     # (T, m, H)
         h = torch.relu(pre)                                                   # (T, m, H)

@@ -7,7 +7,8 @@ import math
 
 import torch
 
-__all__ = ["fourier_features", "geometric_frequencies", "octave_frequencies"]
+__all__ = ["fourier_features", "geometric_frequencies", "octave_frequencies",
+           "sinusoidal_encoding"]
 
 
 def fourier_features(x: torch.Tensor, frequencies: torch.Tensor) -> torch.Tensor:
@@ -28,3 +29,15 @@ def geometric_frequencies(n: int, period: float = 10000.0, dtype=None,
     wavelengths from 2 pi to about 2 pi ``period``."""
     return torch.exp(-math.log(period) * torch.arange(n, dtype=dtype, device=device)
                      / max(n, 1))
+
+
+def sinusoidal_encoding(positions: torch.Tensor, dim: int, period: float = 10000.0):
+    """A transformer's encoding of (fractional) frame positions: (..., T) -> (..., T, dim),
+    :func:`geometric_frequencies` of ``dim // 2`` (a zero column pads an odd ``dim``)."""
+    if not positions.is_floating_point():
+        positions = positions.to(torch.get_default_dtype())
+    freq = geometric_frequencies(dim // 2, period, positions.dtype, positions.device)
+    enc = fourier_features(positions.unsqueeze(-1), freq)   # (..., T, 2 (dim // 2))
+    if dim % 2:
+        enc = torch.cat([enc, torch.zeros_like(enc[..., :1])], dim=-1)
+    return enc

@@ -1,7 +1,5 @@
-"""What the model reads of a keypoint sequence: the checked keypoints and the per-call
-:class:`MotionInputs` (codes, rotations, centroid motion, acceleration), made once by
-:meth:`smf_lite.models.SMF.motion_inputs`.
-"""
+"""What the model reads of a keypoint sequence: the keypoints, checked by
+:func:`check_keypoints`, and the per-call :class:`MotionInputs`."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -14,10 +12,10 @@ __all__ = ["MotionInputs", "check_keypoints"]
 
 def check_keypoints(keypoints, K: int | None = None, D: int | None = None, names=None,
                     name: str = "keypoints", batched: bool = False) -> torch.Tensor:
-    """(T, K, D) keypoints (with ``batched`` also (B, T, K, D)), an array or a tensor ->
-    a tensor (an array read as float32, a tensor kept as it is), or an error naming
-    ``name``, what was expected (K keypoints in the order ``names``, D values each; None:
-    any) and what came. The one check of keypoints, at the model's entry points."""
+    """(T, K, D) keypoints (with ``batched`` also (B, T, K, D)), an array or a tensor -> a
+    tensor (an array read as float32, a tensor kept as it is), or an error naming ``name``,
+    what was expected (K keypoints in the order ``names``, D values each; None: any) and what
+    came. The one check of keypoints, at the model's entry points."""
     if isinstance(keypoints, np.ndarray):
         keypoints = torch.from_numpy(np.ascontiguousarray(keypoints))
         if keypoints.is_floating_point():
@@ -48,18 +46,16 @@ def check_keypoints(keypoints, K: int | None = None, D: int | None = None, names
 
 @dataclass
 class MotionInputs:
-    """What f_D and the correction read of a (T, K, D) keypoint sequence, computed once.
-
-    :meth:`smf_lite.models.SMF.motion_inputs` makes it from whole sequences; :meth:`crop` keeps frames
+    """What f_D and the correction read of a (T, K, D) keypoint sequence, computed once from
+    the whole sequence by :meth:`smf_lite.models.SMF.motion_inputs`. :meth:`crop` keeps frames
     [start, stop) and still carries what was computed over the whole sequence (frame 0's
-    context in ``frame_inputs``, the acceleration at the crop's borders).
-    """
+    context in ``frame_inputs``, the acceleration at the crop's borders)."""
 
     keypoints: torch.Tensor          # (T, K, D)
     frame_inputs: torch.Tensor       # (T, frame_dim): codes (or raw displacements) + context
     centroid_motion: torch.Tensor    # (T, D), (c_k - c_0) / scale, turned by R_k^T
     rotations: torch.Tensor | None   # (T, 3, 3) R_k canonical -> world, or None (switched off)
-    acceleration: torch.Tensor       # (T, K, D) the keypoints' acceleration (`smf_lite.models.springs.acceleration`)
+    acceleration: torch.Tensor       # (T, K, D) keypoint acceleration (`springs.acceleration`)
 
     @property
     def n_frames(self) -> int:

@@ -5,32 +5,18 @@
     J       = J_posed + J^C                 optional temporal correction (Sec. 3.4)
     X       = Poisson(J), placed in space   (Sec. 3.4, last paragraph)
 
-Rotation (a choice beyond the paper, switch ``kinetic.canonical_rotation``, 3D keypoints
-only):
-R_k, the best-fit rotation (Kabsch) of a reference layout onto frame k's centred keypoints,
-is factored out: the codes and f_D see every frame turned back to the reference's
-orientation, and f_D's Jacobians and offsets are turned forward, J_k = R_k J_k^canonical.
-A pirouette then costs f_D nothing. With ``kinetic.rotation_target = "reference"`` (the
-default) the reference is a layout fitted once on the training clips, facing the way the
-rest meshes face, so turning the whole input by any rotation turns the output mesh by the
-same rotation, exactly, and a clip may start facing anywhere; with "first_frame" (the
-first version) it is each clip's frame 0. R_k comes from keypoints only (no rig, no
-template).
+With ``kinetic.canonical_rotation`` (3D keypoints) each frame's best-fit rotation R_k onto
+a reference layout is factored out: the codes and f_D see every frame turned back, and
+f_D's Jacobians and offsets are turned forward, J_k = R_k J_k^canonical, so turning the
+input turns the output by the same rotation.
 
-Placement: the Poisson solve returns each connected component centred at the origin.
-We keep the components' relative placement of the rest mesh, then put the mesh's
-area-weighted centroid (a triangulation-independent point) at ``anchor_k + o_k``:
+Placement: the solve fixes shape only. The components keep their rest placement and the
+mesh's area-weighted centroid goes to ``anchor_k + o_k``: for 3D keypoints the anchor is
+the keypoints' centroid and o_k (f_D's offset head) a small pose-dependent gap; for 2D
+keypoints the anchor is the rest mesh's centroid and o_k carries the whole translation.
 
-* for 3D keypoints (D = 3) the anchor is the keypoint centroid c_k of frame k, in the
-  keypoints' world frame, and o_k (predicted by f_D's offset head) is the small,
-  pose-dependent gap between the body's centroid and its keypoints' centroid;
-* for 2D keypoints (D = 2) no 3D position can be read off the input: the anchor is the
-  rest mesh's centroid and o_k (predicted from the codes and the 2D centroid motion)
-  carries the whole translation, in the rest mesh's frame.
-
-Keypoints are (T, K, D) in the order the checkpoint stores (``config.keypoint_names``).
-
-Shapes: T frames, K keypoints, D = 2 or 3, n vertices, m faces.
+Shapes: T frames, K keypoints (in ``config.keypoint_names`` order), D = 2 or 3, n vertices,
+m faces.
 """
 from __future__ import annotations
 
@@ -39,15 +25,11 @@ import torch
 from torch import nn
 
 from smf_lite.geometry.fine import FineMesh, fine_solve
+from smf_lite.geometry.mesh_context import MeshContext, area_weighted_centroid
 
 from .config import SMFConfig
 from .correction import TemporalCorrection
-from .deformation import (
-    DeformationNet,
-    MeshContext,
-    area_weighted_centroid,
-    prepare_mesh,
-)
+from .deformation import DeformationNet, prepare_mesh
 from .inputs import MotionInputs, check_keypoints
 from .kinetic_codes import KineticAutoencoder
 from .springs import acceleration, spring_drive, surface_acceleration
@@ -60,12 +42,8 @@ result does not depend on it."""
 
 
 class SMF(nn.Module):
-    """Self-supervised Motion Fields (the per-frame part, with a slot for the correction).
-
-    Parameters
-    ----------
-    config : SMFConfig
-    """
+    """Self-supervised Motion Fields: the kinetic codes, f_D and, when configured, the
+    temporal correction, from one :class:`SMFConfig`."""
 
     def __init__(self, config: SMFConfig | None = None):
         super().__init__()
@@ -90,14 +68,10 @@ class SMF(nn.Module):
         return prepare_mesh(rest_vertices, faces, self.config.deformation)
 
     def motion_inputs(self, keypoints) -> MotionInputs:
-        """Everything f_D and the correction read of (T, K, D) keypoints (array or tensor;
-        checked here, once for the call).
-
-        The rotations R_k (canonical frame -> world: the Kabsch rotation of the reference
-        layout, or of frame 0, onto frame k; None when ``canonical_rotation`` is off) are
-        fitted once and used by the codes, the frame context and the centroid motion. f_D
-        works in the canonical frame; its Jacobians and offsets are turned forward by R_k.
-        """
+        """Everything f_D and the correction read of (T, K, D) keypoints (an array or a
+        tensor, checked here once). The rotations R_k (canonical -> world; None when
+        ``canonical_rotation`` is off) are fitted once, for the codes, the context and the
+        centroid motion alike."""
         cfg = self.config
         keypoints = check_keypoints(keypoints, cfg.n_keypoints, cfg.keypoint_dim,
                                     cfg.keypoint_names).to(torch.float32)
@@ -174,16 +148,11 @@ class SMF(nn.Module):
 
     def correct(self, ctx: MeshContext, J_posed: torch.Tensor, offsets: torch.Tensor,
                 motion: MotionInputs, surface: torch.Tensor | None = None) -> torch.Tensor:
-        """Temporal correction of (T, m, 3, 3) posed Jacobians (Sec. 3.4): J_posed + J^C.
-
-        The correction works in the canonical frame of the keypoints (each frame turned
-        back by R_k^T, like f_D), so turning the input turns its correctives too. Its
-        drive is each face's acceleration (`smf_lite.models.springs.surface_acceleration`
-        on f_D's own surface ``surface``, the placed solve of ``J_posed``, computed here
-        unless given; or, with ``drive_source="keypoints"``, the acceleration of the
-        keypoints the face attends to in f_D), and its springs read the same surface.
-        Both are inputs: nothing is trained through them.
-        """
+        """(T, m, 3, 3) posed Jacobians + their correctives J^C (Sec. 3.4). The correction
+        works in the keypoints' canonical frame, like f_D. Its drive (each face's
+        acceleration) and its springs read f_D's own placed surface ``surface`` (solved
+        here unless given) or, with ``drive_source="keypoints"``, the keypoints each face
+        attends to: inputs, nothing is trained through them."""
         if self.correction is None:  # switched off: the per-frame Jacobians
             return J_posed
         R = None if motion.rotations is None else motion.rotations.to(J_posed)
@@ -208,34 +177,23 @@ class SMF(nn.Module):
             if R is not None:
                 frames = R.transpose(-1, -2)[:, None] @ frames
         G = ctx.solver.jacobian                                          # J = G X
-        out = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
+        corr = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
                               face_features=ctx.features.to(J_posed),
                               displacement_jacobians=G.of_face_displacements,
                               face_areas=G.as_tensor("face_areas", J_posed.dtype, J_posed.device),
                               spring_drive=spring, frames=frames)
-        corr = out.correctives if R is None else R[:, None] @ out.correctives
+        corr = corr if R is None else R[:, None] @ corr
         return J_posed + corr
 
     def forward(self, ctx: MeshContext, motion: MotionInputs, *, correction: bool = True,
                 face_term=None, return_static: bool = False):
-        """The model, top to bottom: keypoint inputs -> f_D -> [correction] -> Poisson -> X.
+        """The model, top to bottom: motion inputs -> f_D -> [correction] -> Poisson -> X.
 
-        One Poisson solve per output: the correction's drive is read off the quasi-static
-        surface, which is also ``X_static`` where that needs no gradient.
-
-        Parameters
-        ----------
-        ctx : MeshContext from :meth:`prepare`
-        motion : MotionInputs from :meth:`motion_inputs` (or a :meth:`MotionInputs.crop`)
-        correction : False skips the temporal correction (the per-frame model alone)
-        face_term : optional ``self.deformation.face_term(ctx)`` to share across crops
-        return_static : also return the quasi-static prediction (the same frames without
-            the correction) and its Jacobians
-
-        Returns
-        -------
-        X (T, n, 3) and J (T, m, 3, 3) [, X_static, J_posed]
-        """
+        ``ctx`` from :meth:`prepare`, ``motion`` from :meth:`motion_inputs` (or a crop);
+        ``correction=False`` runs f_D alone; ``face_term`` (``deformation.face_term(ctx)``)
+        may be shared across crops. Returns X (T, n, 3) and J (T, m, 3, 3), with
+        ``return_static`` also the uncorrected X_static and J_posed. One Poisson solve per
+        output: the surface the correction reads is X_static where no gradient flows."""
         J_posed, offsets = self.posed_jacobians(ctx, motion, face_term)      # f_D, per frame
         if not correction or self.correction is None:
             X = self.solve(ctx, J_posed, motion, offsets)                    # Poisson, placed
@@ -255,8 +213,7 @@ class SMF(nn.Module):
 
     # ------------------------------------------------------------------ public API
     @torch.no_grad()
-    def animate(self, rest_vertices, faces, keypoints, *, fine_vertices=None, fine_faces=None,
-                face_parent=None, context: MeshContext | None = None,
+    def animate(self, rest_vertices, faces, keypoints, *, context: MeshContext | None = None,
                 fine: FineMesh | None = None, correction: bool = True,
                 return_static: bool = False):
         """Animate a rest mesh of any triangulation with a keypoint sequence.
@@ -266,23 +223,17 @@ class SMF(nn.Module):
         rest_vertices : (n, 3) array or tensor, the character in its rest pose (metres)
         faces : (m, 3) int array or tensor
         keypoints : (T, K, D) array or tensor, in ``config.keypoint_names`` order
-        fine_vertices, fine_faces, face_parent : optional
-            Full-resolution trick (faster on a CPU than solving everything at full
-            resolution; ``benchmarks/inference.py`` measures both): predict Jacobians on the
-            given (coarse) mesh, give each fine face f the Jacobian of its coarse face
-            ``face_parent[f]`` and solve Poisson on the fine mesh (n_fine, 3)/(m_fine, 3)
-            (`smf_lite.geometry.fine_solve`).
-        context : optional MeshContext of (rest_vertices, faces) to skip :meth:`prepare`
-        fine : optional `smf_lite.geometry.FineMesh` (``FineMesh.prepare``) to skip
-            preparing the fine mesh; replaces the three fine arguments
+        context : optional MeshContext of (rest_vertices, faces), to skip :meth:`prepare`
+        fine : optional `smf_lite.geometry.FineMesh` whose coarse mesh is this one: the
+            Jacobians predicted here, each fine face taking its coarse face's, are solved
+            on the fine mesh (`smf_lite.geometry.fine_solve`)
         correction : False skips the temporal correction (what f_D alone predicts)
-        return_static : also return the quasi-static prediction (the output without the
-            correction), from the same pass
+        return_static : also return the output without the correction, from the same pass
 
         Returns
         -------
-        X : (T, n, 3) float32, or (T, n_fine, 3) with the fine mesh; numpy if ``keypoints``
-            is numpy, else a torch tensor. With ``return_static``, (X, X_static).
+        X : (T, n, 3) float32, or (T, n_fine, 3) with ``fine``; numpy if ``keypoints`` is
+            numpy, else a tensor. With ``return_static``, (X, X_static).
         """
         as_numpy = not isinstance(keypoints, torch.Tensor)
         if isinstance(keypoints, (list, tuple)):
@@ -292,16 +243,6 @@ class SMF(nn.Module):
         try:
             motion = self.motion_inputs(keypoints)  # checked here, once
             ctx = context if context is not None else self.prepare(rest_vertices, faces)
-            given = not (fine_vertices is None and fine_faces is None and face_parent is None)
-            if fine is not None and given:
-                raise ValueError("animate: give fine (a prepared FineMesh) or fine_vertices, "
-                                 "fine_faces and face_parent, not both")
-            if fine is None and given:
-                if fine_vertices is None or fine_faces is None or face_parent is None:
-                    raise ValueError("the full-resolution trick needs fine_vertices, "
-                                     "fine_faces and face_parent together")
-                fine = FineMesh.prepare(fine_vertices, fine_faces, face_parent,
-                                        ctx.vertices.numpy(), ctx.faces.numpy())
             if fine is not None and tuple(fine.coarse_faces.shape) != (ctx.n_faces, 3):
                 raise ValueError(f"animate: fine was prepared for a coarse mesh of "
                                  f"{fine.coarse_faces.shape[0]} faces, this mesh has "

@@ -1,20 +1,15 @@
 """Second-order soft tissue: damped springs driven by how each face accelerates.
 
-The temporal correction (:mod:`smf_lite.models.correction`) reads two things of f_D's
-own per-frame surface:
+The temporal correction (:mod:`smf_lite.models.correction`) reads two things of f_D's own
+per-frame surface: the *drive*, each face's centroid :func:`acceleration` (cm per frame^2), a
+token of E_P; and, with ``CorrectionConfig.spring``, each face's change of velocity seen in its
+own frame (:func:`local_drive`) run through a bank of damped springs (:data:`SPRING_BANK`)
+stepped exactly (:func:`spring_coefficients`). The springs ring (overshoot and swing back after
+a landing), a second-order response that a first-order state can lag but not reproduce; the
+correction mixes them with a learned per-face gain.
 
-- the *drive*, each face's acceleration (:func:`acceleration` of its centroid, in cm per
-  frame^2), a token of E_P;
-- with ``CorrectionConfig.spring``, the change of each face's velocity seen in the face's
-  own frame (:func:`local_drive`), run through a small bank of damped springs
-  (:data:`SPRING_BANK`) stepped exactly (:func:`spring_coefficients`). The springs ring:
-  they overshoot and swing back after a landing, a second-order response that a
-  first-order state can lag but not reproduce. The correction mixes their responses with
-  a learned per-face gain.
-
-Everything here is an input: fixed, not trained.
-
-Shapes: T frames, w frames of a window, n vertices, m faces, S springs.
+Everything here is an input: fixed, not trained. Shapes: T frames, w frames of a window,
+n vertices, m faces, S springs.
 """
 from __future__ import annotations
 
@@ -24,17 +19,8 @@ import torch
 from smf_lite.geometry.frames import moving_face_frames, nearest_rotation
 from smf_lite.units import CM_PER_M
 
-__all__ = [
-    "DRIVE_SCALE",
-    "SPRING_BANK",
-    "acceleration",
-    "bank_response",
-    "local_drive",
-    "spring_coefficients",
-    "spring_drive",
-    "spring_response",
-    "surface_acceleration",
-]
+__all__ = ["DRIVE_SCALE", "SPRING_BANK", "acceleration", "bank_response", "local_drive",
+           "spring_coefficients", "spring_drive", "spring_response", "surface_acceleration"]
 
 DRIVE_SCALE = CM_PER_M
 """Metres per frame^2 -> the units of the drive: cm per frame^2 (at 30 frames/s,
@@ -42,17 +28,9 @@ DRIVE_SCALE = CM_PER_M
 
 
 def acceleration(x: torch.Tensor) -> torch.Tensor:
-    """Second difference over time, x_{k+1} - 2 x_k + x_{k-1}, times :data:`DRIVE_SCALE`.
-
-    Parameters
-    ----------
-    x : (T, ...) tensor of positions (metres)
-
-    Returns
-    -------
-    (T, ...) tensor; the first and last frames take their neighbour's value; zeros if
-    T < 3 (no acceleration can be read).
-    """
+    """(T, ...) positions (metres) -> (T, ...) second difference x_{k+1} - 2 x_k + x_{k-1}
+    times :data:`DRIVE_SCALE`. The first and last frames take their neighbour's value; all
+    zeros if T < 3 (no acceleration can be read)."""
     if x.shape[0] < 3:
         return torch.zeros_like(x)
     a = x[2:] - 2 * x[1:-1] + x[:-2]
@@ -66,20 +44,17 @@ def surface_acceleration(vertices: torch.Tensor, faces: torch.Tensor) -> torch.T
 
 
 def spring_coefficients(omega, zeta):
-    """The exact one-frame step of damped springs of natural frequency ``omega`` (radians
-    per frame, in (0, pi)) and damping ratio ``zeta`` (in [0, 1)), any matching shapes,
-    numpy arrays or torch tensors (the result is of the same kind).
+    """(a1, a2, b), each of the inputs' shape: the exact one-frame step of damped springs of
+    natural frequency ``omega`` (radians per frame, in (0, pi)) and damping ratio ``zeta`` (in
+    [0, 1)), numpy arrays or torch tensors of matching shapes (the result is of the same kind).
 
-    For u'' + 2 zeta omega u' + omega^2 u = a(t), time in frames, driven by impulses at
-    the frames (a[k]: the change of velocity at frame k, what the second difference of a
-    path that is linear between frames measures), the spring one frame later is, exactly,
-    u[k+1] = a1 u[k] + a2 u[k-1] + b a[k], with a1 = 2 e^(-zeta omega) cos(omega_d),
-    a2 = -e^(-2 zeta omega), b = e^(-zeta omega) sin(omega_d) / omega_d and
-    omega_d = omega sqrt(1 - zeta^2). Unlike Euler's step (unstable for omega > 2 zeta
-    per frame) it is stable for every omega and zeta, and rings at the right frequency.
-    The data's soft tissue (`data_tools.dynamics`) is stepped with the same coefficients.
-
-    Returns (a1, a2, b), each of the inputs' shape.
+    For u'' + 2 zeta omega u' + omega^2 u = a(t), time in frames, driven by impulses a[k] at the
+    frames (the change of velocity at frame k, which the second difference of a path linear
+    between frames measures), exactly u[k+1] = a1 u[k] + a2 u[k-1] + b a[k], where
+    omega_d = omega sqrt(1 - zeta^2), a1 = 2 e^(-zeta omega) cos(omega_d),
+    a2 = -e^(-2 zeta omega) and b = e^(-zeta omega) sin(omega_d) / omega_d. Unlike Euler's step
+    (unstable for omega > 2 zeta per frame) it is stable for every omega and zeta and rings at
+    the right frequency. The data's soft tissue (`data_tools.dynamics`) uses the same step.
     """
     xp = torch if isinstance(omega, torch.Tensor) else np
     omega_d = omega * xp.sqrt(1 - zeta * zeta)
@@ -88,20 +63,11 @@ def spring_coefficients(omega, zeta):
 
 
 def spring_response(drive: torch.Tensor, coefficients, state=None):
-    """Run the damped springs of :func:`spring_coefficients` over w frames.
-
-    Parameters
-    ----------
-    drive : (w, m, 3) tensor, each face's drive (cm per frame^2)
-    coefficients : (a1, a2, b) of :func:`spring_coefficients`, each (m,)
-    state : (u[k-1], u[k-2], a[k-1]), each (m, 3), the springs just before the first frame
-        (None: at rest, no drive: u = 0 at the first frame)
-
-    Returns
-    -------
-    u : (w, m, 3) tensor, the springs' displacements at the w frames (cm)
-    state : the same triple just before the frame after the last
-    """
+    """Step the springs of :func:`spring_coefficients` over w frames: (w, m, 3) drive (cm per
+    frame^2), ``coefficients`` (a1, a2, b) each (m,) -> (w, m, 3) displacements u (cm) and the
+    state just before the frame after the last. ``state`` = (u[k-1], u[k-2], a[k-1]), each
+    (m, 3), is the springs just before the first frame; None: at rest and undriven, so u = 0
+    at the first frame."""
     a1, a2, b = (c[:, None] for c in coefficients[:3])
     if state is None:
         zero = torch.zeros_like(drive[0])
@@ -116,26 +82,15 @@ def spring_response(drive: torch.Tensor, coefficients, state=None):
 
 
 SPRING_BANK = ((0.534, 0.2), (0.84, 0.2), (1.165, 0.2))
-"""The damped springs every face carries with ``CorrectionConfig.spring``: (natural
-frequency omega in radians per frame, damping ratio zeta), 2.55, 4 and 5.56 Hz at 30
-frames/s, soft tissue's range. Fixed: only the gains that mix their responses are
-learned."""
+"""(omega in radians per frame, zeta) of the damped springs every face carries with
+``CorrectionConfig.spring``: 2.55, 4 and 5.56 Hz at 30 frames/s, soft tissue's range. Fixed:
+only the gains that mix their responses are learned."""
 
 
 def bank_response(drive: torch.Tensor, state=None):
-    """Every face's drive through each spring of :data:`SPRING_BANK`.
-
-    Parameters
-    ----------
-    drive : (w, m, 3) tensor, each face's impulses (:func:`local_drive`)
-    state : what the previous call returned (the springs just before the first frame), or
-        None (at rest)
-
-    Returns
-    -------
-    responses : (w, m, 3 S) tensor, spring s's displacement in columns 3s:3s+3 (S springs)
-    state : the springs just before the frame after the last
-    """
+    """(w, m, 3) drive (:func:`local_drive`) through each spring of :data:`SPRING_BANK` ->
+    (w, m, 3 S) responses (spring s's displacement in columns 3s:3s+3) and the state just
+    before the frame after the last; pass it back as ``state`` (None: at rest)."""
     w, m, _ = drive.shape
     bank = torch.tensor(SPRING_BANK, dtype=drive.dtype, device=drive.device)      # (S, 2)
     coefficients = spring_coefficients(bank[:, 0], bank[:, 1])                    # (S,) each
@@ -146,22 +101,13 @@ def bank_response(drive: torch.Tensor, state=None):
 
 
 def local_drive(paths: torch.Tensor, frames: torch.Tensor) -> torch.Tensor:
-    """The change of each face's velocity seen in its own frame: what drives its springs.
-
-    Parameters
-    ----------
-    paths : (T, m, 3) tensor, the face centroids over time (metres)
-    frames : (T, m, 3, 3) tensor, the faces' frames
-        (:func:`smf_lite.geometry.moving_face_frames`)
-
-    Returns
-    -------
-    (T, m, 3) tensor, the impulse at each frame in cm per frame^2 (:data:`DRIVE_SCALE`):
-    the velocity over the interval after the frame minus the one before, each seen in the
-    face's frame half-way through its interval (the nearest rotation to the mean of its
-    two ends); zero at the first and last frames. A face moving steadily, or turning
-    steadily with its limb, feels nothing, as in the ground truth's soft tissue.
-    """
+    """(T, m, 3) face centroids (metres), (T, m, 3, 3) face frames
+    (:func:`smf_lite.geometry.moving_face_frames`) -> (T, m, 3) impulses driving each face's
+    springs (cm per frame^2, :data:`DRIVE_SCALE`): the velocity over the interval after the
+    frame minus the one before, each seen in the face's frame half-way through its interval
+    (the nearest rotation to the mean of its two ends); zero at the first and last frames. A
+    face moving steadily, or turning steadily with its limb, feels nothing, as in the ground
+    truth's soft tissue."""
     T = paths.shape[0]
     if T < 3:
         return torch.zeros_like(paths)

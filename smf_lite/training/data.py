@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 if TYPE_CHECKING:
-    from smf_lite.models.deformation import MeshContext
+    from smf_lite.geometry.mesh_context import MeshContext
     from smf_lite.models.inputs import MotionInputs
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "FrameCrops",
     "KeypointBatches",
     "PreparedSequence",
+    "pad_sequences",
     "prepare_sequences",
     "turned_views",
 ]
@@ -62,6 +63,17 @@ class KeypointBatches:
                 start = int(self.rng.integers(0, T - L + 1))
                 crops.append(s[start:start + L])
             yield crops
+
+
+def pad_sequences(sequences):
+    """(T_b, K, D) tensors -> a (B, T_max, K, D) batch and its (B,) lengths; padded frames
+    repeat the last valid one (the masks keep them out of every attention)."""
+    if len(sequences) == 0:
+        raise ValueError("pad_sequences needs at least one sequence")
+    lengths = torch.tensor([s.shape[0] for s in sequences])
+    T = int(lengths.max())
+    out = [torch.cat([s, s[-1:].expand(T - s.shape[0], *s.shape[1:])]) for s in sequences]
+    return torch.stack(out), lengths
 
 
 class FrameCrops:

@@ -30,16 +30,16 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from smf_lite.geometry.mesh_context import area_weighted_centroid
 from smf_lite.models import SMF
 from smf_lite.models.correction import CorrectionConfig
-from smf_lite.models.deformation import area_weighted_centroid
-from smf_lite.models.kinetic_codes import pad_sequences
 from smf_lite.models.springs import bank_response, spring_drive
 from smf_lite.training.data import (
     CorrectionCrops,
     FrameCrops,
     KeypointBatches,
     PreparedSequence,
+    pad_sequences,
     prepare_sequences,
 )
 from smf_lite.training.losses import (
@@ -54,7 +54,7 @@ from smf_lite.training.losses import (
 from smf_lite.training.trainer import Trainer, TrainerConfig
 
 if TYPE_CHECKING:
-    from smf_lite.models.deformation import MeshContext
+    from smf_lite.geometry.mesh_context import MeshContext
 
 __all__ = [
     "STAGE3_TARGETS",
