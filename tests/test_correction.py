@@ -358,8 +358,8 @@ def test_springs_run_on_through_window_borders():
     with torch.no_grad():
         u = _recorded_displacements(model, J, J0, drive, features, **inputs)
         responses, _ = bank_response(inputs["spring_drive"])
-        whole = model.spring_displacement(model.rest_inputs(J0, features), responses,
-                                          inputs["frames"])
+        whole = model.displacement(model.rest_inputs(J0, features), 0.0, responses,
+                                   inputs["frames"], None)
     assert torch.allclose(u, whole, atol=1e-5)
     assert u.abs().max() > 0.01
     reset = _spring_model(carry_state=False)

@@ -1,4 +1,6 @@
 """The assembled SMF model: animate(), placement, full-resolution trick, bad input."""
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -7,6 +9,7 @@ import trimesh
 from smf_lite.geometry import FineMesh, fine_solve
 from smf_lite.io.checkpoint import current_config
 from smf_lite.models import SMF, MotionInputs, SMFConfig
+from smf_lite.models.config import CorrectionConfig
 from smf_lite.models.deformation import DeformationConfig
 from smf_lite.models.kinetic_codes import KineticCodeConfig
 
@@ -353,3 +356,25 @@ def test_review_cases_of_the_one_forward_path(mesh):
     assert per_frame.mismatches(on)[0] == "correction: checkpoint one, model none"
     assert SMFConfig(n_keypoints=K, correction=small).mismatches(
         per_frame.to_dict())[0] == "correction: checkpoint none, model one"
+
+
+@pytest.mark.parametrize("D", [3, 2])
+def test_the_papers_configuration_switches_off_every_choice_beyond_it(mesh, D):
+    """SMFConfig.paper(): displacements from frame 0 as they come, the paper's f_D (the
+    whole code, a free residual) and its correction (windows from zero, Eq. 9, a 3x3
+    corrective); every part starts at zero, so an untrained model keeps the rest shape."""
+    paper = SMFConfig.paper(n_keypoints=K, keypoint_dim=D)
+    k, d, c = paper.kinetic, paper.deformation, paper.correction
+    assert not (k.centre_keypoints or k.canonical_rotation or k.image_scale) and k.max_context is None
+    assert d.global_frame_input and d.keypoint_heads == 0 and d.jacobian_form == "residual"
+    assert d.centroid_frequencies == 0 and not d.use_first_frame
+    assert c is not None and c.output == "jacobian" and c.leak == 0.0
+    assert not (c.carry_state or c.drive or c.face_features or c.balance or c.spring)
+    ours = SMFConfig(n_keypoints=K, keypoint_dim=D, correction=CorrectionConfig())
+    assert ours.to_dict() != paper.to_dict()
+    V, F = mesh
+    model = SMF(dataclasses.replace(paper, deformation=dataclasses.replace(d, n_wks=8, n_eigen=24)))
+    X = model.animate(V, F, _keypoints(D=D))
+    assert X.shape == (6, len(V), 3) and np.isfinite(X).all()
+    np.testing.assert_allclose(X - X.mean(1, keepdims=True),
+                               np.broadcast_to(V - V.mean(0), X.shape), atol=1e-4)

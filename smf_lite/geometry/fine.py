@@ -79,7 +79,7 @@ class FineMesh:
     def __post_init__(self):
         self._cast: dict = {}
 
-    def _operators(self, dtype) -> tuple:
+    def operators(self, dtype) -> tuple:
         """(rhs, place_coarse, place_jacobian, place_fine, 1/place_weight) in dtype, cached."""
         key = np.dtype(dtype).name
         if key not in self._cast:
@@ -173,7 +173,7 @@ def fine_solve(fine: FineMesh, J: torch.Tensor, X_coarse: torch.Tensor,
     T, m = J.shape[0], J.shape[1]
     nf = fine.solver.n_vertices
     dtype = np.float32 if J.dtype == torch.float32 else np.float64
-    rhs, place_coarse, place_jacobian, place_fine, inv_weight = fine._operators(dtype)
+    rhs, place_coarse, place_jacobian, place_fine, inv_weight = fine.operators(dtype)
     labels = fine.solver.component_labels
     out = torch.empty(T, nf, 3, dtype=J.dtype)
     for s in range(0, T, chunk):

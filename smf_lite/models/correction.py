@@ -87,24 +87,25 @@ class TemporalCorrection(nn.Module):
             rest = torch.cat([rest, face_features.to(rest)], -1)
         return rest
 
-    def spring_displacement(self, rest: torch.Tensor, responses: torch.Tensor,
-                            frames: torch.Tensor) -> torch.Tensor:
-        """The springs' displacement (w, m, 3), in cm: each face's gain (from ``rest``, see
-        :meth:`rest_inputs`) on its (w, m, 3S) :func:`bank_response`, turned by its
-        (w, m, 3, 3) frames."""
-        gains = self.tissue(rest).reshape(-1, 3, responses.shape[-1])           # (m, 3, 3S)
-        local = torch.einsum("mjk,wmk->wmj", gains, responses)                    # (w, m, 3)
-        return (frames @ local[..., None])[..., 0]
-
-    def balanced(self, rest: torch.Tensor, displacement: torch.Tensor,
-                 face_areas: torch.Tensor) -> torch.Tensor:
-        """``balance``: (w, m, 3) displacement minus its area-weighted mean, taken off each
-        face in proportion to its learned softness (from ``rest``), so it has none."""
-        softness = torch.sigmoid(self.softness(rest))[:, 0]                       # (m,)
-        area = face_areas.to(displacement) / face_areas.sum()
-        net = torch.einsum("m,wmd->wd", area, displacement)
-        return displacement - softness[None, :, None] * (
-            net / (area * softness).sum())[:, None, :]
+    def displacement(self, rest: torch.Tensor, projected: torch.Tensor | float,
+                     responses: torch.Tensor | None, frames: torch.Tensor | None,
+                     face_areas: torch.Tensor | None) -> torch.Tensor:
+        """The (w, m, 3) displacement in cm: W_p's ``projected`` output (or 0) plus, with
+        ``spring``, each face's gain (from ``rest``, :meth:`rest_inputs`) on its (w, m, 3S)
+        spring ``responses`` turned by its (w, m, 3, 3) ``frames``; with ``balance``, its
+        area-weighted mean then taken off each face in proportion to its learned softness,
+        so that it has none."""
+        d = projected
+        if self.tissue is not None:
+            gains = self.tissue(rest).reshape(-1, 3, responses.shape[-1])       # (m, 3, 3S)
+            local = torch.einsum("mjk,wmk->wmj", gains, responses)                # (w, m, 3)
+            d = d + (frames @ local[..., None])[..., 0]
+        if self.softness is not None:  # sum_f area_f d_f = 0
+            softness = torch.sigmoid(self.softness(rest))[:, 0]                   # (m,)
+            area = face_areas.to(d) / face_areas.sum()
+            net = torch.einsum("m,wmd->wd", area, d)
+            d = d - softness[None, :, None] * (net / (area * softness).sum())[:, None, :]
+        return d
 
     def forward(self, posed_jacobians: torch.Tensor, rest_jacobians: torch.Tensor,
                 drive: torch.Tensor | None = None, face_features: torch.Tensor | None = None,
@@ -161,14 +162,13 @@ class TemporalCorrection(nn.Module):
             if cfg.output == "jacobian":  # Eq. 12 in the rest frame: (W_p hat J^C_k) J_0
                 correctives = torch.einsum("wmij,mjk->wmik", projected.reshape(w, m, 3, 3), J0)
             else:
-                displacement = projected
+                responses = window_frames = None
                 if self.tissue is not None:  # the springs run on through the window
                     responses, spring_state = bank_response(
                         spring_drive[s:e].to(flat), spring_state if carried else None)
-                    displacement = displacement + self.spring_displacement(
-                        rest, responses, frames[s:e].to(flat))
-                if cfg.balance:  # sum_f area_f d_f = 0
-                    displacement = self.balanced(rest, displacement, face_areas)
+                    window_frames = frames[s:e].to(flat)
+                displacement = self.displacement(rest, projected, responses, window_frames,
+                                                 face_areas)
                 # the gradient of a displacement field: tangent, and integrable
                 correctives = displacement_jacobians(displacement * DISPLACEMENT_SCALE)
             correctives = correctives.reshape(w, m, 9)

@@ -185,12 +185,10 @@ def spring_dynamic_part(correction, x: SpringInputs, start: int, stop: int) -> t
     then (the springs' displacement, balanced, averaged onto the vertices, and centred
     as the Poisson solve of its gradient and the placement centre it)."""
     ctx = x.ctx
-    rest = correction.rest_inputs(ctx.J0, ctx.features)
-    d = correction.spring_displacement(rest, x.responses[start:stop].float(),
-                                       x.frames[start:stop])
     G = ctx.solver.jacobian
-    if correction.config.balance:
-        d = correction.balanced(rest, d, G.as_tensor("face_areas", d.dtype, d.device))
+    d = correction.displacement(correction.rest_inputs(ctx.J0, ctx.features), 0.0,
+                                x.responses[start:stop].float(), x.frames[start:stop],
+                                G.as_tensor("face_areas", torch.float32, ctx.J0.device))
     X = ctx.solver.centre_components(G.vertex_field(d))  # = the solve of its Jacobians
     return X - area_weighted_centroid(X, ctx.vertex_weights)[:, None, :]
 
