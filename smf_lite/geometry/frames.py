@@ -79,15 +79,18 @@ def nearest_rotation(M: torch.Tensor, iterations: int = 4, tol: float = 1e-5) ->
     elementwise products; the matrices it leaves more than ``tol`` from orthonormal are
     done by the SVD instead.
     """
-    X = M / (M.square().sum((-2, -1), keepdim=True) / 3.0).sqrt().clamp_min(1e-30)
+    # on Y = X^T, whose rows (contiguous) are X's columns: Y <- (Y + Y^-T) / 2 is the same step
+    Y = (M / (M.square().sum((-2, -1), keepdim=True) / 3.0).sqrt().clamp_min(1e-30)
+         ).transpose(-1, -2).contiguous()
     for _ in range(iterations):
-        a, b, c = X[..., 0], X[..., 1], X[..., 2]                          # columns
+        a, b, c = Y.unbind(-2)                                             # X's columns
         cof = torch.stack([torch.linalg.cross(b, c, dim=-1), torch.linalg.cross(c, a, dim=-1),
-                           torch.linalg.cross(a, b, dim=-1)], -1)          # det * X^-T
-        det = (a * cof[..., 0]).sum(-1)[..., None, None]
-        X = 0.5 * (X + cof / det)
+                           torch.linalg.cross(a, b, dim=-1)], -2)          # det * Y^-T
+        det = (a * cof[..., 0, :]).sum(-1)[..., None, None]
+        Y = 0.5 * (Y + cof / det)
+    X = Y.transpose(-1, -2)
     eye = torch.eye(3, dtype=X.dtype, device=X.device)
-    off = (X.transpose(-1, -2) @ X - eye).abs().amax((-2, -1))
+    off = (torch.einsum("...ji,...jk->...ik", X, X) - eye).abs().amax((-2, -1))
     bad = ~(off <= tol)
     if bool(bad.any()):
         U, _, Vh = torch.linalg.svd(M[bad])

@@ -18,7 +18,8 @@ from .encoding import fourier_features, octave_frequencies
 if TYPE_CHECKING:
     from .correction import CorrectionConfig
 
-__all__ = ["CorrectiveDynamics", "WindowEncoder", "WindowField", "time_encoding", "window_bounds"]
+__all__ = ["CorrectiveDynamics", "WindowEncoder", "WindowField", "query_attention",
+           "self_attention", "time_encoding", "window_bounds"]
 
 
 def window_bounds(n_frames: int, window: int) -> list[tuple[int, int]]:
@@ -60,15 +61,41 @@ class WindowEncoder(nn.Module):
     def forward(self, values: torch.Tensor, times: torch.Tensor) -> torch.Tensor:
         """(m, w, in_dim) values of each face's w frames, (w,) their times (fractions of a
         window) -> (m, 2 d): each face's encoding, then the mean over faces (same for all)."""
-        m, _w, _ = values.shape
+        m = values.shape[0]
         x = (self.embed(values)                                            # (m, w, d)
              + self.embed_time(time_encoding(times, self.time_features)))
-        mixed, _ = self.mix(x, x, x, need_weights=False)  # (m, w, d)
-        x = self.norm(x + mixed)
-        q = self.query.expand(m, 1, -1)  # (m, 1, d)
-        pooled, _ = self.pool(q, x, x, need_weights=False)  # (m, 1, d)
-        pooled = pooled[:, 0]  # (m, d)
+        x = self.norm(x + self_attention(self.mix, x))                     # (m, w, d)
+        pooled = query_attention(self.pool, self.query[0, 0], x)          # (m, d)
         return torch.cat([pooled, pooled.mean(dim=0, keepdim=True).expand(m, -1)], dim=-1)
+
+
+def self_attention(attn: nn.MultiheadAttention, x: torch.Tensor) -> torch.Tensor:
+    """``attn(x, x, x)`` for (m, w, d) tokens, by ``scaled_dot_product_attention`` on its own
+    weights (no dropout): the same numbers, without the module's general-purpose path."""
+    m, w, d = x.shape
+    h = attn.num_heads
+    qkv = nn.functional.linear(x, attn.in_proj_weight, attn.in_proj_bias)   # (m, w, 3d)
+    q, k, v = qkv.view(m, w, 3, h, d // h).permute(2, 0, 3, 1, 4)          # (m, h, w, d/h)
+    out = nn.functional.scaled_dot_product_attention(q, k, v)
+    return attn.out_proj(out.transpose(1, 2).reshape(m, w, d))
+
+
+def query_attention(attn: nn.MultiheadAttention, query: torch.Tensor, x: torch.Tensor
+                    ) -> torch.Tensor:
+    """``attn(query, x, x)`` for one (d,) query shared by every face's (w, d) tokens, folded:
+    a head's scores are x @ (W_k^T q) (q . b_k is the same for every token, so the softmax
+    drops it) and, the weights summing to one, its output is W_v (sum_j p_j x_j) + b_v. The
+    same numbers as the module, without projecting every token: (m, w, d) -> (m, d)."""
+    m, w, d = x.shape
+    h = attn.num_heads
+    W_q, W_k, W_v = attn.in_proj_weight.view(3, h, d // h, d)
+    b_q, _, b_v = attn.in_proj_bias.view(3, h, d // h)
+    q = torch.einsum("hed,d->he", W_q, query) + b_q                        # (h, d/h)
+    keys = torch.einsum("he,hed->hd", q, W_k) / math.sqrt(d // h)          # (h, d)
+    p = torch.softmax(x @ keys.T, dim=1)                                   # (m, w, h)
+    mean = torch.einsum("mwh,mwd->mhd", p, x)                              # (m, h, d)
+    out = torch.einsum("mhd,hed->mhe", mean, W_v) + b_v                    # (m, h, d/h)
+    return attn.out_proj(out.reshape(m, d))
 
 
 class CorrectiveDynamics(nn.Module):

@@ -67,9 +67,6 @@ class KineticCodeConfig:
         if self.max_context is not None:
             _ints(self, "max_context", minimum=8)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 @dataclass
 class DeformationConfig:
@@ -128,9 +125,6 @@ class DeformationConfig:
         L = self.centroid_frequencies
         return 9 + 2 * self.pointnet_out + (self.feature_dim + 6 * L if L > 0 else 0)
 
-    def to_dict(self) -> dict:
-        return asdict(self)
-
 
 @dataclass
 class CorrectionConfig:
@@ -177,9 +171,6 @@ class CorrectionConfig:
     def state_dim(self) -> int:
         """9 + A, the augmented corrective state per face (Eq. 11)."""
         return 9 + self.augment
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass

@@ -137,7 +137,7 @@ class TemporalCorrection(nn.Module):
         folded = not cfg.state_feedback  # integrate W_p f_C instead of the state
         # hat J^C_0 = 0 (Eq. 11); folded, W_p hat J^C (9 or 3 numbers) is carried instead
         state = torch.zeros(m, self.project.out_features if folded else cfg.state_dim, **opts)
-        prev_correctives = torch.zeros(W, m, 9, **opts)  # no previous window: zeros
+        prev_correctives = torch.zeros(W, 1, 9, **opts)  # none before: zeros, every face alike
         prev_times = (torch.arange(W, **opts) - W) / W  # in [-1, 0)
         spring_state, out = None, []
         bounds = window_bounds(T, W)
@@ -145,7 +145,8 @@ class TemporalCorrection(nn.Module):
             w = e - s
             times = torch.arange(w, **opts) / W  # (w,), in [0, 1)
             enc_pose = self.encode_pose(tokens[s:e].transpose(0, 1), times)  # (m, 2d)
-            enc_corr = self.encode_correctives(prev_correctives.transpose(0, 1), prev_times)
+            enc_corr = self.encode_correctives(prev_correctives.transpose(0, 1),
+                                               prev_times).expand(m, -1)        # (m, 2d)
             context = self.dynamics.condition(rest, enc_pose, enc_corr)  # (m, hidden)
             field = WindowField(self.dynamics, context, self.project if folded else None,
                                 leak=cfg.leak, frames=tokens[s:e] if cfg.drive else None,

@@ -116,7 +116,8 @@ class SMF(nn.Module):
                                     face_term=face_term, reference=reference)
             if part.rotations is not None:
                 R = part.rotations.to(J)
-                J, o = R[:, None] @ J, (R @ o[..., None])[..., 0]
+                J = torch.einsum("tij,tmjk->tmik", R, J)                      # R_k J_k
+                o = torch.einsum("tij,tj->ti", R, o)
             Js.append(J)
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
@@ -156,7 +157,7 @@ class SMF(nn.Module):
         if self.correction is None:  # switched off: the per-frame Jacobians
             return J_posed
         R = None if motion.rotations is None else motion.rotations.to(J_posed)
-        J_can = J_posed if R is None else R.transpose(-1, -2)[:, None] @ J_posed
+        J_can = J_posed if R is None else torch.einsum("tji,tmjk->tmik", R, J_posed)  # R^T J
         cfg = self.correction.config
         if surface is None and self._reads_surface():
             with torch.no_grad():
@@ -175,14 +176,14 @@ class SMF(nn.Module):
         if cfg.spring:
             spring, frames = spring_drive(surface, ctx.faces)
             if R is not None:
-                frames = R.transpose(-1, -2)[:, None] @ frames
+                frames = torch.einsum("tji,tmjk->tmik", R, frames)
         G = ctx.solver.jacobian                                          # J = G X
         corr = self.correction(J_can, ctx.J0.to(J_posed), drive=drive,
                               face_features=ctx.features.to(J_posed),
                               displacement_jacobians=G.of_face_displacements,
                               face_areas=G.as_tensor("face_areas", J_posed.dtype, J_posed.device),
                               spring_drive=spring, frames=frames)
-        corr = corr if R is None else R[:, None] @ corr
+        corr = corr if R is None else torch.einsum("tij,tmjk->tmik", R, corr)
         return J_posed + corr
 
     def forward(self, ctx: MeshContext, motion: MotionInputs, *, correction: bool = True,
