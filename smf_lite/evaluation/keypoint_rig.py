@@ -2,9 +2,9 @@
 learning that a practitioner would reach for instead of SMF (method name ``keypoint_rig``;
 :mod:`smf_lite.evaluation.baselines` lists it with the others). Pure numpy, per frame.
 
-Its honest caveat: it needs two things SMF does not, (1) the keypoints *located on the target's rest
-mesh* (``rest_keypoints``, (K, 3)) and (2) a *humanoid bone tree* keyed by keypoint names
-(`smf_lite.io.keypoints.HUMANOID_BONES`). SMF sees only the rest mesh and the keypoint motion. The rig:
+It needs two things SMF does not: the keypoints *located on the target's rest mesh*
+(``rest_keypoints``, (K, 3)) and a *humanoid bone tree* keyed by keypoint names
+(`smf_lite.io.keypoints.HUMANOID_BONES`); SMF sees only the rest mesh and the motion. The rig:
 
 1. bones are segments between keypoints (22 bones for the 23 keypoints of the smf_lite
    datasets, a tree rooted at the pelvis);
@@ -26,15 +26,9 @@ mesh* (``rest_keypoints``, (K, 3)) and (2) a *humanoid bone tree* keyed by keypo
    rest and posed bone heads.
 
 On data made by a rig this does very well (the ground truth here is Anny's own linear
-blend skinning, whose weights are painted, not distance-based). Known failures, measured
-on the held-out splits of the ``small`` dataset (``python benchmarks/baselines.py
---preset small``): under the armpits with raised arms the side of the torso is near the
-upper-arm bone and is dragged up with it (8-10 cm on average bodies, up to 28 cm on the
-heavy body in jumping jacks, dances and cartwheels); the head turning against the
-shoulders, which no keypoint sees (the most vertex-frames above 5 cm); and the thigh's
-twist, which no keypoint pins down either (the thigh follows the pelvis; single thigh
-vertices up to about 12 cm off on the kick clips). The worst-frame volume ratio stays at
-0.95-0.97.
+blend skinning, with painted weights); ``python benchmarks/baselines.py --preset small``
+measures where it fails (under the armpits with raised arms, the head turning against
+the shoulders, the thigh's twist: what no keypoint pins down).
 
 Keypoint names and the bone tree are arguments, so this module does not depend on how a
 dataset was built; the defaults are the 23 names and the stick figure of the smf_lite
