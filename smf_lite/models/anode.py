@@ -86,7 +86,7 @@ def query_attention(attn: nn.MultiheadAttention, query: torch.Tensor, x: torch.T
     a head's scores are x @ (W_k^T q) (q . b_k is the same for every token, so the softmax
     drops it) and, the weights summing to one, its output is W_v (sum_j p_j x_j) + b_v. The
     same numbers as the module, without projecting every token: (m, w, d) -> (m, d)."""
-    m, w, d = x.shape
+    m, _, d = x.shape
     h = attn.num_heads
     W_q, W_k, W_v = attn.in_proj_weight.view(3, h, d // h, d)
     b_q, _, b_v = attn.in_proj_bias.view(3, h, d // h)
