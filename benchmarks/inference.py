@@ -73,6 +73,14 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
     return out
 
 
+def best_stage_times(model: SMF, ctx, kp: torch.Tensor, repeats: int) -> dict:
+    """Milliseconds per frame in each stage: after one warm-up pass, the best of
+    ``repeats`` passes, stage by stage."""
+    stage_times(model, ctx, kp)
+    runs = [stage_times(model, ctx, kp) for _ in range(max(1, repeats))]
+    return {k: 1000 * min(r[k] for r in runs) / kp.shape[0] for k in runs[0]}
+
+
 @torch.no_grad()
 def naive_loop(model: SMF, ctx, kp: torch.Tensor) -> torch.Tensor:
     """The per-frame loop: f_D one frame per call, one Poisson solve per frame."""
@@ -155,8 +163,8 @@ def main(argv=None) -> int:
         report["fps"][name] = T / seconds
         print(f"{name:22s} {T / seconds:8.1f} frames/s  ({1000 * seconds / T:.1f} ms/frame)")
     report["stages_ms_per_frame"] = {
-        "learning": {k: 1000 * v / T for k, v in stage_times(model, ctx, kp).items()},
-        "full, direct": {k: 1000 * v / T for k, v in stage_times(model, ctx_full, kp).items()},
+        "learning": best_stage_times(model, ctx, kp, args.repeats),
+        "full, direct": best_stage_times(model, ctx_full, kp, 1),
     }
     for res, stages in report["stages_ms_per_frame"].items():
         print(f"{res}: " + ", ".join(f"{k} {v:.2f} ms" for k, v in stages.items()) + " per frame")

@@ -26,7 +26,7 @@ Quality row: L2-V (cm) against the full-resolution ground truth posed by data_to
 (``benchmarks/inference.py``'s ``full_resolution_ground_truth``) on the dataset's
 unseen-shape sequences, the full-resolution Anny body (13,718 vertices) animated (a) via
 our decimation (``prepare_large``), (b) with f_D on every face, (c) via the dataset's own
-learning mesh and face_parent (``animate(fine_vertices=, fine_faces=, face_parent=)``).
+learning mesh and face_parent (``animate(fine=FineMesh.prepare(...))``).
 
 Writes ``--json`` (default ``benchmarks/results/large_mesh.json``) and, next to it, the
 same tables as markdown (``large_mesh.md``).
@@ -111,6 +111,7 @@ def quality(args) -> dict:
     from benchmarks.inference import full_resolution_ground_truth
     from data_tools.dataset import load_dataset
     from smf_lite.evaluation import metrics
+    from smf_lite.geometry import FineMesh
     from smf_lite.large_mesh import prepare_large
     from smf_lite.models import SMF
 
@@ -136,8 +137,8 @@ def quality(args) -> dict:
         del ctx_all
         V, F = seq.rest_vertices, seq.faces
         rows["via the dataset's face_parent"].append(metrics.l2_v(
-            model.animate(V, F, kp, fine_vertices=Vf, fine_faces=Ff,
-                          face_parent=seq.mesh.face_parent), gt, scale=100))
+            model.animate(V, F, kp, fine=FineMesh.prepare(Vf, Ff, seq.mesh.face_parent, V, F)),
+            gt, scale=100))
         seqs.append({"id": seq.id, "body": seq.body, "motion": seq.motion, "frames": n,
                      "learning_faces": len(F), "our_coarse_faces": info["coarse_faces"]})
         print(f"  {seq.id}: " + ", ".join(f"{k} {v[-1]:.2f}" for k, v in rows.items()),

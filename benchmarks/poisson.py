@@ -4,6 +4,7 @@ Run from the repository root::
 
     python benchmarks/poisson.py                 # Anny body if `anny` is installed
     python benchmarks/poisson.py --mesh sphere   # subdivided icosphere, 10,242 vertices
+    python benchmarks/poisson.py --mesh sphere --json benchmarks/results/poisson_sphere.json
 
 Prints, in one run and on the same mesh: the time to build the solver (assembly +
 Cholesky factorisation) and to factorise alone; milliseconds per frame for one frame
@@ -26,6 +27,7 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
+import json
 import statistics
 import sys
 import time
@@ -76,6 +78,7 @@ def main(argv=None) -> None:
     p.add_argument("--frames", type=int, default=32, help="B, frames solved together")
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
+    p.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     V, F, name = load_mesh(args.mesh)
@@ -179,6 +182,18 @@ def main(argv=None) -> None:
     t = time.perf_counter()
     C = face_features(V, F)
     print(f"\nface_features on this mesh: {C.shape} in {time.perf_counter() - t:.2f} s")
+    if args.json:
+        from smf_lite.io import atomic_write_text
+
+        report = {"mesh": name, "vertices": n, "faces": m, "frames": B, "repeats": args.repeats,
+                  "threads": args.threads, "backend": solver.backend, "build_ms": build_ms,
+                  "ms_per_frame": best,
+                  "batched_over_superlu": {t: best[f"superlu {t}"] / best[f"batched {t}"]
+                                           for t in ("float32", "float64")},
+                  "end_to_end_over_back_substitution": {
+                      t: best[f"batched {t}"] / best[f"solve-only {t}"]
+                      for t in ("float32", "float64")}}
+        atomic_write_text(args.json, json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":

@@ -94,7 +94,7 @@ def test_a_format_1_file_older_than_a_field_is_not_guessed(tmp_path, capsys):
     from smf_lite.io.upgrade import upgrade_checkpoint
 
     _format_1(tmp_path / "old.pt", lambda c: c["deformation"].pop("jacobian_form"))
-    with pytest.raises(ValueError, match=r"predates .*deformation.jacobian_form.* retrain"):
+    with pytest.raises(ValueError, match=r"lacks the model's fields .*deformation.jacobian_form.* retrain"):
         upgrade_checkpoint(tmp_path / "old.pt", tmp_path / "new.pt")
     _format_1(tmp_path / "odd.pt", lambda c: c["deformation"].update(hidden_size=3))
     with pytest.raises(ValueError, match="cannot be upgraded .* retrain"):

@@ -76,8 +76,9 @@ def nearest_rotation(M: torch.Tensor, iterations: int = 4, tol: float = 1e-5) ->
     Newton's iteration ``X <- (X + X^-T) / 2``, with ``X^-T`` from the cofactors, doubles
     the correct digits each step from a matrix whose singular values lie near 1 (four
     steps reach float32 precision for two frames up to 90 degrees apart; from the second
-    on it stops once every matrix is within ``tol`` of orthonormal) and costs a few
-    elementwise products; the matrices it leaves further are done by the SVD instead.
+    on it stops once every matrix is orthonormal to round-off) and costs a few elementwise
+    products; the matrices it leaves more than ``tol`` from orthonormal are done by the
+    SVD instead.
     """
     # on Y = X^T, whose rows (contiguous) are X's columns: Y <- (Y + Y^-T) / 2 is the same step
     Y = (M / (M.square().sum((-2, -1), keepdim=True) / 3.0).sqrt().clamp_min(1e-30)
@@ -90,9 +91,10 @@ def nearest_rotation(M: torch.Tensor, iterations: int = 4, tol: float = 1e-5) ->
                            torch.linalg.cross(a, b, dim=-1)], -2)          # det * Y^-T
         det = (a * cof[..., 0, :]).sum(-1)[..., None, None]
         Y = 0.5 * (Y + cof / det)
-        if step >= 1:  # from the second step on, stop once every matrix is orthonormal
+        if step >= 1:  # from the second step on, stop once every matrix is orthonormal to
+            # round-off (a further step would change nothing)
             off = (torch.einsum("...ij,...kj->...ik", Y, Y) - eye).abs().amax((-2, -1))
-            if bool((off <= tol).all()):
+            if bool((off <= 16 * torch.finfo(Y.dtype).eps).all()):
                 break
     X = Y.transpose(-1, -2)
     if off is None:

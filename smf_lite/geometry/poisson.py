@@ -41,7 +41,7 @@ try:  # pragma: no cover - exercised implicitly
 except ImportError:  # pragma: no cover
     cholespy = None
 
-__all__ = ["PoissonSolve", "PoissonSolver", "pinned_laplacian"]
+__all__ = ["PoissonSolve", "PoissonSolver", "corner_weights", "pinned_laplacian"]
 
 
 def corner_weights(GtM: sp.csr_matrix, F: np.ndarray) -> np.ndarray:
@@ -366,7 +366,7 @@ class PoissonSolver:
         per_corner = torch.einsum("bfij,fcj->fcbi", Jc, W).reshape(-1, 3 * B)     # (3m, 3B)
         rhs = Jc.new_zeros(n, 3 * B).index_add_(0, F, per_corner)                 # (n, 3B)
         x = self._centre_columns(torch.from_numpy(self.solve_columns(rhs.numpy())), B)
-        return x.view(n, B, 3).permute(1, 0, 2).to(device=J.device)               # (B, n, 3)
+        return x.view(n, B, 3).permute(1, 0, 2).contiguous().to(device=J.device)  # (B, n, 3)
 
     def solve_transpose(self, g: torch.Tensor) -> torch.Tensor:
         """(B, n, 3) -> (B, m, 3, 3), the transpose map M G A^-1 centre(g): the gradient

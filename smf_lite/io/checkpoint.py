@@ -141,10 +141,10 @@ def load_checkpoint(path, *, n_keypoints: int | None = None, keypoint_dim: int |
 
 
 def current_config(d: dict) -> dict:
-    """A checkpoint's config dict in the current fields: ``use_correction`` (once a switch
-    beside the correction's config) becomes ``correction`` (its config, the defaults if
-    none, or None); a missing ``kinetic.image_scale`` (older than reading 2D keypoints in
-    body units) is False, pixels, what the model was trained with."""
+    """A checkpoint's config dict in :class:`~smf_lite.models.SMFConfig`'s fields:
+    ``use_correction`` (a switch beside the correction's config) becomes ``correction``
+    (its config, the defaults if none, or None); a missing ``kinetic.image_scale`` is
+    False: the model read pixels. Idempotent."""
     d = dict(d)
     if "use_correction" in d:
         d["correction"] = (d.get("correction") or {}) if d.pop("use_correction") else None

@@ -25,8 +25,8 @@ def upgrade_checkpoint(src, dst) -> Path:
     The keypoint layout is kept once (in the config); the copies of it in the parts'
     configs and the speed-only switches (``chunk_frames``, the correction's
     ``fold_projection`` and ``integrator``) are dropped, and ``canonical_rotation``
-    moves into the kinetic codes' config. A file older than one of today's fields cannot
-    say how it was trained on it: retrain it (``python -m smf_lite train``)."""
+    moves into the kinetic codes' config. A file that lacks one of the model's fields
+    cannot say how it was trained on it: retrain it (``python -m smf_lite train``)."""
     src = Path(src)
     try:
         payload = torch.load(src, map_location="cpu", weights_only=True)
@@ -48,21 +48,21 @@ def upgrade_checkpoint(src, dst) -> Path:
     kinetic["canonical_rotation"] = bool(config.pop("canonical_rotation", True)
                                          and kinetic.get("canonical_rotation", True))
     config.pop("chunk_frames", None)
-    for name in ("fold_projection", "integrator"):  # speed only: arguments of the module now
+    for name in ("fold_projection", "integrator"):  # speed only, not part of the model
         (config.get("correction") or {}).pop(name, None)
     if not config.pop("use_correction", False):
         config["correction"] = None
-    # a field the file does not name: it predates the field, and today's default may not be
-    # what it was trained with (no guessing)
+    # a field the file does not name: the default may not be what it was trained with (no
+    # guessing)
     missing = [f"{name + '.' if name else ''}{f.name}" for name, d, cls in config_parts(config)
                for f in dataclasses.fields(cls) if f.name not in d]
     if missing:
-        raise ValueError(f"{src} predates today's model fields ({', '.join(missing)}) and "
+        raise ValueError(f"{src} lacks the model's fields ({', '.join(missing)}) and "
                          f"cannot be upgraded; retrain it with `python -m smf_lite train`")
     try:
         SMF(SMFConfig.from_dict(config)).load_state_dict(payload["state_dict"])
     except (TypeError, ValueError, KeyError, RuntimeError) as exc:
-        raise ValueError(f"{src} predates today's model fields and cannot be upgraded "
+        raise ValueError(f"{src} does not fit the model and cannot be upgraded "
                          f"({str(exc).splitlines()[0]}); retrain it with "
                          f"`python -m smf_lite train`") from exc
     out = {**{k: v for k, v in payload.items() if k != "keypoints"}, "format": FORMAT,

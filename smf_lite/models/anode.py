@@ -71,7 +71,8 @@ class WindowEncoder(nn.Module):
 
 def self_attention(attn: nn.MultiheadAttention, x: torch.Tensor) -> torch.Tensor:
     """``attn(x, x, x)`` for (m, w, d) tokens, by ``scaled_dot_product_attention`` on its own
-    weights (no dropout): the same numbers, without the module's general-purpose path."""
+    weights: the same numbers, without the module's general-purpose path (for the
+    encoders' modules: batch first, one packed in_proj with biases, no dropout)."""
     m, w, d = x.shape
     h = attn.num_heads
     qkv = nn.functional.linear(x, attn.in_proj_weight, attn.in_proj_bias)   # (m, w, 3d)

@@ -1,4 +1,4 @@
-"""Every size and switch of the model, in one place: :class:`SMFConfig` and its three parts.
+"""The model's sizes and switches, in one place: :class:`SMFConfig` and its three parts.
 
 A switch's default is smf_lite's recipe; :meth:`SMFConfig.paper` sets every switch to the
 paper's reading. ``docs/model.md`` explains each choice beyond the paper and what it buys.
@@ -24,15 +24,29 @@ DRIVE_SOURCES = ("surface", "keypoints")
 def _ints(cfg, *names, minimum: int = 1) -> None:
     for name in names:
         v = getattr(cfg, name)
+        if isinstance(v, np.integer):  # numpy ints are stored as int
+            setattr(cfg, name, v := int(v))
         if not isinstance(v, int) or isinstance(v, bool) or v < minimum:
             raise ValueError(f"{type(cfg).__name__}.{name} must be an int >= {minimum}, "
                              f"got {v!r}")
 
 
+def _bools(cfg) -> None:
+    """Every field whose default is a bool must be one (numpy bools are stored as bool)."""
+    for f in dataclasses.fields(cfg):
+        v = getattr(cfg, f.name)
+        if isinstance(f.default, bool):
+            if isinstance(v, np.bool_):
+                setattr(cfg, f.name, v := bool(v))
+            if not isinstance(v, bool):
+                raise TypeError(f"{type(cfg).__name__}.{f.name} must be True or False, "
+                                f"got {v!r}")
+
+
 def _one_of(cfg, name: str, choices) -> None:
     v = getattr(cfg, name)
-    if v not in choices:
-        raise ValueError(f"{type(cfg).__name__}.{name} must be one of {sorted(choices)}, "
+    if not any(v is c or (type(v) is type(c) and v == c) for c in choices):
+        raise ValueError(f"{type(cfg).__name__}.{name} must be one of {list(choices)}, "
                          f"got {v!r}")
 
 
@@ -59,13 +73,16 @@ class KineticCodeConfig:
 
     def __post_init__(self):
         _ints(self, "d_model", "n_heads", "n_layers", "d_ff")
+        _bools(self)
         if self.d_model % self.n_heads:
             _fail(self, f"d_model ({self.d_model}) must be divisible by n_heads ({self.n_heads})")
         _one_of(self, "rotation_target", ROTATION_TARGETS)
         if not 0.0 <= self.dropout < 1.0:
             _fail(self, f"dropout must be in [0, 1), got {self.dropout}")
+        if not self.time_period > 0:
+            _fail(self, f"time_period must be > 0, got {self.time_period!r}")
         if self.max_context is not None:
-            _ints(self, "max_context", minimum=8)
+            _ints(self, "max_context", minimum=8)  # or None: the whole sequence at once
 
 
 @dataclass
@@ -89,7 +106,8 @@ class DeformationConfig:
     jacobian_form: str = "rotation_stretch"  # J = Q (I + S) J0; "residual": (J0 + R) J0
 
     def __post_init__(self):
-        _ints(self, "pointnet_width", "pointnet_out", "hidden", "offset_hidden")
+        _ints(self, "pointnet_width", "pointnet_out", "hidden", "offset_hidden", "n_eigen")
+        _bools(self)
         _ints(self, "n_layers", minimum=2)
         _ints(self, "n_wks", "keypoint_heads", "centroid_frequencies", minimum=0)
         if not self.global_frame_input and self.keypoint_heads < 1:
@@ -143,7 +161,7 @@ class CorrectionConfig:
     carry_state: bool = True          # one trajectory through the windows; False: reset each
     leak: float = 10.0                # lambda, the state's decay per window (0: Eq. 9)
     drive: bool = True                # E_P and f_C read each face's acceleration
-    drive_source: str = "surface"     # of f_D's own surface, or "keypoints" the face attends
+    drive_source: str = "surface"     # of f_D's own surface, or "keypoints" (3D, with heads)
     face_features: bool = True        # f_C reads the face's rest features C
     output: str = "displacement"      # W_p reads a displacement (cm); "jacobian": Eq. 12
     balance: bool = True              # soft faces take up the displacement's net shift
@@ -151,6 +169,7 @@ class CorrectionConfig:
 
     def __post_init__(self):
         _ints(self, "window", "width", "heads", "hidden", "depth", "time_features")
+        _bools(self)
         _ints(self, "augment", minimum=0)
         if self.width % self.heads:
             _fail(self, f"heads must divide width, got width={self.width}, heads={self.heads}")
@@ -187,12 +206,9 @@ class SMFConfig:
     correction: CorrectionConfig | None = None  # None: the per-frame model
 
     def __post_init__(self):
-        for name in ("n_keypoints", "keypoint_dim"):  # numpy ints too, stored as int
-            value = getattr(self, name)
-            if isinstance(value, np.integer):
-                setattr(self, name, int(value))
-        _ints(self, "n_keypoints")
+        _ints(self, "n_keypoints", "keypoint_dim")
         _one_of(self, "keypoint_dim", (2, 3))
+        _bools(self)
         if self.keypoint_names is not None:
             self.keypoint_names = [str(n) for n in self.keypoint_names]
             if len(self.keypoint_names) != self.n_keypoints:

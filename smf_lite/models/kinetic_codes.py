@@ -41,7 +41,9 @@ def keypoint_displacements(keypoints: torch.Tensor, centre: bool = True,
     keypoints = check_keypoints(keypoints, batched=True)
     if rotation and not centre:
         raise ValueError("rotation=True needs centre=True")
-    R = frame_rotations(keypoints) if rotation and rotations is None else rotations
+    R = None
+    if rotation:
+        R = frame_rotations(keypoints) if rotations is None else rotations
     delta, centroid = _displacements(keypoints, centre, R)
     return (delta, centroid, R) if rotation else (delta, centroid)
 

@@ -289,12 +289,13 @@ class SMF(nn.Module):
         return (model, payload["extra"]) if return_extra else model
 
     def load_weights(self, payload, source: str = "checkpoint") -> None:
-        """Load a checkpoint's weights into this model; a config mismatch is named."""
-        from smf_lite.io.checkpoint import load_checkpoint
+        """Load a checkpoint's weights (a path, or the dict it holds) into this model; a
+        config mismatch is named."""
+        from smf_lite.io.checkpoint import current_config, load_checkpoint
 
         if not isinstance(payload, dict):
             payload = load_checkpoint(payload)
-        diff = self.config.mismatches(payload["config"])
+        diff = self.config.mismatches(current_config(payload["config"]))
         if diff:
             raise ValueError(f"{source} was written for a different SMFConfig: " + "; ".join(diff))
         self.load_state_dict(payload["state_dict"])
