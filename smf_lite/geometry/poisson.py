@@ -351,6 +351,8 @@ class PoissonSolver:
     # ------------------------------------------------------------------ the solve and its transpose
     def _centre_columns(self, x: torch.Tensor, B: int) -> torch.Tensor:
         """Centre each component of x (n, 3B) in place, columns ordered (frame, coord)."""
+        if self.n_components == 1:
+            return x.sub_(x.mean(0))
         labels = self.label_tensor(x)
         sums = torch.zeros(self.n_components, 3 * B, dtype=x.dtype).index_add_(0, labels, x)
         sizes = self._cached("sizes", self.component_sizes, x.dtype, x.device)
@@ -363,7 +365,8 @@ class PoissonSolver:
         Jc = J.detach().cpu()
         W = self._cached("corners", self.corner_weights, Jc.dtype, Jc.device)      # (m, 3, 3)
         F = self._cached("faces", self.faces.ravel(), torch.int64, Jc.device)      # (3m,)
-        per_corner = torch.einsum("bfij,fcj->fcbi", Jc, W).reshape(-1, 3 * B)     # (3m, 3B)
+        Jt = Jc.permute(1, 3, 0, 2).reshape(-1, 3, 3 * B)                         # (m, j, B i)
+        per_corner = torch.bmm(W, Jt).view(-1, 3 * B)                             # (3m, 3B)
         rhs = Jc.new_zeros(n, 3 * B).index_add_(0, F, per_corner)                 # (n, 3B)
         x = self._centre_columns(torch.from_numpy(self.solve_columns(rhs.numpy())), B)
         return x.view(n, B, 3).permute(1, 0, 2).contiguous().to(device=J.device)  # (B, n, 3)
