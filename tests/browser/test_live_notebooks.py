@@ -104,7 +104,7 @@ class Lab:
         self.base = f"http://127.0.0.1:{self.port}"
         (root / "notebooks").mkdir()
         for name in NOTEBOOKS:
-            shutil.copy(REPO / "notebooks" / name, root / "notebooks" / name)
+            _copy_without_outputs(REPO / "notebooks" / name, root / "notebooks" / name)
         (root / "benchmarks").symlink_to(REPO / "benchmarks")  # what notebooks read
         settings = root / "user-settings" / "@jupyterlab"
         (settings / "notebook-extension").mkdir(parents=True)
@@ -222,6 +222,16 @@ def _steady_view(view, timeout: float = 60.0) -> tuple[bytes, np.ndarray]:
         last = img
         time.sleep(0.5)
     raise AssertionError(f"the 3D view did not settle on a picture in {timeout:.0f} s")
+
+
+def _copy_without_outputs(src: Path, dst: Path) -> None:
+    """The notebook with its stored outputs cleared, so that what the test reads back after
+    Run All and a save is the browser's run, not the outputs stored in the repository."""
+    nb = json.loads(src.read_text())
+    for cell in nb["cells"]:
+        if cell["cell_type"] == "code":
+            cell["outputs"], cell["execution_count"] = [], None
+    dst.write_text(json.dumps(nb, indent=1))
 
 
 def _saved_errors(path: Path) -> tuple[list[str], list[int]]:
