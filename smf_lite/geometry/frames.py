@@ -84,6 +84,10 @@ def nearest_rotation(M: torch.Tensor, iterations: int = 4, tol: float = 1e-5) ->
     Y = (M / (M.square().sum((-2, -1), keepdim=True) / 3.0).sqrt().clamp_min(1e-30)
          ).transpose(-1, -2).contiguous()
     eye = torch.eye(3, dtype=M.dtype, device=M.device)
+
+    def off_orthonormal(Y):  # max |Y Y^T - I| = max |X^T X - I| per matrix
+        return (torch.einsum("...ij,...kj->...ik", Y, Y) - eye).abs().amax((-2, -1))
+
     off = None
     for step in range(iterations):
         a, b, c = Y.unbind(-2)                                             # X's columns
@@ -93,12 +97,12 @@ def nearest_rotation(M: torch.Tensor, iterations: int = 4, tol: float = 1e-5) ->
         Y = 0.5 * (Y + cof / det)
         if step >= 1:  # from the second step on, stop once every matrix is orthonormal to
             # round-off (a further step would change nothing)
-            off = (torch.einsum("...ij,...kj->...ik", Y, Y) - eye).abs().amax((-2, -1))
+            off = off_orthonormal(Y)
             if bool((off <= 16 * torch.finfo(Y.dtype).eps).all()):
                 break
-    X = Y.transpose(-1, -2)
     if off is None:
-        off = (torch.einsum("...ji,...jk->...ik", X, X) - eye).abs().amax((-2, -1))
+        off = off_orthonormal(Y)
+    X = Y.transpose(-1, -2)
     bad = ~(off <= tol)
     if bool(bad.any()):
         U, _, Vh = torch.linalg.svd(M[bad])

@@ -378,7 +378,8 @@ class PoissonSolver:
         b = g.detach().cpu().permute(1, 0, 2).reshape(n, 3 * B).clone()  # (n, 3B), ours
         x = torch.from_numpy(self.solve_columns(self._centre_columns(b, B).numpy()))
         W = self._cached("corners", self.corner_weights, x.dtype, x.device)        # (m, 3, 3)
-        at_corners = x.view(n, B, 3)[torch.from_numpy(self.faces)]                 # (m, 3, B, 3)
+        F = self._cached("faces", self.faces.ravel(), torch.int64, x.device)       # (3m,)
+        at_corners = x.view(n, B, 3)[F.view(-1, 3)]                                # (m, 3, B, 3)
         return torch.einsum("fcbi,fcj->bfij", at_corners, W).to(device=g.device)
 
 
