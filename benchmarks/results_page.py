@@ -130,6 +130,11 @@ def folder_section(folder: Path) -> str:
         parts.append(readme.read_text(encoding="utf-8").strip())
     for md in mds:
         parts.append(f"`{md.relative_to(RESULTS)}`:\n\n" + md.read_text(encoding="utf-8").strip())
+    rows = folder / "rows.json"  # how each row of the folder's tables was trained
+    if rows.is_file():
+        recipes = json.loads(rows.read_text(encoding="utf-8"))
+        parts.append(f"`{rows.relative_to(RESULTS)}`, each row's recipe:\n\n| row | recipe |\n|---|---|\n"
+                     + "\n".join(f"| {k} | {v} |" for k, v in recipes.items()))
     if not parts:
         for js in sorted(folder.rglob("*.json")):
             parts.append(f"`{js.relative_to(RESULTS)}`:\n\n" + json_section(js))

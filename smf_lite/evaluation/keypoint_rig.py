@@ -85,8 +85,8 @@ TWIST_REFERENCES = {
 }
 """Twist reference per bone, keyed by the bone's child keypoint: the vector
 ``keypoint[b] - keypoint[a]`` fixes the rotation about the bone axis. Chosen on the
-``small`` training split (dropping any one of them raises its L2-V; the thighs' foot
-reference, dropped, lowered it from 0.92 to 0.84 cm)."""
+``small`` training split: dropping any one of them raises its L2-V (the thighs have no
+reference, since a foot reference there raises it)."""
 
 
 @dataclass

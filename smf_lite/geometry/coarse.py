@@ -15,9 +15,7 @@ fine one; :func:`coarse_mesh` builds that coarse mesh for any triangle mesh:
   opposite edge, quality ~1e-7) whose float32 Cholesky factor fails: a component whose
   QSlim result has a face below :data:`MIN_QUALITY` is decimated instead by
   shortest-edge collapse (``igl.decimate``: near-uniform triangles, but fine details go
-  first, so the coarse body loses about 8% of the area of Anny's and is worse for f_D:
-  0.5-1 cm more L2-V than QSlim on two of the ``tiny`` unseen-shape sequences, first 20
-  frames);
+  first, so the coarse body loses area and f_D does worse on it than on QSlim's);
 * the coarse mesh is then translated so that its area-weighted centroid is the fine
   mesh's: SMF places that point (the model's ``anchor + offset``), and the fine mesh
   follows its coarse parents, so the fine mesh's own centroid lands there;
@@ -46,7 +44,7 @@ LEARNING_FACES = 2500
 shipped checkpoints were trained mostly on the 2,454-face one (which is also
 ``smf_lite/assets/sample_body.obj``): 2,500 puts a user's character at the densest
 resolution f_D has seen, where its per-face features (WKS, eigenvectors) look most like
-the training meshes'. f_D costs about 4 ms per frame there on one core."""
+the training meshes'; ``benchmarks/large_mesh.py`` measures what a frame costs there."""
 
 MIN_COMPONENT_FACES = 16
 """A connected component keeps at least this many faces (or all of its own, if fewer)."""

@@ -95,10 +95,8 @@ class PoissonSolver:
         solved); "scipy" factorises once with SuperLU and solves every dtype in float64.
     block_columns : int or None, default 24
         The 3B right-hand-side columns are passed to cholespy in blocks of this many
-        columns (None: all at once). On the 2-core CPU used to build this package the
-        back-substitution costs about 0.6 ms per frame in blocks of 12 to 24 columns and
-        0.8 ms per frame with all 96 columns of 32 frames at once (cache effects);
-        ``benchmarks/poisson.py`` measures both.
+        columns (None: all at once); blocks of a few dozen columns stay in cache, and
+        ``benchmarks/poisson.py`` measures the block sizes against all at once.
     pins : (n_components,) int array, optional
         One vertex to pin in every connected component (default: the first vertex of
         each). Which vertex does not change the result, since every component is centred

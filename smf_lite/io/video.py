@@ -176,8 +176,8 @@ def resample(keypoints, fps: float, target_fps: float = MODEL_FPS) -> np.ndarray
 def frame_size_warning(frames, image_scale: bool = True) -> str | None:
     """A line saying how the frames differ from the camera the 2D models learned, or None.
 
-    ``image_scale``: the checkpoint's ``KineticCodeConfig.image_scale``. With it (today's
-    checkpoints) each sequence's keypoints are read in units of the body's size in the
+    ``image_scale``: the checkpoint's ``KineticCodeConfig.image_scale``. With it (the
+    shipped 2D checkpoint) each sequence's keypoints are read in units of the body's size in the
     image, so the frame size does not matter and nothing is said; without it the model
     read pixels of a 512 x 512 camera."""
     H, W = np.shape(frames)[1:3]
