@@ -126,7 +126,8 @@ def main(argv=None) -> int:
     if args.checkpoint:
         model = SMF.load(args.checkpoint)
     else:
-        model = SMF(ablation_config("smf_3d", SMFConfig(n_keypoints=seq.keypoints.shape[1])))
+        model = SMF(ablation_config("smf_3d", SMFConfig(n_keypoints=seq.keypoints.shape[1],
+                                                        keypoint_names=list(dataset.keypoint_names))))
         model.kinetic.fit_scale([seq.keypoints])
     model.eval()
     T = args.frames
@@ -140,10 +141,10 @@ def main(argv=None) -> int:
               "prepare_seconds": {}}
 
     t0 = time.perf_counter()
-    ctx = model.prepare(V, F)
+    ctx = model.prepare(V, F, seq.rest_keypoints)
     report["prepare_seconds"]["learning mesh"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ctx_full = model.prepare(Vf, Ff)
+    ctx_full = model.prepare(Vf, Ff, seq.rest_keypoints)
     report["prepare_seconds"]["full mesh"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     fine = FineMesh.prepare(Vf, Ff, parent, ctx.vertices.numpy(), ctx.faces.numpy())

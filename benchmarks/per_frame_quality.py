@@ -60,7 +60,8 @@ def _dataset(data):
 def _l2v(model, seqs) -> float:
     errs = []
     for s in seqs:
-        X = model.animate(s.rest_vertices, s.faces, np.asarray(s.keypoints, np.float32))
+        X = model.animate(s.rest_vertices, s.faces, np.asarray(s.keypoints, np.float32),
+                          rest_keypoints=s.rest_keypoints)
         errs.append(metrics.l2_v(X, s.vertices, scale=100))
     return float(np.mean(errs))
 
@@ -166,7 +167,7 @@ def _robustness(model, seqs, seed=0) -> dict:
         errs, vols = [], []
         for s in seqs:
             kp, gt = change(np.asarray(s.keypoints, np.float32), np.asarray(s.vertices), rng)
-            X = model.animate(s.rest_vertices, s.faces, kp)
+            X = model.animate(s.rest_vertices, s.faces, kp, rest_keypoints=s.rest_keypoints)
             errs.append(metrics.l2_v(X, gt, scale=100))
             vols.append(float(quality.volume_ratios(X, gt, s.faces).min()))
         out[name] = {"L2-V": float(np.mean(errs)), "Vol worst": float(np.min(vols))}
@@ -290,11 +291,46 @@ def overfit(data="tiny", sequence="mocap_walk", preset: TrainingPreset = OVERFIT
     model = SMF(SMFConfig(n_keypoints=len(names), keypoint_names=names))
     t0 = time.perf_counter()
     train_smf(model, [seq], preset, progress=False, seed=seed)
-    X = model.animate(seq.rest_vertices, seq.faces, np.asarray(seq.keypoints, np.float32))
+    X = model.animate(seq.rest_vertices, seq.faces, np.asarray(seq.keypoints, np.float32),
+                      rest_keypoints=seq.rest_keypoints)
     return {"sequence": str(seq.id), "frames": int(seq.n_frames),
             "L2-V": metrics.l2_v(X, seq.vertices, scale=100),
             **error_split(X, seq.vertices),
             "seconds": time.perf_counter() - t0}
+
+
+RANKED = ("L2-V", "L2-J", "L2-N", "Shape", "Bone-len", "Foot slide", "Vol worst")
+
+
+def run_rank(args):
+    """SMF (one checkpoint per seed) against the keypoint rig on the held-out splits:
+    paired differences over seeds and sequences with bootstrap intervals."""
+    from data_tools.dataset import load_dataset
+    from smf_lite.evaluation import evaluate_methods
+    from smf_lite.evaluation.ranking import comparison_table, paired_difference
+    from smf_lite.geometry.keypoint_rig import KeypointRig
+
+    torch.set_num_threads(args.threads)
+    dataset = load_dataset(args.data)
+    rig = KeypointRig(list(dataset.keypoint_names))
+    out = {"checkpoints": args.checkpoint, "splits": {}}
+    tables = []
+    for split in ("unseen_motion", "unseen_shape"):
+        seqs = list(dataset.split(split))
+        by_seed = {i: evaluate_methods({"smf": SMF.load(c), "keypoint_rig": rig}, seqs,
+                                       progress=False)
+                   for i, c in enumerate(args.checkpoint)}
+        found = [paired_difference(by_seed, "smf", "keypoint_rig", k) for k in RANKED]
+        out["splits"][split] = found
+        tables.append(f"**{split}** ({len(seqs)} sequences, {len(args.checkpoint)} seeds)\n\n"
+                      + comparison_table(found))
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    atomic_write_text(Path(args.out) / "ranking.json", json.dumps(out, indent=1))
+    text = "\n\n".join(tables) + ("\n\nA - B: mean paired difference (same seed, same "
+                                    "sequence); 95% bootstrap over seeds and sequences. Volume "
+                                    "ratios: higher is better.\n")
+    atomic_write_text(Path(args.out) / "ranking.md", text)
+    print(text)
 
 
 def main(argv=None):
@@ -312,6 +348,11 @@ def main(argv=None):
     e.add_argument("--data", default="small")
     e.add_argument("--out", default="benchmarks/results/per_frame_small")
     e.add_argument("--threads", type=int, default=1)
+    r = sub.add_parser("rank", help="paired differences against the keypoint rig")
+    r.add_argument("--checkpoint", nargs="+", required=True)
+    r.add_argument("--data", default="small")
+    r.add_argument("--out", default="benchmarks/results/per_frame_small")
+    r.add_argument("--threads", type=int, default=1)
     o = sub.add_parser("overfit")
     o.add_argument("--data", default="tiny")
     o.add_argument("--out", default=None, help="also write <out>/overfit.json")
@@ -321,6 +362,8 @@ def main(argv=None):
         run_train(args)
     elif args.cmd == "evaluate":
         run_evaluate(args)
+    elif args.cmd == "rank":
+        run_rank(args)
     else:
         torch.set_num_threads(args.threads)
         result = overfit(args.data)

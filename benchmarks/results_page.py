@@ -33,6 +33,8 @@ SECTIONS = (
      "python benchmarks/ablation_table.py --out benchmarks/results/ablations_small"),
     ("The temporal correction, three seeds", "correction_seeds_small",
      "python benchmarks/correction_seeds.py"),
+    ("Where the per-frame error is: regions and bone swing", "where_errors_small",
+     "python benchmarks/where_errors_are.py --checkpoint NAME=CKPT ... --preset small"),
     ("What a correction could take off (the dynamic part's ceiling)",
      "dynamic_ceiling_small", "python benchmarks/dynamic_ceiling.py"),
     ("Kinetic codes and per-frame deformation", "kinetic_and_deformation_small.json",

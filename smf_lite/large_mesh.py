@@ -24,7 +24,7 @@ __all__ = ["LEARNING_FACES", "prepare_large"]
 
 
 def prepare_large(model, vertices, faces, *, n_faces: int = LEARNING_FACES,
-                  every_face: bool = False):
+                  every_face: bool = False, rest_keypoints=None):
     """Prepare ``model`` (an :class:`smf_lite.models.SMF`) for a mesh of any size.
 
     Parameters
@@ -36,6 +36,9 @@ def prepare_large(model, vertices, faces, *, n_faces: int = LEARNING_FACES,
         Face budget of the coarse mesh f_D runs on.
     every_face : bool
         Run f_D on every face of the mesh instead (slow on large meshes; the reference).
+    rest_keypoints : (K, 3) array, optional
+        The keypoints located on the character, for a model on the keypoint rig
+        (``model.needs_rest_keypoints``); the coarse mesh shares them.
 
     Returns
     -------
@@ -67,10 +70,10 @@ def prepare_large(model, vertices, faces, *, n_faces: int = LEARNING_FACES,
     info["seconds_coarse"] = time.perf_counter() - t0
     t1 = time.perf_counter()
     if coarse is None:
-        context, fine = model.prepare(V, F), None
+        context, fine = model.prepare(V, F, rest_keypoints), None
         info["seconds_context"] = time.perf_counter() - t1
     else:
-        context = model.prepare(coarse.vertices, coarse.faces)
+        context = model.prepare(coarse.vertices, coarse.faces, rest_keypoints)
         info["seconds_context"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         fine = FineMesh.prepare(vertices, faces, coarse.face_parent, coarse.vertices,

@@ -194,3 +194,31 @@ def test_a_large_mesh_is_animated_coarse_to_fine_in_its_own_vertex_order(tmp_pat
     # the file's order: vertex i of the output moves like the rest vertex i of the file
     rest_gap = np.linalg.norm(outs["coarse"][0] - shuffled.vertices, axis=-1)
     assert np.median(rest_gap) < 0.1
+
+
+
+def test_a_model_on_the_rig_places_rest_keypoints_on_a_character_without_annotation(tmp_path,
+                                                                                    capsys):
+    """A model on the keypoint rig binds it to the character: without --annotation the rest
+    keypoints are placed from the sample body's, and a line says so; on the sample body
+    itself its own annotation is used, silently."""
+    import shutil
+
+    from smf_lite.io.checkpoint import ASSETS, shipped_checkpoint
+
+    names = SMF.load(shipped_checkpoint("smf_small")).config.keypoint_names
+    torch.manual_seed(0)
+    model = SMF(SMFConfig(n_keypoints=23, keypoint_names=names, correction=None,
+                          deformation=DeformationConfig(n_wks=8, n_eigen=24, rig_prior=True)))
+    model.kinetic.fit_scale([np.load(ASSETS / "sample_walk.npy")])
+    ckpt = model.save(tmp_path / "rig.pt")
+    mine = tmp_path / "me.obj"
+    shutil.copy(ASSETS / "sample_body.obj", mine)
+    walk = str(ASSETS / "sample_walk.npy")
+    for mesh, told in ((mine, True), (ASSETS / "sample_body.obj", False)):
+        out = tmp_path / f"{mesh.stem}.npz"
+        assert main(["animate", "--checkpoint", str(ckpt), "--mesh", str(mesh), "--keypoints",
+                     walk, "--out", str(out), "--no-preview"]) == 0
+        err = capsys.readouterr().err
+        assert ("placed the rig's rest keypoints" in err) == told, err
+        assert np.load(out)["vertices"].shape == (90, 1229, 3)

@@ -1,4 +1,6 @@
 """The generic Trainer: loss falls, callbacks, history, checkpoints, resume after Ctrl-C."""
+import math
+
 import pytest
 import torch
 
@@ -48,6 +50,17 @@ def test_loss_falls_and_history_and_callbacks():
     matplotlib.use("Agg")
     ax = plot_history(history, keys=("loss", "half"))
     assert len(ax.lines) == 2
+
+
+def test_warmup_raises_the_learning_rate_linearly_then_decays():
+    trainer = Trainer(TrainerConfig(max_steps=10, lr=0.4, warmup_steps=4, progress=False),
+                      _fresh(), _step, _problem())
+    lrs = [h["lr"] for h in trainer.fit()]
+    cosine = [1e-5 + 0.5 * (0.4 - 1e-5) * (1 + math.cos(math.pi * k / 9)) for k in range(10)]
+    assert lrs == pytest.approx([min(1, (k + 1) / 4) * c for k, c in enumerate(cosine)])
+    assert lrs[0] == pytest.approx(0.1) and lrs[-1] == pytest.approx(1e-5)
+    with pytest.raises(ValueError, match="warmup_steps"):
+        TrainerConfig(warmup_steps=-1)
 
 
 def test_resume_after_interruption_matches_an_uninterrupted_run(tmp_path):

@@ -166,16 +166,29 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
     return out, png
 
 
+def _rest_keypoints_from_sample(mesh, names):
+    """(K, 3) keypoints placed on the character from the sample body's annotation."""
+    from smf_lite.io.keypoints import load_annotation
+    from smf_lite.io.meshes import load_mesh
+    from smf_lite.viz.picker import KeypointPicker
+
+    sample = load_mesh(SAMPLE_MESH)
+    picker = KeypointPicker(mesh.vertices, mesh.faces, names)
+    picker.place_automatically(sample.vertices, load_annotation(SAMPLE_ANNOTATION, sample, names))
+    return picker.keypoints()
+
+
 def _read_motion(args, model, mesh):
     """(T, K, D) keypoints in metres and z up (3D) fitted to the character if asked, the
-    mesh (its units possibly settled by the skeleton), and a title for the preview."""
+    mesh (its units possibly settled by the skeleton), a title for the preview and, for a
+    model on the keypoint rig, the (K, 3) keypoints on the character's rest mesh (else
+    None): the annotation when one is given, else placed from the sample body's."""
     from smf_lite.io.keypoints import (
         fit_motion_to_rest,
         load_annotation,
         load_keypoints,
         match_mesh_and_motion,
     )
-    from smf_lite.io.meshes import load_mesh
 
     names = list(model.config.keypoint_names or [])
     if args.video is not None:
@@ -189,7 +202,7 @@ def _read_motion(args, model, mesh):
         kp = video_keypoints(frames, names, fps=video_fps)
         print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
               f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe)")
-        return kp, mesh, Path(args.video).name
+        return kp, mesh, Path(args.video).name, None
     read = {}
     kp, warnings = load_keypoints(args.keypoints, names=names or None,
                                   dim=model.config.keypoint_dim, units=args.keypoint_units,
@@ -201,13 +214,8 @@ def _read_motion(args, model, mesh):
             raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")
         notes = []
         if args.annotation == "auto":
-            from smf_lite.viz.picker import KeypointPicker
-
-            sample = load_mesh(SAMPLE_MESH)
-            picker = KeypointPicker(mesh.vertices, mesh.faces, names)
-            picker.place_automatically(sample.vertices,
-                                       load_annotation(SAMPLE_ANNOTATION, sample, names))
-            rest, source = picker.keypoints(), "keypoints placed from the sample body's"
+            rest = _rest_keypoints_from_sample(mesh, names)
+            source = "keypoints placed from the sample body's"
         else:
             rest = load_annotation(args.annotation, mesh, names, warnings=notes)
             source = Path(args.annotation).name
@@ -215,12 +223,20 @@ def _read_motion(args, model, mesh):
         kp, fit = fit_motion_to_rest(kp, rest)
         print(f"fitted the motion to {source}: scale {fit['scale']:.3f}, "
               f"turned {fit['yaw_degrees']:.1f} deg about z")
-    elif model.config.keypoint_dim == 3:
+        return kp, mesh, Path(args.keypoints).name, rest if model.needs_rest_keypoints else None
+    rest = None
+    if model.config.keypoint_dim == 3:
         mesh, kp, notes = match_mesh_and_motion(
             mesh, kp, names or None,
             keypoint_units=read["units"] if read.get("units_detected") else None)
         warn(notes)
-    return kp, mesh, Path(args.keypoints).name
+        if model.needs_rest_keypoints and Path(args.mesh).resolve() == SAMPLE_MESH.resolve():
+            rest = load_annotation(SAMPLE_ANNOTATION, mesh, names)  # the sample's own
+        elif model.needs_rest_keypoints:
+            rest = _rest_keypoints_from_sample(mesh, names)
+            print("placed the rig's rest keypoints on the character from the sample body's "
+                  "(give your own with --annotation KP.json)", file=sys.stderr)
+    return kp, mesh, Path(args.keypoints).name, rest
 
 
 def _component_warning(mesh, area_fraction: float, path) -> str | None:
@@ -273,7 +289,7 @@ def run_animate(args):
         raise InputError(f"--mesh {args.mesh}: {len(mesh.vertices)} vertices; this checkpoint's "
                          f"shape features need at least {need} (subdivide the mesh, e.g. "
                          "trimesh `subdivide()`)")
-    kp, mesh, motion_name = _read_motion(args, model, mesh)
+    kp, mesh, motion_name, rest_keypoints = _read_motion(args, model, mesh)
     area = args.accessory_area if args.accessories == "bind" else 0.0
     binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
     if binding.parts:
@@ -283,7 +299,8 @@ def run_animate(args):
     Vb, Fb = mesh.vertices[binding.body], body_mesh(binding, mesh.faces)
     t0 = time.perf_counter()
     try:  # the one-time mesh preparation: validation, Laplacian eigenpairs, Poisson factor
-        context, fine, info = prepare_large(model, Vb, Fb, every_face=args.every_face)
+        context, fine, info = prepare_large(model, Vb, Fb, every_face=args.every_face,
+                                            rest_keypoints=rest_keypoints)
     except (RuntimeError, ValueError, np.linalg.LinAlgError) as exc:
         raise InputError(f"--mesh {args.mesh}: SMF could not prepare this mesh "
                          f"({one_line(exc)}); a closed, evenly triangulated surface is "

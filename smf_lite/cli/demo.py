@@ -56,7 +56,7 @@ def run_demo(args) -> dict:
     seq = _pick_demo_sequence(dataset, args.sequence)
     kp = seq.keypoints if model.config.keypoint_dim == 3 else seq.keypoints_2d
     t0 = time.perf_counter()
-    X = model.animate(seq.rest_vertices, seq.faces, kp)
+    X = model.animate(seq.rest_vertices, seq.faces, kp, rest_keypoints=seq.rest_keypoints)
     seconds = time.perf_counter() - t0
     m = sequence_metrics(X, seq.vertices, seq.faces, seq.rest_vertices)
     out = Path(args.out)

@@ -31,6 +31,10 @@ def add_train_arguments(p):
                    help="with --keypoint-dim 2: stages 1-2 see each clip from N sides, the "
                         "motion turned in 360/N degree steps (default: the preset's, 4; "
                         "1: only from the dataset's camera)")
+    p.add_argument("--rig", action="store_true",
+                   help="3D: f_D starts from the keypoint rig (DeformationConfig(rig_prior=True)) "
+                        "and learns what the rig gets wrong; animating then needs the rest "
+                        "keypoints (--annotation, or placed from the sample body's)")
     p.add_argument("--no-kinetic-codes", action="store_true",
                    help="NJF-style baseline: f_D reads raw keypoint displacements")
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
@@ -95,6 +99,7 @@ def run_train(args) -> Path:
     from smf_lite.evaluation.ablations import method_name
     from smf_lite.io.meshes import InputError
     from smf_lite.models import SMF, SMFConfig
+    from smf_lite.models.config import DeformationConfig
     from smf_lite.training.recipes import TRAINING_PRESETS, train_correction, train_smf
 
     torch.set_num_threads(max(1, args.threads))
@@ -162,7 +167,8 @@ def run_train(args) -> Path:
         result = {"kinetic": None, "deformation": None, **third}
     else:
         config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
-                           keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes)
+                           keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes,
+                           deformation=DeformationConfig(rig_prior=args.rig))
         torch.manual_seed(args.seed)
         model = SMF(config)
         result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,

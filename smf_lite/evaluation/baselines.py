@@ -4,10 +4,10 @@ These are the methods a practitioner would reach for instead of SMF, listed besi
 learned checkpoints in the evaluation tables (:func:`smf_lite.evaluation.evaluate_methods`
 accepts them as methods). Both are pure numpy and per frame.
 
-**The keypoint rig** (:class:`~smf_lite.evaluation.keypoint_rig.KeypointRig`,
+**The keypoint rig** (:class:`~smf_lite.geometry.keypoint_rig.KeypointRig`,
 ``keypoint_rig``): linear blend skinning driven by keypoints, with its bones' weights from
 distances on the rest mesh; it needs the keypoints located on that mesh
-(:mod:`smf_lite.evaluation.keypoint_rig`).
+(:mod:`smf_lite.geometry.keypoint_rig`).
 
 **Standing still** (:class:`StandingStill`, ``standing_still``): the rest mesh translated
 with the keypoint centroid. The floor every method must beat.
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from smf_lite.evaluation.keypoint_rig import (
+from smf_lite.geometry.keypoint_rig import (
     TWIST_REFERENCES,
     KeypointRig,
     KeypointRigConfig,

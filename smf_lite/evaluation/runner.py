@@ -259,9 +259,13 @@ def _animate(model, sequence, keypoints, contexts: dict, static: bool = False):
 def _context(model, sequence, contexts: dict):
     """The model's context of the sequence's rest mesh, prepared once per mesh and config."""
     cfg = getattr(model.config, "deformation", None)
-    key = (_mesh_key(sequence.rest_vertices, sequence.faces), repr(cfg))
+    rest_keypoints = None
+    if getattr(model, "needs_rest_keypoints", False):  # a model on the keypoint rig
+        rest_keypoints = getattr(sequence, "rest_keypoints", None)
+    key = (_mesh_key(sequence.rest_vertices, sequence.faces), repr(cfg),
+           None if rest_keypoints is None else np.asarray(rest_keypoints).tobytes())
     if key not in contexts:
-        contexts[key] = model.prepare(sequence.rest_vertices, sequence.faces)
+        contexts[key] = model.prepare(sequence.rest_vertices, sequence.faces, rest_keypoints)
     return contexts[key]
 
 

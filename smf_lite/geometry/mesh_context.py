@@ -26,7 +26,9 @@ class MeshContext:
     ``J0`` (m, 3, 3), rest Jacobians (tangent projectors); ``vertex_weights`` (n,), lumped area
     per vertex summing to 1 (for a triangulation-independent centroid); ``rest_offsets`` (n, 3),
     each vertex's component mean minus the whole mesh's weighted centroid at rest, which keeps
-    separate components (eyes, ...) placed relative to each other after the solve."""
+    separate components (eyes, ...) placed relative to each other after the solve; ``rig``,
+    the keypoint rig's binding to this mesh when the model starts f_D from it (set by
+    :meth:`smf_lite.models.SMF.prepare`), else None."""
 
     def __init__(self, vertices, faces, n_wks: int = 16, n_eigen: int = 64):
         self.solver = PoissonSolver(vertices, faces)  # validates the mesh, the one check
@@ -44,6 +46,7 @@ class MeshContext:
         comp_mean = self.solver.component_means(rest)[..., self.solver.label_tensor(rest), :]
         self.rest_offsets = comp_mean - area_weighted_centroid(rest, self.vertex_weights)
         self.n_components = self.solver.n_components
+        self.rig = None  # a RigBinding when the model starts f_D from the keypoint rig
 
     def __repr__(self):
         return (f"MeshContext(n={self.n_vertices}, m={self.n_faces}, "

@@ -144,12 +144,15 @@ def current_config(d: dict) -> dict:
     """A checkpoint's config dict in :class:`~smf_lite.models.SMFConfig`'s fields:
     ``use_correction`` (a switch beside the correction's config) becomes ``correction``
     (its config, the defaults if none, or None); a missing ``kinetic.image_scale`` is
-    False: the model read pixels. Idempotent."""
+    False: the model read pixels; a missing ``deformation.rig_prior`` is False: f_D
+    turned its faces by their bone's swing, without the rig. Idempotent."""
     d = dict(d)
     if "use_correction" in d:
         d["correction"] = (d.get("correction") or {}) if d.pop("use_correction") else None
     if isinstance(d.get("kinetic"), dict):
         d["kinetic"] = {"image_scale": False, **d["kinetic"]}
+    if isinstance(d.get("deformation"), dict):
+        d["deformation"] = {"rig_prior": False, **d["deformation"]}
     return d
 
 

@@ -104,12 +104,18 @@ class DeformationConfig:
     keypoint_swing: bool | None = None  # faces turned by their bone; None: 3D with >= 2 heads
     offset_reads_centroid_motion: bool | None = None  # offsets read c_k - c_0; None: 2D only
     jacobian_form: str = "rotation_stretch"  # J = Q (I + S) J0; "residual": (J0 + R) J0
+    rig_prior: bool = False           # J = J_rig Q (I + S) J0 on a keypoint rig (3D, named keypoints)
+    joint_inputs: bool = True         # with the rig: faces also read their keypoints' joint rotations
+    keypoint_positions: bool = True   # faces read their keypoints' canonical positions
 
     def __post_init__(self):
         _ints(self, "pointnet_width", "pointnet_out", "hidden", "offset_hidden", "n_eigen")
         _bools(self)
         _ints(self, "n_layers", minimum=2)
         _ints(self, "n_wks", "keypoint_heads", "centroid_frequencies", minimum=0)
+        if not self.keypoint_positions and not (self.rig_prior and self.joint_inputs):
+            _fail(self, "keypoint_positions=False leaves the faces the rig's joint rotations only: "
+                        "it needs rig_prior=True and joint_inputs=True")
         if not self.global_frame_input and self.keypoint_heads < 1:
             _fail(self, "with global_frame_input=False the Jacobians need keypoint_heads >= 1 "
                         "(else they would read no motion)")
@@ -119,17 +125,21 @@ class DeformationConfig:
             _fail(self, f"keypoint_swing=True needs keypoint_heads >= 2, got "
                         f"keypoint_heads={self.keypoint_heads}")
         _one_of(self, "jacobian_form", JACOBIAN_FORMS)
+        if self.rig_prior and self.keypoint_swing:
+            _fail(self, "rig_prior=True and keypoint_swing=True both turn every face; the rig's "
+                        "rotations replace the swing, so set keypoint_swing to None or False")
 
     def resolved(self, keypoint_dim: int) -> DeformationConfig:
         """This config with its automatic switches (None) decided for D = ``keypoint_dim``:
         the offsets read the centroid motion for 2D keypoints only, faces turn by their
-        bone's swing for 3D keypoints with two heads or more. The model resolves when it is
-        built; the config keeps None, so a copy with another D decides anew."""
+        bone's swing for 3D keypoints with two heads or more, unless f_D starts from the
+        keypoint rig (``rig_prior``). The model resolves when it is built; the config keeps
+        None, so a copy with another D decides anew."""
         reads, swing = self.offset_reads_centroid_motion, self.keypoint_swing
         return dataclasses.replace(
             self, offset_reads_centroid_motion=keypoint_dim == 2 if reads is None else reads,
-            keypoint_swing=(keypoint_dim == 3 and self.keypoint_heads >= 2) if swing is None
-            else swing)
+            keypoint_swing=(keypoint_dim == 3 and self.keypoint_heads >= 2
+                            and not self.rig_prior) if swing is None else swing)
 
     @property
     def feature_dim(self) -> int:
@@ -241,7 +251,7 @@ class SMFConfig:
                                          max_context=None, image_scale=False),
             "deformation": DeformationConfig(use_first_frame=False, centroid_frequencies=0,
                                              keypoint_heads=0, global_frame_input=True,
-                                             jacobian_form="residual"),
+                                             jacobian_form="residual", rig_prior=False),
             "correction": CorrectionConfig(carry_state=False, leak=0.0, drive=False,
                                            face_features=False, output="jacobian",
                                            balance=False, spring=False),

@@ -14,9 +14,11 @@ An offset head places the mesh (:class:`smf_lite.models.SMF` explains the placem
 
 Beyond the paper (switches of :class:`DeformationConfig`, explained in docs/model.md):
 each face reads its own attention-weighted means of the frame's keypoints
-(``keypoint_heads``) and turns with the swing of its "bone" (``keypoint_swing``); the
-output is a rotation times a stretch (``jacobian_form``); the centroid's Fourier features
-and the first frame's keypoints are inputs too.
+(``keypoint_heads``); the output is a rotation times a stretch (``jacobian_form``),
+applied on top of the keypoint rig's Jacobian of the face (``rig_prior``, in
+:class:`smf_lite.models.SMF`) or turned with the swing of the face's own "bone"
+(``keypoint_swing``); the centroid's Fourier features and the first frame's keypoints are
+inputs too.
 
 Shapes: T frames, m faces, n vertices, K keypoints, D values each, H hidden width.
 """
@@ -114,6 +116,9 @@ class DeformationNet(nn.Module):
         if config.keypoint_swing and keypoint_dim != 3:
             raise ValueError("DeformationConfig.keypoint_swing=True needs 3D keypoints, got "
                              f"keypoint_dim={keypoint_dim}")
+        if config.rig_prior and keypoint_dim != 3:
+            raise ValueError("DeformationConfig.rig_prior=True needs 3D keypoints, got "
+                             f"keypoint_dim={keypoint_dim}")
         self.config = c = config.resolved(keypoint_dim)
         self.n_keypoints, self.keypoint_dim = K, D = n_keypoints, keypoint_dim
         self.code_size = K * D
@@ -136,6 +141,10 @@ class DeformationNet(nn.Module):
                 nn.init.zeros_(self.attend.weight)
                 nn.init.zeros_(self.attend.bias)
             self.local_layer = nn.Linear(c.keypoint_heads * D, c.hidden, bias=False)
+        # on the rig: the same attention also reads each keypoint's joint rotation (6 numbers)
+        self.reads_joints = bool(c.rig_prior and c.joint_inputs and c.keypoint_heads)
+        if self.reads_joints:
+            self.joint_layer = nn.Linear(c.keypoint_heads * 6, c.hidden, bias=False)
         self.trunk = nn.Sequential(*layers)
         self.head = nn.Linear(c.hidden, JACOBIAN_FORMS[c.jacobian_form])
         nn.init.zeros_(self.head.weight)
@@ -166,14 +175,16 @@ class DeformationNet(nn.Module):
         return self.face_layer(a), g, A                              # (m, H), (P,), ...
 
     def forward(self, ctx: MeshContext, frame_inputs: torch.Tensor, centroid_motion: torch.Tensor,
-                face_term=None, reference=None):
+                face_term=None, reference=None, joints=None):
         """Posed Jacobians J (T, m, 3, 3) (:func:`jacobians_from_output`) and global offsets
         o_k (T, 3) of T frames on mesh ``ctx``. ``frame_inputs`` (T, frame_dim): per-frame codes
         (and first-frame context) from :meth:`SMF.motion_inputs`; ``centroid_motion`` (T, D):
         c_k - c_0, the keypoint centroid's motion (scaled), read by the offset head only with
         ``offset_reads_centroid_motion``; ``face_term``: :meth:`face_term`'s tuple, to reuse
         across windows; ``reference`` (K, D): the reference layout in the units of the canonical
-        keypoints of ``frame_inputs`` (needed by ``keypoint_swing``)."""
+        keypoints of ``frame_inputs`` (needed by ``keypoint_swing``); ``joints`` (T, K, 6): each
+        keypoint's joint rotation on the rig, its first two columns minus those of the
+        identity (read with ``joint_inputs`` on the rig)."""
         c = self.config
         T = frame_inputs.shape[0]
         a, g, A = face_term if face_term is not None else self.face_term(ctx)  # (m, H), (P,)
@@ -184,7 +195,13 @@ class DeformationNet(nn.Module):
             P = frame_inputs[:, -self.code_size:].unflatten(-1, (self.n_keypoints,
                                                                  self.keypoint_dim))
             near = torch.einsum("mhk,tkd->tmhd", A, P)                        # (T, m, heads, D)
-            pre = pre + self.local_layer(near.flatten(2))                     # (T, m, H)
+            if c.keypoint_positions:
+                pre = pre + self.local_layer(near.flatten(2))                 # (T, m, H)
+            if self.reads_joints:
+                if joints is None:
+                    raise ValueError("joint_inputs on the rig needs the joints (joints=...)")
+                bent = torch.einsum("mhk,tkd->tmhd", A, joints.to(A))          # (T, m, heads, 6)
+                pre = pre + self.joint_layer(bent.flatten(2))
         h = torch.relu(pre)                                                   # (T, m, H)
         out = self.head(self.trunk(h))                                       # (T, m, 9|12)
         J = jacobians_from_output(out, ctx.J0.to(out), self.config.jacobian_form)  # (T,m,3,3)

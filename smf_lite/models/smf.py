@@ -1,7 +1,8 @@
 """The assembled model: keypoints over time + any rest mesh -> the animated mesh.
 
     codes   = E(gamma - gamma_0)            kinetic codes, frozen after stage 1 (Sec. 3.2)
-    J_posed = J_0 + f_D(J_0, codes, C)      per-frame Jacobians (Sec. 3.3, Eq. 8)
+    J_posed = f_D(J_0, codes, C)            per-frame Jacobians (Sec. 3.3, Eq. 8), on the
+                                            keypoint rig's J_rig with ``rig_prior``
     J       = J_posed + J^C                 optional temporal correction (Sec. 3.4)
     X       = Poisson(J), placed in space   (Sec. 3.4, last paragraph)
 
@@ -12,7 +13,8 @@ input turns the output by the same rotation.
 
 Placement: the solve fixes shape only. The components keep their rest placement and the
 mesh's area-weighted centroid goes to ``anchor_k + o_k``: for 3D keypoints the anchor is
-the keypoints' centroid and o_k (f_D's offset head) a small pose-dependent gap; for 2D
+the keypoints' centroid and o_k (f_D's offset head, plus the rig's centroid's gap to the
+keypoints' with ``rig_prior``) a small pose-dependent gap; for 2D
 keypoints the anchor is the rest mesh's centroid and o_k carries the whole translation.
 
 Shapes: T frames, K keypoints (in ``config.keypoint_names`` order), D = 2 or 3, n vertices,
@@ -25,6 +27,7 @@ import torch
 from torch import nn
 
 from smf_lite.geometry.fine import FineMesh, fine_solve
+from smf_lite.geometry.keypoint_rig import KeypointRig
 from smf_lite.geometry.mesh_context import MeshContext, area_weighted_centroid
 
 from .config import SMFConfig
@@ -54,18 +57,40 @@ class SMF(nn.Module):
         K, D = config.n_keypoints, config.keypoint_dim
         self.kinetic = KineticAutoencoder(config.kinetic, K, D)
         self.deformation = DeformationNet(config.deformation, K, D)
+        self.rig = None  # the keypoint rig f_D's Jacobians start from (``rig_prior``)
+        if self.deformation.config.rig_prior:
+            if not config.keypoint_names:
+                raise ValueError("DeformationConfig.rig_prior needs SMFConfig.keypoint_names: "
+                                 "the rig's bones join keypoints by name, got None")
+            self.rig = KeypointRig(config.keypoint_names)
         self.correction = None  # the temporal correction (Sec. 3.4), when configured
         if config.correction is not None:
             self.correction = TemporalCorrection(config.correction,
                                                  face_dim=config.deformation.feature_dim)
 
     # ------------------------------------------------------------------ inputs
-    def prepare(self, rest_vertices, faces) -> MeshContext:
-        """Validate a rest mesh and compute its time-independent context once."""
+    def prepare(self, rest_vertices, faces, rest_keypoints=None) -> MeshContext:
+        """Validate a rest mesh and compute its time-independent context once. A model on
+        the keypoint rig (``self.rig``, ``DeformationConfig.rig_prior``) also needs
+        ``rest_keypoints`` (K, 3), the keypoints located on this rest mesh in
+        ``config.keypoint_names`` order, to bind the rig to it; other models ignore them."""
         if faces is None or (hasattr(faces, "__len__") and len(faces) == 0):
             raise ValueError("faces: the rest mesh has no faces; SMF needs a triangle mesh "
                              "(faces of shape (m, 3), m >= 1)")
-        return prepare_mesh(rest_vertices, faces, self.config.deformation)
+        ctx = prepare_mesh(rest_vertices, faces, self.config.deformation)
+        if self.rig is not None:
+            if rest_keypoints is None:
+                raise ValueError(
+                    "rest_keypoints: this model starts f_D from a keypoint rig "
+                    "(DeformationConfig.rig_prior) and needs the keypoints located on the rest "
+                    f"mesh, ({self.config.n_keypoints}, 3) in config.keypoint_names order; got None")
+            ctx.rig = self.rig.bind(ctx.vertices.double().numpy(), rest_keypoints)
+        return ctx
+
+    @property
+    def needs_rest_keypoints(self) -> bool:
+        """Whether :meth:`prepare` and :meth:`animate` need ``rest_keypoints`` (the rig prior)."""
+        return self.rig is not None
 
     def motion_inputs(self, keypoints) -> MotionInputs:
         """Everything f_D and the correction read of (T, K, D) keypoints (an array or a
@@ -99,6 +124,10 @@ class SMF(nn.Module):
     def posed_jacobians(self, ctx: MeshContext, motion: MotionInputs, face_term=None,
                         chunk: int | None = None):
         """Per-frame posed Jacobians J_k (Eq. 8), turned forward by R_k, and offsets o_k.
+        On the keypoint rig (``rig_prior``) J_k = J_rig,k J_k^canonical instead: the rig's
+        Jacobian of each face (``ctx.rig`` posed by the frame's keypoints, J = G X_rig) after
+        f_D's rotation and stretch, and o_k also carries the rig's centroid's gap to the
+        keypoints' centroid, so a zero f_D output reproduces the rig exactly.
 
         ``face_term``: optional ``self.deformation.face_term(ctx)`` (the time-independent
         first layer, shared by crops of one mesh); ``chunk``: frames per f_D call (default
@@ -112,15 +141,39 @@ class SMF(nn.Module):
         Js, offs = [], []
         for s in range(0, motion.n_frames, chunk):
             part = motion.crop(s, s + chunk)
+            X_rig = joints = None
+            if ctx.rig is not None:
+                X_rig, joints = self.rig_pose(ctx, part.keypoints, part.rotations)
             J, o = self.deformation(ctx, part.frame_inputs, part.centroid_motion,
-                                    face_term=face_term, reference=reference)
+                                    face_term=face_term, reference=reference, joints=joints)
             if part.rotations is not None:
                 R = part.rotations.to(J)
-                J = torch.einsum("tij,tmjk->tmik", R, J)                      # R_k J_k
                 o = torch.einsum("tij,tj->ti", R, o)
+                if ctx.rig is None:
+                    J = torch.einsum("tij,tmjk->tmik", R, J)                  # R_k J_k
+            if ctx.rig is not None:
+                X_rig = X_rig.to(J)                                           # (t, n, 3)
+                J = ctx.solver.jacobians(X_rig).to(J) @ J                     # J_rig J_k
+                gap = area_weighted_centroid(X_rig, ctx.vertex_weights.to(J)) - \
+                    part.keypoints.to(J).mean(dim=1)
+                o = o + gap
             Js.append(J)
             offs.append(o)
         return torch.cat(Js), torch.cat(offs)
+
+    def rig_pose(self, ctx: MeshContext, keypoints: torch.Tensor, rotations=None):
+        """The keypoint rig bound to ``ctx`` posed by (T, K, 3) keypoints: its vertices
+        (T, n, 3) and each keypoint's joint rotation (T, K, 6: the first two columns minus
+        the identity's; the root's relative to the frame's rotation R_k, ``rotations``),
+        float32 on the keypoints' device: inputs of f_D, no gradient flows through them."""
+        kp = keypoints.detach().to("cpu", torch.float64).numpy()
+        R = self.rig.bone_rotations(ctx.rig.rest_keypoints, kp)                  # (T, B, 3, 3)
+        root = None if rotations is None else rotations.detach().to("cpu", torch.float64).numpy()
+        L = self.rig.joint_rotations(R, root)                                    # (T, K, 3, 3)
+        joints = (L[..., :2] - np.eye(3)[:, :2]).transpose(0, 1, 3, 2).reshape(*L.shape[:2], 6)
+        X = self.rig.pose(ctx.rig, kp, rotations=R)
+        return tuple(torch.as_tensor(x, dtype=torch.float32, device=keypoints.device)
+                     for x in (X, joints))
 
     def solve(self, ctx: MeshContext, J: torch.Tensor, motion: MotionInputs,
               offsets: torch.Tensor) -> torch.Tensor:
@@ -214,9 +267,9 @@ class SMF(nn.Module):
 
     # ------------------------------------------------------------------ public API
     @torch.no_grad()
-    def animate(self, rest_vertices, faces, keypoints, *, context: MeshContext | None = None,
-                fine: FineMesh | None = None, correction: bool = True,
-                return_static: bool = False):
+    def animate(self, rest_vertices, faces, keypoints, *, rest_keypoints=None,
+                context: MeshContext | None = None, fine: FineMesh | None = None,
+                correction: bool = True, return_static: bool = False):
         """Animate a rest mesh of any triangulation with a keypoint sequence.
 
         Parameters
@@ -224,6 +277,8 @@ class SMF(nn.Module):
         rest_vertices : (n, 3) array or tensor, the character in its rest pose (metres)
         faces : (m, 3) int array or tensor
         keypoints : (T, K, D) array or tensor, in ``config.keypoint_names`` order
+        rest_keypoints : (K, 3), the keypoints located on the rest mesh; needed by a model
+            on the keypoint rig (:attr:`needs_rest_keypoints`) unless ``context`` is given
         context : optional MeshContext of (rest_vertices, faces), to skip :meth:`prepare`
         fine : optional `smf_lite.geometry.FineMesh` whose coarse mesh is this one: the
             Jacobians predicted here, each fine face taking its coarse face's, are solved
@@ -243,7 +298,8 @@ class SMF(nn.Module):
         self.eval()
         try:
             motion = self.motion_inputs(keypoints)  # checked here, once
-            ctx = context if context is not None else self.prepare(rest_vertices, faces)
+            ctx = (context if context is not None
+                   else self.prepare(rest_vertices, faces, rest_keypoints))
             if fine is not None and tuple(fine.coarse_faces.shape) != (ctx.n_faces, 3):
                 raise ValueError(f"animate: fine was prepared for a coarse mesh of "
                                  f"{fine.coarse_faces.shape[0]} faces, this mesh has "

@@ -153,10 +153,12 @@ def prepare_sequences(model, sequences, contexts: dict | None = None) -> list[Pr
     for seq in sequences:
         rest = np.asarray(seq.rest_vertices, dtype=np.float64)
         faces = np.asarray(seq.faces, dtype=np.int64)
+        rest_keypoints = getattr(seq, "rest_keypoints", None) if model.needs_rest_keypoints else None
         key = (getattr(seq, "body", None), rest.shape, faces.shape,
-               hash(rest.tobytes()), hash(faces.tobytes()))
+               hash(rest.tobytes()), hash(faces.tobytes()),
+               None if rest_keypoints is None else hash(np.asarray(rest_keypoints).tobytes()))
         if key not in contexts:
-            contexts[key] = model.prepare(rest, faces)
+            contexts[key] = model.prepare(rest, faces, rest_keypoints)
         ctx = contexts[key]
         motion = model.motion_inputs(np.asarray(seq.keypoints if model.config.keypoint_dim == 3
                                                 else seq.keypoints_2d, dtype=np.float32))

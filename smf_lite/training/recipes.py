@@ -41,6 +41,7 @@ class TrainingPreset:
     deformation_steps: int = 1500  # stage 2 optimiser steps
     deformation_lr: float = 2e-3
     deformation_crop_frames: int = 16  # frames per stage-2 crop
+    deformation_warmup: int = 0    # stage 2's learning rate rises over these first steps
     crops_per_batch: int = 1       # stage-2 crops (from random sequences) per step
     same_mesh: bool = False        # the crops of a step come from one body (shared work)
     correction_steps: int = 300    # stage 3 optimiser steps (models with a correction)
@@ -110,6 +111,7 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
     fd = deformation_stage(
         model, views,
         TrainerConfig(max_steps=preset.deformation_steps, lr=preset.deformation_lr,
+                      warmup_steps=preset.deformation_warmup,
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
         crop_frames=preset.deformation_crop_frames, callbacks=callbacks,
         crops_per_batch=preset.crops_per_batch,

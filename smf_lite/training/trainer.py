@@ -80,6 +80,7 @@ class TrainerConfig:
     weight_decay: float = 0.0       # Adam weight decay
     cosine_decay: bool = True       # anneal the learning rate to lr_min with a cosine
     lr_min: float = 1e-5            # final learning rate when cosine_decay
+    warmup_steps: int = 0           # the learning rate rises linearly over these first steps
     grad_clip: float | None = 1.0   # clip the gradient norm (None: off)
     checkpoint_every: int = 200     # steps between checkpoints (needs out_dir)
     out_dir: str | None = None      # where <name>_last.pt lives; None: no checkpoints
@@ -93,6 +94,8 @@ class TrainerConfig:
             raise ValueError(f"TrainerConfig.max_steps must be >= 0, got {self.max_steps}")
         if self.lr <= 0:
             raise ValueError(f"TrainerConfig.lr must be > 0, got {self.lr}")
+        if not isinstance(self.warmup_steps, int) or self.warmup_steps < 0:
+            raise ValueError(f"TrainerConfig.warmup_steps must be an int >= 0, got {self.warmup_steps!r}")
         if self.checkpoint_every < 1:
             raise ValueError(
                 f"TrainerConfig.checkpoint_every must be >= 1, got {self.checkpoint_every}")
@@ -233,10 +236,11 @@ class Trainer:
     # ------------------------------------------------------------- the loop
     def _lr(self) -> float:
         c = self.config
+        warm = min(1.0, (self.step + 1) / c.warmup_steps) if c.warmup_steps else 1.0
         if not c.cosine_decay or c.max_steps <= 1:
-            return c.lr
+            return warm * c.lr
         frac = min(self.step / (c.max_steps - 1), 1.0)
-        return c.lr_min + 0.5 * (c.lr - c.lr_min) * (1 + math.cos(math.pi * frac))
+        return warm * (c.lr_min + 0.5 * (c.lr - c.lr_min) * (1 + math.cos(math.pi * frac)))
 
     def fit(self) -> list[dict]:
         """Train until ``max_steps``; returns the history (one dict per step)."""

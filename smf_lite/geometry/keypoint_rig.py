@@ -1,10 +1,11 @@
 """The keypoint rig: linear blend skinning driven by keypoints, the baseline without
-learning that a practitioner would reach for instead of SMF (method name ``keypoint_rig``;
-:mod:`smf_lite.evaluation.baselines` lists it with the others). Pure numpy, per frame.
+learning that a practitioner would reach for (method name ``keypoint_rig``;
+:mod:`smf_lite.evaluation.baselines` lists it with the others), and where SMF's f_D
+starts (``DeformationConfig.rig_prior``). Pure numpy, per frame.
 
-It needs two things SMF does not: the keypoints *located on the target's rest mesh*
-(``rest_keypoints``, (K, 3)) and a *humanoid bone tree* keyed by keypoint names
-(`smf_lite.io.keypoints.HUMANOID_BONES`); SMF sees only the rest mesh and the motion. The rig:
+It needs the keypoints *located on the target's rest mesh* (``rest_keypoints``, (K, 3))
+and a *humanoid bone tree* keyed by keypoint names (`smf_lite.io.keypoints.HUMANOID_BONES`),
+which the paper's SMF does without. The rig:
 
 1. bones are segments between keypoints (22 bones for the 23 keypoints of the smf_lite
    datasets, a tree rooted at the pelvis);
@@ -390,10 +391,12 @@ class KeypointRig:
             R[:, b] = axis_angle_matrix(axis, _signed_angle(have, target, axis)) @ S
         return R
 
-    def pose(self, binding: RigBinding, keypoints) -> np.ndarray:
-        """Linear blend skinning of a bound mesh, (T, K, 3) keypoints -> (T, n, 3) float64."""
+    def pose(self, binding: RigBinding, keypoints, rotations=None) -> np.ndarray:
+        """Linear blend skinning of a bound mesh, (T, K, 3) keypoints -> (T, n, 3) float64;
+        ``rotations``: the frames' :meth:`bone_rotations`, if already computed."""
         P = self._keypoints(keypoints, "keypoints", frames=True)
-        R = self.bone_rotations(binding.rest_keypoints, P)                     # (T, B, 3, 3)
+        R = (self.bone_rotations(binding.rest_keypoints, P) if rotations is None
+             else np.asarray(rotations, dtype=np.float64))                     # (T, B, 3, 3)
         h0 = binding.rest_keypoints[self._head]                                # (B, 3)
         # per bone: x -> R_b x + t_b with t_b = h'_b - R_b h_b
         t = P[:, self._head] - np.einsum("tbij,bj->tbi", R, h0)                # (T, B, 3)
@@ -402,6 +405,20 @@ class KeypointRig:
         M = np.einsum("nk,tnkij->tnij", w, R[:, binding.bone_index])           # (T, n, 3, 3)
         c = np.einsum("nk,tnki->tni", w, t[:, binding.bone_index])             # (T, n, 3)
         return np.einsum("tnij,nj->tni", M, binding.rest_vertices) + c
+
+    def joint_rotations(self, rotations, root=None) -> np.ndarray:
+        """Each bone's rotation relative to its parent's, ``R_parent^T R_b``, on the bone's
+        child keypoint: (T, B, 3, 3) :meth:`bone_rotations` -> (T, K, 3, 3), the identity
+        at the root keypoint. ``root`` (T, 3, 3): what the root bones are relative to
+        (default the identity, the world)."""
+        R = np.asarray(rotations, dtype=np.float64)
+        T = R.shape[0]
+        eye = np.broadcast_to(np.eye(3), (T, 3, 3))
+        root = eye if root is None else np.asarray(root, dtype=np.float64)
+        parent = np.concatenate([R, root[:, None]], axis=1)[:, self._parent]    # -1: root
+        out = np.broadcast_to(np.eye(3), (T, len(self.keypoint_names), 3, 3)).copy()
+        out[:, self._tail] = np.swapaxes(parent, -1, -2) @ R
+        return out
 
     def animate(self, rest_vertices, faces, keypoints, *, rest_keypoints):
         """Animate a rest mesh with a keypoint sequence.

@@ -1,0 +1,89 @@
+"""f_D on the keypoint rig (DeformationConfig.rig_prior): an untrained model is the rig,
+a trained one stays heading-equivariant, and a model without rest keypoints says so."""
+import numpy as np
+import pytest
+import torch
+
+from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH
+from smf_lite.geometry.keypoint_rig import KeypointRig
+from smf_lite.geometry.rotations import axis_angle_matrix
+from smf_lite.io.checkpoint import current_config
+from smf_lite.io.keypoints import load_annotation
+from smf_lite.io.meshes import load_mesh
+from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.config import DeformationConfig
+
+NAMES = ["pelvis", "spine", "chest", "neck", "head", "shoulder.L", "elbow.L", "wrist.L",
+         "hand.L", "hip.L", "knee.L", "ankle.L", "toe.L", "heel.L", "shoulder.R", "elbow.R",
+         "wrist.R", "hand.R", "hip.R", "knee.R", "ankle.R", "toe.R", "heel.R"]
+
+
+@pytest.fixture(scope="module")
+def body():
+    mesh = load_mesh(SAMPLE_MESH)
+    rest = load_annotation(SAMPLE_ANNOTATION, mesh, NAMES)
+    kp = np.load(SAMPLE_KEYPOINTS)[:12].astype(np.float32)
+    return mesh.vertices, mesh.faces, rest, kp
+
+
+def _model(randomise=False, **deformation):
+    deformation.setdefault("rig_prior", True)
+    torch.manual_seed(0)
+    model = SMF(SMFConfig(n_keypoints=23, keypoint_dim=3, keypoint_names=NAMES, correction=None,
+                          deformation=DeformationConfig(n_wks=8, n_eigen=24, hidden=32,
+                                                        **deformation)))
+    if randomise:  # a model whose f_D output is not zero
+        torch.nn.init.normal_(model.deformation.head.weight, std=0.05)
+        torch.nn.init.normal_(model.deformation.offset[-1].weight, std=0.05)
+    return model.eval()
+
+
+def test_the_rig_is_a_switch_that_replaces_the_bone_swing():
+    on = _model()
+    assert on.needs_rest_keypoints and not on.deformation.config.keypoint_swing
+    off = SMF(SMFConfig(n_keypoints=23, keypoint_dim=3, keypoint_names=NAMES, correction=None))
+    assert not off.needs_rest_keypoints and off.deformation.config.keypoint_swing  # the default
+
+
+def test_an_untrained_model_is_the_keypoint_rig(body):
+    V, F, rest, kp = body
+    X = _model().animate(V, F, kp, rest_keypoints=rest)
+    X_rig = KeypointRig(NAMES).animate(V, F, kp, rest_keypoints=rest)
+    assert np.abs(X - X_rig).max() < 1e-4  # metres: float32 solve of the rig's own gradients
+
+
+def test_turning_the_input_turns_the_output_on_the_rig(body):
+    V, F, rest, kp = body
+    model = _model(randomise=True)
+    model.kinetic.fit_scale([kp])  # the reference layout every frame is turned back onto
+    X = model.animate(V, F, kp, rest_keypoints=rest)
+    R = axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.array(1.1)).astype(np.float32)
+    X_turned = model.animate(V, F, kp @ R.T, rest_keypoints=rest)
+    assert np.abs(X @ R.T - X_turned).max() < 2e-4
+    assert np.abs(X - KeypointRig(NAMES).animate(V, F, kp, rest_keypoints=rest)).max() > 1e-3
+
+
+def test_a_model_on_the_rig_needs_rest_keypoints(body):
+    V, F, _, kp = body
+    with pytest.raises(ValueError, match=r"rest_keypoints: .*\(23, 3\).*got None"):
+        _model().animate(V, F, kp)
+
+
+def test_rig_prior_switch_errors():
+    with pytest.raises(ValueError, match="rig_prior=True and keypoint_swing=True"):
+        DeformationConfig(rig_prior=True, keypoint_swing=True)
+    with pytest.raises(ValueError, match="rig_prior=True needs 3D keypoints"):
+        SMF(SMFConfig(n_keypoints=23, keypoint_dim=2, keypoint_names=NAMES,
+                      deformation=DeformationConfig(rig_prior=True)))
+    with pytest.raises(ValueError, match="needs SMFConfig.keypoint_names"):
+        SMF(SMFConfig(n_keypoints=23, keypoint_dim=3, deformation=DeformationConfig(rig_prior=True)))
+
+
+def test_checkpoints_without_the_field_keep_the_bone_swing():
+    d = SMFConfig(n_keypoints=23, keypoint_dim=3, keypoint_names=NAMES,
+                  deformation=DeformationConfig(rig_prior=True)).to_dict()
+    del d["deformation"]["rig_prior"]
+    cfg = SMFConfig.from_dict(current_config(d))
+    model = SMF(cfg)
+    assert cfg.deformation.rig_prior is False and not model.needs_rest_keypoints
+    assert model.deformation.config.keypoint_swing
