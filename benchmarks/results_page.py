@@ -25,6 +25,8 @@ sys.path.insert(0, str(ROOT))
 SECTIONS = (
     ("Per-frame model against the keypoint rig", "per_frame_small",
      "python benchmarks/per_frame_quality.py"),
+    ("Per-frame model on the keypoint rig (train --rig), three seeds", "per_frame_rig_small",
+     "python benchmarks/per_frame_quality.py evaluate|rank --checkpoint RIG0 RIG1 RIG2"),
     ("Baselines without learning (small)", "baselines_small",
      "python benchmarks/baselines.py --preset small"),
     ("Baselines without learning (tiny)", "baselines_tiny",
