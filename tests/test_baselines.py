@@ -151,6 +151,57 @@ def test_skinning_weights(body):
     assert np.allclose(np.sort(bind.weights[i]), np.sort(w / w.sum()))
 
 
+def _big_head_body():
+    """The cylinder body with a head sphere (radius 20 cm) instead of the neck: the
+    sphere's lower rim is nearer the collar bones, through the air, than the neck bone."""
+    parts = [trimesh.creation.cylinder(radius=0.035, sections=10,
+                                       segment=P0[[NAMES.index(a), NAMES.index(b)]])
+             for a, b in HUMANOID_BONES if "neck" not in (a, b)]
+    head = trimesh.creation.icosphere(subdivisions=3, radius=0.2)
+    head.vertices += [0.0, -0.04, 0.80]
+    mesh = trimesh.util.concatenate(parts + [head])
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces), len(head.vertices)
+
+
+def test_heat_weights_keep_a_big_head_with_its_own_bones():
+    V, F, n_head = _big_head_body()
+    head = slice(len(V) - n_head, None)
+    elsewhere = {}
+    for weights in ("distance", "heat"):
+        rig = KeypointRig(NAMES, config=KeypointRigConfig(weights=weights))
+        bind = rig.bind(V, P0, F)
+        assert np.allclose(bind.weights.sum(1), 1.0) and bind.weights.min() >= 0.0
+        own = np.isin(bind.bone_index[head],
+                      [rig.bones.index(("chest", "neck")), rig.bones.index(("neck", "head"))])
+        elsewhere[weights] = (bind.weights[head] * ~own).sum(1).max()
+    assert elsewhere["distance"] > 0.5      # the rim follows a shoulder
+    assert elsewhere["heat"] < 1e-6         # inside the sphere only the neck and head are seen
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_heat_weights_move_rigidly_with_the_keypoints(body, seed):
+    V, F = body
+    rng = np.random.default_rng(seed)
+    rig = KeypointRig(NAMES, config=KeypointRigConfig(weights="heat"))
+    assert np.abs(rig.animate(V, F, P0[None], rest_keypoints=P0)[0] - V).max() < 1e-6
+    pose = _random_pose(rng, T=3)
+    X = rig.animate(V, F, pose, rest_keypoints=P0).astype(np.float64)
+    R = Rotation.random(random_state=seed).as_matrix()
+    X_moved = rig.animate(V, F, pose @ R.T + 0.3, rest_keypoints=P0)
+    assert np.abs(X_moved - (X @ R.T + 0.3)).max() < 1e-5
+
+
+def test_heat_weights_need_the_faces(body):
+    V, F = body
+    rig = KeypointRig(NAMES, config=KeypointRigConfig(weights="heat"))
+    with pytest.raises(ValueError, match="`faces`: .*needs the faces, got None"):
+        rig.bind(V, P0)
+    with pytest.raises(ValueError, match=r"`faces` should have shape \(m, 3\)"):
+        rig.bind(V, P0, F[:, :2])
+    with pytest.raises(ValueError, match="weights should be 'distance' or 'heat', got 'bones'"):
+        KeypointRigConfig(weights="bones")
+
+
 def test_point_segment_distances_hand_values():
     heads, tails = np.array([[0.0, 0, 0]]), np.array([[1.0, 0, 0]])
     pts = np.array([[0.5, 2, 0], [-3, 0, 4], [1, 0, 0]])

@@ -150,6 +150,15 @@ def test_train_2d_sees_each_clip_from_several_sides(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "--views: expected a positive number" in err, err
 
 
+def test_rig_weights_need_the_rig(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--preset", "tiny", "--out", str(tmp_path / "x.pt"), "--rig-weights",
+              "heat", "--quiet"])
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--rig-weights heat: " in err and "add --rig" in err
+    assert not (tmp_path / "x.pt").exists()
+
+
 def test_animate_places_the_keypoints_automatically(tmp_path, capsys):
     """--annotation auto on the sample body, whose keypoints are the reference: the walk
     (of the same body) fits them at scale 1 and no turn."""

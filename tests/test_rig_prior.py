@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH
-from smf_lite.geometry.keypoint_rig import KeypointRig
+from smf_lite.geometry.keypoint_rig import KeypointRig, KeypointRigConfig
 from smf_lite.geometry.rotations import axis_angle_matrix
 from smf_lite.io.checkpoint import current_config
 from smf_lite.io.keypoints import load_annotation
@@ -45,11 +45,24 @@ def test_the_rig_is_a_switch_that_replaces_the_bone_swing():
     assert not off.needs_rest_keypoints and off.deformation.config.keypoint_swing  # the default
 
 
-def test_an_untrained_model_is_the_keypoint_rig(body):
+@pytest.mark.parametrize("weights", ["distance", "heat"])
+def test_an_untrained_model_is_the_keypoint_rig(body, weights):
     V, F, rest, kp = body
-    X = _model().animate(V, F, kp, rest_keypoints=rest)
-    X_rig = KeypointRig(NAMES).animate(V, F, kp, rest_keypoints=rest)
+    X = _model(rig_weights=weights).animate(V, F, kp, rest_keypoints=rest)
+    rig = KeypointRig(NAMES, config=KeypointRigConfig(weights=weights))
+    # the model binds its float32 rest mesh (a heat-weight vertex can see another bone
+    # when its coordinates move by a rounding step)
+    X_rig = rig.animate(V.astype(np.float32), F, kp, rest_keypoints=rest)
     assert np.abs(X - X_rig).max() < 1e-4  # metres: float32 solve of the rig's own gradients
+    if weights == "heat":  # and not the distance-weighted rig
+        assert np.abs(X - KeypointRig(NAMES).animate(V, F, kp, rest_keypoints=rest)).max() > 1e-3
+
+
+def test_rig_weights_need_the_rig():
+    with pytest.raises(ValueError, match="rig_weights='heat' chooses .* needs rig_prior=True"):
+        DeformationConfig(rig_weights="heat")
+    with pytest.raises(ValueError, match="rig_weights"):
+        DeformationConfig(rig_prior=True, rig_weights="bones")
 
 
 def test_turning_the_input_turns_the_output_on_the_rig(body):

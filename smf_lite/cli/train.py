@@ -35,6 +35,10 @@ def add_train_arguments(p):
                    help="3D: f_D starts from the keypoint rig (DeformationConfig(rig_prior=True)) "
                         "and learns what the rig gets wrong; animating then needs the rest "
                         "keypoints (--annotation, or placed from the sample body's)")
+    p.add_argument("--rig-weights", choices=["distance", "heat"], default="distance",
+                   help="with --rig: the rig's skinning weights, inverse distance to the bones "
+                        "or diffused over the surface from the bone each vertex sees from "
+                        "inside the body (DeformationConfig.rig_weights)")
     p.add_argument("--no-kinetic-codes", action="store_true",
                    help="NJF-style baseline: f_D reads raw keypoint displacements")
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
@@ -102,6 +106,9 @@ def run_train(args) -> Path:
     from smf_lite.models.config import DeformationConfig
     from smf_lite.training.recipes import TRAINING_PRESETS, train_correction, train_smf
 
+    if args.rig_weights != "distance" and not args.rig:
+        raise InputError(f"--rig-weights {args.rig_weights}: chooses the keypoint rig's "
+                         "weights, add --rig")
     torch.set_num_threads(max(1, args.threads))
     t0 = time.perf_counter()
     rank, world = _join_process_group()
@@ -168,7 +175,8 @@ def run_train(args) -> Path:
     else:
         config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
                            keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes,
-                           deformation=DeformationConfig(rig_prior=args.rig))
+                           deformation=DeformationConfig(rig_prior=args.rig,
+                                                         rig_weights=args.rig_weights))
         torch.manual_seed(args.seed)
         model = SMF(config)
         result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,

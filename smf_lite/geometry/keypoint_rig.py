@@ -11,7 +11,10 @@ which the paper's SMF does without. The rig:
    datasets, a tree rooted at the pelvis);
 2. skinning weights from the distance d_vb of each rest vertex v to each rest bone
    segment b: w_vb proportional to d_vb^-4, only the 4 nearest bones kept, normalised to
-   sum to one;
+   sum to one; or (``KeypointRigConfig(weights="heat")``, it needs the faces) diffused
+   over the surface from each vertex's nearest bone *seen from inside the body*, the
+   "bone heat" of automatic rigging (:func:`heat_weights`): a big head's lower rim, close
+   to the collar bones through the air, stays with the head;
 3. per bone and frame a rotation R_b = twist * swing: the *swing* is the smallest
    rotation taking the rest bone direction to the posed one; the *twist* about the posed
    bone turns a *reference vector* (the difference of two other keypoints,
@@ -47,6 +50,7 @@ from smf_lite.geometry.rotations import axis_angle_matrix, smallest_rotation, un
 from smf_lite.io.keypoints import HUMANOID_BONES
 
 __all__ = [
+    "RIG_WEIGHTS",
     "TWIST_REFERENCES",
     "KeypointRig",
     "KeypointRigConfig",
@@ -55,6 +59,7 @@ __all__ = [
     "as_array",
     "best_fit_rotations",
     "check_shape",
+    "heat_weights",
     "like_input",
     "point_segment_distances",
 ]
@@ -90,10 +95,15 @@ TWIST_REFERENCES = {
 reference, since a foot reference there raises it)."""
 
 
+RIG_WEIGHTS = ("distance", "heat")
+"""The rig's skinning weights: inverse distance to the bones, or diffused on the surface."""
+
+
 @dataclass
 class KeypointRigConfig:
     """Settings of :class:`KeypointRig`."""
 
+    weights: str = "distance"     # "distance": ~ distance^-power; "heat": diffused on the surface
     power: float = 4.0            # skinning weight of a bone ~ distance^-power
     top_k: int = 4                # bones that influence a vertex (the nearest ones)
     twist: bool = True            # False: swing only (bones never turn about their axis)
@@ -102,6 +112,9 @@ class KeypointRigConfig:
     min_distance: float = 1e-4    # metres; distances are clamped here (vertex on a bone)
 
     def __post_init__(self):
+        if self.weights not in RIG_WEIGHTS:
+            raise ValueError("KeypointRigConfig.weights should be 'distance' or 'heat', got "
+                             f"{self.weights!r}")
         if not self.power > 0:
             raise ValueError(f"KeypointRigConfig.power must be > 0, got {self.power!r}")
         if not isinstance(self.top_k, int) or self.top_k < 1:
@@ -202,6 +215,49 @@ def point_segment_distances(points: np.ndarray, heads: np.ndarray, tails: np.nda
     t = np.clip(t / np.maximum((d * d).sum(-1), 1e-24)[None], 0.0, 1.0)
     closest = heads[None] + t[..., None] * d[None]                       # (n, B, 3)
     return np.linalg.norm(points[:, None, :] - closest, axis=-1)
+
+
+def heat_weights(V: np.ndarray, F: np.ndarray, heads: np.ndarray, tails: np.ndarray,
+                 candidates: int = 6, samples: int = 8) -> np.ndarray:
+    """Skinning weights diffused over the surface ("bone heat"): (n, 3) rest vertices,
+    (m, 3) faces, (B, 3) bone heads and tails -> (n, B) weights, rows summing to one.
+
+    Each vertex's bone is the nearest one *visible* from it: the segment from the vertex
+    to the bone's closest point stays inside the surface (``samples`` points on it, each
+    with winding number above 1/2, among the ``candidates`` nearest bones; the nearest
+    bone if none is). Each bone's weight w_b then solves ``(L + A H) w_b = A H p_b``:
+    L the cotangent Laplacian, A the vertices' areas, p_b one where b is the vertex's
+    bone, H = 1 / d^2 with d the distance to that bone, so the weights follow the bone
+    near it and blend smoothly over joints, along the surface, not through the air.
+    Scale-free: L and A H are both dimensionless."""
+    import igl
+    from scipy.sparse import diags
+    from scipy.sparse.linalg import splu
+
+    from .grad import laplacian
+    from .mesh import face_areas
+
+    d = point_segment_distances(V, heads, tails)                               # (n, B)
+    n, B = d.shape
+    near = np.argsort(d, axis=1)[:, :min(candidates, B)]                      # (n, c)
+    seg = tails - heads
+    t = ((V[:, None] - heads[near]) * seg[near]).sum(-1) / np.maximum(
+        (seg[near] ** 2).sum(-1), 1e-24)
+    closest = heads[near] + np.clip(t, 0.0, 1.0)[..., None] * seg[near]       # (n, c, 3)
+    f = (np.arange(samples) + 0.5) / samples                                   # along v -> bone
+    Q = V[:, None, None] + f[None, None, :, None] * (closest - V[:, None])[:, :, None]
+    wn = igl.fast_winding_number(V, F, Q.reshape(-1, 3)).reshape(n, near.shape[1], samples)
+    seen = (wn > 0.5).all(-1)                                                  # (n, c)
+    pick = np.where(seen.any(1), seen.argmax(1), 0)         # nearest seen, else the nearest
+    bone = near[np.arange(n), pick]
+    dist = np.maximum(d[np.arange(n), bone], 1e-6 * np.ptp(V, axis=0).max())
+    area = np.bincount(F.ravel(), weights=np.repeat(face_areas(V, F) / 3.0, 3), minlength=n)
+    heat = area / dist ** 2
+    solve = splu((laplacian(V, F) + diags(heat)).tocsc()).solve
+    rhs = np.zeros((n, B))
+    rhs[np.arange(n), bone] = heat
+    w = np.clip(solve(rhs), 0.0, None)
+    return w / np.maximum(w.sum(1, keepdims=True), 1e-300)
 
 
 # ----------------------------------------------------------------------------- the rig
@@ -308,13 +364,15 @@ class KeypointRig:
         return kp
 
     # ------------------------------------------------------------------ binding
-    def bind(self, rest_vertices, rest_keypoints) -> RigBinding:
-        """Skinning weights of a rest mesh (inverse distance to the bones, top k).
+    def bind(self, rest_vertices, rest_keypoints, faces=None) -> RigBinding:
+        """Skinning weights of a rest mesh (inverse distance to the bones, or diffused on
+        the surface: ``config.weights``; top k).
 
         Parameters
         ----------
         rest_vertices : (n, 3) array or tensor
         rest_keypoints : (K, 3) array or tensor, the keypoints located on this rest mesh
+        faces : (m, 3) int array or tensor; needed by ``weights="heat"``
 
         Returns
         -------
@@ -328,8 +386,16 @@ class KeypointRig:
             b = self.bones[int(np.argmin(lengths))]
             raise ValueError(f"`rest_keypoints`: bone {b} has zero length in the rest pose")
         cfg = self.config
-        d = point_segment_distances(V, P[self._head], P[self._tail])            # (n, B)
-        w = np.maximum(d, cfg.min_distance) ** -cfg.power
+        if cfg.weights == "heat":
+            if faces is None:
+                raise ValueError("`faces`: KeypointRigConfig(weights='heat') diffuses the "
+                                 "weights over the surface and needs the faces, got None")
+            F = np.asarray(as_array(faces, "faces"), dtype=np.int64)
+            check_shape(F, "faces", "(m, 3)", F.ndim == 2 and F.shape[1] == 3 and len(F) > 0)
+            w = heat_weights(V, F, P[self._head], P[self._tail])
+        else:
+            d = point_segment_distances(V, P[self._head], P[self._tail])        # (n, B)
+            w = np.maximum(d, cfg.min_distance) ** -cfg.power
         k = min(cfg.top_k, w.shape[1])
         idx = np.argsort(-w, axis=1)[:, :k]                                      # (n, k)
         wk = np.take_along_axis(w, idx, axis=1)
@@ -435,7 +501,7 @@ class KeypointRig:
         (T, n, 3) float32 numpy array, or a torch tensor (float32, on the keypoints' device)
         when ``keypoints`` is a tensor.
         """
-        binding = self.bind(rest_vertices, rest_keypoints)
+        binding = self.bind(rest_vertices, rest_keypoints, faces)
         X = self.pose(binding, keypoints).astype(np.float32)
         return like_input(X, keypoints)
 

@@ -12,6 +12,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from smf_lite.geometry.keypoint_rig import RIG_WEIGHTS
+
 __all__ = ["CorrectionConfig", "DeformationConfig", "KineticCodeConfig", "SMFConfig"]
 
 ROTATION_TARGETS = ("first_frame", "reference")
@@ -107,6 +109,7 @@ class DeformationConfig:
     rig_prior: bool = False           # J = J_rig Q (I + S) J0 on a keypoint rig (3D, named keypoints)
     joint_inputs: bool = True         # with the rig: faces also read their keypoints' joint rotations
     keypoint_positions: bool = True   # faces read their keypoints' canonical positions
+    rig_weights: str = "distance"     # the rig's skinning weights: "distance" or "heat" (on the surface)
 
     def __post_init__(self):
         _ints(self, "pointnet_width", "pointnet_out", "hidden", "offset_hidden", "n_eigen")
@@ -125,6 +128,10 @@ class DeformationConfig:
             _fail(self, f"keypoint_swing=True needs keypoint_heads >= 2, got "
                         f"keypoint_heads={self.keypoint_heads}")
         _one_of(self, "jacobian_form", JACOBIAN_FORMS)
+        _one_of(self, "rig_weights", RIG_WEIGHTS)
+        if self.rig_weights != "distance" and not self.rig_prior:
+            _fail(self, f"rig_weights={self.rig_weights!r} chooses the keypoint rig's skinning "
+                        "weights: it needs rig_prior=True")
         if self.rig_prior and self.keypoint_swing:
             _fail(self, "rig_prior=True and keypoint_swing=True both turn every face; the rig's "
                         "rotations replace the swing, so set keypoint_swing to None or False")

@@ -27,7 +27,7 @@ import torch
 from torch import nn
 
 from smf_lite.geometry.fine import FineMesh, fine_solve
-from smf_lite.geometry.keypoint_rig import KeypointRig
+from smf_lite.geometry.keypoint_rig import KeypointRig, KeypointRigConfig
 from smf_lite.geometry.mesh_context import MeshContext, area_weighted_centroid
 
 from .config import SMFConfig
@@ -62,7 +62,8 @@ class SMF(nn.Module):
             if not config.keypoint_names:
                 raise ValueError("DeformationConfig.rig_prior needs SMFConfig.keypoint_names: "
                                  "the rig's bones join keypoints by name, got None")
-            self.rig = KeypointRig(config.keypoint_names)
+            self.rig = KeypointRig(config.keypoint_names, config=KeypointRigConfig(
+                weights=self.deformation.config.rig_weights))
         self.correction = None  # the temporal correction (Sec. 3.4), when configured
         if config.correction is not None:
             self.correction = TemporalCorrection(config.correction,
@@ -84,7 +85,8 @@ class SMF(nn.Module):
                     "rest_keypoints: this model starts f_D from a keypoint rig "
                     "(DeformationConfig.rig_prior) and needs the keypoints located on the rest "
                     f"mesh, ({self.config.n_keypoints}, 3) in config.keypoint_names order; got None")
-            ctx.rig = self.rig.bind(ctx.vertices.double().numpy(), rest_keypoints)
+            ctx.rig = self.rig.bind(ctx.vertices.double().numpy(), rest_keypoints,
+                                    ctx.faces.cpu().numpy())
         return ctx
 
     @property
