@@ -45,6 +45,8 @@ SECTIONS = (
      "training runs, then python benchmarks/compare_runs.py (its README below)"),
     ("2D keypoints: the stretch loss", "stretch_2d_small",
      "training runs, then python benchmarks/compare_runs.py (its README below)"),
+    ("2D keypoints lifted by geometry, animated by the 3D model", "lifting_small",
+     "python benchmarks/lifting.py evaluate"),
     ("Turned inputs", "turned_inputs_small.json", "python benchmarks/turned_inputs.py"),
     ("Video to keypoints", "video_tiny.json", "python benchmarks/video.py"),
     ("Soft-tissue dynamics of the data", "dynamics_tiny.json", "python benchmarks/dynamics.py"),

@@ -18,7 +18,10 @@ projected keypoints, and the 3D checkpoint from the true 3D keypoints: L2-V in c
 against the ground-truth vertices, as placed by each model (the 2D one puts the mesh's
 centroid at the rest centroid plus a learned offset: it cannot see how far the body
 moved towards the camera), and with each frame's vertex mean moved onto the ground
-truth's (the shape alone).
+truth's (the shape alone). Beside them the second road (``animate --video --lift``): the
+video's keypoints, and the true 2D ones, lifted to 3D by geometry with the sequence's
+camera and the body's rest keypoints (`smf_lite.models.lifting`) and animated by the 3D
+checkpoint.
 
 Writes ``<out>/video_<data>.json`` and prints a table. Needs the ``video`` extra.
 """
@@ -58,11 +61,13 @@ def main(argv=None):
     from smf_lite.io.export import write_mp4
     from smf_lite.io.video import video_keypoints
     from smf_lite.models import SMF
+    from smf_lite.models.lifting import PoseBank, lift_keypoints
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", default="tiny", help="dataset preset or folder")
     p.add_argument("--checkpoint", default=str(ROOT / "smf_lite/assets/smf_small_2d.pt"))
     p.add_argument("--checkpoint-3d", default=str(ROOT / "smf_lite/assets/smf_small.pt"))
+    p.add_argument("--bank", default=str(ROOT / "smf_lite/assets/pose_bank_small.npz"))
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
     args = p.parse_args(argv)
     torch.set_num_threads(1)
@@ -73,6 +78,7 @@ def main(argv=None):
         raise SystemExit(f"--checkpoint {args.checkpoint}: a 2D checkpoint is needed, this one "
                          f"reads {model2d.config.keypoint_dim}D keypoints")
     names = model2d.config.keypoint_names
+    bank = PoseBank.load(args.bank)
     rows = []
     for split, body, motion in CASES:
         seq = next(s for s in ds.split(split) if s.body == body and s.motion == motion)
@@ -90,6 +96,9 @@ def main(argv=None):
         X_video = model2d.animate(rest, faces, kp)
         X_true2d = model2d.animate(rest, faces, gt2d.astype(np.float32))
         X_3d = model3d.animate(rest, faces, np.asarray(seq.keypoints, dtype=np.float32))
+        lifted = {k: model3d.animate(rest, faces, lift_keypoints(v, seq.camera,
+                                                                 seq.rest_keypoints, bank))
+                  for k, v in (("lifted_from_video", kp), ("lifted_from_true_2d", gt2d))}
         gt = np.asarray(seq.vertices)
         row = {"sequence": seq.id, "split": split, "body": body, "motion": motion,
                "frames": int(seq.n_frames), "image_px": [int(seq.camera.width),
@@ -98,17 +107,22 @@ def main(argv=None):
                "rms_px_per_keypoint": dict(zip(names, np.sqrt((err ** 2).mean(0)).tolist())),
                "l2v_cm": {"2d_from_video": l2_v(X_video, gt, 100.0),
                           "2d_from_true_2d": l2_v(X_true2d, gt, 100.0),
-                          "3d_from_true_3d": l2_v(X_3d, gt, 100.0)},
+                          "3d_from_true_3d": l2_v(X_3d, gt, 100.0),
+                          **{k: l2_v(X, gt, 100.0) for k, X in lifted.items()}},
                "l2v_centred_cm": {"2d_from_video": l2_v(_centred(X_video, gt), gt, 100.0),
                                   "2d_from_true_2d": l2_v(_centred(X_true2d, gt), gt, 100.0),
-                                  "3d_from_true_3d": l2_v(_centred(X_3d, gt), gt, 100.0)},
+                                  "3d_from_true_3d": l2_v(_centred(X_3d, gt), gt, 100.0),
+                                  **{k: l2_v(_centred(X, gt), gt, 100.0)
+                                     for k, X in lifted.items()}},
                "seconds": {"render": t1 - t0, "keypoints": t2 - t1}}
         rows.append(row)
         for key in ("l2v_cm", "l2v_centred_cm"):
             r = row[key]
             print(f"{seq.id}: keypoints {row['rms_px']:.2f} px RMS; {key}: 2D from video "
                   f"{r['2d_from_video']:.2f}, 2D from true 2D {r['2d_from_true_2d']:.2f}, "
-                  f"3D {r['3d_from_true_3d']:.2f}", flush=True)
+                  f"3D {r['3d_from_true_3d']:.2f}, lifted from video "
+                  f"{r['lifted_from_video']:.2f}, lifted from true 2D "
+                  f"{r['lifted_from_true_2d']:.2f}", flush=True)
     out = Path(args.out) / f"video_{Path(str(args.data)).name}.json"
     result = {"checkpoint_2d": Path(args.checkpoint).name, "checkpoint_3d":
               Path(args.checkpoint_3d).name, "dataset": str(ds.root), "cases": rows}

@@ -141,6 +141,16 @@ def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
     with np.load(out) as f:
         assert f["vertices"].shape[:2] == (seq.n_frames, 1229)
         assert np.isfinite(f["vertices"]).all()
+    # and lifted to 3D with the character's bone lengths, animated by the 3D checkpoint
+    lifted = tmp_path / "kick_lifted.npz"
+    main(["animate", "--mesh", str(Path(__file__).parents[1] / "smf_lite/assets/sample_body.obj"),
+          "--video", str(path), "--lift", "--out", str(lifted), "--no-preview"])
+    with np.load(lifted) as f:
+        assert f["vertices"].shape[:2] == (seq.n_frames, 1229)
+        assert np.isfinite(f["vertices"]).all()
+        height = np.ptp(f["vertices"][..., 2], axis=1) / np.ptp(f["rest_vertices"][:, 2])
+    # standing at the start, never folded up: the lifted limbs keep their lengths
+    assert 0.85 < height[0] < 1.05 and height.min() > 0.6, (height[0], height.min())
 
 
 def test_sides_are_fixed_across_frames_without_a_person():

@@ -29,6 +29,7 @@ __all__ = ["ANIMATE_EPILOG", "SAMPLE_ANNOTATION", "SAMPLE_KEYPOINTS", "SAMPLE_ME
 SAMPLE_MESH = ASSETS / "sample_body.obj"
 SAMPLE_KEYPOINTS = ASSETS / "sample_walk.npy"
 SAMPLE_ANNOTATION = ASSETS / "sample_body_keypoints.json"
+LIFT_BANK = ASSETS / "pose_bank_small.npz"  # the poses that choose the lifting's signs
 
 ANIMATE_EPILOG = """\
 examples:
@@ -37,6 +38,7 @@ examples:
   python -m smf_lite animate --mesh hero.glb --up y --units cm --keypoints kp.npy --out hero.mp4
   python -m smf_lite animate --list-keypoints                 # the 23 names, in order
   python -m smf_lite animate --mesh me.obj --video dance.mp4 --out me.gif   # the video extra
+  python -m smf_lite animate --mesh me.obj --video dance.mp4 --lift --out me.gif  # 3D model
 
 --out picks the format by its suffix: .npz (vertices (T, N, 3) in the mesh file's units,
 axes and vertex order, faces, fps), .glb (morph-target animation, y up, metres), .mp4, .gif.
@@ -55,6 +57,7 @@ Make the sample files again: python -m data_tools.samples --out smf_lite/assets
 """
 
 UNIT_CHOICES = ["auto", *UNITS]
+LIFT_FOCAL = 800.0 / 512.0  # focal length / frame width of the dataset's camera
 UP_CHOICES = ["auto", *UP_AXES]
 
 
@@ -71,6 +74,15 @@ def add_animate_arguments(p):
                    help="a video of a person instead of --keypoints: MediaPipe's 2D keypoints "
                         "(the video extra) animate with a 2D checkpoint (default "
                         "smf_lite/assets/smf_small_2d.pt)")
+    p.add_argument("--lift", action="store_true",
+                   help="with --video: lift the 2D keypoints to 3D by geometry (the "
+                        "character's bone lengths, the camera, a pose bank; "
+                        "smf_lite.models.lifting) and animate with a 3D checkpoint (default "
+                        "smf_small_full.pt); the character's rest keypoints come from "
+                        "--annotation, else are placed from the sample body's")
+    p.add_argument("--focal", type=float, default=None, metavar="PIXELS",
+                   help="with --lift: the video camera's focal length in pixels (default "
+                        f"{LIFT_FOCAL:g} x the frame width, the dataset camera's lens)")
     p.add_argument("--sample", action="store_true",
                    help="use the shipped sample character and walk (smf_lite/assets)")
     p.add_argument("--annotation", default=None, metavar="KP.json|auto",
@@ -115,8 +127,15 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
 
     if args.video is not None and (args.keypoints is not None or args.sample):
         raise InputError("--video: give either --video or --keypoints/--sample, not both")
+    if args.lift and args.video is None:
+        raise InputError("--lift: lifts the 2D keypoints of a --video; a keypoint file is "
+                         "already 3D")
+    if args.focal is not None and not args.lift:
+        raise InputError("--focal: the video camera's focal length is read by --lift only")
+    if args.focal is not None and not (np.isfinite(args.focal) and args.focal > 0):
+        raise InputError(f"--focal should be a positive number of pixels, got {args.focal}")
     if args.video is not None:
-        for flag, given in (("--annotation", args.annotation is not None),
+        for flag, given in (("--annotation", args.annotation is not None and not args.lift),
                             ("--keypoint-units", args.keypoint_units != "auto"),
                             ("--keypoint-up", args.keypoint_up != "auto")):
             if given:
@@ -191,6 +210,8 @@ def _read_motion(args, model, mesh):
     )
 
     names = list(model.config.keypoint_names or [])
+    if args.video is not None and args.lift:
+        return _lifted_video_motion(args, model, mesh, names)
     if args.video is not None:
         if model.config.keypoint_dim != 2:
             raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
@@ -239,6 +260,39 @@ def _read_motion(args, model, mesh):
     return kp, mesh, Path(args.keypoints).name, rest
 
 
+def _lifted_video_motion(args, model, mesh, names):
+    """``--video --lift``: the video's 2D keypoints lifted to 3D with the character's bone
+    lengths, seen by a level camera at the origin looking along +y (the character faces
+    it, -y) with the ``--focal`` lens."""
+    from data_tools.keypoints import Camera
+    from smf_lite.io.keypoints import load_annotation
+    from smf_lite.io.video import MODEL_FPS, read_video, video_keypoints
+    from smf_lite.models.lifting import PoseBank, lift_keypoints
+
+    if model.config.keypoint_dim != 3:
+        raise InputError(f"--lift: feeds a 3D checkpoint, but --checkpoint {args.checkpoint} "
+                         "reads 2D keypoints")
+    bank = PoseBank.load(LIFT_BANK)
+    if bank.names != names:
+        raise InputError(f"--checkpoint {args.checkpoint}: its keypoints {names[:3]}... are not "
+                         f"the pose bank's {bank.names[:3]}...")
+    if args.annotation and args.annotation != "auto":
+        rest = load_annotation(args.annotation, mesh, names)
+    else:
+        rest = _rest_keypoints_from_sample(mesh, names)
+    frames, video_fps = read_video(args.video)
+    height, width = frames.shape[1:3]
+    kp2 = video_keypoints(frames, names, fps=video_fps)
+    focal = args.focal or LIFT_FOCAL * width
+    camera = Camera((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), focal=float(focal), width=int(width),
+                    height=int(height))
+    kp = lift_keypoints(kp2, camera, rest, bank)
+    print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
+          f"{len(kp)} frames of keypoints at {MODEL_FPS:g} frames/s (MediaPipe), lifted to 3D "
+          f"with the character's bone lengths (focal {focal:.0f} px)")
+    return kp, mesh, Path(args.video).name, rest if model.needs_rest_keypoints else None
+
+
 def _component_warning(mesh, area_fraction: float, path) -> str | None:
     """One line when the mesh has several large parts (each at least ``area_fraction``
     of the largest one's area, the accessory rule): SMF moves every part from the one
@@ -270,14 +324,14 @@ def run_animate(args):
 
     if args.list_keypoints:
         model = load_model(args.checkpoint or shipped_checkpoint(
-            "smf_small_2d" if args.video else "smf_small_full"))
+            "smf_small_2d" if args.video and not args.lift else "smf_small_full"))
         names = list(model.config.keypoint_names or [])
         for i, n in enumerate(names or [f"keypoint {k}" for k in range(model.config.n_keypoints)]):
             print(f"{i:2d} {n}")
         return None
     out, png = _check_arguments(args)
     if args.checkpoint is None:
-        name = "smf_small_2d" if args.video else "smf_small_full"
+        name = "smf_small_2d" if args.video and not args.lift else "smf_small_full"
         args.checkpoint = str(shipped_checkpoint(name))
     mesh = load_mesh(args.mesh, units=args.units, up=args.up)
     warn(mesh.warnings)

@@ -1,0 +1,292 @@
+"""2D keypoints to 3D by geometry: the target's bone lengths, the camera and a pose bank.
+
+One image of a body is ambiguous in depth, but much less than it looks. The target's rest
+keypoints give the length L of every bone; a pinhole camera gives, for each 2D keypoint,
+the ray it lies on. Then (`lift_keypoints`):
+
+1. **Depth of the body.** A bone of length L whose ends lie on rays at angle theta fits
+   only if the parent end is at most L / sin(theta) from the camera; the bone lying in the
+   image plane reaches that bound. The pelvis depth of a frame is the third smallest
+   bound over the bones (the smallest two absorb bones that look longer than their rest
+   length, as keypoints on a bending joint do), median-filtered over 9 frames.
+2. **Depth of each keypoint, up to a sign.** Walking the bone tree from the pelvis, the
+   child of a bone lies on its ray at one of two depths, ``lam_p cos(theta) +- sqrt(L^2 -
+   lam_p^2 sin^2(theta))``: nearer than the point of its ray closest to the parent, or
+   farther (the classic foreshortening argument). Where the square root vanishes the
+   bone lies across the ray and both choices agree.
+3. **The signs**, 22 per frame, are what geometry alone cannot give. Two things choose
+   them. A *pose bank* (`PoseBank`: the unit bone directions of the training motions'
+   frames) turned about the vertical in 15 degree steps and seen from the camera: for
+   each limb (an arm, a leg, the torso, each with the hip and shoulder bones that say
+   which way the body faces), the nearest bank poses in the image give, per bone, how
+   far the bone points along its child's ray, a cost for each sign. And time: per bone,
+   a Viterbi pass over the frames prefers the signs whose bone direction changes with
+   the smallest *acceleration*, so a limb that swings through the image plane goes on
+   to the other side instead of bouncing back.
+
+`LiftedSMF` feeds the lifted keypoints to a 3D model: a 2D input animated by the 3D
+model, placed in space by the depth of step 1. It needs what the 2D checkpoint does not:
+the camera (focal length, image size, pose) and the keypoints located on the rest mesh.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.ndimage import median_filter
+
+from smf_lite.io.files import atomic_savez
+from smf_lite.io.keypoints import HUMANOID_BONES
+
+__all__ = ["LiftedSMF", "PoseBank", "bone_order", "lift_keypoints"]
+
+DEPTH_RANK = 2          # the pelvis depth is the (DEPTH_RANK + 1)-th smallest bone bound
+DEPTH_FILTER = 9        # frames of the median filter on the pelvis depth
+HEADING_STEP = 15.0     # degrees between the bank's turns about the vertical
+NEIGHBOURS = 10         # bank poses that vote for each limb's signs
+PRIOR_WEIGHT = 1.0      # the bank's sign cost against the temporal one
+
+
+def bone_order(names) -> list[tuple[int, int]]:
+    """The humanoid bones as (parent, child) keypoint indices into ``names``, every parent
+    before its children (from the pelvis)."""
+    names = list(names)
+    missing = sorted({n for bone in HUMANOID_BONES for n in bone} - set(names))
+    if missing:
+        raise ValueError(f"`names`: lifting needs the 23 humanoid keypoints, {missing} missing")
+    index = {n: i for i, n in enumerate(names)}
+    bones = [(index[a], index[b]) for a, b in HUMANOID_BONES]
+    order, placed = [], {index["pelvis"]}
+    while len(order) < len(bones):
+        for p, c in bones:
+            if p in placed and c not in placed:
+                order.append((p, c))
+                placed.add(c)
+    return order
+
+
+def _limb_groups(names, order) -> list[tuple[list[int], list[int]]]:
+    """(bones whose signs a group chooses, bones its bank match reads) per limb: each arm
+    and leg below the torso, and the torso; every match also reads the hip and shoulder
+    bones, which say which way the body faces."""
+    named = [(names[p], names[c]) for p, c in order]
+    frame = [i for i, (a, b) in enumerate(named)
+             if (a == "pelvis" and b.startswith("hip")) or (a == "chest" and b.startswith("shoulder"))]
+    limbs = [[i for i, (a, b) in enumerate(named)
+              if b.endswith(side) and a not in ("pelvis", "chest") and b.split(".")[0] in part]
+             for side in (".L", ".R")
+             for part in (("knee", "ankle", "toe", "heel"), ("elbow", "wrist", "hand"))]
+    torso = [i for i in range(len(order)) if not any(i in g for g in limbs)]
+    return [(g, sorted(set(g) | set(frame))) for g in limbs + [torso]]
+
+
+class PoseBank:
+    """Unit bone directions of many 3D poses, the prior that chooses the lifting's signs.
+
+    Parameters
+    ----------
+    directions : (N, B, 3) float array, bone b of pose i as a unit vector (world frame,
+        z up), bones in :func:`bone_order` of ``names``
+    names : the K keypoint names the bones join
+    """
+
+    def __init__(self, directions, names):
+        self.names = list(names)
+        self.order = bone_order(self.names)
+        d = np.asarray(directions, dtype=np.float32)
+        if d.ndim != 3 or d.shape[1:] != (len(self.order), 3) or len(d) == 0:
+            raise ValueError(f"`directions` should have shape (N, {len(self.order)}, 3), N >= 1, "
+                             f"got {d.shape}")
+        if not np.isfinite(d).all():
+            raise ValueError("`directions` contains NaN or inf")
+        self.directions = d
+
+    @classmethod
+    def from_keypoints(cls, motions, names, every: int = 2) -> PoseBank:
+        """The bank of 3D keypoint motions, each (T, K, 3), one frame in ``every``."""
+        order = bone_order(names)
+        P, C = np.array(order).T
+        out = []
+        for X in motions:
+            X = np.asarray(X, dtype=np.float64)[::every]
+            v = X[:, C] - X[:, P]
+            out.append(v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9))
+        return cls(np.concatenate(out), names)
+
+    def save(self, path) -> Path:
+        """Write ``path`` (.npz) atomically: the directions (float16) and the names."""
+        return atomic_savez(path, directions=self.directions.astype(np.float16),
+                            names=np.array(self.names))
+
+    @classmethod
+    def load(cls, path) -> PoseBank:
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"pose bank {path}: no such file")
+        with np.load(path) as z:
+            if "directions" not in z or "names" not in z:
+                raise ValueError(f"pose bank {path}: expected arrays 'directions' and 'names', "
+                                 f"got {sorted(z.files)}")
+            return cls(z["directions"].astype(np.float32), [str(n) for n in z["names"]])
+
+    def __len__(self):
+        return len(self.directions)
+
+
+def _rays(keypoints_2d: np.ndarray, camera) -> np.ndarray:
+    """(T, K, 2) pixels -> (T, K, 3) unit rays in the camera frame (x right, y down, z
+    forward; principal point at the image centre)."""
+    x = (keypoints_2d[..., 0] - 0.5 * camera.width) / camera.focal
+    y = (keypoints_2d[..., 1] - 0.5 * camera.height) / camera.focal
+    d = np.stack([x, y, np.ones_like(x)], axis=-1)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def _pelvis_depth(d, lengths, order, root) -> np.ndarray:
+    """(T,) distance of the pelvis from the camera: step 1 of the module docstring."""
+    bounds = []
+    for (p, c), L in zip(order, lengths):
+        cos = (d[:, p] * d[:, c]).sum(-1)
+        bounds.append(L / np.sqrt(np.maximum(1.0 - cos ** 2, 1e-12)))
+    bounds = np.sort(np.stack(bounds, axis=1), axis=1)
+    depth = bounds[:, min(DEPTH_RANK, bounds.shape[1] - 1)]
+    return median_filter(depth, size=min(DEPTH_FILTER, len(depth)), mode="nearest")
+
+
+def _sign_costs(bank: PoseBank, d, lengths, depth, camera, groups) -> np.ndarray:
+    """(T, B, 2) cost of the near (0) and far (1) depth of each bone's child: how far the
+    nearest bank poses' bone points along the child's ray, against the choice."""
+    order = bank.order
+    P, C = np.array(order).T
+    q = d[..., :2] / d[..., 2:]                                  # normalised image coords
+    seen = (q[:, C] - q[:, P]) * depth[:, None, None] / lengths[None, :, None]  # (T, B, 2)
+    a = np.radians(np.arange(0.0, 360.0, HEADING_STEP))
+    turns = np.zeros((len(a), 3, 3))
+    turns[:, 0, 0], turns[:, 0, 1] = np.cos(a), -np.sin(a)
+    turns[:, 1, 0], turns[:, 1, 1] = np.sin(a), np.cos(a)
+    turns[:, 2, 2] = 1.0
+    cand = np.einsum("hij,nbj->hnbi", camera.rotation() @ turns, bank.directions)
+    cand = cand.reshape(-1, len(order), 3).astype(np.float32)    # (H N, B, 3), camera frame
+    T = len(seen)
+    along = np.zeros((T, len(order)))
+    k = min(NEIGHBOURS, len(cand))
+    for chosen, read in groups:
+        A = torch.from_numpy(np.ascontiguousarray(cand[:, read, :2]).reshape(len(cand), -1))
+        Q = torch.from_numpy(seen[:, read].reshape(T, -1).astype(np.float32))
+        dist = (Q ** 2).sum(1)[:, None] + (A ** 2).sum(1)[None] - 2.0 * Q @ A.T
+        nearest = torch.topk(dist, k, largest=False).indices.numpy()          # (T, k)
+        along[:, chosen] = np.einsum("tkbi,tbi->tb", cand[nearest][:, :, chosen],
+                                     d[:, C[chosen]]) / k
+    return PRIOR_WEIGHT * np.stack([np.maximum(along, 0.0), np.maximum(-along, 0.0)], axis=-1)
+
+
+def _viterbi(unary: np.ndarray, bone: np.ndarray, scale: float) -> np.ndarray:
+    """(T,) choices in {0, 1} minimising the unary (T, 2) costs plus the squared
+    acceleration of the bone vectors ``bone`` (T, 2, 3) (one per choice) / scale^2."""
+    T = len(unary)
+    if T < 3:
+        return unary.argmin(1)
+    # acc[t, s0, s1, s2]: frames t, t+1, t+2 with choices s0, s1, s2
+    acc = (bone[2:, None, None, :, :] - 2.0 * bone[1:-1, None, :, None, :]
+           + bone[:-2, :, None, None, :])
+    trans = (acc ** 2).sum(-1) / scale ** 2                          # (T-2, 2, 2, 2)
+    cost = unary[0][:, None] + unary[1][None, :]                     # (s0, s1)
+    back = np.zeros((T - 2, 2, 2), dtype=np.int64)
+    for t in range(T - 2):
+        total = cost[:, :, None] + trans[t]                          # (s0, s1, s2)
+        back[t] = total.argmin(0)                                    # best s0 per (s1, s2)
+        cost = total.min(0) + unary[t + 2][None, :]
+    s1, s2 = np.unravel_index(np.argmin(cost), cost.shape)
+    path = [s2, s1]
+    for t in range(T - 3, -1, -1):
+        path.append(back[t, path[-1], path[-2]])
+    return np.array(path[::-1])
+
+
+def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank) -> np.ndarray:
+    """2D keypoints and a camera -> 3D keypoints with the target's bone lengths (module
+    docstring).
+
+    Parameters
+    ----------
+    keypoints_2d : (T, K, 2) pixels (u right, v down, origin top-left), ``bank.names`` order
+    camera : a pinhole camera with ``focal``, ``width``, ``height`` (pixels), ``position``
+        (3,) and ``rotation()`` (3, 3) world-to-camera (x right, y down, z forward), as
+        ``data_tools.keypoints.Camera``
+    rest_keypoints : (K, 3) the keypoints located on the target's rest mesh (metres)
+    bank : PoseBank
+
+    Returns
+    -------
+    (T, K, 3) float32, metres, world frame
+    """
+    kp = np.asarray(keypoints_2d, dtype=np.float64)
+    K = len(bank.names)
+    if kp.ndim != 3 or kp.shape[1:] != (K, 2) or len(kp) == 0:
+        raise ValueError(f"`keypoints_2d` should have shape (T, {K}, 2), got {kp.shape}")
+    if not np.isfinite(kp).all():
+        raise ValueError("`keypoints_2d` contains NaN or inf")
+    R = np.asarray(rest_keypoints, dtype=np.float64)
+    if R.shape != (K, 3) or not np.isfinite(R).all():
+        raise ValueError(f"`rest_keypoints` should be finite with shape ({K}, 3), got {R.shape}")
+    if not camera.focal > 0:
+        raise ValueError(f"`camera`: focal length should be > 0 pixels, got {camera.focal!r}")
+    order = bank.order
+    lengths = np.array([np.linalg.norm(R[c] - R[p]) for p, c in order])
+    if lengths.min() <= 1e-6:
+        p, c = order[int(lengths.argmin())]
+        raise ValueError(f"`rest_keypoints`: bone ({bank.names[p]!r}, {bank.names[c]!r}) has "
+                         "zero length")
+    root = bank.names.index("pelvis")
+    d = _rays(kp, camera)
+    depth = _pelvis_depth(d, lengths, order, root)
+    unary = _sign_costs(bank, d, lengths, depth, camera, _limb_groups(bank.names, order))
+    lam = np.zeros(kp.shape[:2])
+    lam[:, root] = depth
+    T = len(kp)
+    for b, ((p, c), L) in enumerate(zip(order, lengths)):
+        cos = (d[:, p] * d[:, c]).sum(-1)
+        half = np.sqrt(np.maximum(L ** 2 - lam[:, p] ** 2 * (1.0 - cos ** 2), 0.0))
+        depths = lam[:, p, None] * cos[:, None] + np.stack([-half, half], axis=1)  # (T, 2)
+        bone = depths[..., None] * d[:, c, None, :] - (lam[:, p, None] * d[:, p])[:, None, :]
+        choice = _viterbi(unary[:, b], bone, L)
+        lam[:, c] = depths[np.arange(T), choice]
+    X_cam = lam[..., None] * d
+    return (X_cam @ camera.rotation() + np.asarray(camera.position)).astype(np.float32)
+
+
+class LiftedSMF:
+    """A 3D model animated from 2D keypoints: :func:`lift_keypoints`, then ``model``.
+
+    ``animate(rest_vertices, faces, keypoints_2d, camera=, rest_keypoints=)``; on a
+    dataset sequence (``evaluate_methods``) ``animate_sequence`` reads the sequence's
+    camera and rest keypoints.
+    """
+
+    per_frame = True
+
+    def __init__(self, model, bank: PoseBank):
+        if model.config.keypoint_dim != 3:
+            raise ValueError("`model`: lifting feeds a 3D model, got one that reads "
+                             f"{model.config.keypoint_dim}D keypoints")
+        names = list(model.config.keypoint_names or [])
+        if names != bank.names:
+            raise ValueError(f"`bank`: its keypoints {bank.names[:3]}... differ from the model's "
+                             f"{names[:3]}...")
+        self.model, self.bank = model, bank
+        self.config = _TwoD()
+
+    def animate(self, rest_vertices, faces, keypoints_2d, *, camera, rest_keypoints, **kwargs):
+        X = lift_keypoints(keypoints_2d, camera, rest_keypoints, self.bank)
+        with torch.no_grad():
+            return np.asarray(self.model.animate(rest_vertices, faces, X, **kwargs))
+
+    def animate_sequence(self, sequence, keypoints=None):
+        kp = sequence.keypoints_2d if keypoints is None else keypoints
+        return self.animate(sequence.rest_vertices, sequence.faces, kp,
+                            camera=sequence.camera, rest_keypoints=sequence.rest_keypoints)
+
+
+class _TwoD:
+    keypoint_dim = 2

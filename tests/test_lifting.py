@@ -1,0 +1,137 @@
+"""smf_lite.models.lifting: 2D keypoints lifted by bone lengths, a camera and a pose bank."""
+import numpy as np
+import pytest
+
+from data_tools.keypoints import Camera, default_camera, project
+from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH
+from smf_lite.io.checkpoint import ASSETS
+from smf_lite.io.keypoints import load_annotation, load_keypoints
+from smf_lite.io.meshes import load_mesh
+from smf_lite.models import SMF, SMFConfig
+from smf_lite.models.lifting import LiftedSMF, PoseBank, _viterbi, bone_order, lift_keypoints
+
+NAMES = ["pelvis", "spine", "chest", "neck", "head", "shoulder.L", "elbow.L", "wrist.L",
+         "hand.L", "hip.L", "knee.L", "ankle.L", "toe.L", "heel.L", "shoulder.R", "elbow.R",
+         "wrist.R", "hand.R", "hip.R", "knee.R", "ankle.R", "toe.R", "heel.R"]
+
+
+@pytest.fixture(scope="module")
+def walk():
+    """The sample body's rest keypoints and its own walk (so the bone lengths agree)."""
+    mesh = load_mesh(SAMPLE_MESH)
+    rest = load_annotation(SAMPLE_ANNOTATION, mesh, NAMES)
+    X, _ = load_keypoints(SAMPLE_KEYPOINTS.parent / "sample_walk.npy", names=NAMES)
+    return mesh, rest, X.astype(np.float64)
+
+
+@pytest.fixture(scope="module")
+def bank():
+    return PoseBank.load(ASSETS / "pose_bank_small.npz")
+
+
+def _turn(X, degrees):
+    a = np.radians(degrees)
+    Q = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    return X @ Q.T
+
+
+def _errors(Y, X):
+    centred = (Y - Y.mean(1, keepdims=True)) - (X - X.mean(1, keepdims=True))
+    return 100 * np.linalg.norm(centred, axis=-1).mean(), 100 * np.linalg.norm(Y - X, axis=-1).mean()
+
+
+@pytest.mark.parametrize("degrees", [0, 90, 180])
+def test_a_walk_seen_by_the_camera_comes_back_in_3d(walk, bank, degrees):
+    """The body's own walk, turned and projected: the lifted keypoints are within a few
+    centimetres of the truth, in shape and in place (the depth comes from the bone
+    lengths alone), while the depth the camera cannot see is tens of centimetres."""
+    _, rest, X = walk
+    X = _turn(X, degrees)
+    cam = default_camera(X)
+    Y = lift_keypoints(project(X, cam), cam, rest, bank)
+    assert Y.shape == X.shape and Y.dtype == np.float32
+    centred, placed = _errors(Y, X)
+    assert centred < 5.0 and placed < 10.0, (centred, placed)
+    # every bone has the body's rest length (the lifting keeps them exactly, up to
+    # a bone that no depth can make long enough)
+    for p, c in bone_order(NAMES):
+        L = np.linalg.norm(rest[c] - rest[p])
+        assert np.median(np.abs(np.linalg.norm(Y[:, c] - Y[:, p], axis=-1) - L)) < 0.01 * L
+
+
+def test_lifting_reprojects_onto_the_input(walk, bank):
+    _, rest, X = walk
+    cam = default_camera(X)
+    uv = project(X, cam)
+    Y = lift_keypoints(uv, cam, rest, bank)
+    assert np.abs(project(Y.astype(np.float64), cam) - uv).max() < 0.05  # pixels
+
+
+def test_viterbi_carries_a_bone_through_the_image_plane():
+    """A bone turning at constant speed through the image plane: its two candidates are
+    itself and its mirror in depth; only the first frame says which is which, and the
+    smallest acceleration goes on through the plane instead of bouncing back."""
+    t = np.linspace(-1.0, 1.0, 21)
+    true = np.stack([np.cos(t), np.zeros_like(t), np.sin(t)], -1)   # z: depth, crosses 0
+    mirror = true * np.array([1.0, 1.0, -1.0])
+    near_first = true[:, 2] < 0                                     # candidate 0: the nearer
+    bone = np.where(near_first[:, None, None], np.stack([true, mirror], 1),
+                    np.stack([mirror, true], 1))
+    unary = np.zeros((len(t), 2))
+    unary[0, 1] = 1.0                                               # frame 0: the near one
+    choice = _viterbi(unary, bone, 1.0)
+    chosen = bone[np.arange(len(t)), choice]
+    assert np.allclose(chosen, true)
+
+
+def test_pose_bank_round_trip(tmp_path, walk):
+    _, _, X = walk
+    bank = PoseBank.from_keypoints([X], NAMES, every=3)
+    assert len(bank) == len(X[::3])
+    path = bank.save(tmp_path / "bank.npz")
+    again = PoseBank.load(path)
+    assert again.names == NAMES and np.abs(again.directions - bank.directions).max() < 1e-3
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bank.npz"]  # no temporary left
+
+
+def test_lifted_smf_animates_2d_keypoints_with_a_3d_model(walk, bank):
+    mesh, rest, X = walk
+    model = SMF(SMFConfig(n_keypoints=23, keypoint_dim=3, keypoint_names=NAMES, correction=None))
+    X = X[:6]
+    cam = default_camera(X)
+    lifted = LiftedSMF(model.eval(), bank)
+    assert lifted.config.keypoint_dim == 2
+    Y = lifted.animate(mesh.vertices, mesh.faces, project(X, cam), camera=cam, rest_keypoints=rest)
+    assert Y.shape == (6, len(mesh.vertices), 3) and np.isfinite(Y).all()
+    with pytest.raises(ValueError, match="`model`: lifting feeds a 3D model"):
+        LiftedSMF(SMF(SMFConfig(n_keypoints=23, keypoint_dim=2, keypoint_names=NAMES,
+                                correction=None)), bank)
+
+
+def test_bad_inputs_are_named(walk, bank, tmp_path):
+    _, rest, X = walk
+    cam = default_camera(X)
+    uv = project(X, cam)
+    with pytest.raises(ValueError, match=r"`keypoints_2d` should have shape \(T, 23, 2\)"):
+        lift_keypoints(X, cam, rest, bank)
+    bad = uv.copy()
+    bad[3, 4, 0] = np.nan
+    with pytest.raises(ValueError, match="`keypoints_2d` contains NaN"):
+        lift_keypoints(bad, cam, rest, bank)
+    with pytest.raises(ValueError, match=r"`rest_keypoints` should be finite with shape \(23, 3\)"):
+        lift_keypoints(uv, cam, rest[:5], bank)
+    flat = rest.copy()
+    flat[NAMES.index("knee.L")] = flat[NAMES.index("hip.L")]
+    with pytest.raises(ValueError, match=r"bone \('hip.L', 'knee.L'\) has zero length"):
+        lift_keypoints(uv, cam, flat, bank)
+    with pytest.raises(ValueError, match="focal length should be > 0"):
+        lift_keypoints(uv, Camera((0, -3, 1), (0, 0, 1), focal=0.0), rest, bank)
+    with pytest.raises(ValueError, match=r"`names`: .*\['toe.L'\] missing"):
+        bone_order([n for n in NAMES if n != "toe.L"])
+    with pytest.raises(ValueError, match=r"`directions` should have shape \(N, 22, 3\)"):
+        PoseBank(np.zeros((4, 21, 3)), NAMES)
+    with pytest.raises(FileNotFoundError, match="pose bank .*nothing.npz: no such file"):
+        PoseBank.load(tmp_path / "nothing.npz")
+    np.savez(tmp_path / "other.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="expected arrays 'directions' and 'names', got"):
+        PoseBank.load(tmp_path / "other.npz")
