@@ -20,8 +20,8 @@ centroid at the rest centroid plus a learned offset: it cannot see how far the b
 moved towards the camera), and with each frame's vertex mean moved onto the ground
 truth's (the shape alone). Beside them the second road (``animate --video --lift``): the
 video's keypoints, and the true 2D ones, lifted to 3D by geometry with the sequence's
-camera and the body's rest keypoints (`smf_lite.models.lifting`) and animated by the 3D
-checkpoint.
+camera and the body's rest keypoints (`smf_lite.models.lifting`; the video's with
+``fit_lengths``, as the command line does) and animated by the 3D checkpoint.
 
 Writes ``<out>/video_<data>.json`` and prints a table. Needs the ``video`` extra.
 """
@@ -96,9 +96,10 @@ def main(argv=None):
         X_video = model2d.animate(rest, faces, kp)
         X_true2d = model2d.animate(rest, faces, gt2d.astype(np.float32))
         X_3d = model3d.animate(rest, faces, np.asarray(seq.keypoints, dtype=np.float32))
-        lifted = {k: model3d.animate(rest, faces, lift_keypoints(v, seq.camera,
-                                                                 seq.rest_keypoints, bank))
-                  for k, v in (("lifted_from_video", kp), ("lifted_from_true_2d", gt2d))}
+        lifted = {k: model3d.animate(rest, faces, lift_keypoints(
+                      v, seq.camera, seq.rest_keypoints, bank, fit_lengths=fit))
+                  for k, v, fit in (("lifted_from_video", kp, True),
+                                    ("lifted_from_true_2d", gt2d, False))}
         gt = np.asarray(seq.vertices)
         row = {"sequence": seq.id, "split": split, "body": body, "motion": motion,
                "frames": int(seq.n_frames), "image_px": [int(seq.camera.width),

@@ -67,6 +67,23 @@ def test_lifting_reprojects_onto_the_input(walk, bank):
     assert np.abs(project(Y.astype(np.float64), cam) - uv).max() < 0.05  # pixels
 
 
+def test_fit_lengths_follows_landmarks_that_sit_elsewhere(walk, bank):
+    """Hips 4 cm wider on each side than the rest keypoints say (as a pose estimator's
+    landmarks can be): lifting with the rest lengths misreads the long-looking bones as
+    turns out of the image; fitting the lengths to the clip keeps the shape."""
+    _, rest, X = walk
+    hl, hr = NAMES.index("hip.L"), NAMES.index("hip.R")
+    axis = X[:, hl] - X[:, hr]
+    axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+    W = X.copy()
+    W[:, hl] += 0.04 * axis
+    W[:, hr] -= 0.04 * axis
+    cam = default_camera(W)
+    plain = _errors(lift_keypoints(project(W, cam), cam, rest, bank), W)[0]
+    fitted = _errors(lift_keypoints(project(W, cam), cam, rest, bank, fit_lengths=True), W)[0]
+    assert fitted < 5.0 and fitted < plain - 1.0, (fitted, plain)
+
+
 def test_viterbi_carries_a_bone_through_the_image_plane():
     """A bone turning at constant speed through the image plane: its two candidates are
     itself and its mirror in depth; only the first frame says which is which, and the

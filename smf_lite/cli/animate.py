@@ -286,7 +286,7 @@ def _lifted_video_motion(args, model, mesh, names):
     focal = args.focal or LIFT_FOCAL * width
     camera = Camera((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), focal=float(focal), width=int(width),
                     height=int(height))
-    kp = lift_keypoints(kp2, camera, rest, bank)
+    kp = lift_keypoints(kp2, camera, rest, bank, fit_lengths=True)  # estimated landmarks
     print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
           f"{len(kp)} frames of keypoints at {MODEL_FPS:g} frames/s (MediaPipe), lifted to 3D "
           f"with the character's bone lengths (focal {focal:.0f} px)")

@@ -24,6 +24,13 @@ the ray it lies on. Then (`lift_keypoints`):
    the smallest *acceleration*, so a limb that swings through the image plane goes on
    to the other side instead of bouncing back.
 
+Keypoints from a pose estimator (a video) sit elsewhere on a joint than the target's
+annotated keypoints, so some bones look longer in the image than any depth allows their
+rest length to. ``fit_lengths=True`` first lengthens each such bone to the
+`LENGTH_QUANTILE` of the lengths the clip needs of it (at step 1's depth), never
+shortens one; on exact projections it costs a little (they need no fit), so it is for
+estimated keypoints (``animate --video --lift`` uses it).
+
 `LiftedSMF` feeds the lifted keypoints to a 3D model: a 2D input animated by the 3D
 model, placed in space by the depth of step 1. It needs what the 2D checkpoint does not:
 the camera (focal length, image size, pose) and the keypoints located on the rest mesh.
@@ -46,6 +53,7 @@ DEPTH_FILTER = 9        # frames of the median filter on the pelvis depth
 HEADING_STEP = 15.0     # degrees between the bank's turns about the vertical
 NEIGHBOURS = 10         # bank poses that vote for each limb's signs
 PRIOR_WEIGHT = 1.0      # the bank's sign cost against the temporal one
+LENGTH_QUANTILE = 0.9   # fit_lengths: the quantile over frames of a bone's needed length
 
 
 def bone_order(names) -> list[tuple[int, int]]:
@@ -204,7 +212,19 @@ def _viterbi(unary: np.ndarray, bone: np.ndarray, scale: float) -> np.ndarray:
     return np.array(path[::-1])
 
 
-def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank) -> np.ndarray:
+def _fitted_lengths(d, lengths, order, root) -> np.ndarray:
+    """Bone lengths lengthened to what the clip needs of them (``fit_lengths``)."""
+    depth = _pelvis_depth(d, lengths, order, root)
+    out = lengths.copy()
+    for b, ((p, c), L) in enumerate(zip(order, lengths)):
+        cos = (d[:, p] * d[:, c]).sum(-1)
+        needed = depth * np.sqrt(np.maximum(1.0 - cos ** 2, 0.0))
+        out[b] = max(L, float(np.quantile(needed, LENGTH_QUANTILE)))
+    return out
+
+
+def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank, *,
+                   fit_lengths: bool = False) -> np.ndarray:
     """2D keypoints and a camera -> 3D keypoints with the target's bone lengths (module
     docstring).
 
@@ -216,6 +236,9 @@ def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank) -> np.n
         ``data_tools.keypoints.Camera``
     rest_keypoints : (K, 3) the keypoints located on the target's rest mesh (metres)
     bank : PoseBank
+    fit_lengths : bool
+        Lengthen the bones the image says are longer (module docstring); for keypoints
+        from a pose estimator.
 
     Returns
     -------
@@ -240,6 +263,8 @@ def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank) -> np.n
                          "zero length")
     root = bank.names.index("pelvis")
     d = _rays(kp, camera)
+    if fit_lengths:
+        lengths = _fitted_lengths(d, lengths, order, root)
     depth = _pelvis_depth(d, lengths, order, root)
     unary = _sign_costs(bank, d, lengths, depth, camera, _limb_groups(bank.names, order))
     lam = np.zeros(kp.shape[:2])
@@ -277,8 +302,10 @@ class LiftedSMF:
         self.model, self.bank = model, bank
         self.config = _TwoD()
 
-    def animate(self, rest_vertices, faces, keypoints_2d, *, camera, rest_keypoints, **kwargs):
-        X = lift_keypoints(keypoints_2d, camera, rest_keypoints, self.bank)
+    def animate(self, rest_vertices, faces, keypoints_2d, *, camera, rest_keypoints,
+                fit_lengths: bool = False, **kwargs):
+        X = lift_keypoints(keypoints_2d, camera, rest_keypoints, self.bank,
+                           fit_lengths=fit_lengths)
         with torch.no_grad():
             return np.asarray(self.model.animate(rest_vertices, faces, X, **kwargs))
 
