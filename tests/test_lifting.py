@@ -84,6 +84,18 @@ def test_fit_lengths_follows_landmarks_that_sit_elsewhere(walk, bank):
     assert fitted < 5.0 and fitted < plain - 1.0, (fitted, plain)
 
 
+@pytest.mark.parametrize("frames", [1, 2, 4])
+def test_short_clips_lift_frame_by_frame(walk, bank, frames):
+    """Too short for the acceleration term (or for the full depth filter): each bone's
+    sign comes from the bank, and the result is still the walk."""
+    _, rest, X = walk
+    X = X[40:40 + frames]
+    cam = default_camera(X)
+    Y = lift_keypoints(project(X, cam), cam, rest, bank)
+    assert Y.shape == X.shape and np.isfinite(Y).all()
+    assert _errors(Y, X)[0] < 8.0
+
+
 def test_viterbi_carries_a_bone_through_the_image_plane():
     """A bone turning at constant speed through the image plane: its two candidates are
     itself and its mirror in depth; only the first frame says which is which, and the

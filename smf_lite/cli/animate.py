@@ -263,7 +263,9 @@ def _read_motion(args, model, mesh):
 def _lifted_video_motion(args, model, mesh, names):
     """``--video --lift``: the video's 2D keypoints lifted to 3D with the character's bone
     lengths, seen by a level camera at the origin looking along +y (the character faces
-    it, -y) with the ``--focal`` lens."""
+    it, -y) with the ``--focal`` lens. The keypoints come out where the camera saw the
+    person: metres along +y from it, heights from the camera's (z = 0 at the lens), so
+    the floor is below z = 0."""
     from data_tools.keypoints import Camera
     from smf_lite.io.keypoints import load_annotation
     from smf_lite.io.video import MODEL_FPS, read_video, video_keypoints

@@ -5,10 +5,12 @@ keypoints give the length L of every bone; a pinhole camera gives, for each 2D k
 the ray it lies on. Then (`lift_keypoints`):
 
 1. **Depth of the body.** A bone of length L whose ends lie on rays at angle theta fits
-   only if the parent end is at most L / sin(theta) from the camera; the bone lying in the
-   image plane reaches that bound. The pelvis depth of a frame is the third smallest
-   bound over the bones (the smallest two absorb bones that look longer than their rest
-   length, as keypoints on a bending joint do), median-filtered over 9 frames.
+   only if its parent end is at most L / sin(theta) from the camera; the bone lying in the
+   image plane reaches that bound. The body's own depth is small beside the camera's
+   distance, so every bone's bound is taken as a bound on the pelvis depth: the third
+   smallest over the bones (the smallest two absorb bones that look longer than their
+   rest length, as keypoints on a bending joint do), median-filtered over 9 frames. It
+   errs on the far side unless three bones lie in the image plane.
 2. **Depth of each keypoint, up to a sign.** Walking the bone tree from the pelvis, the
    child of a bone lies on its ray at one of two depths, ``lam_p cos(theta) +- sqrt(L^2 -
    lam_p^2 sin^2(theta))``: nearer than the point of its ray closest to the parent, or
@@ -54,6 +56,7 @@ HEADING_STEP = 15.0     # degrees between the bank's turns about the vertical
 NEIGHBOURS = 10         # bank poses that vote for each limb's signs
 PRIOR_WEIGHT = 1.0      # the bank's sign cost against the temporal one
 LENGTH_QUANTILE = 0.9   # fit_lengths: the quantile over frames of a bone's needed length
+CHUNK = 128             # frames matched against the bank at once
 
 
 def bone_order(names) -> list[tuple[int, int]]:
@@ -151,7 +154,7 @@ def _rays(keypoints_2d: np.ndarray, camera) -> np.ndarray:
     return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
 
-def _pelvis_depth(d, lengths, order, root) -> np.ndarray:
+def _pelvis_depth(d, lengths, order) -> np.ndarray:
     """(T,) distance of the pelvis from the camera: step 1 of the module docstring."""
     bounds = []
     for (p, c), L in zip(order, lengths):
@@ -159,12 +162,16 @@ def _pelvis_depth(d, lengths, order, root) -> np.ndarray:
         bounds.append(L / np.sqrt(np.maximum(1.0 - cos ** 2, 1e-12)))
     bounds = np.sort(np.stack(bounds, axis=1), axis=1)
     depth = bounds[:, min(DEPTH_RANK, bounds.shape[1] - 1)]
-    return median_filter(depth, size=min(DEPTH_FILTER, len(depth)), mode="nearest")
+    size = min(DEPTH_FILTER, len(depth) - (1 - len(depth) % 2))  # odd: a centred window
+    return median_filter(depth, size=max(size, 1), mode="nearest")
 
 
 def _sign_costs(bank: PoseBank, d, lengths, depth, camera, groups) -> np.ndarray:
-    """(T, B, 2) cost of the near (0) and far (1) depth of each bone's child: how far the
-    nearest bank poses' bone points along the child's ray, against the choice."""
+    """(T, B, 2) cost of the near (0) and far (1) depth of each bone's child, from how far
+    the nearest bank poses' bone points along the child's ray: a bone pointing away from
+    the camera by a share a of its length charges a to the near choice, one pointing
+    towards it charges the far one. Frames go in chunks (`CHUNK`) to bound the memory of
+    the distance matrix (about 1 MB per frame)."""
     order = bank.order
     P, C = np.array(order).T
     q = d[..., :2] / d[..., 2:]                                  # normalised image coords
@@ -181,11 +188,13 @@ def _sign_costs(bank: PoseBank, d, lengths, depth, camera, groups) -> np.ndarray
     k = min(NEIGHBOURS, len(cand))
     for chosen, read in groups:
         A = torch.from_numpy(np.ascontiguousarray(cand[:, read, :2]).reshape(len(cand), -1))
-        Q = torch.from_numpy(seen[:, read].reshape(T, -1).astype(np.float32))
-        dist = (Q ** 2).sum(1)[:, None] + (A ** 2).sum(1)[None] - 2.0 * Q @ A.T
-        nearest = torch.topk(dist, k, largest=False).indices.numpy()          # (T, k)
-        along[:, chosen] = np.einsum("tkbi,tbi->tb", cand[nearest][:, :, chosen],
-                                     d[:, C[chosen]]) / k
+        A2 = (A ** 2).sum(1)[None]
+        for t in range(0, T, CHUNK):
+            Q = torch.from_numpy(seen[t:t + CHUNK, read].reshape(-1, A.shape[1]).astype(np.float32))
+            dist = (Q ** 2).sum(1)[:, None] + A2 - 2.0 * Q @ A.T
+            nearest = torch.topk(dist, k, largest=False).indices.numpy()      # (t, k)
+            along[t:t + CHUNK, chosen] = np.einsum(
+                "tkbi,tbi->tb", cand[nearest][:, :, chosen], d[t:t + CHUNK, C[chosen]]) / k
     return PRIOR_WEIGHT * np.stack([np.maximum(along, 0.0), np.maximum(-along, 0.0)], axis=-1)
 
 
@@ -212,9 +221,9 @@ def _viterbi(unary: np.ndarray, bone: np.ndarray, scale: float) -> np.ndarray:
     return np.array(path[::-1])
 
 
-def _fitted_lengths(d, lengths, order, root) -> np.ndarray:
+def _fitted_lengths(d, lengths, order) -> np.ndarray:
     """Bone lengths lengthened to what the clip needs of them (``fit_lengths``)."""
-    depth = _pelvis_depth(d, lengths, order, root)
+    depth = _pelvis_depth(d, lengths, order)
     out = lengths.copy()
     for b, ((p, c), L) in enumerate(zip(order, lengths)):
         cos = (d[:, p] * d[:, c]).sum(-1)
@@ -234,7 +243,8 @@ def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank, *,
     camera : a pinhole camera with ``focal``, ``width``, ``height`` (pixels), ``position``
         (3,) and ``rotation()`` (3, 3) world-to-camera (x right, y down, z forward), as
         ``data_tools.keypoints.Camera``
-    rest_keypoints : (K, 3) the keypoints located on the target's rest mesh (metres)
+    rest_keypoints : (K, 3) the keypoints located on the target's rest mesh (metres), in
+        ``bank.names`` order
     bank : PoseBank
     fit_lengths : bool
         Lengthen the bones the image says are longer (module docstring); for keypoints
@@ -264,8 +274,8 @@ def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank, *,
     root = bank.names.index("pelvis")
     d = _rays(kp, camera)
     if fit_lengths:
-        lengths = _fitted_lengths(d, lengths, order, root)
-    depth = _pelvis_depth(d, lengths, order, root)
+        lengths = _fitted_lengths(d, lengths, order)
+    depth = _pelvis_depth(d, lengths, order)
     unary = _sign_costs(bank, d, lengths, depth, camera, _limb_groups(bank.names, order))
     lam = np.zeros(kp.shape[:2])
     lam[:, root] = depth
