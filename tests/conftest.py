@@ -10,3 +10,16 @@ def model():
     from data_tools.bodies import anny_model
 
     return anny_model()
+
+
+@pytest.fixture(scope="session")
+def sample_body():
+    """The shipped sample body (a `Mesh`) and its rest keypoints, in the datasets' 23
+    keypoint names (``data_tools.keypoints.KEYPOINT_NAMES``)."""
+    from data_tools.keypoints import KEYPOINT_NAMES
+    from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_MESH
+    from smf_lite.io.keypoints import load_annotation
+    from smf_lite.io.meshes import load_mesh
+
+    mesh = load_mesh(SAMPLE_MESH)
+    return mesh, load_annotation(SAMPLE_ANNOTATION, mesh, list(KEYPOINT_NAMES))

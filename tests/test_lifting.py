@@ -2,25 +2,21 @@
 import numpy as np
 import pytest
 
-from data_tools.keypoints import Camera, default_camera, project
-from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH
+from data_tools.keypoints import KEYPOINT_NAMES, Camera, default_camera, project
+from smf_lite.cli.animate import SAMPLE_KEYPOINTS
 from smf_lite.io.checkpoint import ASSETS
-from smf_lite.io.keypoints import load_annotation, load_keypoints
-from smf_lite.io.meshes import load_mesh
+from smf_lite.io.keypoints import load_keypoints
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.lifting import LiftedSMF, PoseBank, _viterbi, bone_order, lift_keypoints
 
-NAMES = ["pelvis", "spine", "chest", "neck", "head", "shoulder.L", "elbow.L", "wrist.L",
-         "hand.L", "hip.L", "knee.L", "ankle.L", "toe.L", "heel.L", "shoulder.R", "elbow.R",
-         "wrist.R", "hand.R", "hip.R", "knee.R", "ankle.R", "toe.R", "heel.R"]
+NAMES = list(KEYPOINT_NAMES)
 
 
 @pytest.fixture(scope="module")
-def walk():
+def walk(sample_body):
     """The sample body's rest keypoints and its own walk (so the bone lengths agree)."""
-    mesh = load_mesh(SAMPLE_MESH)
-    rest = load_annotation(SAMPLE_ANNOTATION, mesh, NAMES)
-    X, _ = load_keypoints(SAMPLE_KEYPOINTS.parent / "sample_walk.npy", names=NAMES)
+    mesh, rest = sample_body
+    X, _ = load_keypoints(SAMPLE_KEYPOINTS, names=NAMES)
     return mesh, rest, X.astype(np.float64)
 
 
@@ -157,6 +153,10 @@ def test_bad_inputs_are_named(walk, bank, tmp_path):
         lift_keypoints(uv, Camera((0, -3, 1), (0, 0, 1), focal=0.0), rest, bank)
     with pytest.raises(ValueError, match=r"`names`: .*\['toe.L'\] missing"):
         bone_order([n for n in NAMES if n != "toe.L"])
+    placed = {NAMES.index("pelvis")}  # the bones come parent first
+    for p, c in bone_order(NAMES):
+        assert p in placed
+        placed.add(c)
     with pytest.raises(ValueError, match=r"`directions` should have shape \(N, 22, 3\)"):
         PoseBank(np.zeros((4, 21, 3)), NAMES)
     with pytest.raises(FileNotFoundError, match="pose bank .*nothing.npz: no such file"):

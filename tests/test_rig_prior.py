@@ -4,24 +4,20 @@ import numpy as np
 import pytest
 import torch
 
-from smf_lite.cli.animate import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH
+from data_tools.keypoints import KEYPOINT_NAMES
+from smf_lite.cli.animate import SAMPLE_KEYPOINTS
 from smf_lite.geometry.keypoint_rig import KeypointRig, KeypointRigConfig
 from smf_lite.geometry.rotations import axis_angle_matrix
 from smf_lite.io.checkpoint import current_config
-from smf_lite.io.keypoints import load_annotation
-from smf_lite.io.meshes import load_mesh
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.config import DeformationConfig
 
-NAMES = ["pelvis", "spine", "chest", "neck", "head", "shoulder.L", "elbow.L", "wrist.L",
-         "hand.L", "hip.L", "knee.L", "ankle.L", "toe.L", "heel.L", "shoulder.R", "elbow.R",
-         "wrist.R", "hand.R", "hip.R", "knee.R", "ankle.R", "toe.R", "heel.R"]
+NAMES = list(KEYPOINT_NAMES)
 
 
 @pytest.fixture(scope="module")
-def body():
-    mesh = load_mesh(SAMPLE_MESH)
-    rest = load_annotation(SAMPLE_ANNOTATION, mesh, NAMES)
+def body(sample_body):
+    mesh, rest = sample_body
     kp = np.load(SAMPLE_KEYPOINTS)[:12].astype(np.float32)
     return mesh.vertices, mesh.faces, rest, kp
 

@@ -30,7 +30,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .grad import laplacian
-from .mesh import face_areas, face_centroids, face_normals, validate_mesh
+from .mesh import face_areas, face_centroids, face_normals, validate_mesh, vertex_areas
 
 __all__ = ["face_features", "face_features_checked", "laplacian_eigenpairs",
            "wave_kernel_signature"]
@@ -38,9 +38,7 @@ __all__ = ["face_features", "face_features_checked", "laplacian_eigenpairs",
 
 def _vertex_mass(V, F) -> sp.dia_matrix:
     """Lumped barycentric mass: a third of the area of each incident face per vertex."""
-    a = face_areas(V, F) / 3.0
-    mass = np.bincount(F.ravel(), weights=np.repeat(a, 3), minlength=V.shape[0])
-    return sp.diags(mass)
+    return sp.diags(vertex_areas(V, F))
 
 
 def laplacian_eigenpairs(V, F, k: int = 64) -> tuple[np.ndarray, np.ndarray]:

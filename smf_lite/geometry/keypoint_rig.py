@@ -59,6 +59,7 @@ __all__ = [
     "as_array",
     "best_fit_rotations",
     "check_shape",
+    "closest_points_on_segments",
     "heat_weights",
     "like_input",
     "point_segment_distances",
@@ -210,11 +211,18 @@ def point_segment_distances(points: np.ndarray, heads: np.ndarray, tails: np.nda
     -------
     (n, B) array
     """
+    return np.linalg.norm(points[:, None, :] - closest_points_on_segments(points, heads, tails),
+                          axis=-1)
+
+
+def closest_points_on_segments(points: np.ndarray, heads: np.ndarray,
+                               tails: np.ndarray) -> np.ndarray:
+    """(n, 3) points, (B, 3) segment heads and tails -> (n, B, 3): the point of every
+    segment nearest to every point."""
     d = tails - heads                                                    # (B, 3)
     t = ((points[:, None, :] - heads[None]) * d[None]).sum(-1)           # (n, B)
     t = np.clip(t / np.maximum((d * d).sum(-1), 1e-24)[None], 0.0, 1.0)
-    closest = heads[None] + t[..., None] * d[None]                       # (n, B, 3)
-    return np.linalg.norm(points[:, None, :] - closest, axis=-1)
+    return heads[None] + t[..., None] * d[None]
 
 
 def heat_weights(V: np.ndarray, F: np.ndarray, heads: np.ndarray, tails: np.ndarray,
@@ -235,15 +243,13 @@ def heat_weights(V: np.ndarray, F: np.ndarray, heads: np.ndarray, tails: np.ndar
     from scipy.sparse.linalg import splu
 
     from .grad import laplacian
-    from .mesh import face_areas
+    from .mesh import vertex_areas
 
-    d = point_segment_distances(V, heads, tails)                               # (n, B)
+    closest = closest_points_on_segments(V, heads, tails)                      # (n, B, 3)
+    d = np.linalg.norm(V[:, None] - closest, axis=-1)                          # (n, B)
     n, B = d.shape
     near = np.argsort(d, axis=1)[:, :min(candidates, B)]                      # (n, c)
-    seg = tails - heads
-    t = ((V[:, None] - heads[near]) * seg[near]).sum(-1) / np.maximum(
-        (seg[near] ** 2).sum(-1), 1e-24)
-    closest = heads[near] + np.clip(t, 0.0, 1.0)[..., None] * seg[near]       # (n, c, 3)
+    closest = np.take_along_axis(closest, near[..., None], axis=1)            # (n, c, 3)
     f = (np.arange(samples) + 0.5) / samples                                   # along v -> bone
     Q = V[:, None, None] + f[None, None, :, None] * (closest - V[:, None])[:, :, None]
     wn = igl.fast_winding_number(V, F, Q.reshape(-1, 3)).reshape(n, near.shape[1], samples)
@@ -251,8 +257,7 @@ def heat_weights(V: np.ndarray, F: np.ndarray, heads: np.ndarray, tails: np.ndar
     pick = np.where(seen.any(1), seen.argmax(1), 0)         # nearest seen, else the nearest
     bone = near[np.arange(n), pick]
     dist = np.maximum(d[np.arange(n), bone], 1e-6 * np.ptp(V, axis=0).max())
-    area = np.bincount(F.ravel(), weights=np.repeat(face_areas(V, F) / 3.0, 3), minlength=n)
-    heat = area / dist ** 2
+    heat = vertex_areas(V, F) / dist ** 2
     solve = splu((laplacian(V, F) + diags(heat)).tocsc()).solve
     rhs = np.zeros((n, B))
     rhs[np.arange(n), bone] = heat

@@ -19,6 +19,7 @@ __all__ = [
     "face_centroids",
     "face_normals",
     "validate_mesh",
+    "vertex_areas",
 ]
 
 # A face whose area is below this fraction of (bounding-box diagonal)^2 counts as degenerate.
@@ -223,6 +224,18 @@ def face_areas(V, F) -> np.ndarray:
     """
     V, F = _to_numpy(V, "V"), _to_numpy(F, "F")
     return 0.5 * np.linalg.norm(_face_cross(V, F), axis=1)
+
+
+def vertex_areas(V, F) -> np.ndarray:
+    """Lumped barycentric area of every vertex: a third of each incident face's area.
+
+    Returns
+    -------
+    (n,) float64 ndarray, in the units of V squared (0 for a vertex on no face).
+    """
+    V, F = _to_numpy(V, "V"), _to_numpy(F, "F")
+    return np.bincount(F.ravel(), weights=np.repeat(face_areas(V, F) / 3.0, 3),
+                       minlength=V.shape[0])
 
 
 def face_normals(V, F) -> np.ndarray:

@@ -4,11 +4,10 @@ placement needs (the area weights of a triangulation-independent centroid, each
 component's place)."""
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from smf_lite.geometry.features import face_features_checked
-from smf_lite.geometry.mesh import face_areas
+from smf_lite.geometry.mesh import vertex_areas
 from smf_lite.geometry.poisson import PoissonSolver
 
 __all__ = ["MeshContext", "area_weighted_centroid"]
@@ -39,8 +38,7 @@ class MeshContext:
         self.features = torch.as_tensor(face_features_checked(V, F, n_wks=n_wks, n_eigen=n_eigen))
         J0 = self.solver.jacobians(torch.as_tensor(V))                 # (m, 3, 3), float64
         self.J0 = J0.to(torch.float32)
-        a = face_areas(V, F) / 3.0
-        w = np.bincount(F.ravel(), weights=np.repeat(a, 3), minlength=V.shape[0])
+        w = vertex_areas(V, F)
         self.vertex_weights = torch.as_tensor(w / w.sum(), dtype=torch.float32)
         rest = self.vertices
         comp_mean = self.solver.component_means(rest)[..., self.solver.label_tensor(rest), :]

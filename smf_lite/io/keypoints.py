@@ -57,7 +57,8 @@ HUMANOID_BONES = (
     ("ankle.R", "toe.R"), ("ankle.R", "heel.R"),
 )
 """A humanoid bone tree as (parent keypoint, child keypoint) name pairs: 22 bones over
-23 keypoints, rooted at ``pelvis``. ``.L`` is the body's own left."""
+23 keypoints, rooted at ``pelvis``, every bone after its parent's. ``.L`` is the body's own
+left."""
 
 KEYPOINT_SUFFIXES = (".npy", ".npz", ".json")
 

@@ -61,20 +61,13 @@ CHUNK = 128             # frames matched against the bank at once
 
 def bone_order(names) -> list[tuple[int, int]]:
     """The humanoid bones as (parent, child) keypoint indices into ``names``, every parent
-    before its children (from the pelvis)."""
+    before its children (from the pelvis), as :data:`HUMANOID_BONES` lists them."""
     names = list(names)
     missing = sorted({n for bone in HUMANOID_BONES for n in bone} - set(names))
     if missing:
         raise ValueError(f"`names`: lifting needs the 23 humanoid keypoints, {missing} missing")
     index = {n: i for i, n in enumerate(names)}
-    bones = [(index[a], index[b]) for a, b in HUMANOID_BONES]
-    order, placed = [], {index["pelvis"]}
-    while len(order) < len(bones):
-        for p, c in bones:
-            if p in placed and c not in placed:
-                order.append((p, c))
-                placed.add(c)
-    return order
+    return [(index[a], index[b]) for a, b in HUMANOID_BONES]
 
 
 def _limb_groups(names, order) -> list[tuple[list[int], list[int]]]:
