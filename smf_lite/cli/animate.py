@@ -57,8 +57,8 @@ Make the sample files again: python -m data_tools.samples --out smf_lite/assets
 """
 
 UNIT_CHOICES = ["auto", *UNITS]
-LIFT_FOCAL = 800.0 / 512.0  # focal length / frame width of the dataset's camera
 UP_CHOICES = ["auto", *UP_AXES]
+LIFT_FOCAL = 800.0 / 512.0  # focal length / frame width of the dataset's camera
 
 
 def add_animate_arguments(p):
@@ -197,6 +197,19 @@ def _rest_keypoints_from_sample(mesh, names):
     return picker.keypoints()
 
 
+def _character_keypoints(args, mesh, names):
+    """(K, 3) rest keypoints of the character and where they came from: ``--annotation``
+    (its warnings printed), or placed from the sample body's (``auto``, or no annotation)."""
+    from smf_lite.io.keypoints import load_annotation
+
+    if args.annotation in (None, "auto"):
+        return _rest_keypoints_from_sample(mesh, names), "keypoints placed from the sample body's"
+    notes = []
+    rest = load_annotation(args.annotation, mesh, names, warnings=notes)
+    warn(notes)
+    return rest, Path(args.annotation).name
+
+
 def _read_motion(args, model, mesh):
     """(T, K, D) keypoints in metres and z up (3D) fitted to the character if asked, the
     mesh (its units possibly settled by the skeleton), a title for the preview and, for a
@@ -233,14 +246,7 @@ def _read_motion(args, model, mesh):
     if args.annotation:
         if model.config.keypoint_dim != 3:
             raise InputError("--annotation: fits 3D keypoints only; this checkpoint reads 2D")
-        notes = []
-        if args.annotation == "auto":
-            rest = _rest_keypoints_from_sample(mesh, names)
-            source = "keypoints placed from the sample body's"
-        else:
-            rest = load_annotation(args.annotation, mesh, names, warnings=notes)
-            source = Path(args.annotation).name
-        warn(notes)
+        rest, source = _character_keypoints(args, mesh, names)
         kp, fit = fit_motion_to_rest(kp, rest)
         print(f"fitted the motion to {source}: scale {fit['scale']:.3f}, "
               f"turned {fit['yaw_degrees']:.1f} deg about z")
@@ -267,7 +273,6 @@ def _lifted_video_motion(args, model, mesh, names):
     person: metres along +y from it, heights from the camera's (z = 0 at the lens), so
     the floor is below z = 0."""
     from data_tools.keypoints import Camera
-    from smf_lite.io.keypoints import load_annotation
     from smf_lite.io.video import MODEL_FPS, read_video, video_keypoints
     from smf_lite.models.lifting import PoseBank, lift_keypoints
 
@@ -278,10 +283,7 @@ def _lifted_video_motion(args, model, mesh, names):
     if bank.names != names:
         raise InputError(f"--checkpoint {args.checkpoint}: its keypoints {names[:3]}... are not "
                          f"the pose bank's {bank.names[:3]}...")
-    if args.annotation and args.annotation != "auto":
-        rest = load_annotation(args.annotation, mesh, names)
-    else:
-        rest = _rest_keypoints_from_sample(mesh, names)
+    rest, source = _character_keypoints(args, mesh, names)
     frames, video_fps = read_video(args.video)
     height, width = frames.shape[1:3]
     kp2 = video_keypoints(frames, names, fps=video_fps)
@@ -291,7 +293,7 @@ def _lifted_video_motion(args, model, mesh, names):
     kp = lift_keypoints(kp2, camera, rest, bank, fit_lengths=True)  # estimated landmarks
     print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
           f"{len(kp)} frames of keypoints at {MODEL_FPS:g} frames/s (MediaPipe), lifted to 3D "
-          f"with the character's bone lengths (focal {focal:.0f} px)")
+          f"with the character's bone lengths ({source}; focal {focal:.0f} px)")
     return kp, mesh, Path(args.video).name, rest if model.needs_rest_keypoints else None
 
 
