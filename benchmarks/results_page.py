@@ -51,6 +51,8 @@ SECTIONS = (
     ("2D keypoints lifted by geometry, animated by the 3D model", "lifting_small",
      "python benchmarks/lifting.py evaluate"),
     ("Turned inputs", "turned_inputs_small.json", "python benchmarks/turned_inputs.py"),
+    ("Noisy keypoints and the input smoother", "noisy_input_small",
+     "python benchmarks/noisy_input.py --draws 1"),
     ("Video to keypoints", "video_tiny.json", "python benchmarks/video.py"),
     ("Soft-tissue dynamics of the data", "dynamics_tiny.json", "python benchmarks/dynamics.py"),
     ("Speed of the full model, one thread", "inference_small.json",

@@ -43,6 +43,22 @@ def test_animate_writes_the_models_output(files, capsys):
     np.testing.assert_array_equal(z["faces"], files["mesh"].faces)
 
 
+def test_animate_smooth_feeds_the_smoothed_keypoints(files, capsys):
+    from smf_lite.models.smoothing import smooth_keypoints
+
+    out = files["dir"] / "out" / "smoothed.npz"
+    assert main(["animate", "--checkpoint", str(files["ckpt"]), "--mesh", str(files["obj"]),
+                 "--keypoints", str(files["kp"]), "--smooth", "1", "--out", str(out)]) == 0
+    V = np.asarray(files["mesh"].vertices)
+    kp = np.load(files["kp"])
+    expect = files["model"].animate(V, np.asarray(files["mesh"].faces),
+                                    smooth_keypoints(kp, noise=0.01))
+    np.testing.assert_allclose(np.load(out)["vertices"], expect, atol=1e-5)
+    assert main(["animate", "--checkpoint", str(files["ckpt"]), "--mesh", str(files["obj"]),
+                 "--keypoints", str(files["kp"]), "--smooth", "auto", "--out", str(out)]) == 0
+    assert "keypoint noise estimated at" in capsys.readouterr().out
+
+
 def test_animate_bad_inputs_are_reported(files, capsys):
     bad = files["dir"] / "bad.npy"
     np.save(bad, np.zeros((5, K + 1, 3), np.float32))

@@ -145,6 +145,9 @@ CASES = {
     "out where nothing can be written": (lambda d: ["--out", "/proc/smf_lite_out.npz"],
                                          ["--out", "/proc", "cannot write in /proc"]),
     "threads not positive": (lambda d: ["--threads", "0"], ["--threads", ">= 1"]),
+    "smooth not a level": (lambda d: ["--smooth", "lots"],
+                           ["--smooth", "'auto' or a noise level", "'lots'"]),
+    "smooth negative": (lambda d: ["--smooth", "-1"], ["--smooth", "'auto' or a noise level"]),
     "preview and no preview": (lambda d: ["--preview", str(d / "p.png")],
                                ["--preview", "not both"]),
     "annotation for another mesh": (

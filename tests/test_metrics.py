@@ -15,6 +15,7 @@ from smf_lite.evaluation.quality import (
     folded_faces,
     foot_contacts,
     foot_sliding,
+    lag_frames,
     rigid_fit_residual,
     volume_ratios,
 )
@@ -180,6 +181,32 @@ def test_acceleration_error_matches_a_loop():
     assert acceleration_error(gt + 0.5 * k ** 2, gt) == pytest.approx(np.sqrt(3.0))
     with pytest.raises(ValueError, match="T >= 3"):
         acceleration_error(gt[:2], gt[:2])
+
+
+def _resampled(track, shift, frames):
+    """``track`` (T0, n, 3) read at frames t - shift, t = 0 .. frames-1 (linear)."""
+    t = np.arange(frames) - shift + 5
+    flat = track.reshape(len(track), -1)
+    cols = [np.interp(t, np.arange(len(track)), flat[:, j]) for j in range(flat.shape[1])]
+    return np.stack(cols, -1).reshape(frames, *track.shape[1:])
+
+
+@pytest.mark.parametrize("shift", [0.0, 2.0, -3.0, 1.5])
+def test_lag_frames_finds_a_known_delay(shift):
+    from scipy.ndimage import gaussian_filter1d
+
+    rng = np.random.default_rng(3)
+    track = gaussian_filter1d(np.cumsum(rng.normal(size=(130, 20, 3)), 0), 3, axis=0)
+    gt = _resampled(track, 0.0, 120)
+    assert lag_frames(_resampled(track, shift, 120), gt) == pytest.approx(shift, abs=0.1)
+
+
+def test_lag_frames_names_bad_input():
+    gt = np.zeros((10, 4, 3))
+    with pytest.raises(ValueError, match="more than 12 frames"):
+        lag_frames(gt, gt)
+    with pytest.raises(ValueError, match="max_shift should be >= 1"):
+        lag_frames(gt, gt, max_shift=0)
 
 
 def test_dynamic_part_error():

@@ -83,6 +83,11 @@ def add_animate_arguments(p):
     p.add_argument("--focal", type=float, default=None, metavar="PIXELS",
                    help="with --lift: the video camera's focal length in pixels (default "
                         f"{LIFT_FOCAL:g} x the frame width, the dataset camera's lens)")
+    p.add_argument("--smooth", default=None, metavar="auto|NOISE",
+                   help="smooth noisy keypoints before animating (a zero-lag Kalman "
+                        "smoother, smf_lite.models.smoothing): 'auto' estimates their noise, "
+                        "a number gives it (cm for 3D keypoints, pixels for a 2D model's); "
+                        "for a video's or markers' jitter, not for clean motion capture")
     p.add_argument("--sample", action="store_true",
                    help="use the shipped sample character and walk (smf_lite/assets)")
     p.add_argument("--annotation", default=None, metavar="KP.json|auto",
@@ -176,6 +181,14 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
         raise InputError(f"--preview-frames should be >= 1, got {args.preview_frames}")
     if args.threads is not None and args.threads < 1:
         raise InputError(f"--threads should be >= 1, got {args.threads}")
+    if args.smooth is not None and args.smooth != "auto":
+        try:
+            level = float(args.smooth)
+        except ValueError:
+            level = float("nan")
+        if not (np.isfinite(level) and level >= 0):
+            raise InputError(f"--smooth: expected 'auto' or a noise level >= 0 (cm for 3D "
+                             f"keypoints, pixels for 2D), got {args.smooth!r}")
     png = None
     if not args.no_preview:
         png = Path(args.preview) if args.preview else out.with_name(out.stem + "_preview.png")
@@ -297,6 +310,26 @@ def _lifted_video_motion(args, model, mesh, names):
     return kp, mesh, Path(args.video).name, rest if model.needs_rest_keypoints else None
 
 
+def _smoothed(kp, smooth: str, dim: int):
+    """``--smooth``: the keypoints through `smf_lite.models.smoothing.smooth_keypoints`, with
+    what was used printed (the noise in cm for 3D keypoints in metres, pixels for 2D)."""
+    from smf_lite.models.smoothing import MIN_FRAMES, estimate_noise, smooth_keypoints
+
+    kp = np.asarray(kp, np.float32)
+    unit, per_unit = ("cm", 100.0) if dim == 3 else ("px", 1.0)
+    if len(kp) < MIN_FRAMES:
+        print(f"--smooth: {len(kp)} frames, too few to smooth (at least {MIN_FRAMES}); "
+              "the keypoints are used as they came", file=sys.stderr)
+        return kp
+    noise = None if smooth == "auto" else float(smooth) / per_unit
+    if noise == 0:
+        return kp
+    if noise is None:
+        noise = estimate_noise(kp)[0]
+        print(f"--smooth auto: keypoint noise estimated at {noise * per_unit:.2f} {unit}")
+    return smooth_keypoints(kp, noise=noise)
+
+
 def _component_warning(mesh, area_fraction: float, path) -> str | None:
     """One line when the mesh has several large parts (each at least ``area_fraction``
     of the largest one's area, the accessory rule): SMF moves every part from the one
@@ -348,6 +381,8 @@ def run_animate(args):
                          f"shape features need at least {need} (subdivide the mesh, e.g. "
                          "trimesh `subdivide()`)")
     kp, mesh, motion_name, rest_keypoints = _read_motion(args, model, mesh)
+    if args.smooth is not None:
+        kp = _smoothed(kp, args.smooth, model.config.keypoint_dim)
     area = args.accessory_area if args.accessories == "bind" else 0.0
     binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
     if binding.parts:

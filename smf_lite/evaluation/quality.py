@@ -14,6 +14,10 @@ foot sliding         mean horizontal step of the predicted foot        units per
                      keeps them still and near their lowest height
 acceleration error   mean_k,v || (X_{k+1} - 2 X_k + X_{k-1}) -         units per frame^2
                      (X^GT_{k+1} - 2 X^GT_k + X^GT_{k-1}) [v] ||
+lag                  the time shift s that best lines the predicted    frames (> 0: the
+                     velocities up with the ground truth's:            prediction trails)
+                     argmax_s sum_k,v <V_k, V^GT_{k-s}> (parabola
+                     refined), V the per-frame vertex velocities
 dynamic-part error   mean_k,v || (X_k - X^static_k) - (X^GT_k - S_k) ||  units
                      with S the ground truth without soft tissue
 ===================  ================================================  ==================
@@ -49,6 +53,7 @@ __all__ = [
     "folded_faces",
     "foot_contacts",
     "foot_sliding",
+    "lag_frames",
     "rigid_fit_residual",
     "volume_ratios",
 ]
@@ -334,6 +339,46 @@ def acceleration_error(pred, gt, scale: float = 1.0) -> float:
     ap = p[2:] - 2 * p[1:-1] + p[:-2]
     ag = g[2:] - 2 * g[1:-1] + g[:-2]
     return float((ap - ag).norm(dim=-1).mean()) * scale
+
+
+def lag_frames(pred, gt, max_shift: int = 5) -> float:
+    """How many frames the prediction trails the ground truth (negative: it leads).
+
+    The shift s in [-max_shift, max_shift] that maximises the mean inner product of the
+    per-frame velocities ``<X_{k+1} - X_k, X^GT_{k+1-s} - X^GT_{k-s}>`` over the frames
+    both cover, refined to a fraction of a frame by the parabola through the best integer
+    shift and its neighbours. A causal filter on the input shows here as a positive lag; a
+    zero-phase one, or none, as about 0.
+
+    Parameters
+    ----------
+    pred, gt : (T, n, 3) arrays or tensors, T > 2 * max_shift + 2
+    max_shift : int, frames
+
+    Returns
+    -------
+    float, frames.
+    """
+    p, g = paired(pred, gt, (3,), "n")
+    if max_shift < 1:
+        raise ValueError(f"max_shift should be >= 1 frame, got {max_shift}")
+    if p.shape[0] <= 2 * max_shift + 2:
+        raise ValueError(f"`pred` and `gt` should hold more than {2 * max_shift + 2} frames "
+                         f"for a lag of up to {max_shift}; got T={p.shape[0]}")
+    vp, vg = torch.diff(p, dim=0), torch.diff(g, dim=0)
+    n = vp.shape[0]
+    shifts = list(range(-max_shift, max_shift + 1))
+    score = []
+    for s in shifts:  # pred frame k against ground-truth frame k - s
+        a, b = (vp[s:], vg[:n - s]) if s >= 0 else (vp[:n + s], vg[-s:])
+        score.append(float((a * b).sum(dim=-1).mean()))
+    i = int(np.argmax(score))
+    if 0 < i < len(shifts) - 1:
+        lo, mid, hi = score[i - 1], score[i], score[i + 1]
+        curve = lo - 2 * mid + hi
+        if curve < 0:
+            return float(shifts[i] + 0.5 * (lo - hi) / curve)
+    return float(shifts[i])
 
 
 def dynamic_part_error(pred, gt, skinned, pred_static=None, scale: float = 1.0) -> float:
