@@ -313,7 +313,6 @@ def test_bad_names_and_trees_are_named():
     assert np.allclose(X[0], [[0.5, 0, 0], [0.2, 0, -0.1]], atol=1e-6)
 
 
-@pytest.mark.slow
 def test_rig_on_the_tiny_dataset():
     """On real data (Anny's skinning) the rig is within 2 cm on unseen motions, and a
     rigid turn of the keypoints turns its result rigidly."""

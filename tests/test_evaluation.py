@@ -255,7 +255,6 @@ def _clean_copy(results):
     return _clean(results)
 
 
-@pytest.mark.slow
 def test_evaluate_command_line(tmp_path, capsys):
     """python -m smf_lite evaluate on the tiny dataset writes a valid JSON and the table."""
     from data_tools.dataset import load_dataset

@@ -88,7 +88,6 @@ def test_export_animation_picks_the_format_by_suffix(animation, tmp_path):
         write_glb(tmp_path / "b.glb", X, F, fps=0)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("suffix", [".glb", ".mp4", ".gif"])
 def test_cli_writes_each_format_and_a_preview(tmp_path, suffix, capsys):
     out = tmp_path / f"walk{suffix}"

@@ -213,7 +213,6 @@ def test_checkpoint_mismatches_are_named(mesh, tmp_path):
         other.load_weights(path)
 
 
-@pytest.mark.slow
 def test_two_triangulations_of_one_body_get_the_same_motion():
     """The shipped model animates one Anny body on two learning meshes (2,454 and 1,226
     faces) with the same keypoints. Lifted to Anny's full resolution the two animations

@@ -51,8 +51,6 @@ NOTEBOOKS = {
 RUN_ALL_TIMEOUT_S = 300
 CHANGED_FRACTION = 0.002  # a view "changed" when at least this share of its pixels did
 
-pytestmark = pytest.mark.slow
-
 
 def _missing() -> list[str]:
     from smf_lite.viz import live_views_available
