@@ -23,6 +23,14 @@
 4. **Long sequence:** smf_3d and per_frame_codes of the first seed on a 4,000-frame
    sequence (``OUT/long.json``, ``OUT/drift.png``): L2-V's slope per 1,000 frames.
 
+**One code version** (`smf_lite.evaluation.provenance`): every checkpoint records the code
+version it was trained on and its recipe's id (the method's configuration and the
+training budgets); a checkpoint whose record differs from the current code and recipe is
+set aside (renamed ``<method>.<version>.pt``) and retrained, the stage checkpoints of
+each version live in their own folder (``OUT/seed<S>/stages/<version>``), each evaluated
+method carries its checkpoint's version into the cached results (a stale one is
+evaluated again), and the ranking refuses to mix versions.
+
 ``OUT/timings.json`` has the training time of every stage and the evaluation times.
 Two cores: train two seeds at once (``--seeds 0`` & ``--seeds 1``, ``--no-eval``), then
 ``--skip-train`` with all seeds.
@@ -41,7 +49,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite.evaluation.ablations import SWITCHES, train_methods
+from smf_lite.evaluation.ablations import SWITCHES, ablation_config, train_methods
+from smf_lite.evaluation.provenance import check_one_version, code_version, recipe_id
 from smf_lite.io import atomic_write_text
 from smf_lite.training.recipes import TRAINING_PRESETS
 
@@ -95,25 +104,33 @@ def main(argv=None) -> int:
     timings_path = out / "timings.json"
     timings = json.loads(timings_path.read_text()) if timings_path.is_file() else {}
     dataset = load_dataset(args.data or args.preset)
+    names = list(dataset.keypoint_names)
+    from smf_lite.models import SMFConfig
+
+    base = SMFConfig(n_keypoints=len(names), keypoint_names=names)
+    version = code_version()
+    recipes = {m: recipe_id({"config": ablation_config(m, base).to_dict(),
+                             "training_preset": dataclasses.asdict(preset),
+                             "preset": args.preset}) for m in args.methods}
+    print(f"code version {version}", flush=True)
     if not args.skip_train:
         train = list(dataset.split("train"))
-        names = list(dataset.keypoint_names)
-        from smf_lite.models import SMFConfig
-
-        base = SMFConfig(n_keypoints=len(names), keypoint_names=names)
         for seed in args.seeds:
             folder = out / f"seed{seed}"
-            todo = [m for m in args.methods if not (folder / f"{m}.pt").is_file()]
+            todo = [m for m in args.methods
+                    if not _current(folder / f"{m}.pt", version, recipes[m])]
             if not todo:
                 continue
             t0 = time.perf_counter()
             models = train_methods(todo, train, base=base, preset=preset, seed=seed,
-                                   out_dir=folder / "stages", progress=False)
+                                   out_dir=folder / "stages" / version, progress=False)
             for name, (model, info) in models.items():
                 model.save(folder / f"{name}.pt", extra={
                     "method": name, "seed": seed, "preset": args.preset,
                     "seconds": info["seconds"], "training_preset": dataclasses.asdict(preset),
-                    "command": f"python benchmarks/ablation_table.py --seeds {seed}"})
+                    "code_version": version, "recipe": recipes[name],
+                    "command": f"python benchmarks/ablation_table.py --preset {args.preset} "
+                               f"--seeds {seed} --methods {' '.join(args.methods)}"})
                 timings[f"seed{seed}/{name}"] = info["seconds"]
             timings[f"seed{seed}/train_wall_seconds"] = time.perf_counter() - t0
             atomic_write_text(timings_path, json.dumps(timings, indent=1))
@@ -122,8 +139,13 @@ def main(argv=None) -> int:
     if args.no_eval:
         return 0
 
-    results = evaluate_seeds(out, args.methods, args.seeds, dataset, timings, args.fresh)
-    ranking = rank(results, args.methods)
+    results = evaluate_seeds(out, args.methods, args.seeds, dataset, timings, args.fresh,
+                             version)
+    try:
+        ranking = rank(results, args.methods)
+    except ValueError as exc:  # rows of several code versions: say which, rank nothing
+        print(f"ablation_table: {exc}", file=sys.stderr)
+        return 2
     atomic_write_text(out / "ranking.json", json.dumps(ranking, indent=1))
     atomic_write_text(out / "ranking.md", ranking["markdown"])
     atomic_write_text(out / "methods.md", ranking["methods_markdown"])
@@ -136,10 +158,35 @@ def main(argv=None) -> int:
     return 0
 
 
-def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dict:
+def _current(path: Path, version: str, recipe: str) -> bool:
+    """Whether the checkpoint at ``path`` exists and was trained on ``version`` with
+    ``recipe``; a stale one is renamed aside (``<method>.<its version>.pt``), not deleted."""
+    if not path.is_file():
+        return False
+    extra = _record(path)
+    if (extra.get("code_version"), extra.get("recipe")) == (version, recipe):
+        return True
+    aside = path.with_name(f"{path.stem}.{extra.get('code_version') or 'unrecorded'}.pt")
+    path.replace(aside)
+    print(f"{path}: trained on code {extra.get('code_version') or '(unrecorded)'}, recipe "
+          f"{extra.get('recipe') or '(unrecorded)'}; now {version} / {recipe}: retrained "
+          f"(the old one is {aside.name})", flush=True)
+    return False
+
+
+def _record(path: Path) -> dict:
+    """A checkpoint's ``extra`` (read without building the model)."""
+    return dict(torch.load(path, map_location="cpu", weights_only=False).get("extra") or {})
+
+
+def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=(),
+                   version: str | None = None) -> dict:
     """seed -> evaluate_methods results on the unseen-motion split, cached as JSON: only
-    the methods the cache lacks (and those named in ``fresh``, retrained since) are
-    evaluated, and merged into it."""
+    the methods the cache lacks, or holds from another checkpoint version (and those named
+    in ``fresh``, retrained since) are evaluated, and merged into it. Each method's entry
+    records its checkpoint's code version (the references: ``version``, the current
+    code's: they are not trained)."""
+    version = version or code_version()
     from smf_lite.evaluation import baseline_methods, evaluate_methods
     from smf_lite.evaluation.results import load_results, save_results
     from smf_lite.models import SMF
@@ -149,7 +196,11 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
     for seed in seeds:
         path = out / f"seed{seed}" / "unseen_motion.json"
         cached = load_results(path) if path.is_file() else None
-        have = set(cached["methods"]) - set(fresh) if cached else set()
+        versions = {m: _record(out / f"seed{seed}" / f"{m}.pt").get("code_version")
+                    for m in methods}
+        versions.update({m: version for m in REFERENCES})
+        have = {m for m, r in (cached["methods"] if cached else {}).items()
+                if r.get("code_version") == versions.get(m)} - set(fresh)
         todo = [m for m in [*methods, *REFERENCES] if m not in have]
         if not todo:
             results[seed] = cached
@@ -161,6 +212,8 @@ def evaluate_seeds(out: Path, methods, seeds, dataset, timings, fresh=()) -> dic
         t0 = time.perf_counter()
         res = evaluate_methods(models, sequences, progress=False)
         res["split"] = "unseen_motion"
+        for m in res["methods"]:
+            res["methods"][m]["code_version"] = versions[m]
         timings[f"seed{seed}/evaluate_seconds"] = time.perf_counter() - t0
         if cached is not None:
             if [(s["motion"], s["body"]) for s in next(iter(cached["methods"].values()))[
@@ -178,6 +231,9 @@ def rank(results: dict, methods) -> dict:
     from smf_lite.evaluation.ranking import comparison_table, paired_difference, seed_summary
 
     names = [m for m in methods] + list(REFERENCES)
+    version = check_one_version({f"{m} (seed {seed})": r["methods"][m].get("code_version")
+                                 for seed, r in results.items() for m in names},
+                                "table's rows")
     summary = {m: {k: seed_summary(results, m, k) for k in TABLE_METRICS} for m in names}
     lines = ["| method | " + " | ".join(TABLE_METRICS) + " |",
              "|---|" + "---|" * len(TABLE_METRICS)]
@@ -204,8 +260,9 @@ def rank(results: dict, methods) -> dict:
     md = comparison_table(comparisons) + (
         "\n\nA - B: mean paired difference over seeds and sequences; the interval: 95% "
         "bootstrap over seeds and sequences (4,000 resamples); lower is better.")
-    return {"seeds": seeds, "summary": summary, "comparisons": comparisons,
-            "methods_markdown": table, "markdown": md}
+    table += f" Every row: code version {version}."
+    return {"seeds": seeds, "code_version": version, "summary": summary,
+            "comparisons": comparisons, "methods_markdown": table, "markdown": md}
 
 
 def long_sequence(out: Path, args, methods) -> None:

@@ -42,6 +42,8 @@ SECTIONS = (
      "python benchmarks/where_errors_are.py --checkpoint NAME=CKPT ... --preset small"),
     ("What a correction could take off (the dynamic part's ceiling)",
      "dynamic_ceiling_small", "python benchmarks/dynamic_ceiling.py"),
+    ("Where the temporal correction acts: soft vertices, fast frames", "dynamic_part_small",
+     "python benchmarks/dynamic_part.py"),
     ("Kinetic codes and per-frame deformation", "kinetic_and_deformation_small.json",
      "python benchmarks/kinetic_and_deformation.py"),
     ("2D keypoints: training views", "views_2d_small",

@@ -10,6 +10,7 @@ from smf_lite.evaluation.quality import (
     bone_length_error,
     boundary_loops,
     dynamic_part_error,
+    dynamic_regions,
     enclosed_volume,
     face_set_centroids,
     folded_faces,
@@ -207,6 +208,34 @@ def test_lag_frames_names_bad_input():
         lag_frames(gt, gt)
     with pytest.raises(ValueError, match="max_shift should be >= 1"):
         lag_frames(gt, gt, max_shift=0)
+
+
+def test_dynamic_regions_and_a_masked_dynamic_part():
+    T, n = 20, 50
+    rng = np.random.default_rng(4)
+    t = np.arange(T, dtype=float)
+    skinned = np.zeros((T, n, 3))
+    skinned[:, :, 2] = -0.1 * np.minimum(t, 10)[:, None]                    # lands at frame 10
+    gt = skinned + 0.001 * rng.normal(size=skinned.shape)
+    gt[:, :5, 0] += 0.05 * np.sin(t)[:, None]                               # five soft vertices
+    soft, fast = dynamic_regions(gt, skinned, vertex_share=0.1, frame_share=0.1)
+    assert soft.shape == (n,) and np.flatnonzero(soft).tolist() == [0, 1, 2, 3, 4]
+    assert fast.shape == (T,) and fast.sum() == 2 and fast[10]
+    # the masked error is the mean over the selected pairs only
+    pred = gt + 0.01
+    where = np.zeros((T, n), bool)
+    where[:, :5] = True
+    err = np.linalg.norm((pred - pred) - (gt - skinned), axis=-1)
+    assert dynamic_part_error(pred, gt, skinned, pred_static=pred, where=where) == \
+        pytest.approx(err[:, :5].mean())
+    with pytest.raises(ValueError, match=r"`where` should be a \(T, n\)"):
+        dynamic_part_error(pred, gt, skinned, where=where[:, :3])
+    with pytest.raises(ValueError, match="selects no"):
+        dynamic_part_error(pred, gt, skinned, where=np.zeros((T, n), bool))
+    with pytest.raises(ValueError, match="vertex_share should lie in"):
+        dynamic_regions(gt, skinned, vertex_share=0)
+    with pytest.raises(ValueError, match="both have shape"):
+        dynamic_regions(gt, skinned[:, :3])
 
 
 def test_dynamic_part_error():

@@ -19,7 +19,9 @@ lag                  the time shift s that best lines the predicted    frames (>
                      argmax_s sum_k,v <V_k, V^GT_{k-s}> (parabola
                      refined), V the per-frame vertex velocities
 dynamic-part error   mean_k,v || (X_k - X^static_k) - (X^GT_k - S_k) ||  units
-                     with S the ground truth without soft tissue
+                     with S the ground truth without soft tissue (or
+                     the mean over the soft vertices during fast
+                     frames, :func:`dynamic_regions`)
 ===================  ================================================  ==================
 
 And two that need no ground truth at all, for a character nobody has animated before:
@@ -48,6 +50,7 @@ __all__ = [
     "acceleration_error",
     "bone_length_error",
     "dynamic_part_error",
+    "dynamic_regions",
     "enclosed_volume",
     "face_set_centroids",
     "folded_faces",
@@ -381,7 +384,8 @@ def lag_frames(pred, gt, max_shift: int = 5) -> float:
     return float(shifts[i])
 
 
-def dynamic_part_error(pred, gt, skinned, pred_static=None, scale: float = 1.0) -> float:
+def dynamic_part_error(pred, gt, skinned, pred_static=None, scale: float = 1.0,
+                       where=None) -> float:
     """Error of the predicted dynamic part against the ground truth's dynamic part.
 
     The ground truth's dynamic part is ``gt - skinned`` (soft tissue: the mesh minus the
@@ -400,12 +404,21 @@ def dynamic_part_error(pred, gt, skinned, pred_static=None, scale: float = 1.0) 
     pred, gt, skinned : (T, n, 3) arrays or tensors
     pred_static : (T, n, 3) array or tensor, optional
     scale : float
+    where : optional (T, n) boolean mask: the mean over the (frame, vertex) pairs it selects
+        (e.g. :func:`dynamic_regions`' soft vertices during fast frames)
 
     Returns
     -------
     float, units of the vertices times ``scale``.
     """
     p, g = paired(pred, gt, (3,), "n")
+    if where is not None:
+        where = torch.as_tensor(np.asarray(where, dtype=bool), device=p.device)
+        if tuple(where.shape) != tuple(p.shape[:2]):
+            raise ValueError(f"`where` should be a (T, n) = {tuple(p.shape[:2])} mask; got "
+                             f"{tuple(where.shape)}")
+        if not where.any():
+            raise ValueError("`where` selects no (frame, vertex) pair")
     s = as_float64(skinned, "skinned")
     ref = s if pred_static is None else as_float64(pred_static, "pred_static")
     for name, x in (("skinned", s), ("pred_static", ref)):
@@ -415,7 +428,42 @@ def dynamic_part_error(pred, gt, skinned, pred_static=None, scale: float = 1.0) 
                              f"{tuple(x.shape)}")
     s = (s[None] if s.ndim == 2 else s).to(p.device)
     ref = (ref[None] if ref.ndim == 2 else ref).to(p.device)
-    return float(((p - ref) - (g - s)).norm(dim=-1).mean()) * scale
+    err = ((p - ref) - (g - s)).norm(dim=-1)
+    return float(err.mean() if where is None else err[where].mean()) * scale
+
+
+def dynamic_regions(gt, skinned, vertex_share: float = 0.1, frame_share: float = 0.2):
+    """Where a clip's soft-tissue dynamics act, read from its ground truth alone.
+
+    Soft vertices: the ``vertex_share`` of vertices whose dynamic part ``gt - skinned``
+    moves most (RMS over the clip's frames). Fast frames: the ``frame_share`` of frames
+    where the skinned body accelerates most (mean over its vertices of the second
+    difference's norm), the frames that set soft tissue swinging: a jump's take-off and
+    landing, a kick's snap. Both are independent of any method, so every method is scored
+    on the same pairs.
+
+    Returns (soft (n,) bool, fast (T,) bool); ``soft[None] & fast[:, None]`` is the (T, n)
+    ``where`` of :func:`dynamic_part_error`.
+    """
+    g, s = (as_float64(x, n).cpu().numpy() for x, n in ((gt, "gt"), (skinned, "skinned")))
+    if g.ndim != 3 or g.shape[-1] != 3 or s.shape != g.shape:
+        raise ValueError(f"`gt` and `skinned` should both have shape (T, n, 3); got {g.shape} "
+                         f"and {s.shape}")
+    for name, share in (("vertex_share", vertex_share), ("frame_share", frame_share)):
+        if not 0 < share <= 1:
+            raise ValueError(f"{name} should lie in (0, 1], got {share!r}")
+    if len(g) < 3:
+        raise ValueError(f"`gt` should hold T >= 3 frames for accelerations; got T={len(g)}")
+    def top(values, share):  # by rank, so ties (a rigid part's zeros) cannot select all
+        out = np.zeros(len(values), bool)
+        out[np.argsort(-values, kind="stable")[:max(1, round(share * len(values)))]] = True
+        return out
+
+    size = np.sqrt(((g - s) ** 2).sum(-1).mean(0))                        # (n,)
+    acc = np.zeros(len(s))
+    acc[1:-1] = np.linalg.norm(s[2:] - 2 * s[1:-1] + s[:-2], axis=-1).mean(-1)
+    acc[0], acc[-1] = acc[1], acc[-2]
+    return top(size, vertex_share), top(acc, frame_share)
 
 
 def rigid_fit_residual(vertices, rest, subset) -> np.ndarray:

@@ -14,6 +14,14 @@ trails a fast motion by a few frames). Where the motion changes fast, the accele
 state follows it instead of averaging it away, which a moving average of the same
 strength does not do.
 
+One jerk variance for a whole clip would either blur a kick's impact or let the quiet
+frames around it jitter, so the smoother runs three times: after the first pass, each
+frame's jerk variance is raised to four times the square of the jerk the pass found
+there (the largest of three frames), and the pass is repeated twice. A quiet stretch stays
+smoothed, an impact passes (on `small`'s unseen motions this cuts the keypoints'
+acceleration error on clean input from 0.44 to 0.27 cm/frame^2, and at 2 cm of noise
+from 1.15 to 1.09, against one pass).
+
 ``noise="auto"`` picks both levels by maximum likelihood of the clip itself (the
 innovations of the forward pass, over a log-spaced grid); with a number, only ``q`` is
 picked. The noise is one for the clip; the jerk variance is one per keypoint (a shaking
@@ -29,6 +37,7 @@ so the filter is a choice (``animate --smooth``), not a default.
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 __all__ = ["estimate_noise", "smooth_keypoints"]
 
@@ -40,6 +49,8 @@ _GG = np.outer(_G, _G)
 NOISE_GRID = np.geomspace(2.5e-4, 4e-2, 12)  # noise, as a fraction of the clip's extent
 JERK_GRID = np.geomspace(1e-9, 1e-2, 16)     # jerk variance per frame, in extent^2
 MIN_FRAMES = 4                               # fewer frames are returned as they came
+FOLLOW_PASSES = 2    # passes that let a frame's jerk variance follow the jerk found there
+FOLLOW_JERK = 4.0    # ... as this multiple of its square
 
 
 def _check(keypoints, name: str = "keypoints") -> np.ndarray:
@@ -60,10 +71,12 @@ def _extent(x: np.ndarray) -> float:
 
 def _kalman(z: np.ndarray, r: np.ndarray, q: np.ndarray, smooth: bool):
     """Forward Kalman filter (and with ``smooth`` the backward RTS pass) on every column of
-    ``z`` (T, N) at once, column n with measurement variance r[n] and jerk variance q[n].
-    Returns (positions (T, N) or None, log-likelihood per column (N,), from frame 3 on)."""
+    ``z`` (T, N) at once, column n with measurement variance r[n] and jerk variance q[n]
+    (or q[t, n], frame by frame). Returns (states (T, 3, N): position, velocity,
+    acceleration; or None without ``smooth``) and the log-likelihood per column (N,), from
+    frame 3 on."""
     T, N = z.shape
-    Q = _GG[:, :, None] * q[None, None, :]
+    q = np.broadcast_to(q, (T, N))
     x = np.stack([z[0], np.zeros(N), np.zeros(N)])
     P = np.zeros((3, 3, N))
     P[0, 0] = r
@@ -76,7 +89,7 @@ def _kalman(z: np.ndarray, r: np.ndarray, q: np.ndarray, smooth: bool):
     for t in range(T):
         if t:
             x = _F @ x
-            P = np.einsum("ij,jkn,lk->iln", _F, P, _F) + Q
+            P = np.einsum("ij,jkn,lk->iln", _F, P, _F) + _GG[:, :, None] * q[t][None, None]
         if smooth:
             xs_p[t], Ps_p[t] = x, P
         s = P[0, 0] + r
@@ -95,7 +108,7 @@ def _kalman(z: np.ndarray, r: np.ndarray, q: np.ndarray, smooth: bool):
         pred_inv = np.linalg.inv(np.moveaxis(Ps_p[t + 1], -1, 0))          # (N, 3, 3)
         C = np.einsum("ijn,kj,nkl->iln", Ps_f[t], _F, pred_inv)
         out[t] = xs_f[t] + np.einsum("ijn,jn->in", C, out[t + 1] - xs_p[t + 1])
-    return out[:, 0], loglik
+    return out, loglik
 
 
 def estimate_noise(keypoints, noise: float | None = None) -> tuple[float, np.ndarray]:
@@ -153,6 +166,17 @@ def smooth_keypoints(keypoints, noise: float | str = "auto") -> np.ndarray:
         return x.astype(np.float32)
     sigma, jerk = estimate_noise(x, level)
     T, K, D = x.shape
-    out, _ = _kalman(x.reshape(T, -1), np.full(K * D, sigma * sigma), np.repeat(jerk, D),
-                     smooth=True)
-    return out.reshape(x.shape).astype(np.float32)
+    z, r = x.reshape(T, -1), np.full(K * D, sigma * sigma)
+    base = np.repeat(jerk, D)[None]                                    # (1, K * D)
+    q = base
+    for i in range(1 + FOLLOW_PASSES):
+        states, _ = _kalman(z, r, q, smooth=True)
+        if i == FOLLOW_PASSES:
+            break
+        # each frame's jerk variance raised to what the last pass found there (a keypoint's
+        # mean over its coordinates, the largest of three frames), scaled by FOLLOW_JERK
+        jerk_sq = np.zeros((T, K))
+        jerk_sq[1:] = (np.diff(states[:, 2], axis=0) ** 2).reshape(T - 1, K, D).mean(axis=-1)
+        jerk_sq = maximum_filter1d(jerk_sq, 3, axis=0)
+        q = np.maximum(base, FOLLOW_JERK * np.repeat(jerk_sq, D, axis=1))
+    return states[:, 0].reshape(x.shape).astype(np.float32)

@@ -1,0 +1,79 @@
+"""Tests for smf_lite.evaluation.provenance and its use by benchmarks/ablation_table.py."""
+import importlib.util
+from pathlib import Path
+
+import pytest
+import torch
+
+from smf_lite.evaluation.provenance import check_one_version, code_version, recipe_id
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _package(folder: Path, body: str) -> Path:
+    pkg = folder / "pkg"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "a.py").write_text(body)
+    return pkg
+
+
+def test_code_version_ignores_docstrings_and_comments_not_code(tmp_path):
+    base = code_version([_package(tmp_path, 'def f(x):\n    return x + 1\n')])
+    assert len(base) == 12
+    same = code_version([_package(tmp_path, '"""A module."""\n\n\ndef f(x):  # one more\n'
+                                            '    """Add one."""\n    return x + 1\n')])
+    assert same == base
+    changed = code_version([_package(tmp_path, 'def f(x):\n    return x + 2\n')])
+    assert changed != base
+    (tmp_path / "pkg" / "b.py").write_text("Y = 1\n")                 # a new module counts
+    assert code_version([tmp_path / "pkg"]) != changed
+
+
+def test_the_package_has_a_version():
+    assert code_version() == code_version()
+    with pytest.raises(ValueError, match="no Python files"):
+        code_version([ROOT / "docs"])
+
+
+def test_recipe_id_reads_the_fields_not_their_order():
+    assert recipe_id({"a": 1, "b": [2, 3]}) == recipe_id({"b": [2, 3], "a": 1})
+    assert recipe_id({"a": 1}) != recipe_id({"a": 2})
+
+
+def test_check_one_version_names_the_rows_of_each_version():
+    assert check_one_version({"x": "v1", "y": "v1"}) == "v1"
+    with pytest.raises(ValueError, match=r"2 code versions \(v1: x; v2: y, z\)"):
+        check_one_version({"x": "v1", "y": "v2", "z": "v2"})
+    with pytest.raises(ValueError, match="unrecorded: y"):
+        check_one_version({"x": "v1", "y": None})
+    with pytest.raises(ValueError, match="recorded no code version"):
+        check_one_version({"x": None})
+
+
+def _ablation_table():
+    spec = importlib.util.spec_from_file_location("ablation_table",
+                                                  ROOT / "benchmarks" / "ablation_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_stale_checkpoint_is_set_aside_for_retraining(tmp_path, capsys):
+    table = _ablation_table()
+    path = tmp_path / "smf_3d.pt"
+    torch.save({"extra": {"code_version": "v1", "recipe": "r1"}}, path)
+    assert table._current(path, "v1", "r1") and path.is_file()
+    assert not table._current(path, "v2", "r1")                       # the code changed
+    assert not path.exists() and (tmp_path / "smf_3d.v1.pt").is_file()
+    assert "retrained" in capsys.readouterr().out
+    assert not table._current(path, "v2", "r1")                       # nothing there now
+
+
+def test_the_ranking_refuses_rows_of_two_versions():
+    table = _ablation_table()
+    row = {"per_sequence": [{"L2-V": 1.0}]}
+    results = {0: {"methods": {m: {**row, "code_version": "v1"} for m in
+                               ["smf_3d", *table.REFERENCES]}}}
+    results[0]["methods"]["smf_3d"]["code_version"] = "v0"
+    with pytest.raises(ValueError, match="code versions"):
+        table.rank(results, ["smf_3d"])
