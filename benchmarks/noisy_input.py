@@ -92,9 +92,11 @@ def run(checkpoints: dict, noise_cm, draws: int, preset: str, stride: int = 1):
                                     "per_sequence"][i])
                     continue
                 noisy = kp + 0.01 * n * unit
-                inputs = {"raw": noisy.astype(np.float32), "smoothed": smooth_keypoints(noisy)}
+                sigma = estimate_noise(noisy)[0]  # what smooth_keypoints(noisy) would estimate
+                inputs = {"raw": noisy.astype(np.float32),
+                          "smoothed": smooth_keypoints(noisy, noise=sigma)}
                 if d == 0:
-                    estimates[n].append(100 * estimate_noise(noisy)[0])
+                    estimates[n].append(100 * sigma)
                 for name, model in models.items():
                     for f, x in inputs.items():
                         X = model.animate(seq.rest_vertices, seq.faces, x,

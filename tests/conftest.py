@@ -1,6 +1,11 @@
 """Fixtures shared by the test modules."""
+import importlib.util
+from pathlib import Path
+
 import pytest
 import torch
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 @pytest.fixture(scope="session")
@@ -23,3 +28,16 @@ def sample_body():
 
     mesh = load_mesh(SAMPLE_MESH)
     return mesh, load_annotation(SAMPLE_ANNOTATION, mesh, list(KEYPOINT_NAMES))
+
+
+@pytest.fixture(scope="session")
+def load_benchmark():
+    """``load_benchmark("name")``: the script ``benchmarks/name.py`` imported as a module
+    (the benchmarks are scripts, not a package)."""
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

@@ -4,20 +4,13 @@ If SMF cannot reproduce a single training sequence, something in the architectur
 loss or the data path is wrong; this is the first check to run after changing any of them
 (``python benchmarks/per_frame_quality.py overfit`` prints the same figures).
 """
-import importlib.util
-from pathlib import Path
-
 import pytest
 import torch
 
-BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "per_frame_quality.py"
-
 
 @pytest.mark.slow
-def test_the_full_model_fits_one_sequence_to_half_a_centimetre():
-    spec = importlib.util.spec_from_file_location("per_frame_quality", BENCH)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+def test_the_full_model_fits_one_sequence_to_half_a_centimetre(load_benchmark):
+    bench = load_benchmark("per_frame_quality")
     torch.set_num_threads(2)
     result = bench.overfit("tiny")
     assert result["L2-V"] < 0.5, result

@@ -1,5 +1,4 @@
 """Tests for smf_lite.evaluation.provenance and its use by benchmarks/ablation_table.py."""
-import importlib.util
 from pathlib import Path
 
 import pytest
@@ -50,16 +49,8 @@ def test_check_one_version_names_the_rows_of_each_version():
         check_one_version({"x": None})
 
 
-def _ablation_table():
-    spec = importlib.util.spec_from_file_location("ablation_table",
-                                                  ROOT / "benchmarks" / "ablation_table.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_a_stale_checkpoint_is_set_aside_for_retraining(tmp_path, capsys):
-    table = _ablation_table()
+def test_a_stale_checkpoint_is_set_aside_for_retraining(tmp_path, capsys, load_benchmark):
+    table = load_benchmark("ablation_table")
     path = tmp_path / "smf_3d.pt"
     torch.save({"extra": {"code_version": "v1", "recipe": "r1"}}, path)
     assert table._current(path, "v1", "r1") and path.is_file()
@@ -69,8 +60,8 @@ def test_a_stale_checkpoint_is_set_aside_for_retraining(tmp_path, capsys):
     assert not table._current(path, "v2", "r1")                       # nothing there now
 
 
-def test_the_ranking_refuses_rows_of_two_versions():
-    table = _ablation_table()
+def test_the_ranking_refuses_rows_of_two_versions(load_benchmark):
+    table = load_benchmark("ablation_table")
     row = {"per_sequence": [{"L2-V": 1.0}]}
     results = {0: {"methods": {m: {**row, "code_version": "v1"} for m in
                                ["smf_3d", *table.REFERENCES]}}}

@@ -1,26 +1,15 @@
 """The results page (benchmarks/results/README.md) is what benchmarks/results_page.py makes
 of the result files, so no figure on it is typed by hand or left behind."""
-import importlib.util
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
-def _page_module():
-    spec = importlib.util.spec_from_file_location("results_page",
-                                                  ROOT / "benchmarks" / "results_page.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_results_page_is_current():
-    assert _page_module().main(["--check"]) == 0, \
+def test_the_results_page_is_current(load_benchmark):
+    assert load_benchmark("results_page").main(["--check"]) == 0, \
         "benchmarks/results/README.md is stale: run `python benchmarks/results_page.py`"
 
 
-def test_a_stale_page_is_caught_and_every_named_result_has_its_section(tmp_path, monkeypatch):
-    module = _page_module()
+def test_a_stale_page_is_caught_and_every_named_result_has_its_section(load_benchmark, tmp_path,
+                                                                       monkeypatch):
+    module = load_benchmark("results_page")
     page = module.build_page()
     for title, name, _ in module.SECTIONS:
         if (module.RESULTS / name).exists():
