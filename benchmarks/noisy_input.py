@@ -20,7 +20,8 @@ not in them.
 
 Writes ``summary.json``, ``summary.md`` and ``jitter.png`` (the kicking foot of a kick over
 time, its height and its acceleration: ground truth, the last checkpoint named from the
-noisiest keypoints, raw and smoothed) to ``--out``; ``--figure-only`` redraws the figure.
+noisiest keypoints, raw and smoothed) to ``--out``; ``--redraw`` rewrites ``summary.md``
+from ``summary.json`` and redraws the figure, scoring nothing.
 """
 from __future__ import annotations
 
@@ -147,7 +148,8 @@ def _markdown(s, models, levels, n_seq, draws) -> str:
     lines = [(f"{n_seq} unseen-motion sequences, {draws} noise draws per level; "
              "95% bootstrap intervals over draws and sequences, paired. Accel: acceleration "
              "error, cm/frame^2 (30 frames/s); L2-V cm; Lag: frames the mesh trails the "
-             "ground truth."), "",
+             "ground truth. Each checkpoint is one training run: a difference between two "
+             "checkpoints carries no training-seed spread."), "",
              "| model | input | noise cm | Accel | Accel / clean raw | L2-V | Lag |",
              "|---|---|---|---|---|---|---|"]
     ratio = {(r["model"], r["filter"], r["noise_cm"]): r for r in s["accel_vs_clean"]}
@@ -165,7 +167,7 @@ def _markdown(s, models, levels, n_seq, draws) -> str:
                      f"{_verdict(c, 'smoothed', 'raw')} |")
     if s["last_minus_first"]:
         a, b = list(models)[::-1]
-        lines += ["", f"{a} minus {b}, same input:", "",
+        lines += ["", f"{a} minus {b}, same input (one training run each):", "",
                   f"| input | noise cm | metric | {b} | {a} | difference [95%] | verdict |",
                   "|---|---|---|---|---|---|---|"]
         for c in s["last_minus_first"]:
@@ -236,8 +238,9 @@ def main(argv=None) -> int:
     p.add_argument("--stride", type=int, default=1, help="every n-th unseen-motion sequence")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "noisy_input_small"))
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--figure-only", action="store_true",
-                   help="only (re)draw jitter.png (one sequence, two animations)")
+    p.add_argument("--redraw", action="store_true",
+                   help="only rewrite summary.md from summary.json and redraw jitter.png "
+                        "(one sequence, two animations)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     paths = {}
@@ -253,9 +256,13 @@ def main(argv=None) -> int:
     out = Path(args.out)
     figure = (list(paths.values())[-1], args.preset, args.stride, max(args.noise),
               out / "jitter.png")
-    if args.figure_only:
+    if args.redraw:
+        summary = json.loads((out / "summary.json").read_text())
+        levels = sorted({c["noise_cm"] for c in summary["cells"]})
+        atomic_write_text(out / "summary.md", _markdown(
+            summary, summary["checkpoints"], levels, summary["sequences"], summary["draws"]))
         _plot(*figure)
-        print(f"wrote {figure[-1]}")
+        print(f"wrote {out / 'summary.md'} and {figure[-1]}")
         return 0
     t0 = time.perf_counter()
     seqs, results, estimates = run(paths, args.noise, args.draws, args.preset, args.stride)
