@@ -8,9 +8,10 @@ hands) laid over a skeleton of SMF's 23 keypoints (A-pose, metres, z up, facing 
 two eyes as separate components. `build_figure` meshes it as the zero level set of its
 signed distance (libigl's marching cubes on a regular grid; one watertight surface, genus
 1 with a hole) and simplifies that with libigl's QSlim, so its triangulation is its own.
-It also returns a keypoint annotation: for each keypoint, the faces whose centroids lie
-within 2 cm of the nearest face centroid's distance to the skeleton point (a ring around
-a limb, a cap on an end), the format ``python -m smf_lite animate --annotation`` reads.
+It also returns a keypoint annotation: for each keypoint, faces around the skeleton point
+whose centroids' mean is that point (a ring around a limb; through a big head or a wide
+torso, the ring a plane cuts through the point: `smf_lite.viz.picker.faces_around`), the
+format ``python -m smf_lite animate --annotation`` reads.
 
 ``HOLE_MAN`` is an adult-sized figure with a hole through the belly and two eyes;
 ``CHIBI`` a strongly stylised one (a head as wide as its shoulders, short thick limbs), whose
@@ -169,8 +170,9 @@ def figure_distance(fig: Figure, points) -> np.ndarray:
 
 
 def _annotation(V, F, skeleton) -> dict:
-    """Each keypoint's faces: the ring around its skeleton point (`smf_lite.viz.picker.faces_around`,
-    the rule the keypoint picker uses for a click)."""
+    """Each keypoint's faces: the ring around its skeleton point whose centroids' mean is
+    that point (`smf_lite.viz.picker.faces_around`, the rule the keypoint picker uses for a
+    click)."""
     from smf_lite.viz.picker import faces_around
 
     return {name: faces_around(V, F, p) for name, p in zip(KEYPOINT_NAMES, skeleton)}

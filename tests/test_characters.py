@@ -37,15 +37,18 @@ def test_chibi_has_no_hole_and_a_large_head(built):
 
 
 def test_annotation_places_every_keypoint_near_its_skeleton_point(built):
+    """A keypoint is the mean of its faces' centroids: the rings must centre on the
+    skeleton, the head and torso points too (the faces nearest a joint low in a big head
+    or deep in the torso are a patch on one side, 5-11 cm off)."""
     for name, c in built.items():
         assert list(c.annotation) == list(KEYPOINT_NAMES)
         C = c.vertices[c.faces].mean(1)
         for k, faces in c.annotation.items():
             assert faces.size > 0 and faces.max() < c.body_faces, (name, k)
             p = c.skeleton[KEYPOINT_NAMES.index(k)]
-            # every annotated face lies within 2 cm of the nearest face's distance
-            d = np.linalg.norm(C[: c.body_faces] - p, axis=1)
-            assert np.linalg.norm(C[faces] - p, axis=1).max() <= d.min() + 0.02 + 1e-12
+            off = np.linalg.norm(C[faces].mean(0) - p)
+            # the hips sit deep in the smooth union of torso and thigh: no cut centres them
+            assert off <= (0.06 if k.startswith("hip") else 0.03), (name, k, off)
 
 
 def test_limb_keypoints_sit_on_their_joints_and_the_spine_inside_hole_man(built):

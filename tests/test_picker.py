@@ -48,6 +48,19 @@ def test_faces_around_the_axis_form_a_ring_centred_on_it(limb):
     assert np.ptp(C[:, 2]) < 0.1 and np.ptp(C[:, 0]) > 0.08  # a band all around
 
 
+def test_a_point_low_in_a_big_ball_gets_the_ring_through_it_not_the_patch_under_it():
+    """A joint low in a big head: the faces nearest it are a cap underneath, whose mean
+    lies on the surface 9 cm below; the plane cut through the point is centred on it."""
+    s = trimesh.creation.icosphere(subdivisions=4, radius=0.2)
+    p = np.array([0.0, 0.0, -0.1])
+    C = s.vertices[s.faces].mean(1)
+    d = np.linalg.norm(C - p, axis=1)
+    assert np.linalg.norm(C[d <= d.min() + 0.02].mean(0) - p) > 0.08  # the nearest: a cap
+    faces = faces_around(s.vertices, s.faces, p, ring=0.02)
+    np.testing.assert_allclose(C[faces].mean(0), p, atol=5e-3)
+    assert np.ptp(C[faces][:, 0]) > 0.3  # a ring all round, as wide as the ball there
+
+
 def test_clicks_place_names_in_order_and_save_only_when_complete(limb, tmp_path):
     V, F = limb
     names = ["bottom", "middle", "top"]

@@ -39,6 +39,10 @@ def add_train_arguments(p):
                    help="with --rig: the rig's skinning weights, inverse distance to the bones "
                         "or diffused over the surface from the bone each vertex sees from "
                         "inside the body (DeformationConfig.rig_weights)")
+    p.add_argument("--stretch-weight", type=float, default=None, metavar="W",
+                   help="stage 2 adds W times the stretch loss, each face's metric J^T J "
+                        "against the ground truth's (default: the preset's, 0.1 for 2D "
+                        "keypoints, 0 for 3D)")
     p.add_argument("--no-kinetic-codes", action="store_true",
                    help="NJF-style baseline: f_D reads raw keypoint displacements")
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
@@ -135,6 +139,12 @@ def run_train(args) -> Path:
         preset = dataclasses.replace(preset, correction_steps=args.correction_steps)
     if args.spring_steps is not None:
         preset = dataclasses.replace(preset, spring_steps=args.spring_steps)
+    if args.stretch_weight is not None:
+        if not args.stretch_weight >= 0:
+            raise InputError(f"--stretch-weight: expected a weight >= 0, got "
+                             f"{args.stretch_weight}")
+        field = "stretch_weight_2d" if args.keypoint_dim == 2 else "stretch_weight_3d"
+        preset = dataclasses.replace(preset, **{field: args.stretch_weight})
     if args.views is not None:
         if args.views < 1:
             raise InputError(f"--views: expected a positive number of sides, got {args.views}")

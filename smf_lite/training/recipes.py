@@ -56,6 +56,7 @@ class TrainingPreset:
     views_2d: int = 4              # a 2D model's stages 1-2 see each clip from this many
     # sides (turned_views); 1: only as the dataset's camera sees it
     stretch_weight_2d: float = 0.1  # a 2D model's stage 2 adds this times the stretch loss
+    stretch_weight_3d: float = 0.0  # and a 3D model's this (the paper's loss alone: 0)
 
 
 TRAINING_PRESETS = {
@@ -78,8 +79,8 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
     """Stages 1 and 2 on ``train_sequences`` (duck-typed, see module docstring), then with
     ``correction`` stage 3 (:func:`end_to_end_stage`, on the dynamic part). A 2D model's
     stages 1-2 see each clip from ``preset.views_2d`` sides (:func:`turned_views`) and
-    its stage 2 adds ``preset.stretch_weight_2d`` times the stretch loss
-    (`smf_lite.training.losses.vertex_jacobian_loss`).
+    its stage 2 adds ``preset.stretch_weight_2d`` times the stretch loss, a 3D model's
+    ``preset.stretch_weight_3d`` times it (`smf_lite.training.losses.vertex_jacobian_loss`).
 
     With ``out_dir`` every stage checkpoints there and resumes after an interruption.
     With ``correction`` a model without one gets the default correction after stage 2
@@ -116,7 +117,8 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
         crop_frames=preset.deformation_crop_frames, callbacks=callbacks,
         crops_per_batch=preset.crops_per_batch,
         same_mesh=preset.same_mesh,
-        stretch_weight=preset.stretch_weight_2d if model.config.keypoint_dim == 2 else 0.0)
+        stretch_weight=preset.stretch_weight_2d if model.config.keypoint_dim == 2
+        else preset.stretch_weight_3d)
     third = {"springs": None, "correction": None}
     if correction:
         model, third = train_correction(model, sequences, preset, out_dir=out_dir,

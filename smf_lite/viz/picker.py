@@ -4,10 +4,10 @@ A keypoint of a character is a set of its faces (the annotation ``animate --anno
 reads; the keypoint is their centroids' mean). A click lands on the surface, but a joint
 lies inside the limb, so `KeypointPicker` turns a click into the faces *around* the limb
 there: the joint is the centre of the largest ball inside the mesh that touches the
-surface at the click (`joint_under`), and the keypoint gets every face whose centroid lies
-within ``ring`` of the nearest face centroid's distance to it (a ring around a limb, a cap
-on an end). `KeypointPicker.view` shows the character with pyvista's surface point
-picking: each click places the keypoint named in the panel and moves on to the next
+surface at the click (`joint_under`), and the keypoint gets the faces around it
+(`faces_around`: a ring about a limb, or where the joint lies off the centre of a thick
+part, the ring cut through it by a plane) whose centroids' mean is the joint.
+`KeypointPicker.view` shows the character with pyvista's surface point picking: each click places the keypoint named in the panel and moves on to the next
 missing one; ``save`` refuses to write until all names are placed.
 """
 from __future__ import annotations
@@ -19,12 +19,71 @@ import numpy as np
 from smf_lite.io.meshes import InputError
 
 
+RING_SECTORS = 24
+"""`faces_around` cuts the surface by a plane and keeps, in each of this many angular
+sectors about the point, the nearest faces: a ring that goes all round the point."""
+
+PLANE_NORMALS = 32
+"""Plane normals `faces_around` tries, spread over a hemisphere (a Fibonacci lattice)."""
+
+
 def faces_around(vertices, faces, point, ring: float = 0.02) -> np.ndarray:
-    """Faces whose centroids lie within ``ring`` (m) of the nearest face centroid's distance
-    to ``point``: (k,) int64 indices, at least one."""
-    C = np.asarray(vertices, dtype=np.float64)[np.asarray(faces)].mean(1)
-    d = np.linalg.norm(C - np.asarray(point, dtype=np.float64), axis=1)
-    return np.flatnonzero(d <= d.min() + ring).astype(np.int64)
+    """Faces around ``point`` whose centroids' mean (the keypoint) lies at the point:
+    (k,) int64 indices, at least one.
+
+    On a limb the faces whose centroids lie within ``ring`` (m) of the nearest face
+    centroid's distance to ``point`` form a ring about its axis, centred on it. Where the
+    point lies off the centre of a thick part (a joint low in a big head, the pelvis in a
+    wide torso) those nearest faces are a patch on one side and their mean sits on the
+    surface, centimetres from the joint. Then the surface is cut by planes through the
+    point (the direction to that patch and :data:`PLANE_NORMALS` others): in each of
+    :data:`RING_SECTORS` sectors about the point the nearest faces of the cut (within
+    ``ring``), and the cut whose mean lies closest to the point is kept."""
+    V = np.asarray(vertices, dtype=np.float64)
+    F = np.asarray(faces)
+    p = np.asarray(point, dtype=np.float64)
+    C = V[F].mean(1)
+    d = np.linalg.norm(C - p, axis=1)
+    best = np.flatnonzero(d <= d.min() + ring).astype(np.int64)
+    off = C[best].mean(0) - p
+    gap = float(np.linalg.norm(off))
+    if gap <= ring / 2:
+        return best
+    half = max(ring / 2, float(np.linalg.norm(V[F[:, 1]] - V[F[:, 0]], axis=1).mean()))
+    i = np.arange(PLANE_NORMALS) + 0.5
+    z = i / PLANE_NORMALS
+    turn = np.pi * (1 + 5 ** 0.5) * i
+    normals = np.stack([np.sqrt(1 - z ** 2) * np.cos(turn), np.sqrt(1 - z ** 2) * np.sin(turn),
+                        z], axis=1)
+    for n in np.vstack([off / gap, normals]):
+        cut = _ring_in_plane(C - p, n, ring, half)
+        if cut is not None and np.linalg.norm(C[cut].mean(0) - p) < gap:
+            best, gap = cut, float(np.linalg.norm(C[cut].mean(0) - p))
+    return best
+
+
+def _ring_in_plane(rel, normal, ring: float, half: float):
+    """Faces (centroids ``rel`` relative to the point) within ``half`` of the plane through
+    the point with ``normal``, the nearest ones (within ``ring``) in each angular sector;
+    None unless every sector has some (the cut does not go all round the point)."""
+    h = rel @ normal
+    slab = np.flatnonzero(np.abs(h) <= half)
+    if slab.size == 0:
+        return None
+    q = rel[slab] - h[slab, None] * normal
+    a = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(normal, a)
+    sector = (np.floor((np.arctan2(q @ b, q @ a) + np.pi) / (2 * np.pi) * RING_SECTORS)
+              .astype(np.int64) % RING_SECTORS)
+    r = np.linalg.norm(q, axis=1)
+    keep = []
+    for s in range(RING_SECTORS):
+        mine = sector == s
+        if not mine.any():
+            return None
+        keep.append(slab[mine][r[mine] <= r[mine].min() + ring])
+    return np.unique(np.concatenate(keep)).astype(np.int64)
 
 
 def joint_under(vertices, faces, point, min_angle_deg: float = 30.0) -> np.ndarray:
