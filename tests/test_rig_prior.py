@@ -96,3 +96,30 @@ def test_checkpoints_without_the_field_keep_the_bone_swing():
     model = SMF(cfg)
     assert cfg.deformation.rig_prior is False and not model.needs_rest_keypoints
     assert model.deformation.config.keypoint_swing
+
+
+def test_keep_area_changes_shapes_not_areas(body):
+    """With keep_area f_D's factor Q (I + S) J0 keeps each face's area however f_D's
+    output is drawn; an untrained model is still the rig, a trained one differs from the
+    same weights without the switch."""
+    from smf_lite.models.deformation import keep_face_areas
+
+    V, F, rest, kp = body
+    ctx = _model().prepare(V, F, rest_keypoints=rest)
+    J = (torch.eye(3, dtype=torch.float64)
+         + 0.3 * torch.randn(4, len(F), 3, 3, dtype=torch.float64)) @ ctx.J0.double()
+
+    def area(M):  # the product of the two non-zero singular values
+        s = torch.linalg.svdvals(M)
+        return s[..., 0] * s[..., 1]
+
+    assert (area(J) - 1).abs().max() > 0.1
+    assert torch.allclose(area(keep_face_areas(J)), torch.ones(4, len(F), dtype=torch.float64),
+                          atol=1e-9)
+    rig = KeypointRig(NAMES).animate(V, F, kp, rest_keypoints=rest)
+    assert np.abs(_model(keep_area=True).animate(V, F, kp, rest_keypoints=rest) - rig).max() < 1e-4
+    kept, free = _model(randomise=True, keep_area=True), _model(randomise=True)
+    for m in (kept, free):
+        m.kinetic.fit_scale([kp])
+    X_kept, X_free = (m.animate(V, F, kp, rest_keypoints=rest) for m in (kept, free))
+    assert np.abs(X_kept - X_free).max() > 1e-3

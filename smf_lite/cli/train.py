@@ -39,6 +39,9 @@ def add_train_arguments(p):
                    help="with --rig: the rig's skinning weights, inverse distance to the bones "
                         "or diffused over the surface from the bone each vertex sees from "
                         "inside the body (DeformationConfig.rig_weights)")
+    p.add_argument("--keep-area", action="store_true",
+                   help="f_D's rotation and stretch keep each face's area "
+                        "(DeformationConfig(keep_area=True)): a shape change only")
     p.add_argument("--stretch-weight", type=float, default=None, metavar="W",
                    help="stage 2 adds W times the stretch loss, each face's metric J^T J "
                         "against the ground truth's (default: the preset's, 0.1 for 2D "
@@ -186,7 +189,8 @@ def run_train(args) -> Path:
         config = SMFConfig(n_keypoints=len(names), keypoint_dim=args.keypoint_dim,
                            keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes,
                            deformation=DeformationConfig(rig_prior=args.rig,
-                                                         rig_weights=args.rig_weights))
+                                                         rig_weights=args.rig_weights,
+                                                         keep_area=args.keep_area))
         torch.manual_seed(args.seed)
         model = SMF(config)
         result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,

@@ -110,6 +110,7 @@ class DeformationConfig:
     joint_inputs: bool = True         # with the rig: faces also read their keypoints' joint rotations
     keypoint_positions: bool = True   # faces read their keypoints' canonical positions
     rig_weights: str = "distance"     # the rig's skinning weights: "distance" or "heat" (on the surface)
+    keep_area: bool = False           # f_D's Q (I + S) keeps each face's area (a shape change only)
 
     def __post_init__(self):
         _ints(self, "pointnet_width", "pointnet_out", "hidden", "offset_hidden", "n_eigen")

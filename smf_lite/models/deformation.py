@@ -17,7 +17,7 @@ each face reads its own attention-weighted means of the frame's keypoints
 (``keypoint_heads``); the output is a rotation times a stretch (``jacobian_form``),
 applied on top of the keypoint rig's Jacobian of the face (``rig_prior``, in
 :class:`smf_lite.models.SMF`) or turned with the swing of the face's own "bone"
-(``keypoint_swing``); the centroid's Fourier features and the first frame's keypoints are
+(``keypoint_swing``), and with ``keep_area`` scaled to keep each face's area; the centroid's Fourier features and the first frame's keypoints are
 inputs too.
 
 Shapes: T frames, m faces, n vertices, K keypoints, D values each, H hidden width.
@@ -33,7 +33,7 @@ from .config import JACOBIAN_FORMS, DeformationConfig
 from .encoding import fourier_features, octave_frequencies
 
 __all__ = ["DeformationConfig", "DeformationNet", "MeshContext", "PerFacePointNet",
-           "area_weighted_centroid", "jacobians_from_output", "prepare_mesh"]
+           "area_weighted_centroid", "jacobians_from_output", "keep_face_areas", "prepare_mesh"]
 
 
 def jacobians_from_output(out: torch.Tensor, J0: torch.Tensor, form: str) -> torch.Tensor:
@@ -57,6 +57,17 @@ def jacobians_from_output(out: torch.Tensor, J0: torch.Tensor, form: str) -> tor
                      o[..., 0], d[..., 1], o[..., 2],
                      o[..., 1], o[..., 2], d[..., 2]], -1).unflatten(-1, (3, 3))
     return Q @ (eye + S) @ J0
+
+
+def keep_face_areas(J: torch.Tensor) -> torch.Tensor:
+    """(..., m, 3, 3) Jacobians of rank 2 (``J n = 0``) scaled so that each keeps its face's
+    area: divided by the square root of the area factor, the product of J's two non-zero
+    singular values, sqrt(e_2(J^T J)) = sqrt(((tr G)^2 - tr G^2) / 2) for G = J^T J."""
+    G = J.transpose(-1, -2) @ J
+    tr = G.diagonal(dim1=-2, dim2=-1).sum(-1)
+    e2 = 0.5 * (tr ** 2 - (G * G.transpose(-1, -2)).sum((-1, -2)))
+    area = e2.clamp_min(1e-12).sqrt()                                      # (..., m)
+    return J * area.rsqrt()[..., None, None]
 
 
 def bone_swing(d_ref: torch.Tensor, d: torch.Tensor, eps: float = 0.05) -> torch.Tensor:
@@ -205,6 +216,8 @@ class DeformationNet(nn.Module):
         h = torch.relu(pre)                                                   # (T, m, H)
         out = self.head(self.trunk(h))                                       # (T, m, 9|12)
         J = jacobians_from_output(out, ctx.J0.to(out), self.config.jacobian_form)  # (T,m,3,3)
+        if c.keep_area:  # a shape change only: on the rig, the areas are the rig's
+            J = keep_face_areas(J)
         if self.swing:
             if reference is None:
                 raise ValueError("keypoint_swing needs the reference layout (reference=...)")
