@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from smf_lite.training.data import FrameCrops
-from smf_lite.training.losses import vertex_jacobian_loss
+from smf_lite.training.losses import vertex_jacobian_loss, volume_loss
 
 
 def test_vertex_jacobian_loss_is_the_papers_weighted_sum():
@@ -36,6 +36,21 @@ def test_stretch_loss_charges_flattening_not_turning():
     assert logs["stretch"] > 0.1
     assert float(loss) == pytest.approx(0.05 * logs["jacobian"] + 2.0 * logs["stretch"])
     assert "stretch" not in vertex_jacobian_loss(X, X, average, Jg)[1]
+
+
+def test_volume_loss_charges_a_shrunk_body_not_a_turned_one():
+    """(V / V_gt - 1)^2 per frame: a turned and moved copy costs nothing, a body shrunk to
+    0.9 of its size (0.729 of its volume) costs (0.729 - 1)^2, and only that frame."""
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    s = trimesh.creation.icosphere(subdivisions=3, radius=0.3)
+    V = torch.as_tensor(s.vertices)
+    R = torch.as_tensor(Rotation.from_euler("z", 70, degrees=True).as_matrix())
+    gt = torch.stack([V, V])
+    moved = torch.stack([V @ R.T + 0.5, 0.9 * V])
+    assert float(volume_loss(gt, gt, s.faces)) == 0.0
+    assert float(volume_loss(moved, gt, s.faces)) == pytest.approx((0.729 - 1) ** 2 / 2)
 
 
 def test_frame_crops_several_from_one_group():

@@ -46,6 +46,9 @@ def add_train_arguments(p):
                    help="stage 2 adds W times the stretch loss, each face's metric J^T J "
                         "against the ground truth's (default: the preset's, 0.1 for 2D "
                         "keypoints, 0 for 3D)")
+    p.add_argument("--volume-weight", type=float, default=None, metavar="W",
+                   help="stage 2 adds W times the volume loss, (V / V_gt - 1)^2 per frame "
+                        "(default: the preset's, 0)")
     p.add_argument("--no-kinetic-codes", action="store_true",
                    help="NJF-style baseline: f_D reads raw keypoint displacements")
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
@@ -148,6 +151,11 @@ def run_train(args) -> Path:
                              f"{args.stretch_weight}")
         field = "stretch_weight_2d" if args.keypoint_dim == 2 else "stretch_weight_3d"
         preset = dataclasses.replace(preset, **{field: args.stretch_weight})
+    if args.volume_weight is not None:
+        if not args.volume_weight >= 0:
+            raise InputError(f"--volume-weight: expected a weight >= 0, got "
+                             f"{args.volume_weight}")
+        preset = dataclasses.replace(preset, volume_weight=args.volume_weight)
     if args.views is not None:
         if args.views < 1:
             raise InputError(f"--views: expected a positive number of sides, got {args.views}")

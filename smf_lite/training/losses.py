@@ -15,6 +15,7 @@ __all__ = [
     "mean_distance",
     "mean_over_crops",
     "vertex_jacobian_loss",
+    "volume_loss",
 ]
 
 
@@ -47,6 +48,19 @@ def vertex_jacobian_loss(X, X_gt, J, J_gt, jacobian_weight: float = JACOBIAN_WEI
         loss = loss + stretch_weight * l_stretch
         logs["stretch"] = float(l_stretch.detach())
     return loss, logs
+
+
+def volume_loss(X, X_gt, faces):
+    """Mean over frames of (V(X) / V(X_gt) - 1)^2, V the enclosed volume (the divergence
+    theorem over the faces: the sum of x_0 . (x_1 x x_2) / 6): a whole body shrinking or
+    swelling, which a vertex loss spread over the surface charges little.
+    X, X_gt : (T, n, 3); faces : (m, 3) int64. Returns a scalar tensor."""
+    F = torch.as_tensor(faces, dtype=torch.int64, device=X.device)
+
+    def volume(Y):
+        a, b, c = Y[:, F[:, 0]], Y[:, F[:, 1]], Y[:, F[:, 2]]
+        return (a * torch.linalg.cross(b, c)).sum((-1, -2)) / 6
+    return ((volume(X) / volume(X_gt) - 1) ** 2).mean()
 
 
 def mean_over_crops(batch, crop_loss):

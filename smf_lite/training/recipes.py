@@ -57,6 +57,7 @@ class TrainingPreset:
     # sides (turned_views); 1: only as the dataset's camera sees it
     stretch_weight_2d: float = 0.1  # a 2D model's stage 2 adds this times the stretch loss
     stretch_weight_3d: float = 0.0  # and a 3D model's this (the paper's loss alone: 0)
+    volume_weight: float = 0.0     # stage 2 adds this times the volume loss (any model)
 
 
 TRAINING_PRESETS = {
@@ -80,7 +81,8 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
     ``correction`` stage 3 (:func:`end_to_end_stage`, on the dynamic part). A 2D model's
     stages 1-2 see each clip from ``preset.views_2d`` sides (:func:`turned_views`) and
     its stage 2 adds ``preset.stretch_weight_2d`` times the stretch loss, a 3D model's
-    ``preset.stretch_weight_3d`` times it (`smf_lite.training.losses.vertex_jacobian_loss`).
+    ``preset.stretch_weight_3d`` times it (`smf_lite.training.losses.vertex_jacobian_loss`),
+    and any model's ``preset.volume_weight`` times the volume loss (`losses.volume_loss`).
 
     With ``out_dir`` every stage checkpoints there and resumes after an interruption.
     With ``correction`` a model without one gets the default correction after stage 2
@@ -118,7 +120,7 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
         crops_per_batch=preset.crops_per_batch,
         same_mesh=preset.same_mesh,
         stretch_weight=preset.stretch_weight_2d if model.config.keypoint_dim == 2
-        else preset.stretch_weight_3d)
+        else preset.stretch_weight_3d, volume_weight=preset.volume_weight)
     third = {"springs": None, "correction": None}
     if correction:
         model, third = train_correction(model, sequences, preset, out_dir=out_dir,

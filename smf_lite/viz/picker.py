@@ -18,7 +18,6 @@ import numpy as np
 
 from smf_lite.io.meshes import InputError
 
-
 RING_SECTORS = 24
 """`faces_around` cuts the surface by a plane and keeps, in each of this many angular
 sectors about the point, the nearest faces: a ring that goes all round the point."""
