@@ -11,20 +11,22 @@ weights) and the shipped per-frame model (``smf_lite/assets/smf_small.pt``, no r
 beside them.
 
 * **Dataset** (``unseen_motion``, ``unseen_shape``): the means over sequences of L2-V,
-  L2-J, L2-N, the worst-frame volume ratio, the bone-length error and the foot slide, and
-  the lowest worst-frame volume of any sequence (where a body shrinks).
+  L2-J, L2-N, the bone-length error and the foot slide, and the lowest volume ratio of
+  any frame of any sequence (where a body shrinks).
 * **Characters** (notebook 06, section 7: the sample body, Hole Man and Chibi doing the
   sample kick fitted to their keypoints, 90 frames): keypoint following, the lowest and
   highest volume ratio, how far the head is from moving rigidly, and the most faces
   folded in a frame, all without ground truth.
 
 One checkpoint per recipe is one training run: a hint, not a ranking (one run moves L2-V
-by about 1 cm on `small`). Written: ``summary.json`` and ``summary.md``.
+by about 1 cm on `small`). Written: ``summary.json`` and ``summary.md``; ``--redraw``
+writes ``summary.md`` again from ``summary.json``.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import tempfile
 import time
@@ -36,7 +38,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-DATASET_COLUMNS = ("L2-V", "L2-J", "L2-N", "Vol worst", "Vol lowest", "Bone-len", "Foot slide")
+DATASET_COLUMNS = ("L2-V", "L2-J", "L2-N", "Vol lowest", "Bone-len", "Foot slide")
 CHARACTER_COLUMNS = ("follow", "vol low", "vol high", "head", "folded")
 SPLITS = ("unseen_motion", "unseen_shape")
 
@@ -100,6 +102,12 @@ def _character_row(method, mesh, rest_kp, sets, body_faces, head, kick) -> dict:
             "folded": int(folded_faces(Y, body).max())}
 
 
+def _recipe(command: str) -> str:
+    """A training command without where it wrote and whether it printed (``--out``,
+    ``--work``, ``--quiet``): the recipe."""
+    return re.sub(r"\s--(out|work)\s+\S+|\s--quiet\b", "", command)
+
+
 def _markdown(summary) -> str:
     lines = [(f"Per-frame f_D on the keypoint rig: one checkpoint per recipe (one training run "
              f"each: a hint, not a ranking), the keypoint rig and the shipped per-frame model "
@@ -109,8 +117,8 @@ def _markdown(summary) -> str:
         lines.append(f"- **{name}**: {m['made_by']}")
     for split in SPLITS:
         lines += ["", (f"**{split}** ({summary['sequences'][split]} sequences): means over "
-                  "sequences; Vol worst: each sequence's worst-frame volume ratio, averaged; "
-                  "Vol lowest: the lowest of them"), "",
+                  "sequences; Vol lowest: the lowest predicted / true volume ratio of any frame "
+                  "of any sequence"), "",
                   "| method | " + " | ".join(DATASET_COLUMNS) + " |",
                   "|---|" + "---|" * len(DATASET_COLUMNS)]
         for name, m in summary["methods"].items():
@@ -140,8 +148,16 @@ def main(argv=None) -> int:
     p.add_argument("--preset", default="small")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "rig_variants_small"))
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--redraw", action="store_true",
+                   help="write summary.md again from --out's summary.json (no evaluation)")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
+    if args.redraw:
+        from smf_lite.io import atomic_write_text
+
+        summary = json.loads((Path(args.out) / "summary.json").read_text())
+        atomic_write_text(Path(args.out) / "summary.md", _markdown(summary))
+        return 0
 
     from data_tools.dataset import load_dataset
     from smf_lite.evaluation import evaluate_methods
@@ -167,7 +183,7 @@ def main(argv=None) -> int:
                "shipped per-frame": (SMF.load(ASSETS / "smf_small.pt"),
                                      "smf_lite/assets/smf_small.pt, no rig")}
     for name, (model, extra) in given.items():
-        methods[name] = (model, f"`{extra.get('command', '?')}`")
+        methods[name] = (model, f"`{_recipe(extra.get('command', '?'))}`")
     summary = {"preset": args.preset, "sequences": {}, "characters": [], "methods": {
         n: {"made_by": made} for n, (_, made) in methods.items()}}
     for split in SPLITS:
@@ -177,7 +193,7 @@ def main(argv=None) -> int:
                                progress=False)["methods"]
         for n, (m, _) in methods.items():
             row = {k: float(res[n]["mean"][k]) for k in DATASET_COLUMNS if k != "Vol lowest"}
-            row["Vol lowest"] = float(min(r["Vol worst"] for r in res[n]["per_sequence"]))
+            row["Vol lowest"] = float(res[n]["mean"]["Vol worst"])  # the minimum over sequences
             summary["methods"][n][split] = row
         print(split, {n: round(summary["methods"][n][split]["L2-V"], 3) for n in methods},
               flush=True)
