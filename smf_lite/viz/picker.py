@@ -7,8 +7,9 @@ there: the joint is the centre of the largest ball inside the mesh that touches 
 surface at the click (`joint_under`), and the keypoint gets the faces around it
 (`faces_around`: a ring about a limb, or where the joint lies off the centre of a thick
 part, the ring cut through it by a plane) whose centroids' mean is the joint.
-`KeypointPicker.view` shows the character with pyvista's surface point picking: each click places the keypoint named in the panel and moves on to the next
-missing one; ``save`` refuses to write until all names are placed.
+`KeypointPicker.view` shows the character with pyvista's surface point picking: each
+click places the keypoint named in the panel and moves on to the next missing one;
+``save`` refuses to write until all names are placed.
 """
 from __future__ import annotations
 
