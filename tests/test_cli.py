@@ -166,19 +166,21 @@ def test_train_2d_sees_each_clip_from_several_sides(tmp_path, capsys):
     assert len(err.splitlines()) == 1 and "--views: expected a positive number" in err, err
 
 
-def test_stretch_and_volume_weights_are_recorded_and_checked(tmp_path, capsys):
+def test_stretch_volume_and_velocity_weights_are_recorded_and_checked(tmp_path, capsys):
     ckpt = tmp_path / "st.pt"
     assert main(["train", "--preset", "tiny", "--out", str(ckpt), "--stretch-weight", "0.5",
-                 "--volume-weight", "2", "--kinetic-steps", "2", "--deformation-steps", "2",
-                 "--quiet"]) == 0
+                 "--volume-weight", "2", "--velocity-weight", "3", "--kinetic-steps", "2",
+                 "--deformation-steps", "2", "--quiet"]) == 0
     _, extra = SMF.load(ckpt, return_extra=True)
     assert extra["training_preset"]["stretch_weight_3d"] == 0.5
     assert extra["training_preset"]["volume_weight"] == 2.0
+    assert extra["training_preset"]["velocity_weight"] == 3.0
     history = torch.load(tmp_path / "st.work" / "stage2_deformation_last.pt",
                          weights_only=False)["history"]
     assert history and history[-1]["stretch"] > 0 and history[-1]["volume"] >= 0
+    assert history[-1]["velocity"] > 0
     capsys.readouterr()
-    for flag in ("--stretch-weight", "--volume-weight"):
+    for flag in ("--stretch-weight", "--volume-weight", "--velocity-weight"):
         for bad in ("-1", "nan"):
             with pytest.raises(SystemExit):
                 main(["train", "--preset", "tiny", "--out", str(tmp_path / "x.pt"), flag, bad,

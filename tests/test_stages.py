@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from smf_lite.training.data import FrameCrops
-from smf_lite.training.losses import vertex_jacobian_loss, volume_loss
+from smf_lite.training.losses import velocity_loss, vertex_jacobian_loss, volume_loss
 
 
 def test_vertex_jacobian_loss_is_the_papers_weighted_sum():
@@ -51,6 +51,34 @@ def test_volume_loss_charges_a_shrunk_body_not_a_turned_one():
     moved = torch.stack([V @ R.T + 0.5, 0.9 * V])
     assert float(volume_loss(gt, gt, s.faces)) == 0.0
     assert float(volume_loss(moved, gt, s.faces)) == pytest.approx((0.729 - 1) ** 2 / 2)
+
+
+def test_velocity_loss_charges_a_quiver_not_a_still_error():
+    """A prediction off by the same vector in every frame has no velocity error; one that
+    quivers by +-d about the ground truth costs (2d)^2 per step, and one frame is refused."""
+    gt = torch.zeros(4, 5, 3)
+    steady = gt + torch.tensor([0.01, -0.02, 0.03])
+    assert float(velocity_loss(steady, gt)) == pytest.approx(0.0, abs=1e-12)
+    quiver = gt.clone()
+    quiver[::2, :, 0] += 0.002
+    quiver[1::2, :, 0] -= 0.002
+    assert float(velocity_loss(quiver, gt)) == pytest.approx(0.004 ** 2)
+    with pytest.raises(ValueError, match="T >= 2 frames, got 1"):
+        velocity_loss(gt[:1], gt[:1])
+
+
+def test_a_velocity_weight_draws_pairs_of_frames():
+    """Stage 2 of a 1-frame preset draws 2-frame crops, half as many, with a velocity
+    weight; without one, and where crops are already longer, the preset's own."""
+    import dataclasses
+
+    from smf_lite.training.recipes import TRAINING_PRESETS
+
+    small = TRAINING_PRESETS["small"]
+    assert small.stage2_crops() == (1, 8)
+    assert dataclasses.replace(small, velocity_weight=3.0).stage2_crops() == (2, 4)
+    longer = dataclasses.replace(small, deformation_crop_frames=16, crops_per_batch=1)
+    assert dataclasses.replace(longer, velocity_weight=3.0).stage2_crops() == (16, 1)
 
 
 def test_frame_crops_several_from_one_group():

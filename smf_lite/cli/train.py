@@ -49,6 +49,10 @@ def add_train_arguments(p):
     p.add_argument("--volume-weight", type=float, default=None, metavar="W",
                    help="stage 2 adds W times the volume loss, (V / V_gt - 1)^2 per frame "
                         "(default: the preset's, 0)")
+    p.add_argument("--velocity-weight", type=float, default=None, metavar="W",
+                   help="stage 2 adds W times the velocity loss, the squared error of each "
+                        "vertex's step between consecutive frames; its crops are then pairs "
+                        "of frames, half as many per step (default: the preset's, 0)")
     p.add_argument("--no-kinetic-codes", action="store_true",
                    help="NJF-style baseline: f_D reads raw keypoint displacements")
     p.add_argument("--kinetic-steps", type=int, default=None, help="override stage-1 steps")
@@ -156,6 +160,11 @@ def run_train(args) -> Path:
             raise InputError(f"--volume-weight: expected a weight >= 0, got "
                              f"{args.volume_weight}")
         preset = dataclasses.replace(preset, volume_weight=args.volume_weight)
+    if args.velocity_weight is not None:
+        if not args.velocity_weight >= 0:
+            raise InputError(f"--velocity-weight: expected a weight >= 0, got "
+                             f"{args.velocity_weight}")
+        preset = dataclasses.replace(preset, velocity_weight=args.velocity_weight)
     if args.views is not None:
         if args.views < 1:
             raise InputError(f"--views: expected a positive number of sides, got {args.views}")

@@ -14,6 +14,7 @@ __all__ = [
     "dynamic_part_loss",
     "mean_distance",
     "mean_over_crops",
+    "velocity_loss",
     "vertex_jacobian_loss",
     "volume_loss",
 ]
@@ -61,6 +62,17 @@ def volume_loss(X, X_gt, faces):
         a, b, c = Y[:, F[:, 0]], Y[:, F[:, 1]], Y[:, F[:, 2]]
         return (a * torch.linalg.cross(b, c)).sum((-1, -2)) / 6
     return ((volume(X) / volume(X_gt) - 1) ** 2).mean()
+
+
+def velocity_loss(X, X_gt):
+    """Mean over the steps k -> k+1 of sum_i ||(X_k+1 - X_k) - (X_k+1^GT - X_k^GT)||^2 / n:
+    the squared L2-dV. A per-frame vertex loss charges each frame's error alone; a
+    residual that changes from frame to frame where the ground truth does not (a
+    standing foot that quivers as the arms move) costs it nothing more, this term does.
+    X, X_gt : (T, n, 3) with T >= 2. Returns a scalar tensor."""
+    if X.shape[0] < 2:
+        raise ValueError(f"the velocity loss needs crops of T >= 2 frames, got {X.shape[0]}")
+    return ((X.diff(dim=0) - X_gt.diff(dim=0)) ** 2).sum(-1).mean()
 
 
 def mean_over_crops(batch, crop_loss):

@@ -58,6 +58,16 @@ class TrainingPreset:
     stretch_weight_2d: float = 0.1  # a 2D model's stage 2 adds this times the stretch loss
     stretch_weight_3d: float = 0.0  # and a 3D model's this (the paper's loss alone: 0)
     volume_weight: float = 0.0     # stage 2 adds this times the volume loss (any model)
+    velocity_weight: float = 0.0   # and this times the velocity loss (any model; its crops
+    # are then at least 2 frames long, as many frames per step: see stage2_crops)
+
+    def stage2_crops(self) -> tuple[int, int]:
+        """(frames per crop, crops per step) of stage 2. The velocity loss compares
+        consecutive frames, so with ``velocity_weight`` a preset of 1-frame crops draws
+        pairs, half as many per step: a step sees as many frames."""
+        if self.velocity_weight and self.deformation_crop_frames < 2:
+            return 2, max(1, self.crops_per_batch // 2)
+        return self.deformation_crop_frames, self.crops_per_batch
 
 
 TRAINING_PRESETS = {
@@ -82,7 +92,8 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
     stages 1-2 see each clip from ``preset.views_2d`` sides (:func:`turned_views`) and
     its stage 2 adds ``preset.stretch_weight_2d`` times the stretch loss, a 3D model's
     ``preset.stretch_weight_3d`` times it (`smf_lite.training.losses.vertex_jacobian_loss`),
-    and any model's ``preset.volume_weight`` times the volume loss (`losses.volume_loss`).
+    and any model's ``preset.volume_weight`` times the volume loss (`losses.volume_loss`)
+    and ``preset.velocity_weight`` times the velocity loss (`losses.velocity_loss`).
 
     With ``out_dir`` every stage checkpoints there and resumes after an interruption.
     With ``correction`` a model without one gets the default correction after stage 2
@@ -111,16 +122,17 @@ def train_smf(model, train_sequences, preset: TrainingPreset, out_dir=None, prog
             callbacks=callbacks)
     else:
         model.kinetic.fit_scale(keypoints)  # the raw-displacement baseline still scales them
+    crop_frames, crops_per_batch = preset.stage2_crops()
     fd = deformation_stage(
         model, views,
         TrainerConfig(max_steps=preset.deformation_steps, lr=preset.deformation_lr,
                       warmup_steps=preset.deformation_warmup,
                       out_dir=out_dir, name="stage2_deformation", progress=progress, seed=seed),
-        crop_frames=preset.deformation_crop_frames, callbacks=callbacks,
-        crops_per_batch=preset.crops_per_batch,
+        crop_frames=crop_frames, callbacks=callbacks, crops_per_batch=crops_per_batch,
         same_mesh=preset.same_mesh,
         stretch_weight=preset.stretch_weight_2d if model.config.keypoint_dim == 2
-        else preset.stretch_weight_3d, volume_weight=preset.volume_weight)
+        else preset.stretch_weight_3d, volume_weight=preset.volume_weight,
+        velocity_weight=preset.velocity_weight)
     third = {"springs": None, "correction": None}
     if correction:
         model, third = train_correction(model, sequences, preset, out_dir=out_dir,

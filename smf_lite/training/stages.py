@@ -49,6 +49,7 @@ from smf_lite.training.losses import (
     dynamic_part_loss,
     mean_distance,
     mean_over_crops,
+    velocity_loss,
     vertex_jacobian_loss,
     volume_loss,
 )
@@ -100,7 +101,8 @@ def kinetic_code_stage(autoencoder, keypoint_sequences, config: TrainerConfig,
 def deformation_stage(model, sequences, config: TrainerConfig, crop_frames=16,
                       jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(),
                       crops_per_batch: int = 1, same_mesh: bool = False,
-                      stretch_weight: float = 0.0, volume_weight: float = 0.0):
+                      stretch_weight: float = 0.0, volume_weight: float = 0.0,
+                      velocity_weight: float = 0.0):
     """Stage 2: train f_D (and the per-face PointNet) with the encoder frozen.
 
     ``model`` is an :class:`smf_lite.models.SMF`; ``sequences`` duck-typed as in the module
@@ -116,18 +118,20 @@ def deformation_stage(model, sequences, config: TrainerConfig, crop_frames=16,
                         crops_per_batch=crops_per_batch,
                         groups=[meshes[id(p.ctx)] for p in prepared] if same_mesh else None)
     return train_on_crops(model, prepared, data, config, jacobian_weight, callbacks,
-                          stretch_weight=stretch_weight, volume_weight=volume_weight)
+                          stretch_weight=stretch_weight, volume_weight=volume_weight,
+                          velocity_weight=velocity_weight)
 
 
 def train_on_crops(model, prepared, data, config: TrainerConfig,
                    jacobian_weight: float = JACOBIAN_WEIGHT, callbacks=(),
-                   stretch_weight: float = 0.0, volume_weight: float = 0.0):
+                   stretch_weight: float = 0.0, volume_weight: float = 0.0,
+                   velocity_weight: float = 0.0):
     """Train all but the (frozen) kinetic codes on crops of prepared sequences.
 
     Each batch of ``data`` is a crop ``(sequence_index, start, stop)`` or a list of them;
     the step runs the model on those frames of ``prepared[sequence_index]`` and minimises
-    the paper's loss, vertex + ``jacobian_weight`` * Jacobian (Sec. 3.4) (+ the stretch
-    and volume terms with their weights, `smf_lite.training.losses`), averaged over the
+    the paper's loss, vertex + ``jacobian_weight`` * Jacobian (Sec. 3.4) (+ the stretch,
+    volume and velocity terms with their weights, `smf_lite.training.losses`), averaged over the
     crops. Shared by stage 2 (:func:`deformation_stage`) and stage 3
     (:func:`end_to_end_stage`), which differ only in the crops they draw.
     Returns the fitted :class:`Trainer`.
@@ -145,6 +149,10 @@ def train_on_crops(model, prepared, data, config: TrainerConfig,
             l_volume = volume_loss(X, X_gt, p.ctx.solver.faces)
             loss = loss + volume_weight * l_volume
             logs["volume"] = float(l_volume.detach())
+        if velocity_weight:
+            l_velocity = velocity_loss(X, X_gt)
+            loss = loss + velocity_weight * l_velocity
+            logs["velocity"] = float(l_velocity.detach())
         return loss, logs
 
     def step_fn(m, batch):
