@@ -199,6 +199,17 @@ def test_rig_weights_need_the_rig(tmp_path, capsys):
     assert not (tmp_path / "x.pt").exists()
 
 
+def test_rig_screen_needs_the_rig_and_a_length(tmp_path, capsys):
+    for args, says in ((["--rig-screen", "0.3"], "--rig-screen 0.3: screens the solve"),
+                       (["--rig", "--rig-screen", "0"], "--rig-screen: expected a length > 0"),
+                       (["--rig", "--rig-screen", "nan"], "--rig-screen: expected a length > 0")):
+        with pytest.raises(SystemExit):
+            main(["train", "--preset", "tiny", "--out", str(tmp_path / "x.pt"), *args, "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and says in err, err
+    assert not (tmp_path / "x.pt").exists()
+
+
 def test_animate_places_the_keypoints_automatically(tmp_path, capsys):
     """--annotation auto on the sample body, whose keypoints are the reference: the walk
     (of the same body) fits them at scale 1 and no turn."""

@@ -276,3 +276,35 @@ def test_nearest_rotation_is_the_svd_polar_factor():
         return torch.arccos(((trace - 1) / 2).clamp(-1, 1))
 
     torch.testing.assert_close(angle(R1, half), angle(half, R2), atol=1e-4, rtol=0)
+
+
+def test_screened_solve_returns_the_anchor_and_keeps_a_change_local():
+    """Screened (lam = 1 / l^2): the Jacobians of the anchor surface Y give Y itself; a
+    change of J on one cap still moves that cap (measured: 0.4x the plain solve's move,
+    the anchor holds the rest) and the far side 100x less; the gradient is the transpose solve; bad weights and pins are refused."""
+    V, F = _sphere(3)
+    plain, screened = PoissonSolver(V, F), PoissonSolver(V, F, screen=1 / 0.3 ** 2)
+    Y = torch.as_tensor(V * 1.2 + 0.5)
+    JY = screened.jacobians(Y)
+    assert torch.allclose(screened.solve(JY) + screened.anchor_term(Y), Y, atol=1e-10)
+    cap, far = V[:, 2] > 0.8, V[:, 2] < -0.5
+    J = JY.clone()
+    J[torch.as_tensor(V[F].mean(1)[:, 2] > 0.8)] *= 1.3  # the top cap grows
+    moved_s = screened.solve(J) + screened.anchor_term(Y) - Y
+    moved_p = plain.solve(J, like=Y) - Y
+    far_s, far_p = (m[torch.as_tensor(far)].norm(dim=-1).mean() for m in (moved_s, moved_p))
+    assert far_s < 0.1 * far_p, (float(far_s), float(far_p))  # measured: 0.01x
+    assert moved_s[torch.as_tensor(cap)].norm(dim=-1).mean() > 0.25 * \
+        moved_p[torch.as_tensor(cap)].norm(dim=-1).mean()
+    Jr = J.clone().requires_grad_(True)
+    g, d = torch.randn(len(V), 3, dtype=torch.float64), torch.randn_like(J)
+    (screened.solve(Jr) * g).sum().backward()
+    numeric = ((screened.solve(J + 1e-6 * d) - screened.solve(J - 1e-6 * d)) * g).sum() / 2e-6
+    assert float((Jr.grad * d).sum()) == pytest.approx(float(numeric), rel=1e-6)
+    for bad in (-1.0, float("inf"), True):
+        with pytest.raises(ValueError, match="`screen` should be a finite weight >= 0"):
+            PoissonSolver(V, F, screen=bad)
+    with pytest.raises(ValueError, match="`pins` and `screen` exclude each other"):
+        PoissonSolver(V, F, screen=1.0, pins=[0])
+    with pytest.raises(ValueError, match="not screened"):
+        plain.anchor_term(Y)

@@ -54,6 +54,31 @@ def test_an_untrained_model_is_the_keypoint_rig(body, weights):
         assert np.abs(X - KeypointRig(NAMES).animate(V, F, kp, rest_keypoints=rest)).max() > 1e-3
 
 
+def test_the_screened_solve_is_the_rig_untrained_and_a_switch(body):
+    """rig_screen: an untrained model is still the rig exactly; with f_D's output drawn at
+    random it differs from the plain solve's, turns with its input, and the feet (the
+    lowest vertices) stay nearer the rig's than the plain solve keeps them."""
+    V, F, rest, kp = body
+    rig = KeypointRig(NAMES).animate(V, F, kp, rest_keypoints=rest)
+    assert np.abs(_model(rig_screen=0.3).animate(V, F, kp, rest_keypoints=rest) - rig).max() < 1e-4
+    screened, plain = _model(randomise=True, rig_screen=0.3), _model(randomise=True)
+    for m in (screened, plain):
+        m.kinetic.fit_scale([kp])
+    X_s, X_p = (m.animate(V, F, kp, rest_keypoints=rest) for m in (screened, plain))
+    assert np.abs(X_s - X_p).max() > 1e-3
+    feet = V[:, 2] < V[:, 2].min() + 0.08
+    off_s, off_p = (np.linalg.norm(X[:, feet] - rig[:, feet], axis=-1).mean() for X in (X_s, X_p))
+    assert off_s < off_p, (off_s, off_p)
+    R = axis_angle_matrix(np.array([0.0, 0.0, 1.0]), np.array(1.1)).astype(np.float32)
+    X_turned = screened.animate(V, F, kp @ R.T, rest_keypoints=rest)
+    assert np.abs(X_s @ R.T - X_turned).max() < 2e-4
+    with pytest.raises(ValueError, match="rig_screen=0.3 screens .* needs rig_prior=True"):
+        DeformationConfig(rig_screen=0.3)
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="rig_screen should be a length > 0"):
+            DeformationConfig(rig_prior=True, rig_screen=bad)
+
+
 def test_rig_weights_need_the_rig():
     with pytest.raises(ValueError, match="rig_weights='heat' chooses .* needs rig_prior=True"):
         DeformationConfig(rig_weights="heat")

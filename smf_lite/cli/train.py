@@ -39,6 +39,10 @@ def add_train_arguments(p):
                    help="with --rig: the rig's skinning weights, inverse distance to the bones "
                         "or diffused over the surface from the bone each vertex sees from "
                         "inside the body (DeformationConfig.rig_weights)")
+    p.add_argument("--rig-screen", type=float, default=None, metavar="METRES",
+                   help="with --rig: the Poisson solve is screened toward the rig's posed "
+                        "surface, which holds it beyond about this length while f_D's "
+                        "Jacobians shape it below (DeformationConfig.rig_screen; default off)")
     p.add_argument("--keep-area", action="store_true",
                    help="f_D's rotation and stretch keep each face's area "
                         "(DeformationConfig(keep_area=True)): a shape change only")
@@ -123,6 +127,13 @@ def run_train(args) -> Path:
     if args.rig_weights != "distance" and not args.rig:
         raise InputError(f"--rig-weights {args.rig_weights}: chooses the keypoint rig's "
                          "weights, add --rig")
+    if args.rig_screen is not None:
+        if not args.rig:
+            raise InputError(f"--rig-screen {args.rig_screen}: screens the solve toward the "
+                             "keypoint rig's surface, add --rig")
+        if not 0 < args.rig_screen < float("inf"):
+            raise InputError(f"--rig-screen: expected a length > 0 in metres, got "
+                             f"{args.rig_screen}")
     torch.set_num_threads(max(1, args.threads))
     t0 = time.perf_counter()
     rank, world = _join_process_group()
@@ -207,7 +218,8 @@ def run_train(args) -> Path:
                            keypoint_names=names, use_kinetic_codes=not args.no_kinetic_codes,
                            deformation=DeformationConfig(rig_prior=args.rig,
                                                          rig_weights=args.rig_weights,
-                                                         keep_area=args.keep_area))
+                                                         keep_area=args.keep_area,
+                                                         rig_screen=args.rig_screen))
         torch.manual_seed(args.seed)
         model = SMF(config)
         result = train_smf(model, train, preset, out_dir=str(work), progress=not args.quiet,

@@ -27,7 +27,9 @@ class MeshContext:
     each vertex's component mean minus the whole mesh's weighted centroid at rest, which keeps
     separate components (eyes, ...) placed relative to each other after the solve; ``rig``,
     the keypoint rig's binding to this mesh when the model starts f_D from it (set by
-    :meth:`smf_lite.models.SMF.prepare`), else None."""
+    :meth:`smf_lite.models.SMF.prepare`), else None; ``screened``, a second PoissonSolver of
+    the same mesh, screened toward the rig's surface (``DeformationConfig.rig_screen``), else
+    None."""
 
     def __init__(self, vertices, faces, n_wks: int = 16, n_eigen: int = 64):
         self.solver = PoissonSolver(vertices, faces)  # validates the mesh, the one check
@@ -45,6 +47,7 @@ class MeshContext:
         self.rest_offsets = comp_mean - area_weighted_centroid(rest, self.vertex_weights)
         self.n_components = self.solver.n_components
         self.rig = None  # a RigBinding when the model starts f_D from the keypoint rig
+        self.screened = None  # the solve screened toward the rig's surface (rig_screen)
 
     def __repr__(self):
         return (f"MeshContext(n={self.n_vertices}, m={self.n_faces}, "

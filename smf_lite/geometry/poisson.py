@@ -22,7 +22,17 @@ back where a reference mesh has them, pass ``like=X_ref`` (or call
 :meth:`PoissonSolver.translate_like`): each component is shifted to the mean of the
 same component in ``X_ref``.
 
-L is factorised once (sparse Cholesky via ``cholespy``; scipy's SuperLU if cholespy is
+**Screened** (``screen=lam > 0``): the solve also holds the vertices near an anchor
+surface Y, ``argmin_X sum_f area_f ||(G X)_f - J_f||^2 + lam sum_i mass_i ||X_i - Y_i||^2``,
+
+    (L + lam M_v) X = G^T M J + lam M_v Y,     M_v = diag(mass), a third of each face's area
+
+per vertex. The system is regular (no pins, no centring): ``solve`` returns the part
+``(L + lam M_v)^-1 G^T M J`` and :meth:`PoissonSolver.anchor_term` the part of Y. If J is
+Y's own Jacobians the sum is Y exactly; a change of J is integrated as before over
+lengths below about ``1 / sqrt(lam)`` and fades beyond them, where Y holds the surface.
+
+The matrix is factorised once (sparse Cholesky via ``cholespy``; scipy's SuperLU if cholespy is
 missing). B frames are solved together as one right-hand side with 3B columns.
 ``solve`` is differentiable in J; its backward pass is the same solve (L is symmetric).
 """
@@ -102,6 +112,9 @@ class PoissonSolver:
         each). Which vertex does not change the result, since every component is centred
         afterwards. A component without a pin makes L singular, and a second pin in a
         component would force two vertices together: both raise ValueError.
+    screen : float, default 0
+        lam > 0: the screened solve (module docstring), in 1 / units^2 (lam = 1 / l^2 holds
+        the surface by the anchor beyond about l); no pins then.
 
     Attributes
     ----------
@@ -127,7 +140,8 @@ class PoissonSolver:
     >>> X_back = solver.solve(J, like=X)   # components moved to X's component means
     """
 
-    def __init__(self, V, F, backend: str = "auto", block_columns: int | None = 24, pins=None):
+    def __init__(self, V, F, backend: str = "auto", block_columns: int | None = 24, pins=None,
+                 screen: float = 0.0):
         if backend not in ("auto", "cholespy", "scipy"):
             raise ValueError(
                 f"`backend` should be one of 'auto', 'cholespy', 'scipy'; got {backend!r}"
@@ -137,6 +151,14 @@ class PoissonSolver:
                 f"`block_columns` should be a positive int or None, got {block_columns!r}"
             )
         self.block_columns = block_columns
+        if isinstance(screen, bool) or not isinstance(screen, (int, float)) \
+                or not 0 <= screen < float("inf"):
+            raise ValueError(f"`screen` should be a finite weight >= 0 (1 / length^2), got "
+                             f"{screen!r}")
+        if screen and pins is not None:
+            raise ValueError("`pins` and `screen` exclude each other: a screened solve is "
+                             "held by its anchor surface, not by pinned vertices")
+        self.screen = float(screen)
         if backend == "cholespy" and cholespy is None:
             raise ValueError("`backend`='cholespy' but the cholespy package is not installed")
         V, F = validate_mesh(V, F, allow_nonmanifold=True)
@@ -179,7 +201,13 @@ class PoissonSolver:
         self.corner_weights = corner_weights(self.GtM, F)
         # Pin weight: the typical diagonal entry, so pinning does not worsen conditioning.
         self.pin_weight = float(self.L.diagonal().mean())
-        A = pinned_laplacian(self.L, self.pins, self.pin_weight)
+        # the screened solve's vertex masses: a third of each adjacent face's area
+        self.vertex_mass = np.bincount(F.ravel(), weights=np.repeat(self.areas / 3, 3),
+                                       minlength=self.n_vertices)
+        if self.screen:
+            A = (self.L + sp.diags(self.screen * self.vertex_mass)).tocoo()
+        else:
+            A = pinned_laplacian(self.L, self.pins, self.pin_weight)
 
         # J = G X, per face from the rest edges (smf_lite.geometry.jacobians)
         self.jacobian = JacobianOperator.of_valid_mesh(V, F)
@@ -329,8 +357,9 @@ class PoissonSolver:
         Returns
         -------
         X : (n,3) or (B,n,3) tensor, dtype/device of J
-            Each connected component centred at the origin (unless ``like``). The solve
-            runs on the CPU; the result is moved to J's device. Differentiable in J.
+            Each connected component centred at the origin (unless ``like``); screened,
+            the part of J of the solution, not centred (add :meth:`anchor_term`). The
+            solve runs on the CPU; the result is moved to J's device. Differentiable in J.
         """
         if not isinstance(J, torch.Tensor):
             J = torch.as_tensor(np.asarray(J, dtype=np.float64))
@@ -348,7 +377,10 @@ class PoissonSolver:
 
     # ------------------------------------------------------------------ the solve and its transpose
     def _centre_columns(self, x: torch.Tensor, B: int) -> torch.Tensor:
-        """Centre each component of x (n, 3B) in place, columns ordered (frame, coord)."""
+        """Centre each component of x (n, 3B) in place, columns ordered (frame, coord); a
+        screened solve has no free translation and is left as it is."""
+        if self.screen:
+            return x
         if self.n_components == 1:
             return x.sub_(x.mean(0))
         labels = self.label_tensor(x)
@@ -368,6 +400,21 @@ class PoissonSolver:
         rhs = Jc.new_zeros(n, 3 * B).index_add_(0, F, per_corner)                 # (n, 3B)
         x = self._centre_columns(torch.from_numpy(self.solve_columns(rhs.numpy())), B)
         return x.view(n, B, 3).permute(1, 0, 2).contiguous().to(device=J.device)  # (B, n, 3)
+
+    def anchor_term(self, Y) -> torch.Tensor:
+        """A screened solve's part of the anchor surface, ``lam (L + lam M_v)^-1 M_v Y``:
+        (B, n, 3) -> (B, n, 3) in Y's dtype and device, no gradient (Y is an input)."""
+        if not self.screen:
+            raise ValueError("anchor_term: this solver is not screened (screen=0)")
+        Y = self._as_vertices(Y, "Y")
+        single = Y.ndim == 2
+        Yb = (Y[None] if single else Y).detach()
+        B, n = Yb.shape[0], self.n_vertices
+        w = self._cached("mass", self.screen * self.vertex_mass, Yb.dtype, "cpu")
+        b = (Yb.cpu() * w[:, None]).permute(1, 0, 2).reshape(n, 3 * B)
+        x = torch.from_numpy(self.solve_columns(b.contiguous().numpy()))
+        x = x.view(n, B, 3).permute(1, 0, 2).to(device=Y.device)
+        return x[0] if single else x
 
     def solve_transpose(self, g: torch.Tensor) -> torch.Tensor:
         """(B, n, 3) -> (B, m, 3, 3), the transpose map M G A^-1 centre(g): the gradient

@@ -111,6 +111,7 @@ class DeformationConfig:
     keypoint_positions: bool = True   # faces read their keypoints' canonical positions
     rig_weights: str = "distance"     # the rig's skinning weights: "distance" or "heat" (on the surface)
     keep_area: bool = False           # f_D's Q (I + S) keeps each face's area (a shape change only)
+    rig_screen: float | None = None   # with the rig: the screened solve's length in metres (None: off)
 
     def __post_init__(self):
         _ints(self, "pointnet_width", "pointnet_out", "hidden", "offset_hidden", "n_eigen")
@@ -133,6 +134,14 @@ class DeformationConfig:
         if self.rig_weights != "distance" and not self.rig_prior:
             _fail(self, f"rig_weights={self.rig_weights!r} chooses the keypoint rig's skinning "
                         "weights: it needs rig_prior=True")
+        if self.rig_screen is not None:
+            if not self.rig_prior:
+                _fail(self, f"rig_screen={self.rig_screen!r} screens the solve toward the keypoint "
+                            "rig's surface: it needs rig_prior=True")
+            if isinstance(self.rig_screen, bool) or not isinstance(self.rig_screen, (int, float)) \
+                    or not 0 < self.rig_screen < float("inf"):
+                _fail(self, f"rig_screen should be a length > 0 in metres or None, got "
+                            f"{self.rig_screen!r}")
         if self.rig_prior and self.keypoint_swing:
             _fail(self, "rig_prior=True and keypoint_swing=True both turn every face; the rig's "
                         "rotations replace the swing, so set keypoint_swing to None or False")

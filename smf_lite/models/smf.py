@@ -29,6 +29,7 @@ from torch import nn
 from smf_lite.geometry.fine import FineMesh, fine_solve
 from smf_lite.geometry.keypoint_rig import KeypointRig, KeypointRigConfig
 from smf_lite.geometry.mesh_context import MeshContext, area_weighted_centroid
+from smf_lite.geometry.poisson import PoissonSolver
 
 from .config import SMFConfig
 from .correction import TemporalCorrection
@@ -87,6 +88,10 @@ class SMF(nn.Module):
                     f"mesh, ({self.config.n_keypoints}, 3) in config.keypoint_names order; got None")
             ctx.rig = self.rig.bind(ctx.vertices.double().numpy(), rest_keypoints,
                                     ctx.faces.cpu().numpy())
+            length = self.deformation.config.rig_screen
+            if length is not None:
+                ctx.screened = PoissonSolver(ctx.solver.vertices, ctx.solver.faces,
+                                             screen=1.0 / length ** 2)
         return ctx
 
     @property
@@ -180,13 +185,22 @@ class SMF(nn.Module):
     def solve(self, ctx: MeshContext, J: torch.Tensor, motion: MotionInputs,
               offsets: torch.Tensor) -> torch.Tensor:
         """(T, m, 3, 3) Jacobians -> (T, n, 3) vertices, placed (see module docstring):
-        the mesh's area-weighted centroid goes to the frame's anchor plus ``offsets``."""
+        the mesh's area-weighted centroid goes to the frame's anchor plus ``offsets``.
+        Screened toward the rig (``ctx.screened``, ``DeformationConfig.rig_screen``) the
+        solve also holds the surface near the rig's posed one, and ``offsets`` (the rig's
+        centroid plus f_D's offset) move it by f_D's offset: J = J_rig and a zero offset
+        give the rig exactly."""
         keypoints = motion.keypoints
         if self.config.keypoint_dim == 3:  # the keypoints' centroid
             anchor = keypoints.mean(dim=1)                                      # (T, 3)
         else:                              # the rest mesh's centroid
             rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights)
             anchor = rest.to(keypoints).expand(keypoints.shape[0], 3)
+        if ctx.screened is not None:
+            X_rig = self.rig_pose(ctx, keypoints, motion.rotations)[0].to(J)   # (T, n, 3)
+            X = ctx.screened.solve(J) + ctx.screened.anchor_term(X_rig)
+            shift = anchor.to(X) + offsets - area_weighted_centroid(X_rig, ctx.vertex_weights.to(X))
+            return X + shift[:, None, :]
         X = ctx.solver.solve(J)                                                  # (T, n, 3)
         X = X + ctx.rest_offsets.to(X)                                           # components
         X = X - area_weighted_centroid(X, ctx.vertex_weights)[:, None, :]
@@ -283,8 +297,9 @@ class SMF(nn.Module):
             on the keypoint rig (:attr:`needs_rest_keypoints`) unless ``context`` is given
         context : optional MeshContext of (rest_vertices, faces), to skip :meth:`prepare`
         fine : optional `smf_lite.geometry.FineMesh` whose coarse mesh is this one: the
-            Jacobians predicted here, each fine face taking its coarse face's, are solved
-            on the fine mesh (`smf_lite.geometry.fine_solve`)
+            Jacobians predicted here (screened toward the rig: those of the solved
+            surface), each fine face taking its coarse face's, are solved on the fine mesh
+            (`smf_lite.geometry.fine_solve`)
         correction : False skips the temporal correction (what f_D alone predicts)
         return_static : also return the output without the correction, from the same pass
 
@@ -308,8 +323,10 @@ class SMF(nn.Module):
                                  f"{ctx.n_faces}")
             out = self(ctx, motion, correction=correction, return_static=return_static)
             outputs = [out[:2], out[2:]] if return_static else [out]
-            if fine is not None:
-                outputs = [(fine_solve(fine, J_, X_), J_) for X_, J_ in outputs]
+            if fine is not None:  # screened, the fine faces take the solved surface's Jacobians
+                outputs = [(fine_solve(fine, J_ if ctx.screened is None
+                                       else ctx.solver.jacobians(X_).to(J_), X_), J_)
+                           for X_, J_ in outputs]
         finally:
             self.train(was_training)
         outputs = [X_.numpy() if as_numpy else X_ for X_, _ in outputs]
