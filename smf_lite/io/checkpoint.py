@@ -193,8 +193,10 @@ def shipped_checkpoint(name: str = "smf_small_full") -> Path:
     here and of ``animate`` and ``demo``; ``train --correction``); ``"smf_small"``: the
     same f_D, per frame; ``"smf_small_nocodes"``: the NJF-style baseline (raw keypoint
     displacements); ``"smf_small_2d"``: f_D with kinetic codes reading 2D keypoints
-    (``--keypoint-dim 2``, the model of ``animate --video``); all
-    trained by ``python -m smf_lite train --preset small``.
+    (``--keypoint-dim 2``, the model of ``animate --video``); ``"smf_small_rig"``: f_D
+    on the keypoint rig with the screened solve (``--rig --rig-screen 0.3``, needs the
+    rest keypoints of the character); all trained by ``python -m smf_lite train --preset
+    small``.
     """
     path = ASSETS / f"{name}.pt"
     if not path.is_file():
