@@ -44,7 +44,7 @@ import torch
 
 from .grad import gradient_operator, laplacian
 from .jacobians import JacobianOperator
-from .mesh import connected_components, face_areas, validate_mesh
+from .mesh import connected_components, face_areas, validate_mesh, vertex_areas
 
 try:  # pragma: no cover - exercised implicitly
     import cholespy
@@ -201,9 +201,7 @@ class PoissonSolver:
         self.corner_weights = corner_weights(self.GtM, F)
         # Pin weight: the typical diagonal entry, so pinning does not worsen conditioning.
         self.pin_weight = float(self.L.diagonal().mean())
-        # the screened solve's vertex masses: a third of each adjacent face's area
-        self.vertex_mass = np.bincount(F.ravel(), weights=np.repeat(self.areas / 3, 3),
-                                       minlength=self.n_vertices)
+        self.vertex_mass = vertex_areas(V, F)  # the screened solve's masses M_v
         if self.screen:
             A = (self.L + sp.diags(self.screen * self.vertex_mass)).tocoo()
         else:
