@@ -61,14 +61,14 @@ def stage_times(model: SMF, ctx, kp: torch.Tensor) -> dict:
     motion = model.motion_inputs(kp)  # codes (or displacements), centroid motion, ...
     out["kinetic codes"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    J, offsets = model.posed_jacobians(ctx, motion)
+    J, offsets, X_rig = model.posed_jacobians(ctx, motion, return_rig=True)  # X_rig: on the rig
     out["f_D"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     if model.correction is not None:  # with the surface it reads, solved here
-        J = model.correct(ctx, J, offsets, motion)
+        J = model.correct(ctx, J, offsets, motion, rig_surface=X_rig)
     out["correction"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    model.solve(ctx, J, motion, offsets)
+    model.solve(ctx, J, motion, offsets, X_rig)
     out["Poisson + placement"] = time.perf_counter() - t0
     return out
 
@@ -85,10 +85,11 @@ def best_stage_times(model: SMF, ctx, kp: torch.Tensor, repeats: int) -> dict:
 def naive_loop(model: SMF, ctx, kp: torch.Tensor) -> torch.Tensor:
     """The per-frame loop: f_D one frame per call, one Poisson solve per frame."""
     motion = model.motion_inputs(kp)
-    J, offsets = model.posed_jacobians(ctx, motion, chunk=1)
+    J, offsets, X_rig = model.posed_jacobians(ctx, motion, chunk=1, return_rig=True)
     if model.correction is not None:  # the correction is window by window in any case
-        J = model.correct(ctx, J, offsets, motion)
-    return torch.cat([model.solve(ctx, J[k:k + 1], motion.crop(k, k + 1), offsets[k:k + 1])
+        J = model.correct(ctx, J, offsets, motion, rig_surface=X_rig)
+    return torch.cat([model.solve(ctx, J[k:k + 1], motion.crop(k, k + 1), offsets[k:k + 1],
+                                  None if X_rig is None else X_rig[k:k + 1])
                       for k in range(kp.shape[0])])
 
 

@@ -79,6 +79,29 @@ def test_the_screened_solve_is_the_rig_untrained_and_a_switch(body):
             DeformationConfig(rig_prior=True, rig_screen=bad)
 
 
+def test_the_screened_solve_reuses_the_rig_pose_of_f_D(body):
+    """The rig's posed surface that f_D's Jacobians were built on is handed to the solve
+    (posed_jacobians(return_rig=True)); solving without it poses the rig again, with the
+    same result; without the rig there is no surface to hand on."""
+    V, F, rest, kp = body
+    model = _model(randomise=True, rig_screen=0.3)
+    model.kinetic.fit_scale([kp])
+    ctx = model.prepare(V, F, rest)
+    motion = model.motion_inputs(torch.as_tensor(kp))
+    with torch.no_grad():
+        J, offsets, X_rig = model.posed_jacobians(ctx, motion, chunk=5, return_rig=True)
+        assert X_rig.shape == (len(kp), len(V), 3)
+        posed = model.rig_pose(ctx, motion.keypoints, motion.rotations)[0]
+        assert torch.equal(X_rig, posed)
+        X_reused = model.solve(ctx, J, motion, offsets, X_rig)
+        assert torch.allclose(X_reused, model.solve(ctx, J, motion, offsets), atol=1e-6)
+        assert torch.allclose(model(ctx, motion)[0], X_reused, atol=1e-6)
+        plain = _model(rig_prior=False)
+        ctx_plain = plain.prepare(V, F)
+        assert plain.posed_jacobians(ctx_plain, plain.motion_inputs(torch.as_tensor(kp)),
+                                     return_rig=True)[2] is None
+
+
 def test_rig_weights_need_the_rig():
     with pytest.raises(ValueError, match="rig_weights='heat' chooses .* needs rig_prior=True"):
         DeformationConfig(rig_weights="heat")

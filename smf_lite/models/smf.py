@@ -129,7 +129,7 @@ class SMF(nn.Module):
 
     # ------------------------------------------------------------------ the model
     def posed_jacobians(self, ctx: MeshContext, motion: MotionInputs, face_term=None,
-                        chunk: int | None = None):
+                        chunk: int | None = None, return_rig: bool = False):
         """Per-frame posed Jacobians J_k (Eq. 8), turned forward by R_k, and offsets o_k.
         On the keypoint rig (``rig_prior``) J_k = J_rig,k J_k^canonical instead: the rig's
         Jacobian of each face (``ctx.rig`` posed by the frame's keypoints, J = G X_rig) after
@@ -139,13 +139,14 @@ class SMF(nn.Module):
         ``face_term``: optional ``self.deformation.face_term(ctx)`` (the time-independent
         first layer, shared by crops of one mesh); ``chunk``: frames per f_D call (default
         :data:`CHUNK_FRAMES`; bounds memory, the result does not depend on it).
-        Returns J_posed (T, m, 3, 3) and offsets (T, 3).
+        Returns J_posed (T, m, 3, 3) and offsets (T, 3); with ``return_rig`` also the rig's
+        posed vertices (T, n, 3), None without the rig, for :meth:`solve` to reuse.
         """
         chunk = chunk or CHUNK_FRAMES
         if face_term is None:
             face_term = self.deformation.face_term(ctx)
         reference = self.kinetic.reference / self.kinetic.scale  # in f_D's canonical units
-        Js, offs = [], []
+        Js, offs, rigs = [], [], []
         for s in range(0, motion.n_frames, chunk):
             part = motion.crop(s, s + chunk)
             X_rig = joints = None
@@ -164,9 +165,12 @@ class SMF(nn.Module):
                 gap = area_weighted_centroid(X_rig, ctx.vertex_weights.to(J)) - \
                     part.keypoints.to(J).mean(dim=1)
                 o = o + gap
+                rigs.append(X_rig)
             Js.append(J)
             offs.append(o)
-        return torch.cat(Js), torch.cat(offs)
+        if not return_rig:
+            return torch.cat(Js), torch.cat(offs)
+        return torch.cat(Js), torch.cat(offs), torch.cat(rigs) if rigs else None
 
     def rig_pose(self, ctx: MeshContext, keypoints: torch.Tensor, rotations=None):
         """The keypoint rig bound to ``ctx`` posed by (T, K, 3) keypoints: its vertices
@@ -183,13 +187,14 @@ class SMF(nn.Module):
                      for x in (X, joints))
 
     def solve(self, ctx: MeshContext, J: torch.Tensor, motion: MotionInputs,
-              offsets: torch.Tensor) -> torch.Tensor:
+              offsets: torch.Tensor, rig_surface: torch.Tensor | None = None) -> torch.Tensor:
         """(T, m, 3, 3) Jacobians -> (T, n, 3) vertices, placed (see module docstring):
         the mesh's area-weighted centroid goes to the frame's anchor plus ``offsets``.
         Screened toward the rig (``ctx.screened``, ``DeformationConfig.rig_screen``) the
         solve also holds the surface near the rig's posed one, and ``offsets`` (the rig's
         centroid plus f_D's offset) move it by f_D's offset: J = J_rig and a zero offset
-        give the rig exactly."""
+        give the rig exactly. ``rig_surface``: the rig's posed vertices (T, n, 3) when
+        already at hand (:meth:`posed_jacobians` with ``return_rig``), else posed here."""
         keypoints = motion.keypoints
         if self.config.keypoint_dim == 3:  # the keypoints' centroid
             anchor = keypoints.mean(dim=1)                                      # (T, 3)
@@ -197,7 +202,8 @@ class SMF(nn.Module):
             rest = area_weighted_centroid(ctx.vertices, ctx.vertex_weights)
             anchor = rest.to(keypoints).expand(keypoints.shape[0], 3)
         if ctx.screened is not None:
-            X_rig = self.rig_pose(ctx, keypoints, motion.rotations)[0].to(J)   # (T, n, 3)
+            X_rig = (rig_surface if rig_surface is not None
+                     else self.rig_pose(ctx, keypoints, motion.rotations)[0]).to(J)  # (T, n, 3)
             X = ctx.screened.solve(J) + ctx.screened.anchor_term(X_rig)
             shift = anchor.to(X) + offsets - area_weighted_centroid(X_rig, ctx.vertex_weights.to(X))
             return X + shift[:, None, :]
@@ -217,12 +223,14 @@ class SMF(nn.Module):
                 and self.config.keypoint_dim == 3 and self.config.deformation.keypoint_heads)
 
     def correct(self, ctx: MeshContext, J_posed: torch.Tensor, offsets: torch.Tensor,
-                motion: MotionInputs, surface: torch.Tensor | None = None) -> torch.Tensor:
+                motion: MotionInputs, surface: torch.Tensor | None = None,
+                rig_surface: torch.Tensor | None = None) -> torch.Tensor:
         """(T, m, 3, 3) posed Jacobians + their correctives J^C (Sec. 3.4). The correction
         works in the keypoints' canonical frame, like f_D. Its drive (each face's
         acceleration) and its springs read f_D's own placed surface ``surface`` (solved
         here unless given) or, with ``drive_source="keypoints"``, the keypoints each face
-        attends to: inputs, nothing is trained through them."""
+        attends to: inputs, nothing is trained through them. ``rig_surface``: as in
+        :meth:`solve`."""
         if self.correction is None:  # switched off: the per-frame Jacobians
             return J_posed
         R = None if motion.rotations is None else motion.rotations.to(J_posed)
@@ -230,7 +238,8 @@ class SMF(nn.Module):
         cfg = self.correction.config
         if surface is None and self._reads_surface():
             with torch.no_grad():
-                surface = self.solve(ctx, J_posed.detach(), motion, offsets.detach())
+                surface = self.solve(ctx, J_posed.detach(), motion, offsets.detach(),
+                                     rig_surface)
         drive = spring = frames = None
         if cfg.drive:
             with torch.no_grad():
@@ -264,21 +273,22 @@ class SMF(nn.Module):
         may be shared across crops. Returns X (T, n, 3) and J (T, m, 3, 3), with
         ``return_static`` also the uncorrected X_static and J_posed. One Poisson solve per
         output: the surface the correction reads is X_static where no gradient flows."""
-        J_posed, offsets = self.posed_jacobians(ctx, motion, face_term)      # f_D, per frame
+        J_posed, offsets, X_rig = self.posed_jacobians(ctx, motion, face_term, return_rig=True)
         if not correction or self.correction is None:
-            X = self.solve(ctx, J_posed, motion, offsets)                    # Poisson, placed
+            X = self.solve(ctx, J_posed, motion, offsets, X_rig)             # Poisson, placed
             return (X, J_posed, X, J_posed) if return_static else (X, J_posed)
         # the static output needs its own solve only where a gradient flows through it
         static_grad = torch.is_grad_enabled() and (J_posed.requires_grad or offsets.requires_grad)
         surface = None  # f_D's own surface: what the correction reads (no gradient)
         if self._reads_surface() or (return_static and not static_grad):
             with torch.no_grad():
-                surface = self.solve(ctx, J_posed.detach(), motion, offsets.detach())
-        J = self.correct(ctx, J_posed, offsets, motion, surface=surface)     # + J^C
-        X = self.solve(ctx, J, motion, offsets)                              # Poisson, placed
+                surface = self.solve(ctx, J_posed.detach(), motion, offsets.detach(), X_rig)
+        J = self.correct(ctx, J_posed, offsets, motion, surface=surface,
+                         rig_surface=X_rig)                                   # + J^C
+        X = self.solve(ctx, J, motion, offsets, X_rig)                       # Poisson, placed
         if not return_static:
             return X, J
-        X_static = self.solve(ctx, J_posed, motion, offsets) if static_grad else surface
+        X_static = self.solve(ctx, J_posed, motion, offsets, X_rig) if static_grad else surface
         return X, J, X_static, J_posed
 
     # ------------------------------------------------------------------ public API
