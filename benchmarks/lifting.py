@@ -142,7 +142,11 @@ def run_evaluate(args) -> int:
         summary["cases"][name] = row
         print(f"{name}: {len(seqs)} sequences, {time.perf_counter() - t0:.0f} s", flush=True)
     kick = next(s for s in unseen if "kick" in s.motion).turned(90)
-    _render(kick, {"3D model": lambda s: m3.animate(s.rest_vertices, s.faces, s.keypoints),
+
+    def rest(s):  # a 3D model on the keypoint rig also reads the rest keypoints
+        return {"rest_keypoints": s.rest_keypoints} if m3.needs_rest_keypoints else {}
+
+    _render(kick, {"3D model": lambda s: m3.animate(s.rest_vertices, s.faces, s.keypoints, **rest(s)),
                    "2D model": lambda s: m2.animate(s.rest_vertices, s.faces, s.keypoints_2d),
                    "lifted": LiftedSMF(m3, bank).animate_sequence}, out / "side_on_kick.png")
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=1))

@@ -133,6 +133,24 @@ def test_lifted_smf_animates_2d_keypoints_with_a_3d_model(walk, bank):
                                 correction=None)), bank)
 
 
+def test_lifted_smf_hands_the_rest_keypoints_to_a_model_on_the_rig(walk, bank):
+    """A 3D model on the keypoint rig reads the rest keypoints too: untrained, the lifted
+    path is the rig posed by the lifted keypoints."""
+    from smf_lite.geometry.keypoint_rig import KeypointRig
+    from smf_lite.models.config import DeformationConfig
+
+    mesh, rest, X = walk
+    X = X[:6]
+    cam = default_camera(X)
+    model = SMF(SMFConfig(n_keypoints=23, keypoint_dim=3, keypoint_names=NAMES, correction=None,
+                          deformation=DeformationConfig(rig_prior=True, rig_screen=0.3)))
+    Y = LiftedSMF(model.eval(), bank).animate(mesh.vertices, mesh.faces, project(X, cam),
+                                              camera=cam, rest_keypoints=rest)
+    lifted = lift_keypoints(project(X, cam), cam, rest, bank)
+    rig = KeypointRig(NAMES).animate(mesh.vertices, mesh.faces, lifted, rest_keypoints=rest)
+    assert np.abs(Y - rig).max() < 1e-4
+
+
 def test_bad_inputs_are_named(walk, bank, tmp_path):
     _, rest, X = walk
     cam = default_camera(X)

@@ -309,6 +309,8 @@ class LiftedSMF:
                 fit_lengths: bool = False, **kwargs):
         X = lift_keypoints(keypoints_2d, camera, rest_keypoints, self.bank,
                            fit_lengths=fit_lengths)
+        if self.model.needs_rest_keypoints:  # a model on the keypoint rig reads them too
+            kwargs.setdefault("rest_keypoints", rest_keypoints)
         with torch.no_grad():
             return np.asarray(self.model.animate(rest_vertices, faces, X, **kwargs))
 
