@@ -4,7 +4,7 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
-from smf_lite.__main__ import SAMPLE_KEYPOINTS, SAMPLE_MESH
+from smf_lite.__main__ import SAMPLE_ANNOTATION, SAMPLE_KEYPOINTS, SAMPLE_MESH
 from smf_lite.geometry.accessories import (
     animate_with_accessories,
     apply_binding,
@@ -56,16 +56,24 @@ def testrigid_motions_recovers_a_rotation():
     np.testing.assert_allclose(t[0], [1.0, 2.0, 3.0], atol=1e-10)
 
 
-def test_body_plus_hat_with_the_shipped_checkpoint():
-    """The hat keeps its 1 cm gap and turns with the head; the body is untouched by it."""
+@pytest.mark.parametrize("name", ["smf_small_rig", "smf_small_full"])
+def test_body_plus_hat_with_the_shipped_checkpoint(name):
+    """The hat keeps its 1 cm gap and turns with the head; the body is untouched by it.
+    For the default model (on the keypoint rig) and the paper's full model."""
+    from smf_lite.io.annotation import load_annotation
+    from smf_lite.io.meshes import load_mesh
     from smf_lite.models import SMF
 
-    model = SMF.load(shipped_checkpoint())
+    model = SMF.load(shipped_checkpoint(name))
     kp = np.load(SAMPLE_KEYPOINTS)
     V, F, VH, FH = body_and_hat()
     n = len(V)
-    alone = model.animate(V, F, kp)
-    bound = animate_with_accessories(model, VH, FH, kp)
+    rest = {}
+    if model.needs_rest_keypoints:  # the sample body's own annotation
+        rest = {"rest_keypoints": load_annotation(SAMPLE_ANNOTATION, load_mesh(SAMPLE_MESH),
+                                                  model.config.keypoint_names)}
+    alone = model.animate(V, F, kp, **rest)
+    bound = animate_with_accessories(model, VH, FH, kp, **rest)
     np.testing.assert_allclose(bound[:, :n], alone, atol=1e-5)  # the hat moves nothing
     head = np.flatnonzero(V[:, 2] > V[:, 2].max() - 0.12)       # the upper head, rest pose
     gaps, turns = [], []
@@ -79,7 +87,7 @@ def test_body_plus_hat_with_the_shipped_checkpoint():
     assert np.abs(gaps - 0.01).max() < 0.01, gaps                # within 1 cm of its 1 cm gap
     assert turns.max() < 5.0, turns                              # turns with the head
     # and SMF solving the hat as its own component does worse (it was never trained on hats)
-    free = model.animate(VH, FH, kp)
+    free = model.animate(VH, FH, kp, **rest)
     free_gap = np.array([cKDTree(free[t, :n]).query(free[t, n:])[0].min()
                          for t in range(len(kp))])
     assert np.abs(free_gap - 0.01).max() > np.abs(gaps - 0.01).max()

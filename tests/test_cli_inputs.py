@@ -2,6 +2,7 @@
 stderr that names the argument or file and says what was expected (no traceback), and
 exit status 2. The same loaders back the API (smf_lite.io.meshes, smf_lite.io.keypoints)."""
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -296,39 +297,53 @@ def sample_result(tmp_path_factory):
     return np.load(out)["vertices"]
 
 
+@pytest.fixture(scope="module")
+def copy_result(tmp_path_factory):
+    """The sample walk on a copy of the sample body: a mesh that is not the sample's file
+    gets the rig's rest keypoints placed from the sample's (as the converted copies of the
+    tests below do), which differ from the sample's own annotation by millimetres."""
+    d = tmp_path_factory.mktemp("copy")
+    out, mesh = d / "o.npz", d / "sample_copy.obj"
+    shutil.copy(SAMPLE_MESH, mesh)
+    kp = _npy(d / "walk12.npy", SHORT)
+    assert main(["animate", "--mesh", str(mesh), "--keypoints", str(kp), "--out",
+                 str(out), "--no-preview"]) == 0
+    return np.load(out)["vertices"]
+
+
 def _sample_mesh():
     import trimesh
 
     return trimesh.load(SAMPLE_MESH, process=False, maintain_order=True)
 
 
-def test_mesh_units_do_not_touch_metre_keypoints(tmp_path, capsys, sample_result):
+def test_mesh_units_do_not_touch_metre_keypoints(tmp_path, capsys, copy_result):
     """--units cm is the mesh's: a centimetre mesh with a metre walk moves like the sample."""
     mesh = _sample_mesh()
     mesh.vertices *= 100.0
     mesh.export(tmp_path / "cm.obj")
     X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "cm.obj"), "--units", "cm")
-    np.testing.assert_allclose(X / 100.0, sample_result, atol=2e-4)
+    np.testing.assert_allclose(X / 100.0, copy_result, atol=2e-4)
     assert warnings == []
 
 
-def test_mesh_up_axis_does_not_turn_z_up_keypoints(tmp_path, capsys, sample_result):
+def test_mesh_up_axis_does_not_turn_z_up_keypoints(tmp_path, capsys, copy_result):
     from smf_lite.io.meshes import up_rotation
 
     mesh = _sample_mesh()
     mesh.vertices = mesh.vertices @ up_rotation("y")          # the file: y up
     mesh.export(tmp_path / "yup.obj")
     X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "yup.obj"), "--up", "y")
-    np.testing.assert_allclose(X @ up_rotation("y").T, sample_result, atol=2e-4)
+    np.testing.assert_allclose(X @ up_rotation("y").T, copy_result, atol=2e-4)
     assert warnings == []
 
 
-def test_an_inch_mesh_is_told_from_centimetres_by_the_skeleton(tmp_path, capsys, sample_result):
+def test_an_inch_mesh_is_told_from_centimetres_by_the_skeleton(tmp_path, capsys, copy_result):
     mesh = _sample_mesh()
     mesh.vertices /= 0.0254
     mesh.export(tmp_path / "inch.obj")
     X, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "inch.obj"))
-    np.testing.assert_allclose(X * 0.0254, sample_result, atol=2e-4)
+    np.testing.assert_allclose(X * 0.0254, copy_result, atol=2e-4)
     assert len(warnings) == 2, warnings                      # the guess, then its revision
     assert "taken as cm (0.53 m)" in warnings[0] and "--units in if inches" in warnings[0]
     assert "taken as in (1.34 m)" in warnings[1]

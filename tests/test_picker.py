@@ -141,6 +141,20 @@ def test_an_inward_wound_mesh_finds_the_same_joints(limb):
     np.testing.assert_allclose(inward.joints["a"], [0.0, 0.0, 0.2], atol=3e-3)
 
 
+def test_a_mesh_with_a_fin_face_finds_the_same_joints(limb):
+    """A face on an edge that already has two (a non-manifold edge) leaves a boundary no
+    cap closes: the winding comes from the faces' signed volume about the centroid."""
+    V, F = limb
+    a, b = F[0, :2]
+    Vf = np.vstack([V, V[[a, b]].mean(0) + [0.0, 0.0, 0.005]])
+    Ff = np.vstack([F, [[a, b, len(V)]]])
+    click = front_click(V, F, [0.0, 0.0, 0.2])
+    for faces in (Ff, Ff[:, ::-1]):
+        fin = KeypointPicker(Vf, faces, ["a"])
+        fin.place("a", click)
+        np.testing.assert_allclose(fin.joints["a"], [0.0, 0.0, 0.2], atol=3e-3)
+
+
 def test_a_guess_outside_the_body_moves_to_the_joint_under_the_nearest_skin(limb):
     V, F = limb
     picker = KeypointPicker(V, F, ["beside"])

@@ -63,7 +63,7 @@ LIFT_FOCAL = 800.0 / 512.0  # focal length / frame width of the dataset's camera
 
 def add_animate_arguments(p):
     p.add_argument("--checkpoint", default=None, metavar="CKPT",
-                   help="trained model (default: the shipped smf_small_full.pt, with --video "
+                   help="trained model (default: the shipped smf_small_rig.pt, with --video "
                         "smf_small_2d.pt)")
     p.add_argument("--mesh", default=None, metavar="REST",
                    help="the character's rest mesh: .obj .ply .stl .off .glb .gltf")
@@ -78,7 +78,7 @@ def add_animate_arguments(p):
                    help="with --video: lift the 2D keypoints to 3D by geometry (the "
                         "character's bone lengths, the camera, a pose bank; "
                         "smf_lite.models.lifting) and animate with a 3D checkpoint (default "
-                        "smf_small_full.pt); the character's rest keypoints come from "
+                        "smf_small_rig.pt); the character's rest keypoints come from "
                         "--annotation, else are placed from the sample body's")
     p.add_argument("--focal", type=float, default=None, metavar="PIXELS",
                    help="with --lift: the video camera's focal length in pixels (default "
@@ -361,14 +361,14 @@ def run_animate(args):
 
     if args.list_keypoints:
         model = load_model(args.checkpoint or shipped_checkpoint(
-            "smf_small_2d" if args.video and not args.lift else "smf_small_full"))
+            "smf_small_2d" if args.video and not args.lift else "smf_small_rig"))
         names = list(model.config.keypoint_names or [])
         for i, n in enumerate(names or [f"keypoint {k}" for k in range(model.config.n_keypoints)]):
             print(f"{i:2d} {n}")
         return None
     out, png = _check_arguments(args)
     if args.checkpoint is None:
-        name = "smf_small_2d" if args.video and not args.lift else "smf_small_full"
+        name = "smf_small_2d" if args.video and not args.lift else "smf_small_rig"
         args.checkpoint = str(shipped_checkpoint(name))
     mesh = load_mesh(args.mesh, units=args.units, up=args.up)
     warn(mesh.warnings)

@@ -19,7 +19,7 @@ __all__ = ["add_demo_arguments", "add_parser", "run_demo"]
 
 def add_demo_arguments(p):
     p.add_argument("--checkpoint", default=None, metavar="CKPT",
-                   help="trained model (default: the shipped smf_small_full.pt)")
+                   help="trained model (default: the shipped smf_small_rig.pt)")
     p.add_argument("--data", default=None, metavar="DIR",
                    help="dataset folder (default: the tiny preset's cache, built if missing)")
     p.add_argument("--out", default="runs/demo", metavar="DIR",

@@ -186,17 +186,18 @@ def check_keypoint_layout(payload: dict, *, n_keypoints=None, keypoint_dim=None,
 ASSETS = Path(__file__).resolve().parents[1] / "assets"
 
 
-def shipped_checkpoint(name: str = "smf_small_full") -> Path:
+def shipped_checkpoint(name: str = "smf_small_rig") -> Path:
     """Path of a pretrained checkpoint shipped in ``smf_lite/assets`` (see the README).
 
-    ``"smf_small_full"``: f_D with kinetic codes plus the temporal correction (the default
-    here and of ``animate`` and ``demo``; ``train --correction``); ``"smf_small"``: the
-    same f_D, per frame; ``"smf_small_nocodes"``: the NJF-style baseline (raw keypoint
-    displacements); ``"smf_small_2d"``: f_D with kinetic codes reading 2D keypoints
-    (``--keypoint-dim 2``, the model of ``animate --video``); ``"smf_small_rig"``: f_D
-    on the keypoint rig with the screened solve (``--rig --rig-screen 0.3``, needs the
-    rest keypoints of the character); all trained by ``python -m smf_lite train --preset
-    small``.
+    ``"smf_small_rig"``: f_D on the keypoint rig with bone-heat weights and the screened
+    solve (``train --rig --rig-weights heat --rig-screen 0.3 --volume-weight 0.3``; it
+    reads the rest keypoints of the character too): the default here and of ``animate``
+    and ``demo``, the most accurate model shipped. The paper's configuration:
+    ``"smf_small_full"``, f_D with kinetic codes plus the temporal correction (``train
+    --correction``); ``"smf_small"``, the same f_D per frame; ``"smf_small_nocodes"``,
+    the NJF-style baseline (raw keypoint displacements); ``"smf_small_2d"``, f_D with
+    kinetic codes reading 2D keypoints (``--keypoint-dim 2``, the model of ``animate
+    --video``). All trained by ``python -m smf_lite train --preset small``.
     """
     path = ASSETS / f"{name}.pt"
     if not path.is_file():

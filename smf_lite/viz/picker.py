@@ -209,7 +209,11 @@ class KeypointPicker:
         # volume) is searched with its faces turned (the annotation's indices are the same)
         from smf_lite.evaluation.quality import enclosed_volume
 
-        volume = float(enclosed_volume(self.vertices, self.faces)[0])
+        try:
+            volume = float(enclosed_volume(self.vertices, self.faces)[0])
+        except ValueError:  # a boundary no cap closes (a non-manifold edge): the faces'
+            x = self.vertices[self.faces] - self.vertices.mean(0)   # signed volume about
+            volume = float(np.linalg.det(x).sum())                 # the centroid
         self._outward = self.faces if volume >= 0 else self.faces[:, ::-1].copy()
         self.placed: dict[str, np.ndarray] = {}   # name -> face indices
         self.joints: dict[str, np.ndarray] = {}   # name -> (3,) the joint it was placed at
