@@ -174,16 +174,20 @@ def test_keep_area_changes_shapes_not_areas(body):
 
 
 def test_the_shipped_model_on_the_rig_adds_to_the_rig():
-    """smf_small_rig.pt (f_D on the rig, screened solve, trained on small) against the rig
-    alone on tiny's unseen motions, bodies it has never seen animated by motions it has
-    not trained on: lower L2-V, L2-J and L2-N, and no frame below 0.9 of its volume."""
+    """smf_small_rig.pt (f_D on the rig with bone-heat weights, screened solve, trained on
+    small; the default checkpoint) against the distance-weighted rig alone on tiny's
+    unseen motions, bodies it has never seen animated by motions it has not trained on:
+    lower L2-V, L2-J and L2-N, and no frame below 0.9 of its volume."""
     from data_tools.dataset import load_dataset
     from smf_lite.evaluation import evaluate_methods
     from smf_lite.io.checkpoint import shipped_checkpoint
 
     model, extra = SMF.load(shipped_checkpoint("smf_small_rig"), return_extra=True)
     assert model.needs_rest_keypoints and model.deformation.config.rig_screen == 0.3
-    assert "--rig" in extra["command"] and "--rig-screen 0.3" in extra["command"]
+    assert model.deformation.config.rig_weights == "heat"
+    assert all(flag in extra["command"] for flag in ("--rig ", "--rig-weights heat",
+                                                      "--rig-screen 0.3", "--volume-weight 0.3"))
+    assert shipped_checkpoint() == shipped_checkpoint("smf_small_rig")  # the default
     ds = load_dataset("tiny", build_if_missing=True, progress=False)
     found = evaluate_methods({"smf": model, "rig": KeypointRig(NAMES)},
                              list(ds.split("unseen_motion")), progress=False)["methods"]
