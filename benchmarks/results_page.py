@@ -70,6 +70,10 @@ SECTIONS = (
      "training runs, then python benchmarks/compare_runs.py (its README below)"),
     ("2D keypoints lifted by geometry, animated by the 3D model", "lifting_small",
      "python benchmarks/lifting.py evaluate"),
+    ("2D keypoints lifted by geometry, animated by the default model on the rig",
+     "lifting_rig_small",
+     ("python benchmarks/lifting.py evaluate --checkpoint-3d smf_lite/assets/smf_small_rig.pt "
+      "--out benchmarks/results/lifting_rig_small")),
     ("Turned inputs", "turned_inputs_small.json", "python benchmarks/turned_inputs.py"),
     ("Noisy keypoints and the input smoother", "noisy_input_small",
      "python benchmarks/noisy_input.py --draws 1"),
