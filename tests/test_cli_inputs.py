@@ -287,14 +287,18 @@ def _animate(tmp_path, capsys, *args, keypoints=None):
     return np.load(out)["vertices"], [x for x in err.splitlines() if x.startswith("warning:")]
 
 
-@pytest.fixture(scope="module")
-def sample_result(tmp_path_factory):
-    d = tmp_path_factory.mktemp("sample")
+def _walk_on(d, mesh):
+    """The 12-frame walk animated on ``mesh`` by the default command, in folder ``d``."""
     out = d / "o.npz"
     kp = _npy(d / "walk12.npy", SHORT)
-    assert main(["animate", "--mesh", str(SAMPLE_MESH), "--keypoints", str(kp), "--out",
+    assert main(["animate", "--mesh", str(mesh), "--keypoints", str(kp), "--out",
                  str(out), "--no-preview"]) == 0
     return np.load(out)["vertices"]
+
+
+@pytest.fixture(scope="module")
+def sample_result(tmp_path_factory):
+    return _walk_on(tmp_path_factory.mktemp("sample"), SAMPLE_MESH)
 
 
 @pytest.fixture(scope="module")
@@ -303,12 +307,8 @@ def copy_result(tmp_path_factory):
     gets the rig's rest keypoints placed from the sample's (as the converted copies of the
     tests below do), which differ from the sample's own annotation by millimetres."""
     d = tmp_path_factory.mktemp("copy")
-    out, mesh = d / "o.npz", d / "sample_copy.obj"
-    shutil.copy(SAMPLE_MESH, mesh)
-    kp = _npy(d / "walk12.npy", SHORT)
-    assert main(["animate", "--mesh", str(mesh), "--keypoints", str(kp), "--out",
-                 str(out), "--no-preview"]) == 0
-    return np.load(out)["vertices"]
+    shutil.copy(SAMPLE_MESH, d / "sample_copy.obj")
+    return _walk_on(d, d / "sample_copy.obj")
 
 
 def _sample_mesh():
