@@ -11,8 +11,11 @@ weights) and the shipped per-frame model (``smf_lite/assets/smf_small.pt``, no r
 beside them.
 
 * **Dataset** (``unseen_motion``, ``unseen_shape``): the means over sequences of L2-V,
-  L2-J, L2-N, the bone-length error and the foot slide, and the lowest volume ratio of
-  any frame of any sequence (where a body shrinks).
+  L2-J, L2-N, the bone-length error, the foot slide and the most faces folded in a frame,
+  and the lowest volume ratio of any frame of any sequence (where a body shrinks). The
+  ground truth is a row of its own: its feet slide too (soft tissue, a rolling foot) and
+  its linear-blend skinning folds faces at bent joints, so those two columns read
+  against it, not against zero.
 * **Characters** (notebook 06, section 7: the sample body, Hole Man and Chibi doing the
   sample kick fitted to their keypoints, 90 frames): keypoint following, the lowest and
   highest volume ratio, how far the head is from moving rigidly, and the most faces
@@ -38,9 +41,30 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-DATASET_COLUMNS = ("L2-V", "L2-J", "L2-N", "Vol lowest", "Bone-len", "Foot slide")
+DATASET_COLUMNS = ("L2-V", "L2-J", "L2-N", "Vol lowest", "Bone-len", "Foot slide", "Folded")
+GROUND_TRUTH = "ground truth"
 CHARACTER_COLUMNS = ("follow", "vol low", "vol high", "head", "folded")
 SPLITS = ("unseen_motion", "unseen_shape")
+
+
+class _GroundTruth:
+    """The sequence's own vertices as a method: the reference row of the dataset tables."""
+
+    class config:
+        keypoint_dim = 3
+
+    @staticmethod
+    def animate_sequence(sequence, keypoints):
+        return np.asarray(sequence.vertices)
+
+
+def _most_folded(method, sequences) -> float:
+    """The most faces folded in a frame (`folded_faces`), mean over sequences."""
+    from smf_lite.evaluation.quality import folded_faces
+    from smf_lite.evaluation.runner import predict
+
+    return float(np.mean([folded_faces(np.asarray(predict(method, s)), s.faces).max()
+                          for s in sequences]))
 
 
 def _characters(names):
@@ -118,13 +142,14 @@ def _markdown(summary) -> str:
     for split in SPLITS:
         lines += ["", (f"**{split}** ({summary['sequences'][split]} sequences): means over "
                   "sequences; Vol lowest: the lowest predicted / true volume ratio of any frame "
-                  "of any sequence"), "",
+                  "of any sequence; Folded: the most faces folded in a frame"), "",
                   "| method | " + " | ".join(DATASET_COLUMNS) + " |",
                   "|---|" + "---|" * len(DATASET_COLUMNS)]
         for name, m in summary["methods"].items():
             r = m[split]
-            lines.append(f"| {name} | " + " | ".join(f"{r[k]:.3f}" for k in DATASET_COLUMNS)
-                         + " |")
+            lines.append(f"| {name} | " + " | ".join(
+                "" if k not in r else f"{r[k]:.1f}" if k == "Folded" else f"{r[k]:.3f}"
+                for k in DATASET_COLUMNS) + " |")
     lines += ["", ("**Characters** (notebook 06 section 7, the sample kick, 90 frames): "
               "keypoint following cm, volume ratio lowest / highest, head off rigid in the "
               "worst frame cm, most folded faces in a frame"), "",
@@ -132,6 +157,8 @@ def _markdown(summary) -> str:
                                          for k in ("follow", "vol", "head", "folded")) + " |",
               "|---|" + "---|" * (4 * len(summary["characters"]))]
     for name, m in summary["methods"].items():
+        if "characters" not in m:  # the ground truth: none for the characters
+            continue
         cells = []
         for c in summary["characters"]:
             r = m["characters"][c]
@@ -177,7 +204,8 @@ def main(argv=None) -> int:
     dataset = load_dataset(args.preset, build_if_missing=args.preset in ("tiny", "small"),
                            progress=False)
     names = list(dataset.keypoint_names)
-    methods = {"keypoint rig": (KeypointRig(names), "no training, distance weights"),
+    methods = {GROUND_TRUTH: (_GroundTruth(), "the sequence's own vertices"),
+               "keypoint rig": (KeypointRig(names), "no training, distance weights"),
                "keypoint rig, heat": (KeypointRig(names, config=KeypointRigConfig(
                    weights="heat")), "no training, bone-heat weights"),
                "shipped per-frame": (SMF.load(ASSETS / "smf_small.pt"),
@@ -192,8 +220,10 @@ def main(argv=None) -> int:
         res = evaluate_methods({n: m for n, (m, _) in methods.items()}, seqs,
                                progress=False)["methods"]
         for n, (m, _) in methods.items():
-            row = {k: float(res[n]["mean"][k]) for k in DATASET_COLUMNS if k != "Vol lowest"}
+            row = {k: float(res[n]["mean"][k]) for k in DATASET_COLUMNS
+                   if k not in ("Vol lowest", "Folded")}
             row["Vol lowest"] = float(res[n]["mean"]["Vol worst"])  # the minimum over sequences
+            row["Folded"] = _most_folded(m, seqs)
             summary["methods"][n][split] = row
         print(split, {n: round(summary["methods"][n][split]["L2-V"], 3) for n in methods},
               flush=True)
@@ -201,6 +231,8 @@ def main(argv=None) -> int:
     for cname, mesh, rest_kp, sets, body_faces, head in _characters(names):
         summary["characters"].append(cname)
         for n, (m, _) in methods.items():
+            if n == GROUND_TRUTH:
+                continue
             summary["methods"][n].setdefault("characters", {})[cname] = _character_row(
                 m, mesh, rest_kp, sets, body_faces, head, kick)
     summary["seconds"] = time.perf_counter() - t0

@@ -202,13 +202,19 @@ def test_bad_input_gives_one_clear_line(case, tmp_path, capsys):
     (["animate", "--video", "nothing.mp4", "--mesh", str(SAMPLE_MESH), "--out", "o.npz"],
      ["--video", "nothing.mp4", "no such file"]),
     (["animate", "--sample", "--lift", "--out", "o.npz"], ["--lift", "--video"]),
+    (["animate", "--sample", "--world", "--out", "o.npz"], ["--world", "--video"]),
+    (["animate", "--video", str(SAMPLE_MESH), "--lift", "--world", "--mesh", str(SAMPLE_MESH),
+      "--out", "o.npz"], ["--lift, --world", "give one"]),
     (["animate", "--video", str(SAMPLE_MESH), "--focal", "900", "--mesh", str(SAMPLE_MESH),
-      "--out", "o.npz"], ["--focal", "--lift only"]),
+      "--out", "o.npz"], ["--focal", "--lift and --world only"]),
     (["animate", "--video", str(SAMPLE_MESH), "--lift", "--focal", "-3", "--mesh",
       str(SAMPLE_MESH), "--out", "o.npz"], ["--focal should be a positive number", "-3"]),
     (["animate", "--video", str(SAMPLE_MESH), "--lift", "--checkpoint",
       str(SAMPLE_MESH.parent / "smf_small_2d.pt"), "--mesh", str(SAMPLE_MESH), "--out",
       "o.npz"], ["--lift: feeds a 3D checkpoint", "reads 2D"]),
+    (["animate", "--video", str(SAMPLE_MESH), "--world", "--checkpoint",
+      str(SAMPLE_MESH.parent / "smf_small_2d.pt"), "--mesh", str(SAMPLE_MESH), "--out",
+      "o.npz"], ["--world: feeds a 3D checkpoint", "reads 2D"]),
 ])
 def test_missing_or_conflicting_arguments(argv, expected, capsys):
     code, lines = _run(argv, capsys)

@@ -7,7 +7,15 @@ from smf_lite.cli.animate import SAMPLE_KEYPOINTS
 from smf_lite.io.checkpoint import ASSETS
 from smf_lite.io.keypoints import load_keypoints
 from smf_lite.models import SMF, SMFConfig
-from smf_lite.models.lifting import LiftedSMF, PoseBank, _viterbi, bone_order, lift_keypoints
+from smf_lite.models.lifting import (
+    LiftedSMF,
+    PoseBank,
+    _viterbi,
+    bone_order,
+    lift_keypoints,
+    place_world_keypoints,
+    with_rest_lengths,
+)
 
 NAMES = list(KEYPOINT_NAMES)
 
@@ -182,3 +190,53 @@ def test_bad_inputs_are_named(walk, bank, tmp_path):
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(ValueError, match="expected arrays 'directions' and 'names', got"):
         PoseBank.load(tmp_path / "other.npz")
+
+
+def _camera_axes(X, cam):
+    """World points -> the camera's axes (x right, y down, z forward), about the pelvis
+    and moved 30 cm off it: what a pose estimator's world landmarks look like."""
+    C = (X - np.asarray(cam.position)) @ cam.rotation().T
+    return C - C[:, :1] + 0.3
+
+
+@pytest.mark.parametrize("degrees", [0, 90, 180])
+def test_world_landmarks_are_placed_with_the_targets_bones(walk, degrees):
+    """A pose on the camera's axes, wherever its origin: the placed keypoints keep its
+    bone directions exactly (turned back into the world by the camera), take the rest
+    bone lengths, and the pelvis sits on its pixel's ray, near the true place."""
+    _, rest, X = walk
+    X = _turn(X, degrees)
+    cam = default_camera(X)
+    uv = project(X, cam)
+    Y = place_world_keypoints(_camera_axes(X, cam), uv, cam, rest, NAMES)
+    assert Y.shape == X.shape and Y.dtype == np.float32
+    T = with_rest_lengths(X, rest, NAMES)
+    np.testing.assert_allclose(Y - Y[:, :1], T - T[:, :1], atol=1e-5)
+    for p, c in bone_order(NAMES):
+        np.testing.assert_allclose(np.linalg.norm(Y[:, c] - Y[:, p], axis=-1),
+                                   np.linalg.norm(rest[c] - rest[p]), rtol=1e-5)
+    pelvis = NAMES.index("pelvis")
+    assert np.abs(project(Y.astype(np.float64), cam)[:, pelvis] - uv[:, pelvis]).max() < 0.01
+    assert 100 * np.linalg.norm(Y[:, pelvis] - X[:, pelvis], axis=-1).mean() < 10.0
+
+
+def test_world_landmarks_bad_inputs_are_named(walk):
+    _, rest, X = walk
+    cam = default_camera(X)
+    uv, W = project(X, cam), _camera_axes(X, cam)
+    with pytest.raises(ValueError, match=r"`world` should have shape \(T, 23, 3\)"):
+        place_world_keypoints(uv, uv, cam, rest, NAMES)
+    with pytest.raises(ValueError, match=r"`keypoints_2d` should have shape \(T, 23, 2\)"):
+        place_world_keypoints(W, W, cam, rest, NAMES)
+    with pytest.raises(ValueError, match="`world` has 10 frames, `keypoints_2d`"):
+        place_world_keypoints(W[:10], uv, cam, rest, NAMES)
+    bad = W.copy()
+    bad[2, 3, 1] = np.inf
+    with pytest.raises(ValueError, match="`world` contains NaN or inf"):
+        place_world_keypoints(bad, uv, cam, rest, NAMES)
+    with pytest.raises(ValueError, match=r"`rest_keypoints` should be finite with shape"):
+        place_world_keypoints(W, uv, cam, rest[:4], NAMES)
+    folded = W.copy()
+    folded[:, NAMES.index("knee.L")] = folded[:, NAMES.index("hip.L")]
+    with pytest.raises(ValueError, match=r"bone \('hip.L', 'knee.L'\) has zero length"):
+        place_world_keypoints(folded, uv, cam, rest, NAMES)

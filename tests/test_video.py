@@ -51,6 +51,10 @@ def test_mapping_follows_the_documented_landmarks():
         landmarks_to_keypoints(L, ["tail"])
     with pytest.raises(ValueError, match=r"landmarks should have shape \(T, 33, 2\)"):
         landmarks_to_keypoints(L[:, :20], NAMES)
+    # MediaPipe's 3D world landmarks map the same way, coordinate by coordinate
+    W = np.concatenate([L, L[..., :1] * 0.5], axis=-1) / 100.0
+    np.testing.assert_allclose(landmarks_to_keypoints(W, NAMES)[..., :2],
+                               landmarks_to_keypoints(L, NAMES) / 100.0)
 
 
 def test_derived_keypoints_sit_where_the_dataset_bodies_have_them():
@@ -83,6 +87,13 @@ def test_swapped_legs_are_put_back_on_their_side():
     swapped[12:18, left + right] = L[12:18, right + left]  # seen from behind for 6 frames
     np.testing.assert_allclose(fix_left_right(swapped), L)
     np.testing.assert_allclose(fix_left_right(L), L)  # nothing to fix
+    # the same frames' 3D landmarks take the same swaps, decided by the image ones
+    W = np.random.default_rng(1).normal(size=(len(L), 33, 3))
+    W_swapped = W.copy()
+    W_swapped[12:18, left + right] = W[12:18, right + left]
+    fixed, fixed_W = fix_left_right(swapped, W_swapped)
+    np.testing.assert_allclose(fixed, L)
+    np.testing.assert_allclose(fixed_W, W)
 
 
 def test_frames_without_a_person_are_filled_from_their_neighbours():
@@ -150,6 +161,14 @@ def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
         assert np.isfinite(f["vertices"]).all()
         height = np.ptp(f["vertices"][..., 2], axis=1) / np.ptp(f["rest_vertices"][:, 2])
     # standing at the start, never folded up: the lifted limbs keep their lengths
+    assert 0.85 < height[0] < 1.05 and height.min() > 0.6, (height[0], height.min())
+    # and MediaPipe's own 3D landmarks, placed by the camera, the same way
+    world = tmp_path / "kick_world.npz"
+    main(["animate", "--mesh", str(Path(__file__).parents[1] / "smf_lite/assets/sample_body.obj"),
+          "--video", str(path), "--world", "--out", str(world), "--no-preview"])
+    with np.load(world) as f:
+        assert f["vertices"].shape[:2] == (seq.n_frames, 1229)
+        height = np.ptp(f["vertices"][..., 2], axis=1) / np.ptp(f["rest_vertices"][:, 2])
     assert 0.85 < height[0] < 1.05 and height.min() > 0.6, (height[0], height.min())
 
 

@@ -39,6 +39,7 @@ examples:
   python -m smf_lite animate --list-keypoints                 # the 23 names, in order
   python -m smf_lite animate --mesh me.obj --video dance.mp4 --out me.gif   # the video extra
   python -m smf_lite animate --mesh me.obj --video dance.mp4 --lift --out me.gif  # 3D model
+  python -m smf_lite animate --mesh me.obj --video dance.mp4 --world --out me.gif # 3D model
 
 --out picks the format by its suffix: .npz (vertices (T, N, 3) in the mesh file's units,
 axes and vertex order, faces, fps), .glb (morph-target animation, y up, metres), .mp4, .gif.
@@ -80,8 +81,13 @@ def add_animate_arguments(p):
                         "smf_lite.models.lifting) and animate with a 3D checkpoint (default "
                         "smf_small_rig.pt); the character's rest keypoints come from "
                         "--annotation, else are placed from the sample body's")
+    p.add_argument("--world", action="store_true",
+                   help="with --video: MediaPipe's own 3D landmarks instead, given the "
+                        "character's bone lengths and placed by the camera "
+                        "(smf_lite.models.lifting.place_world_keypoints), animated with a 3D "
+                        "checkpoint (default smf_small_rig.pt); rest keypoints as for --lift")
     p.add_argument("--focal", type=float, default=None, metavar="PIXELS",
-                   help="with --lift: the video camera's focal length in pixels (default "
+                   help="with --lift or --world: the video camera's focal length in pixels (default "
                         f"{LIFT_FOCAL:g} x the frame width, the dataset camera's lens)")
     p.add_argument("--smooth", default=None, metavar="auto|NOISE",
                    help="smooth noisy keypoints before animating (a zero-lag Kalman "
@@ -125,6 +131,11 @@ def add_animate_arguments(p):
                    help="torch threads (default: torch's own, one per core)")
 
 
+def _three_d(args) -> bool:
+    """Whether a --video goes to a 3D checkpoint (--lift or --world) or to a 2D one."""
+    return bool(args.lift or args.world)
+
+
 def _check_arguments(args) -> tuple[Path, Path | None]:
     """Every check that needs no file read: flags, combinations, paths that must exist,
     output locations. Returns the output and preview paths."""
@@ -132,15 +143,19 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
 
     if args.video is not None and (args.keypoints is not None or args.sample):
         raise InputError("--video: give either --video or --keypoints/--sample, not both")
-    if args.lift and args.video is None:
-        raise InputError("--lift: lifts the 2D keypoints of a --video; a keypoint file is "
-                         "already 3D")
-    if args.focal is not None and not args.lift:
-        raise InputError("--focal: the video camera's focal length is read by --lift only")
+    for flag, given in (("--lift", args.lift), ("--world", args.world)):
+        if given and args.video is None:
+            raise InputError(f"{flag}: turns the keypoints of a --video into 3D; a keypoint "
+                             "file is already 3D")
+    if args.lift and args.world:
+        raise InputError("--lift, --world: two roads from a video to 3D keypoints; give one")
+    if args.focal is not None and not _three_d(args):
+        raise InputError("--focal: the video camera's focal length is read by --lift and "
+                         "--world only")
     if args.focal is not None and not (np.isfinite(args.focal) and args.focal > 0):
         raise InputError(f"--focal should be a positive number of pixels, got {args.focal}")
     if args.video is not None:
-        for flag, given in (("--annotation", args.annotation is not None and not args.lift),
+        for flag, given in (("--annotation", args.annotation is not None and not _three_d(args)),
                             ("--keypoint-units", args.keypoint_units != "auto"),
                             ("--keypoint-up", args.keypoint_up != "auto")):
             if given:
@@ -236,7 +251,7 @@ def _read_motion(args, model, mesh):
     )
 
     names = list(model.config.keypoint_names or [])
-    if args.video is not None and args.lift:
+    if args.video is not None and _three_d(args):
         return _lifted_video_motion(args, model, mesh, names)
     if args.video is not None:
         if model.config.keypoint_dim != 2:
@@ -280,33 +295,41 @@ def _read_motion(args, model, mesh):
 
 
 def _lifted_video_motion(args, model, mesh, names):
-    """``--video --lift``: the video's 2D keypoints lifted to 3D with the character's bone
-    lengths, seen by a level camera at the origin looking along +y (the character faces
-    it, -y) with the ``--focal`` lens. The keypoints come out where the camera saw the
-    person: metres along +y from it, heights from the camera's (z = 0 at the lens), so
-    the floor is below z = 0."""
+    """``--video --lift`` / ``--video --world``: 3D keypoints from the video with the
+    character's bone lengths, seen by a level camera at the origin looking along +y (the
+    character faces it, -y) with the ``--focal`` lens: the 2D keypoints lifted by geometry,
+    or MediaPipe's 3D world landmarks placed by the camera. The keypoints come out where
+    the camera saw the person: metres along +y from it, heights from the camera's (z = 0
+    at the lens), so the floor is below z = 0."""
     from data_tools.keypoints import Camera
-    from smf_lite.io.video import MODEL_FPS, read_video, video_keypoints
-    from smf_lite.models.lifting import PoseBank, lift_keypoints
+    from smf_lite.io.video import MODEL_FPS, read_video, video_keypoints, video_world_keypoints
+    from smf_lite.models.lifting import PoseBank, lift_keypoints, place_world_keypoints
 
+    flag = "--world" if args.world else "--lift"
     if model.config.keypoint_dim != 3:
-        raise InputError(f"--lift: feeds a 3D checkpoint, but --checkpoint {args.checkpoint} "
+        raise InputError(f"{flag}: feeds a 3D checkpoint, but --checkpoint {args.checkpoint} "
                          "reads 2D keypoints")
-    bank = PoseBank.load(LIFT_BANK)
+    bank = PoseBank.load(LIFT_BANK)  # its names: the humanoid keypoints both roads need
     if bank.names != names:
         raise InputError(f"--checkpoint {args.checkpoint}: its keypoints {names[:3]}... are not "
                          f"the pose bank's {bank.names[:3]}...")
     rest, source = _character_keypoints(args, mesh, names)
     frames, video_fps = read_video(args.video)
     height, width = frames.shape[1:3]
-    kp2 = video_keypoints(frames, names, fps=video_fps)
     focal = args.focal or LIFT_FOCAL * width
     camera = Camera((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), focal=float(focal), width=int(width),
                     height=int(height))
-    kp = lift_keypoints(kp2, camera, rest, bank, fit_lengths=True)  # estimated landmarks
+    if args.world:
+        kp2, world = video_world_keypoints(frames, names, fps=video_fps)
+        kp = place_world_keypoints(world, kp2, camera, rest, names)
+        how = "MediaPipe's 3D landmarks given the character's bone lengths"
+    else:
+        kp2 = video_keypoints(frames, names, fps=video_fps)
+        kp = lift_keypoints(kp2, camera, rest, bank, fit_lengths=True)  # estimated landmarks
+        how = "lifted to 3D with the character's bone lengths"
     print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
-          f"{len(kp)} frames of keypoints at {MODEL_FPS:g} frames/s (MediaPipe), lifted to 3D "
-          f"with the character's bone lengths ({source}; focal {focal:.0f} px)")
+          f"{len(kp)} frames of keypoints at {MODEL_FPS:g} frames/s (MediaPipe), {how} "
+          f"({source}; focal {focal:.0f} px)")
     return kp, mesh, Path(args.video).name, rest if model.needs_rest_keypoints else None
 
 
@@ -361,14 +384,14 @@ def run_animate(args):
 
     if args.list_keypoints:
         model = load_model(args.checkpoint or shipped_checkpoint(
-            "smf_small_2d" if args.video and not args.lift else "smf_small_rig"))
+            "smf_small_2d" if args.video and not _three_d(args) else "smf_small_rig"))
         names = list(model.config.keypoint_names or [])
         for i, n in enumerate(names or [f"keypoint {k}" for k in range(model.config.n_keypoints)]):
             print(f"{i:2d} {n}")
         return None
     out, png = _check_arguments(args)
     if args.checkpoint is None:
-        name = "smf_small_2d" if args.video and not args.lift else "smf_small_rig"
+        name = "smf_small_2d" if args.video and not _three_d(args) else "smf_small_rig"
         args.checkpoint = str(shipped_checkpoint(name))
     mesh = load_mesh(args.mesh, units=args.units, up=args.up)
     warn(mesh.warnings)

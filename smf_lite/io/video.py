@@ -71,6 +71,11 @@ SPINE_AT = 0.21
 CHEST_AT = 0.66
 """Chest keypoint: this fraction of the way from the pelvis to the neck."""
 
+WORLD_AXES = "x right, y down, z away from the lens (the camera's axes), metres"
+"""How MediaPipe's 3D world landmarks are laid out: its own documentation gives the origin
+(the middle of the hips) and z (depth, larger away from the camera); x and y are the
+image's, so the three are the pinhole camera's axes of ``data_tools.keypoints.Camera``."""
+
 MODEL_FPS = 30.0
 """Frames per second of the datasets the shipped checkpoints were trained on."""
 MODEL_IMAGE_SIZE = (512, 512)
@@ -110,20 +115,26 @@ def read_video(path, *, name: str = "--video") -> tuple[np.ndarray, float]:
     return np.ascontiguousarray(frames[..., :3]), float(meta.get("fps", 30.0) or 30.0)
 
 
-def pose_landmarks(frames) -> np.ndarray:
-    """MediaPipe Pose on a frame sequence: (T, 33, 2) pixels, NaN where nobody was found."""
+def pose_landmarks(frames, *, world: bool = False):
+    """MediaPipe Pose on a frame sequence: (T, 33, 2) pixels, NaN where nobody was found.
+    With ``world``, also MediaPipe's 3D landmarks of the same frames, (T, 33, 3) metres
+    about the middle of the hips, on the camera's axes (x right, y down, z away from the
+    lens; `WORLD_AXES`)."""
     mp = _require_mediapipe()
     frames = np.asarray(frames)
     if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
         raise ValueError(f"frames should be (T, H, W, 3) uint8, got {frames.shape} {frames.dtype}")
     T, H, W = frames.shape[:3]
     out = np.full((T, 33, 2), np.nan)
+    metres = np.full((T, 33, 3), np.nan)
     with mp.solutions.pose.Pose(static_image_mode=False, model_complexity=1) as pose:
         for t in range(T):
             result = pose.process(np.ascontiguousarray(frames[t]))
             if result.pose_landmarks:
                 out[t] = [(p.x * W, p.y * H) for p in result.pose_landmarks.landmark]
-    return out
+            if world and result.pose_world_landmarks:
+                metres[t] = [(p.x, p.y, p.z) for p in result.pose_world_landmarks.landmark]
+    return (out, metres) if world else out
 
 
 def fill_missing(landmarks, *, name: str = "--video") -> np.ndarray:
@@ -139,11 +150,13 @@ def fill_missing(landmarks, *, name: str = "--video") -> np.ndarray:
     return flat.reshape(L.shape)
 
 
-def fix_left_right(landmarks) -> np.ndarray:
+def fix_left_right(landmarks, *also):
     """Keep each arm and leg on the side it had in the first frame with a person, each
     frame compared with the last one that had a person (module docstring); frames without
-    one (NaN) are left as they are."""
+    one (NaN) are left as they are. Arrays in ``also`` (the same frames' other landmarks,
+    (T, 33, D)) get the same swaps; then the fixed ones are returned as a tuple."""
     L = np.array(landmarks, dtype=np.float64)
+    others = [np.array(a, dtype=np.float64) for a in also]
     found = np.flatnonzero(np.isfinite(L).all(axis=(1, 2)))
     for chain in _CHAINS:
         left = [_MP[f"left_{c}"] for c in chain]
@@ -154,8 +167,9 @@ def fix_left_right(landmarks) -> np.ndarray:
             swap = (np.linalg.norm(L[t, right] - L[before, left])
                     + np.linalg.norm(L[t, left] - L[before, right]))
             if swap < keep:
-                L[t, left + right] = L[t, right + left]
-    return L
+                for A in (L, *others):
+                    A[t, left + right] = A[t, right + left]
+    return (L, *others) if also else L
 
 
 def resample(keypoints, fps: float, target_fps: float = MODEL_FPS) -> np.ndarray:
@@ -189,10 +203,11 @@ def frame_size_warning(frames, image_scale: bool = True) -> str | None:
 
 
 def landmarks_to_keypoints(landmarks, names) -> np.ndarray:
-    """(T, 33, 2) MediaPipe landmarks -> (T, K, 2) keypoints in ``names`` order."""
+    """(T, 33, D) MediaPipe landmarks (pixels, D = 2, or metres, D = 3) -> (T, K, D)
+    keypoints in ``names`` order."""
     L = np.asarray(landmarks, dtype=np.float64)
-    if L.ndim != 3 or L.shape[1:] != (33, 2):
-        raise ValueError(f"landmarks should have shape (T, 33, 2), got {L.shape}")
+    if L.ndim != 3 or L.shape[1] != 33 or L.shape[2] not in (2, 3):
+        raise ValueError(f"landmarks should have shape (T, 33, 2) or (T, 33, 3), got {L.shape}")
 
     def mean(*which):
         return np.mean([L[:, _MP[w]] for w in which], axis=0)
@@ -227,16 +242,35 @@ def smooth(keypoints, window: int = 7, order: int = 2) -> np.ndarray:
     return savgol_filter(K, w, order, axis=0)
 
 
+def _frames(video, fps):
+    if isinstance(video, (str, Path)):
+        frames, file_fps = read_video(video)
+        return frames, file_fps if fps is None else fps
+    return np.asarray(video), fps
+
+
 def video_keypoints(video, names, fps: float | None = None) -> np.ndarray:
     """(T', K, 2) float32 pixel keypoints in ``names`` order at `MODEL_FPS` from a video
     file (its own frame rate) or a (T, H, W, 3) uint8 frame array (at ``fps``, default
     `MODEL_FPS`); module docstring."""
     _require_mediapipe()
-    if isinstance(video, (str, Path)):
-        frames, file_fps = read_video(video)
-        fps = file_fps if fps is None else fps
-    else:
-        frames = np.asarray(video)
+    frames, fps = _frames(video, fps)
     L = fill_missing(fix_left_right(pose_landmarks(frames)))
     K = smooth(landmarks_to_keypoints(L, names))
     return resample(K, MODEL_FPS if fps is None else fps).astype(np.float32)
+
+
+def video_world_keypoints(video, names, fps: float | None = None):
+    """The video's keypoints twice, from one MediaPipe pass: (T', K, 2) float32 pixels,
+    as :func:`video_keypoints`, and (T', K, 3) float32 metres from MediaPipe's 3D world
+    landmarks, about the middle of the hips on the camera's axes (`WORLD_AXES`), sides
+    fixed, gaps filled and smoothed like the pixels. Placing them in the scene is
+    `smf_lite.models.lifting.place_world_keypoints`."""
+    _require_mediapipe()
+    frames, fps = _frames(video, fps)
+    image, metres = pose_landmarks(frames, world=True)
+    image, metres = fix_left_right(image, metres)
+    image, metres = fill_missing(image), fill_missing(metres)
+    fps = MODEL_FPS if fps is None else fps
+    return tuple(resample(smooth(landmarks_to_keypoints(L, names)), fps).astype(np.float32)
+                 for L in (image, metres))

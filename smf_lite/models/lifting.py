@@ -33,6 +33,14 @@ rest length to. ``fit_lengths=True`` first lengthens each such bone to the
 shortens one; on exact projections it costs a little (they need no fit), so it is for
 estimated keypoints (``animate --video --lift`` uses it).
 
+A pose estimator that also guesses depth (MediaPipe's 3D world landmarks: metres about the
+hips, on the camera's axes) gives a second road, `place_world_keypoints`: keep each bone's
+direction, give it the target's rest length (walking the bone tree from the pelvis), and
+put the pelvis on its ray at step 1's depth (with ``fit_lengths``: the keypoints are
+estimated). The depth comes from the image and the bone lengths, not from the estimated
+pose: a pose whose limbs point a little wrong would, fitted to the image as a whole, sit
+tens of centimetres too near or too far.
+
 `LiftedSMF` feeds the lifted keypoints to a 3D model: a 2D input animated by the 3D
 model, placed in space by the depth of step 1. It needs what the 2D checkpoint does not:
 the camera (focal length, image size, pose) and the keypoints located on the rest mesh.
@@ -48,7 +56,8 @@ from scipy.ndimage import median_filter
 from smf_lite.io.files import atomic_savez
 from smf_lite.io.keypoints import HUMANOID_BONES
 
-__all__ = ["LiftedSMF", "PoseBank", "bone_order", "lift_keypoints"]
+__all__ = ["LiftedSMF", "PoseBank", "bone_order", "lift_keypoints", "place_world_keypoints",
+           "with_rest_lengths"]
 
 DEPTH_RANK = 2          # the pelvis depth is the (DEPTH_RANK + 1)-th smallest bone bound
 DEPTH_FILTER = 9        # frames of the median filter on the pelvis depth
@@ -281,6 +290,66 @@ def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank, *,
         choice = _viterbi(unary[:, b], bone, L)
         lam[:, c] = depths[np.arange(T), choice]
     X_cam = lam[..., None] * d
+    return (X_cam @ camera.rotation() + np.asarray(camera.position)).astype(np.float32)
+
+
+def with_rest_lengths(keypoints, rest_keypoints, names) -> np.ndarray:
+    """(T, K, 3) keypoints whose every bone keeps its direction and takes its length from
+    ``rest_keypoints`` (K, 3), walking :func:`bone_order` from the pelvis, which stays
+    where it is."""
+    X = np.asarray(keypoints, dtype=np.float64)
+    R = np.asarray(rest_keypoints, dtype=np.float64)
+    order = bone_order(names)
+    out = X.copy()
+    for p, c in order:
+        bone = X[:, c] - X[:, p]
+        norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+        if (norm <= 1e-9).any():
+            raise ValueError(f"`keypoints`: bone ({names[p]!r}, {names[c]!r}) has zero length "
+                             "in some frame, so it has no direction")
+        out[:, c] = out[:, p] + np.linalg.norm(R[c] - R[p]) * bone / norm
+    return out
+
+
+def place_world_keypoints(world, keypoints_2d, camera, rest_keypoints, names) -> np.ndarray:
+    """3D keypoints about the hips on the camera's axes (a pose estimator's depth guess,
+    e.g. MediaPipe's world landmarks) -> keypoints in the scene with the target's bone
+    lengths (module docstring).
+
+    Parameters
+    ----------
+    world : (T, K, 3) metres, camera axes (x right, y down, z forward), any origin
+    keypoints_2d : (T, K, 2) pixels of the same frames (u right, v down, origin top-left)
+    camera : as for :func:`lift_keypoints`
+    rest_keypoints : (K, 3) the keypoints located on the target's rest mesh (metres)
+    names : the K keypoint names (the 23 humanoid ones)
+
+    Returns
+    -------
+    (T, K, 3) float32, metres, world frame
+    """
+    W = np.asarray(world, dtype=np.float64)
+    kp = np.asarray(keypoints_2d, dtype=np.float64)
+    K = len(names)
+    for arg, a, D in (("world", W, 3), ("keypoints_2d", kp, 2)):
+        if a.ndim != 3 or a.shape[1:] != (K, D) or len(a) == 0:
+            raise ValueError(f"`{arg}` should have shape (T, {K}, {D}), got {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"`{arg}` contains NaN or inf")
+    if len(W) != len(kp):
+        raise ValueError(f"`world` has {len(W)} frames, `keypoints_2d` {len(kp)}")
+    if not camera.focal > 0:
+        raise ValueError(f"`camera`: focal length should be > 0 pixels, got {camera.focal!r}")
+    rest = np.asarray(rest_keypoints, dtype=np.float64)
+    if rest.shape != (K, 3) or not np.isfinite(rest).all():
+        raise ValueError(f"`rest_keypoints` should be finite with shape ({K}, 3), got {rest.shape}")
+    root = list(names).index("pelvis")
+    body = with_rest_lengths(W, rest, names)                     # camera axes, rest lengths
+    order = bone_order(names)
+    d = _rays(kp, camera)
+    lengths = np.array([np.linalg.norm(rest[c] - rest[p]) for p, c in order])
+    depth = _pelvis_depth(d, _fitted_lengths(d, lengths, order), order)    # step 1
+    X_cam = body - body[:, root:root + 1] + (depth[:, None] * d[:, root])[:, None, :]
     return (X_cam @ camera.rotation() + np.asarray(camera.position)).astype(np.float32)
 
 
