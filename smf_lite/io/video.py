@@ -33,6 +33,12 @@ so the video's size and the camera's distance do not matter; it learned the data
 camera angle (the body seen from the front and a little to the side, see
 ``data_tools.keypoints.default_camera``), so a video should look like that: a whole body,
 upright. (`frame_size_warning` speaks only for a checkpoint that read pixels.)
+
+`video_world_keypoints` gives, from the same pass, MediaPipe's 3D world landmarks too
+(its guess of the pose in metres, `WORLD_AXES`), mapped, side-fixed, filled and smoothed
+the same way, for a 3D checkpoint (``animate --video --world``;
+`smf_lite.models.lifting.place_world_keypoints` gives them the character's bone lengths
+and a place in the scene).
 """
 from __future__ import annotations
 
