@@ -56,7 +56,8 @@ from smf_lite.training.recipes import TRAINING_PRESETS
 
 METHODS = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "per_frame_2d", "smf_2d",
            "smf_3d"]
-"""The rows of the table (``smf_3d_state_feedback`` is an instructor switch: --methods)."""
+"""The rows of the table (``smf_3d_state_feedback`` and ``njf_2d``, the 2D trunk on raw
+displacements, are instructor switches: --methods)."""
 
 RIG = "keypoint_rig"
 ORACLE = "skinned_oracle"
@@ -72,6 +73,7 @@ COMPARISONS = [
     ("per_frame_codes", "njf_per_frame", ("L2-V", "L2-dV")),
     ("smf_2d", "smf_3d", ("L2-V", "Shape")),
     ("per_frame_2d", "per_frame_codes", ("L2-V", "Shape")),  # 2D vs 3D, per frame
+    ("per_frame_2d", "njf_2d", ("L2-V", "Shape")),  # the kinetic codes on 2D keypoints
     ("smf_3d", RIG, ("L2-V", "L2-J", "L2-N")),
 ]
 TABLE_METRICS = ("L2-V", "L2-dV", "L2-J", "L2-N", "Shape", "Accel", "Dyn-part", "Vol worst",

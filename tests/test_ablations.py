@@ -61,7 +61,9 @@ def test_every_method_is_the_base_with_its_switches():
     # a config names its method (what `train` writes into a checkpoint)
     assert {name: method_name(ablation_config(name, base)) for name in SWITCHES} == {
         name: name for name in SWITCHES}
-    assert method_name(SMFConfig(n_keypoints=K, keypoint_dim=2, use_kinetic_codes=False)) is None
+    assert method_name(SMFConfig(n_keypoints=K, keypoint_dim=2, use_kinetic_codes=False)) == "njf_2d"
+    assert method_name(dataclasses.replace(ablation_config("smf_2d", base),
+                                           use_kinetic_codes=False)) is None
     with pytest.raises(TypeError, match="SMFConfig"):
         ablation_config("smf_3d", base={"n_keypoints": 3})
 

@@ -58,6 +58,7 @@ SWITCHES: dict[str, dict] = {
     "per_frame_codes": {"use_kinetic_codes": True, "correction": False},
     "smf_no_codes": {"use_kinetic_codes": False, "correction": True},
     "per_frame_2d": {"use_kinetic_codes": True, "correction": False, "keypoint_dim": 2},
+    "njf_2d": {"use_kinetic_codes": False, "correction": False, "keypoint_dim": 2},
     "smf_2d": {"use_kinetic_codes": True, "correction": True, "keypoint_dim": 2},
     "smf_3d": {"use_kinetic_codes": True, "correction": True},
     "smf_3d_state_feedback": {"use_kinetic_codes": True, "correction": True,
@@ -102,7 +103,8 @@ ABLATIONS: dict[str, SMFConfig] = {name: ablation_config(name) for name in SWITC
 
 def method_name(config: SMFConfig) -> str | None:
     """The key of :data:`SWITCHES` whose switches ``config`` has, or None (a config with
-    a switch combination no method of the table has, e.g. 2D keypoints without codes)."""
+    a switch combination no method of the table has, e.g. the correction on 2D keypoints
+    without codes)."""
     corrected = config.correction is not None
     feedback = bool(corrected and config.correction.state_feedback)
     have = {"use_kinetic_codes": config.use_kinetic_codes,
