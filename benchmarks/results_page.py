@@ -54,6 +54,8 @@ SECTIONS = (
      "python benchmarks/baselines.py --preset tiny"),
     ("Ablations, three seeds", "ablations_small",
      "python benchmarks/ablation_table.py --out benchmarks/results/ablations_small"),
+    ("The kinetic codes on 2D keypoints, three seeds", "codes_2d_small",
+     "python -m smf_lite train --keypoint-dim 2 [--no-kinetic-codes]; benchmarks/compare_runs.py"),
     ("The temporal correction, three seeds", "correction_seeds_small",
      "python benchmarks/correction_seeds.py"),
     ("Where the per-frame error is: regions and bone swing", "where_errors_small",
