@@ -8,7 +8,7 @@
 
 ``evaluate``: on the unseen-motion and unseen-body splits, and on the unseen motions
 turned 90 and 180 degrees (`data_tools.views.TurnedSequence`: the dataset's camera rule
-sees the turned motion) and played backwards, three methods are scored against the ground
+sees the turned motion) and played backwards, four methods are scored against the ground
 truth with every metric of `smf_lite.evaluation`: the 3D model on the true 3D keypoints
 (the ceiling), the 2D checkpoint on the 2D keypoints, and ``lifted``: the same 2D
 keypoints lifted (`lift_keypoints`, with the dataset's camera and the body's rest
@@ -36,7 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 from smf_lite.io import atomic_savefig, atomic_write_text
 from smf_lite.io.checkpoint import ASSETS
-from smf_lite.models.lifting import LiftedSMF, PoseBank, lift_keypoints
+from smf_lite.models.lifting import CameraPlacedSMF, LiftedSMF, PoseBank, lift_keypoints
 
 BANK = ASSETS / "pose_bank_small.npz"
 COLUMNS = ("L2-V", "Placement", "Shape", "L2-J", "L2-N", "Vol worst", "Bone-len", "Foot slide",
@@ -113,6 +113,13 @@ def _render(seq, methods, path: Path, frames=4):
     plt.close(fig)
 
 
+def _shown(path) -> str:
+    """A path as the results show it: relative to the repository when inside it, else its
+    file name (no machine's folders in a results file)."""
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else p.name
+
+
 def run_evaluate(args) -> int:
     from data_tools.dataset import load_dataset
     from smf_lite.evaluation import evaluate_methods
@@ -123,16 +130,18 @@ def run_evaluate(args) -> int:
     bank = PoseBank.load(args.bank)
     m3 = SMF.load(args.checkpoint_3d).eval()
     m2 = SMF.load(args.checkpoint_2d).eval()
-    methods = {"3D model, 3D keypoints": m3, "2D model": m2, "lifted, 3D model": LiftedSMF(m3, bank)}
+    methods = {"3D model, 3D keypoints": m3, "2D model": m2,
+               "2D model, placed by the camera": CameraPlacedSMF(m2),
+               "lifted, 3D model": LiftedSMF(m3, bank)}
     unseen = list(ds.split("unseen_motion"))
     cases = {"unseen_motion": unseen, "unseen_shape": list(ds.split("unseen_shape")),
              "unseen_motion turned 90": [s.turned(90) for s in unseen],
              "unseen_motion turned 180": [s.turned(180) for s in unseen],
              "unseen_motion backwards": [Backwards(s) for s in unseen]}
     out = Path(args.out)
-    summary = {"data": str(ds.root), "bank": str(args.bank), "bank_poses": len(bank),
-               "checkpoint_3d": str(args.checkpoint_3d), "checkpoint_2d": str(args.checkpoint_2d),
-               "cases": {}}
+    summary = {"data": Path(str(ds.root)).name, "bank": _shown(args.bank), "bank_poses": len(bank),
+               "checkpoint_3d": _shown(args.checkpoint_3d),
+               "checkpoint_2d": _shown(args.checkpoint_2d), "cases": {}}
     for name, seqs in cases.items():
         t0 = time.perf_counter()
         res = evaluate_methods(methods, seqs, progress=False)["methods"]

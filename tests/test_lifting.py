@@ -1,6 +1,7 @@
 """smf_lite.models.lifting: 2D keypoints lifted by bone lengths, a camera and a pose bank."""
 import numpy as np
 import pytest
+import torch
 
 from data_tools.keypoints import KEYPOINT_NAMES, Camera, default_camera, project
 from smf_lite.cli.animate import SAMPLE_KEYPOINTS
@@ -8,11 +9,14 @@ from smf_lite.io.checkpoint import ASSETS
 from smf_lite.io.keypoints import load_keypoints
 from smf_lite.models import SMF, SMFConfig
 from smf_lite.models.lifting import (
+    CameraPlacedSMF,
     LiftedSMF,
     PoseBank,
     _viterbi,
     bone_order,
     lift_keypoints,
+    pelvis_on_ray,
+    place_on_pelvis,
     place_world_keypoints,
     with_rest_lengths,
 )
@@ -240,3 +244,32 @@ def test_world_landmarks_bad_inputs_are_named(walk):
     folded[:, NAMES.index("knee.L")] = folded[:, NAMES.index("hip.L")]
     with pytest.raises(ValueError, match=r"bone \('hip.L', 'knee.L'\) has zero length"):
         place_world_keypoints(folded, uv, cam, rest, NAMES)
+
+
+def test_a_2d_model_placed_by_the_camera_stands_where_the_camera_saw_it(walk):
+    """The mesh's pelvis, read off its own vertices, lands on the pelvis pixel's ray at the
+    depth the bone lengths allow: within centimetres of the true pelvis of the walk, where
+    the 2D model alone stays at its rest place."""
+    mesh, rest, X = walk
+    X = _turn(X, 90)[::8]
+    cam = default_camera(X)
+    uv = project(X, cam)
+    model = SMF(SMFConfig(n_keypoints=23, keypoint_dim=2, keypoint_names=NAMES,
+                          correction=None)).eval()
+    Y = CameraPlacedSMF(model).animate(mesh.vertices, mesh.faces, uv, camera=cam,
+                                       rest_keypoints=rest)
+    assert Y.shape == (len(X), len(mesh.vertices), 3) and Y.dtype == np.float32
+    pelvis = pelvis_on_ray(uv, cam, rest, NAMES)
+    again = place_on_pelvis(Y, mesh.vertices, rest, NAMES, pelvis)  # already there: no move
+    np.testing.assert_allclose(again, Y, atol=1e-5)
+    truth = X[:, NAMES.index("pelvis")]
+    assert 100 * np.linalg.norm(pelvis - truth, axis=-1).mean() < 10.0
+    np.testing.assert_allclose(project(pelvis[:, None], cam)[:, 0], uv[:, NAMES.index("pelvis")],
+                               atol=0.01)
+    with torch.no_grad():
+        alone = np.asarray(model.animate(mesh.vertices, mesh.faces, uv))
+    assert np.linalg.norm(alone.mean(1) - truth, axis=-1).mean() > \
+        3 * np.linalg.norm(Y.mean(1) - truth, axis=-1).mean()
+    with pytest.raises(ValueError, match="`model`: camera placement moves a 2D model's"):
+        CameraPlacedSMF(SMF(SMFConfig(n_keypoints=23, keypoint_dim=3, keypoint_names=NAMES,
+                                      correction=None)))

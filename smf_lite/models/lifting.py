@@ -41,6 +41,12 @@ estimated). The depth comes from the image and the bone lengths, not from the es
 pose: a pose whose limbs point a little wrong would, fitted to the image as a whole, sit
 tens of centimetres too near or too far.
 
+Step 1 alone also places a 2D model's meshes (`CameraPlacedSMF`): a 2D model puts the
+mesh at its rest place plus a learned offset, since one image does not say how far away
+the body is; the camera and the bone lengths do, so each frame is moved until the mesh's
+pelvis (read off its own vertices near the rest pelvis keypoint) sits on the pelvis
+pixel's ray at step 1's depth (`pelvis_on_ray`, `place_on_pelvis`).
+
 `LiftedSMF` feeds the lifted keypoints to a 3D model: a 2D input animated by the 3D
 model, placed in space by the depth of step 1. It needs what the 2D checkpoint does not:
 the camera (focal length, image size, pose) and the keypoints located on the rest mesh.
@@ -56,8 +62,8 @@ from scipy.ndimage import median_filter
 from smf_lite.io.files import atomic_savez
 from smf_lite.io.keypoints import HUMANOID_BONES
 
-__all__ = ["LiftedSMF", "PoseBank", "bone_order", "lift_keypoints", "place_world_keypoints",
-           "with_rest_lengths"]
+__all__ = ["CameraPlacedSMF", "LiftedSMF", "PoseBank", "bone_order", "lift_keypoints",
+           "pelvis_on_ray", "place_on_pelvis", "place_world_keypoints", "with_rest_lengths"]
 
 DEPTH_RANK = 2          # the pelvis depth is the (DEPTH_RANK + 1)-th smallest bone bound
 DEPTH_FILTER = 9        # frames of the median filter on the pelvis depth
@@ -66,6 +72,8 @@ NEIGHBOURS = 10         # bank poses that vote for each limb's signs
 PRIOR_WEIGHT = 1.0      # the bank's sign cost against the temporal one
 LENGTH_QUANTILE = 0.9   # fit_lengths: the quantile over frames of a bone's needed length
 CHUNK = 128             # frames matched against the bank at once
+PELVIS_BALL = 0.12      # metres: the rest vertices that say where a mesh's pelvis is
+PELVIS_NEAREST = 16     # ... at least this many (the nearest) on a small mesh
 
 
 def bone_order(names) -> list[tuple[int, int]]:
@@ -345,12 +353,42 @@ def place_world_keypoints(world, keypoints_2d, camera, rest_keypoints, names) ->
         raise ValueError(f"`rest_keypoints` should be finite with shape ({K}, 3), got {rest.shape}")
     root = list(names).index("pelvis")
     body = with_rest_lengths(W, rest, names)                     # camera axes, rest lengths
+    pelvis = (pelvis_on_ray(kp, camera, rest, names, fit_lengths=True)
+              - np.asarray(camera.position)) @ camera.rotation().T    # camera axes
+    X_cam = body - body[:, root:root + 1] + pelvis[:, None, :]
+    return (X_cam @ camera.rotation() + np.asarray(camera.position)).astype(np.float32)
+
+
+def pelvis_on_ray(keypoints_2d, camera, rest_keypoints, names, *,
+                  fit_lengths: bool = False) -> np.ndarray:
+    """(T, 3) the pelvis in the world frame, metres: on its pixel's ray at step 1's depth
+    (module docstring), from the image and the target's bone lengths alone."""
+    kp = np.asarray(keypoints_2d, dtype=np.float64)
+    rest = np.asarray(rest_keypoints, dtype=np.float64)
     order = bone_order(names)
     d = _rays(kp, camera)
     lengths = np.array([np.linalg.norm(rest[c] - rest[p]) for p, c in order])
-    depth = _pelvis_depth(d, _fitted_lengths(d, lengths, order), order)    # step 1
-    X_cam = body - body[:, root:root + 1] + (depth[:, None] * d[:, root])[:, None, :]
-    return (X_cam @ camera.rotation() + np.asarray(camera.position)).astype(np.float32)
+    if fit_lengths:
+        lengths = _fitted_lengths(d, lengths, order)
+    depth = _pelvis_depth(d, lengths, order)
+    X_cam = depth[:, None] * d[:, list(names).index("pelvis")]
+    return X_cam @ camera.rotation() + np.asarray(camera.position)
+
+
+def place_on_pelvis(vertices, rest_vertices, rest_keypoints, names, pelvis) -> np.ndarray:
+    """(T, n, 3) vertices moved, frame by frame, so that the mesh's pelvis sits at
+    ``pelvis`` (T, 3). The mesh's pelvis is read off the vertices themselves: the mean of
+    the rest vertices within `PELVIS_BALL` of the rest pelvis keypoint (the nearest
+    `PELVIS_NEAREST` if fewer), less that mean's rest offset from the keypoint."""
+    X = np.asarray(vertices, dtype=np.float64)
+    V0 = np.asarray(rest_vertices, dtype=np.float64)
+    p0 = np.asarray(rest_keypoints, dtype=np.float64)[list(names).index("pelvis")]
+    dist = np.linalg.norm(V0 - p0, axis=1)
+    near = np.flatnonzero(dist < PELVIS_BALL)
+    if len(near) < PELVIS_NEAREST:
+        near = np.argsort(dist)[:PELVIS_NEAREST]
+    own = X[:, near].mean(1) - (V0[near].mean(0) - p0)                    # (T, 3)
+    return (X + (np.asarray(pelvis, dtype=np.float64) - own)[:, None, :]).astype(np.float32)
 
 
 class LiftedSMF:
@@ -382,6 +420,42 @@ class LiftedSMF:
             kwargs.setdefault("rest_keypoints", rest_keypoints)
         with torch.no_grad():
             return np.asarray(self.model.animate(rest_vertices, faces, X, **kwargs))
+
+    def animate_sequence(self, sequence, keypoints=None):
+        kp = sequence.keypoints_2d if keypoints is None else keypoints
+        return self.animate(sequence.rest_vertices, sequence.faces, kp,
+                            camera=sequence.camera, rest_keypoints=sequence.rest_keypoints)
+
+
+class CameraPlacedSMF:
+    """A 2D model placed by the camera: ``model`` animates the 2D keypoints, and each
+    frame is then moved so that the mesh's pelvis sits on its pixel's ray at the depth the
+    target's bone lengths allow (:func:`pelvis_on_ray`, :func:`place_on_pelvis`). A 2D
+    model alone puts the mesh at its rest place plus a learned offset: one image does not
+    say how far away the body is, but the camera and the bone lengths do.
+
+    ``animate(rest_vertices, faces, keypoints_2d, camera=, rest_keypoints=)``; on a
+    dataset sequence ``animate_sequence`` reads the sequence's camera and rest keypoints.
+    """
+
+    per_frame = True
+
+    def __init__(self, model):
+        if model.config.keypoint_dim != 2:
+            raise ValueError("`model`: camera placement moves a 2D model's meshes, got one "
+                             f"that reads {model.config.keypoint_dim}D keypoints")
+        self.names = list(model.config.keypoint_names or [])
+        bone_order(self.names)  # the humanoid keypoints, or a ValueError naming those missing
+        self.model = model
+        self.config = model.config
+
+    def animate(self, rest_vertices, faces, keypoints_2d, *, camera, rest_keypoints,
+                fit_lengths: bool = False, **kwargs):
+        with torch.no_grad():
+            X = np.asarray(self.model.animate(rest_vertices, faces, keypoints_2d, **kwargs))
+        pelvis = pelvis_on_ray(keypoints_2d, camera, rest_keypoints, self.names,
+                               fit_lengths=fit_lengths)
+        return place_on_pelvis(X, rest_vertices, rest_keypoints, self.names, pelvis)
 
     def animate_sequence(self, sequence, keypoints=None):
         kp = sequence.keypoints_2d if keypoints is None else keypoints
