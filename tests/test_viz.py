@@ -290,7 +290,9 @@ def test_switch_panel_flips_the_method_table_row_and_mesh(monkeypatch):
     np.testing.assert_allclose(seen[-1], truth[2])
     _interact(w, **{"2D keypoints": True})  # per_frame_2d: a method, not predicted here
     assert "<code>per_frame_2d</code>: no prediction given for it" in shown()
-    _interact(w, **{"kinetic codes": False})
+    _interact(w, **{"kinetic codes": False})  # njf_2d: a method, not predicted here
+    assert "<code>njf_2d</code>: no prediction given for it" in shown()
+    _interact(w, correction=True)  # the correction on 2D keypoints without codes
     assert "no method has these switches" in shown()
 
 
