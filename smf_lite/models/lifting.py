@@ -242,6 +242,28 @@ def _fitted_lengths(d, lengths, order) -> np.ndarray:
     return out
 
 
+def _frames_of(a, name: str, K: int, D: int) -> np.ndarray:
+    """``a`` as finite (T, K, D) float64 with T >= 1, or a ValueError naming ``name``."""
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 3 or a.shape[1:] != (K, D) or len(a) == 0:
+        raise ValueError(f"`{name}` should have shape (T, {K}, {D}), got {a.shape}")
+    if not np.isfinite(a).all():
+        raise ValueError(f"`{name}` contains NaN or inf")
+    return a
+
+
+def _rest_of(rest_keypoints, K: int) -> np.ndarray:
+    R = np.asarray(rest_keypoints, dtype=np.float64)
+    if R.shape != (K, 3) or not np.isfinite(R).all():
+        raise ValueError(f"`rest_keypoints` should be finite with shape ({K}, 3), got {R.shape}")
+    return R
+
+
+def _check_focal(camera) -> None:
+    if not camera.focal > 0:
+        raise ValueError(f"`camera`: focal length should be > 0 pixels, got {camera.focal!r}")
+
+
 def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank, *,
                    fit_lengths: bool = False) -> np.ndarray:
     """2D keypoints and a camera -> 3D keypoints with the target's bone lengths (module
@@ -264,17 +286,10 @@ def lift_keypoints(keypoints_2d, camera, rest_keypoints, bank: PoseBank, *,
     -------
     (T, K, 3) float32, metres, world frame
     """
-    kp = np.asarray(keypoints_2d, dtype=np.float64)
     K = len(bank.names)
-    if kp.ndim != 3 or kp.shape[1:] != (K, 2) or len(kp) == 0:
-        raise ValueError(f"`keypoints_2d` should have shape (T, {K}, 2), got {kp.shape}")
-    if not np.isfinite(kp).all():
-        raise ValueError("`keypoints_2d` contains NaN or inf")
-    R = np.asarray(rest_keypoints, dtype=np.float64)
-    if R.shape != (K, 3) or not np.isfinite(R).all():
-        raise ValueError(f"`rest_keypoints` should be finite with shape ({K}, 3), got {R.shape}")
-    if not camera.focal > 0:
-        raise ValueError(f"`camera`: focal length should be > 0 pixels, got {camera.focal!r}")
+    kp = _frames_of(keypoints_2d, "keypoints_2d", K, 2)
+    R = _rest_of(rest_keypoints, K)
+    _check_focal(camera)
     order = bank.order
     lengths = np.array([np.linalg.norm(R[c] - R[p]) for p, c in order])
     if lengths.min() <= 1e-6:
@@ -336,27 +351,18 @@ def place_world_keypoints(world, keypoints_2d, camera, rest_keypoints, names) ->
     -------
     (T, K, 3) float32, metres, world frame
     """
-    W = np.asarray(world, dtype=np.float64)
-    kp = np.asarray(keypoints_2d, dtype=np.float64)
     K = len(names)
-    for arg, a, D in (("world", W, 3), ("keypoints_2d", kp, 2)):
-        if a.ndim != 3 or a.shape[1:] != (K, D) or len(a) == 0:
-            raise ValueError(f"`{arg}` should have shape (T, {K}, {D}), got {a.shape}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"`{arg}` contains NaN or inf")
+    W = _frames_of(world, "world", K, 3)
+    kp = _frames_of(keypoints_2d, "keypoints_2d", K, 2)
     if len(W) != len(kp):
         raise ValueError(f"`world` has {len(W)} frames, `keypoints_2d` {len(kp)}")
-    if not camera.focal > 0:
-        raise ValueError(f"`camera`: focal length should be > 0 pixels, got {camera.focal!r}")
-    rest = np.asarray(rest_keypoints, dtype=np.float64)
-    if rest.shape != (K, 3) or not np.isfinite(rest).all():
-        raise ValueError(f"`rest_keypoints` should be finite with shape ({K}, 3), got {rest.shape}")
+    _check_focal(camera)
+    rest = _rest_of(rest_keypoints, K)
     root = list(names).index("pelvis")
     body = with_rest_lengths(W, rest, names)                     # camera axes, rest lengths
-    pelvis = (pelvis_on_ray(kp, camera, rest, names, fit_lengths=True)
-              - np.asarray(camera.position)) @ camera.rotation().T    # camera axes
-    X_cam = body - body[:, root:root + 1] + pelvis[:, None, :]
-    return (X_cam @ camera.rotation() + np.asarray(camera.position)).astype(np.float32)
+    body = (body - body[:, root:root + 1]) @ camera.rotation()   # about the pelvis, world axes
+    pelvis = pelvis_on_ray(kp, camera, rest, names, fit_lengths=True)
+    return (body + pelvis[:, None, :]).astype(np.float32)
 
 
 def pelvis_on_ray(keypoints_2d, camera, rest_keypoints, names, *,
