@@ -2,7 +2,8 @@
 the input smoother (`smf_lite.models.smoothing.smooth_keypoints`) gives back.
 
     python benchmarks/noisy_input.py [--checkpoint per_frame=smf_lite/assets/smf_small.pt \
-        --checkpoint full=smf_lite/assets/smf_small_full.pt] [--noise 0.5 1 2] \
+        --checkpoint full=smf_lite/assets/smf_small_full.pt \
+        --checkpoint default=smf_lite/assets/smf_small_rig.pt] [--noise 0.5 1 2] \
         [--draws 1] [--out benchmarks/results/noisy_input_small]
 
 Every unseen-motion sequence of ``small`` is animated by each checkpoint from its clean 3D
@@ -38,7 +39,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 DEFAULT_CHECKPOINTS = ("per_frame=smf_lite/assets/smf_small.pt",
-                       "full=smf_lite/assets/smf_small_full.pt")
+                       "full=smf_lite/assets/smf_small_full.pt",
+                       "default=smf_lite/assets/smf_small_rig.pt")
+"""The paper's per-frame and full models, and the default model (f_D on the keypoint rig,
+per frame, reading the rest keypoints)."""
 FILTERS = ("raw", "smoothed")
 METRICS = ("Accel", "L2-V", "Lag")
 UNITS = {"Accel": "cm/frame^2", "L2-V": "cm", "Lag": "frames"}
@@ -231,7 +235,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--checkpoint", action="append", default=None, metavar="NAME=CKPT",
                    help="a checkpoint to score, named (repeatable; default: the shipped "
-                        "per-frame and full models)")
+                        "paper's per-frame and full models and the default model)")
     p.add_argument("--noise", type=float, nargs="+", default=[0.5, 1.0, 2.0], metavar="CM")
     p.add_argument("--draws", type=int, default=1, help="noise draws per level")
     p.add_argument("--preset", default="small")

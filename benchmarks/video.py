@@ -14,7 +14,9 @@ posed at full resolution and rendered through the sequence's own camera
 keypoints, scored against the sequence's projected keypoints (``keypoints_2d``): RMS
 pixel distance over frames and keypoints. Then the 2D checkpoint animates the
 sequence's rest mesh from the video's keypoints and, for comparison, from the true
-projected keypoints, and the 3D checkpoint from the true 3D keypoints: L2-V in cm
+projected keypoints (and the video's animation placed by the camera as ``animate --video``
+places it: `smf_lite.models.lifting.pelvis_on_ray` with ``fit_lengths``, here with the
+sequence's camera), and the 3D checkpoint from the true 3D keypoints: L2-V in cm
 against the ground-truth vertices, as placed by each model (the 2D one puts the mesh's
 centroid at the rest centroid plus a learned offset: it cannot see how far the body
 moved towards the camera), and with each frame's vertex mean moved onto the ground
@@ -46,10 +48,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 SPLITS = ("unseen_motion", "unseen_shape")
-ROADS = ("2d_from_video", "2d_from_true_2d", "3d_from_true_3d", "lifted_from_video",
-         "lifted_from_true_2d", "world_from_video")
+ROADS = ("2d_from_video", "2d_placed_from_video", "2d_from_true_2d", "3d_from_true_3d",
+         "lifted_from_video", "lifted_from_true_2d", "world_from_video")
 COMPARED = (("world_from_video", "lifted_from_video"), ("world_from_video", "2d_from_video"),
-            ("lifted_from_video", "2d_from_video"))
+            ("lifted_from_video", "2d_from_video"), ("2d_placed_from_video", "2d_from_video"),
+            ("world_from_video", "2d_placed_from_video"))
 
 
 def _centred(X, gt):
@@ -87,7 +90,13 @@ def main(argv=None):
     from smf_lite.io.export import write_mp4
     from smf_lite.io.video import video_world_keypoints
     from smf_lite.models import SMF
-    from smf_lite.models.lifting import PoseBank, lift_keypoints, place_world_keypoints
+    from smf_lite.models.lifting import (
+        PoseBank,
+        lift_keypoints,
+        pelvis_on_ray,
+        place_on_pelvis,
+        place_world_keypoints,
+    )
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--data", default="tiny", help="dataset preset or folder")
@@ -120,6 +129,8 @@ def main(argv=None):
         err = np.linalg.norm(kp - gt2d, axis=-1)                                # (T, K)
         rest, faces = seq.rest_vertices, seq.faces
         X_video = model2d.animate(rest, faces, kp)
+        X_placed = place_on_pelvis(X_video, rest, seq.rest_keypoints, names, pelvis_on_ray(
+            kp, seq.camera, seq.rest_keypoints, names, fit_lengths=True))  # as animate does
         X_true2d = model2d.animate(rest, faces, gt2d.astype(np.float32))
         kw = ({"rest_keypoints": seq.rest_keypoints} if model3d.needs_rest_keypoints else {})
         X_3d = model3d.animate(rest, faces, np.asarray(seq.keypoints, dtype=np.float32), **kw)
@@ -142,10 +153,13 @@ def main(argv=None):
                "rms_px": float(np.sqrt((err ** 2).mean())),
                "rms_px_per_keypoint": dict(zip(names, np.sqrt((err ** 2).mean(0)).tolist())),
                "l2v_cm": {"2d_from_video": l2_v(X_video, gt, 100.0),
+                          "2d_placed_from_video": l2_v(X_placed, gt, 100.0),
                           "2d_from_true_2d": l2_v(X_true2d, gt, 100.0),
                           "3d_from_true_3d": l2_v(X_3d, gt, 100.0),
                           **{k: l2_v(X, gt, 100.0) for k, X in lifted.items()}},
                "l2v_centred_cm": {"2d_from_video": l2_v(_centred(X_video, gt), gt, 100.0),
+                                  "2d_placed_from_video": l2_v(_centred(X_placed, gt), gt,
+                                                               100.0),
                                   "2d_from_true_2d": l2_v(_centred(X_true2d, gt), gt, 100.0),
                                   "3d_from_true_3d": l2_v(_centred(X_3d, gt), gt, 100.0),
                                   **{k: l2_v(_centred(X, gt), gt, 100.0)

@@ -205,8 +205,7 @@ def test_bad_input_gives_one_clear_line(case, tmp_path, capsys):
     (["animate", "--sample", "--world", "--out", "o.npz"], ["--world", "--video"]),
     (["animate", "--video", str(SAMPLE_MESH), "--lift", "--world", "--mesh", str(SAMPLE_MESH),
       "--out", "o.npz"], ["--lift, --world", "give one"]),
-    (["animate", "--video", str(SAMPLE_MESH), "--focal", "900", "--mesh", str(SAMPLE_MESH),
-      "--out", "o.npz"], ["--focal", "--lift and --world only"]),
+    (["animate", "--sample", "--focal", "900", "--out", "o.npz"], ["--focal", "--video only"]),
     (["animate", "--video", str(SAMPLE_MESH), "--lift", "--focal", "-3", "--mesh",
       str(SAMPLE_MESH), "--out", "o.npz"], ["--focal should be a positive number", "-3"]),
     (["animate", "--video", str(SAMPLE_MESH), "--lift", "--checkpoint",
@@ -424,7 +423,7 @@ def test_mp4_without_ffmpeg_is_refused_before_the_animation(tmp_path, capsys, mo
 
 
 def test_video_refuses_the_keypoint_file_flags(tmp_path, capsys):
-    for extra in (["--annotation", "auto"], ["--keypoint-units", "cm"], ["--keypoint-up", "y"]):
+    for extra in (["--keypoint-units", "cm"], ["--keypoint-up", "y"]):
         code, lines = _run(["animate", "--mesh", str(SAMPLE_MESH), "--video", str(SAMPLE_MESH),
                             "--out", str(tmp_path / "o.npz"), *extra], capsys)
         assert code == 2 and len(lines) == 1, lines

@@ -152,6 +152,11 @@ def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
     with np.load(out) as f:
         assert f["vertices"].shape[:2] == (seq.n_frames, 1229)
         assert np.isfinite(f["vertices"]).all()
+        placed_2d = f["vertices"].mean(1)
+    # placed by the camera: in front of it (+y), as far as the sequence's camera is
+    distance = np.linalg.norm(np.subtract(seq.camera.target, seq.camera.position))
+    assert np.all(placed_2d[:, 1] > 1.0), placed_2d[:, 1].min()
+    assert abs(np.median(placed_2d[:, 1]) - distance) < 0.25 * distance, (placed_2d[:, 1], distance)
     # and lifted to 3D with the character's bone lengths, animated by the 3D checkpoint
     lifted = tmp_path / "kick_lifted.npz"
     main(["animate", "--mesh", str(Path(__file__).parents[1] / "smf_lite/assets/sample_body.obj"),
@@ -160,8 +165,11 @@ def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
         assert f["vertices"].shape[:2] == (seq.n_frames, 1229)
         assert np.isfinite(f["vertices"]).all()
         height = np.ptp(f["vertices"][..., 2], axis=1) / np.ptp(f["rest_vertices"][:, 2])
+        placed_lifted = f["vertices"].mean(1)
     # standing at the start, never folded up: the lifted limbs keep their lengths
     assert 0.85 < height[0] < 1.05 and height.min() > 0.6, (height[0], height.min())
+    # the 2D road and the lifted one put the body in the same place (the same depth rule)
+    assert np.median(np.linalg.norm(placed_2d - placed_lifted, axis=1)) < 0.3
     # and MediaPipe's own 3D landmarks, placed by the camera, the same way
     world = tmp_path / "kick_world.npz"
     main(["animate", "--mesh", str(Path(__file__).parents[1] / "smf_lite/assets/sample_body.obj"),

@@ -74,7 +74,9 @@ def add_animate_arguments(p):
     p.add_argument("--video", default=None, metavar="IN.mp4",
                    help="a video of a person instead of --keypoints: MediaPipe's 2D keypoints "
                         "(the video extra) animate with a 2D checkpoint (default "
-                        "smf_lite/assets/smf_small_2d.pt)")
+                        "smf_lite/assets/smf_small_2d.pt), and each frame is placed where "
+                        "the camera saw the person (smf_lite.models.lifting.pelvis_on_ray: "
+                        "the character's bone lengths, rest keypoints as for --lift)")
     p.add_argument("--lift", action="store_true",
                    help="with --video: lift the 2D keypoints to 3D by geometry (the "
                         "character's bone lengths, the camera, a pose bank; "
@@ -87,7 +89,7 @@ def add_animate_arguments(p):
                         "(smf_lite.models.lifting.place_world_keypoints), animated with a 3D "
                         "checkpoint (default smf_small_rig.pt); rest keypoints as for --lift")
     p.add_argument("--focal", type=float, default=None, metavar="PIXELS",
-                   help="with --lift or --world: the video camera's focal length in pixels (default "
+                   help="with --video: the video camera's focal length in pixels (default "
                         f"{LIFT_FOCAL:g} x the frame width, the dataset camera's lens)")
     p.add_argument("--smooth", default=None, metavar="auto|NOISE",
                    help="smooth noisy keypoints before animating (a zero-lag Kalman "
@@ -149,14 +151,12 @@ def _check_arguments(args) -> tuple[Path, Path | None]:
                              "file is already 3D")
     if args.lift and args.world:
         raise InputError("--lift, --world: two roads from a video to 3D keypoints; give one")
-    if args.focal is not None and not _three_d(args):
-        raise InputError("--focal: the video camera's focal length is read by --lift and "
-                         "--world only")
+    if args.focal is not None and args.video is None:
+        raise InputError("--focal: the video camera's focal length is read with --video only")
     if args.focal is not None and not (np.isfinite(args.focal) and args.focal > 0):
         raise InputError(f"--focal should be a positive number of pixels, got {args.focal}")
     if args.video is not None:
-        for flag, given in (("--annotation", args.annotation is not None and not _three_d(args)),
-                            ("--keypoint-units", args.keypoint_units != "auto"),
+        for flag, given in (("--keypoint-units", args.keypoint_units != "auto"),
                             ("--keypoint-up", args.keypoint_up != "auto")):
             if given:
                 raise InputError(f"{flag}: applies to a 3D keypoint file, not to --video "
@@ -240,9 +240,10 @@ def _character_keypoints(args, mesh, names):
 
 def _read_motion(args, model, mesh):
     """(T, K, D) keypoints in metres and z up (3D) fitted to the character if asked, the
-    mesh (its units possibly settled by the skeleton), a title for the preview and, for a
-    model on the keypoint rig, the (K, 3) keypoints on the character's rest mesh (else
-    None): the annotation when one is given, else placed from the sample body's."""
+    mesh (its units possibly settled by the skeleton), a title for the preview, for a
+    model on the keypoint rig the (K, 3) keypoints on the character's rest mesh (else
+    None): the annotation when one is given, else placed from the sample body's; and for
+    a 2D model fed a video, the `_CameraPlacement` that moves its frames (else None)."""
     from smf_lite.io.keypoints import (
         fit_motion_to_rest,
         load_annotation,
@@ -258,13 +259,22 @@ def _read_motion(args, model, mesh):
             raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
                              "reads 3D; use a checkpoint trained with --keypoint-dim 2")
         from smf_lite.io.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
+        from smf_lite.models.lifting import bone_order
 
+        try:
+            bone_order(names)  # placing by the camera needs the humanoid skeleton
+        except ValueError as exc:
+            raise InputError(f"--checkpoint {args.checkpoint}: {one_line(exc)}") from None
         frames, video_fps = read_video(args.video)
         warn([w for w in [frame_size_warning(frames, model.config.kinetic.image_scale)] if w])
+        camera = _video_camera(args, frames)
+        rest, source = _character_keypoints(args, mesh, names)
         kp = video_keypoints(frames, names, fps=video_fps)
         print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
-              f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe)")
-        return kp, mesh, Path(args.video).name, None
+              f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe), placed "
+              f"by the camera with the character's bone lengths ({source}; focal "
+              f"{camera.focal:.0f} px)")
+        return kp, mesh, Path(args.video).name, None, _CameraPlacement(camera, rest, names)
     read = {}
     kp, warnings = load_keypoints(args.keypoints, names=names or None,
                                   dim=model.config.keypoint_dim, units=args.keypoint_units,
@@ -278,7 +288,8 @@ def _read_motion(args, model, mesh):
         kp, fit = fit_motion_to_rest(kp, rest)
         print(f"fitted the motion to {source}: scale {fit['scale']:.3f}, "
               f"turned {fit['yaw_degrees']:.1f} deg about z")
-        return kp, mesh, Path(args.keypoints).name, rest if model.needs_rest_keypoints else None
+        return (kp, mesh, Path(args.keypoints).name,
+                rest if model.needs_rest_keypoints else None, None)
     rest = None
     if model.config.keypoint_dim == 3:
         mesh, kp, notes = match_mesh_and_motion(
@@ -291,7 +302,7 @@ def _read_motion(args, model, mesh):
             rest = _rest_keypoints_from_sample(mesh, names)
             print("placed the rig's rest keypoints on the character from the sample body's "
                   "(give your own with --annotation KP.json)", file=sys.stderr)
-    return kp, mesh, Path(args.keypoints).name, rest
+    return kp, mesh, Path(args.keypoints).name, rest, None
 
 
 def _lifted_video_motion(args, model, mesh, names):
@@ -301,7 +312,6 @@ def _lifted_video_motion(args, model, mesh, names):
     or MediaPipe's 3D world landmarks placed by the camera. The keypoints come out where
     the camera saw the person: metres along +y from it, heights from the camera's (z = 0
     at the lens), so the floor is below z = 0."""
-    from data_tools.keypoints import Camera
     from smf_lite.io.video import MODEL_FPS, read_video, video_keypoints, video_world_keypoints
     from smf_lite.models.lifting import PoseBank, lift_keypoints, place_world_keypoints
 
@@ -315,10 +325,7 @@ def _lifted_video_motion(args, model, mesh, names):
                          f"the pose bank's {bank.names[:3]}...")
     rest, source = _character_keypoints(args, mesh, names)
     frames, video_fps = read_video(args.video)
-    height, width = frames.shape[1:3]
-    focal = args.focal or LIFT_FOCAL * width
-    camera = Camera((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), focal=float(focal), width=int(width),
-                    height=int(height))
+    camera = _video_camera(args, frames)
     if args.world:
         kp2, world = video_world_keypoints(frames, names, fps=video_fps)
         kp = place_world_keypoints(world, kp2, camera, rest, names)
@@ -329,8 +336,37 @@ def _lifted_video_motion(args, model, mesh, names):
         how = "lifted to 3D with the character's bone lengths"
     print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
           f"{len(kp)} frames of keypoints at {MODEL_FPS:g} frames/s (MediaPipe), {how} "
-          f"({source}; focal {focal:.0f} px)")
-    return kp, mesh, Path(args.video).name, rest if model.needs_rest_keypoints else None
+          f"({source}; focal {camera.focal:.0f} px)")
+    return kp, mesh, Path(args.video).name, rest if model.needs_rest_keypoints else None, None
+
+
+def _video_camera(args, frames):
+    """The camera every video road assumes: level at the origin, looking along +y (the
+    character faces it, -y), the ``--focal`` lens (default the dataset camera's, scaled to
+    the frame width), the principal point at the frame's centre."""
+    from data_tools.keypoints import Camera
+
+    height, width = frames.shape[1:3]
+    focal = args.focal or LIFT_FOCAL * width
+    return Camera((0.0, 0.0, 0.0), (0.0, 1.0, 0.0), focal=float(focal), width=int(width),
+                  height=int(height))
+
+
+class _CameraPlacement:
+    """A 2D model's frames moved to where the video's camera saw the person: the mesh's
+    pelvis on its pixel's ray at the depth the character's bone lengths allow
+    (`smf_lite.models.lifting.pelvis_on_ray` with ``fit_lengths``: the keypoints are a
+    pose estimator's), so the output sits in the same frame as --lift's and --world's."""
+
+    def __init__(self, camera, rest_keypoints, names):
+        self.camera, self.rest, self.names = camera, rest_keypoints, names
+
+    def __call__(self, vertices, rest_vertices, keypoints_2d):
+        from smf_lite.models.lifting import pelvis_on_ray, place_on_pelvis
+
+        pelvis = pelvis_on_ray(keypoints_2d, self.camera, self.rest, self.names,
+                               fit_lengths=True)
+        return place_on_pelvis(vertices, rest_vertices, self.rest, self.names, pelvis)
 
 
 def _smoothed(kp, smooth: str, dim: int):
@@ -403,7 +439,7 @@ def run_animate(args):
         raise InputError(f"--mesh {args.mesh}: {len(mesh.vertices)} vertices; this checkpoint's "
                          f"shape features need at least {need} (subdivide the mesh, e.g. "
                          "trimesh `subdivide()`)")
-    kp, mesh, motion_name, rest_keypoints = _read_motion(args, model, mesh)
+    kp, mesh, motion_name, rest_keypoints, placement = _read_motion(args, model, mesh)
     if args.smooth is not None:
         kp = _smoothed(kp, args.smooth, model.config.keypoint_dim)
     area = args.accessory_area if args.accessories == "bind" else 0.0
@@ -429,6 +465,8 @@ def run_animate(args):
     prepared = time.perf_counter() - t0
     X = animate_with_accessories(model, mesh.vertices, mesh.faces, kp, binding=binding,
                                  context=context, fine=fine)
+    if placement is not None:  # a 2D model from a video: put each frame where it was seen
+        X = placement(X, mesh.vertices, kp)
     seconds = time.perf_counter() - t0 - prepared
     X_model = mesh.file_order(X)                                 # (T, N, 3) metres, z up
     F = mesh.file_faces
