@@ -107,7 +107,9 @@ def _render(seq, methods, path: Path, frames=4):
                 axes[r, c].set_ylabel(name)
             if r == 0:
                 axes[r, c].set_title(f"frame {t}")
-    fig.suptitle(f"{seq.motion}, turned 90 degrees: seen from the camera's side")
+    turned = getattr(seq, "degrees", None)  # a data_tools.views.TurnedSequence says how far
+    how = f", turned {turned:g} degrees" if turned else ""
+    fig.suptitle(f"{seq.motion}{how}: seen from the camera's side")
     fig.tight_layout()
     atomic_savefig(fig, path, dpi=80)
     plt.close(fig)

@@ -494,3 +494,22 @@ def test_a_large_mesh_that_cannot_be_decimated_is_warned(tmp_path, capsys):
     _, warnings = _animate(tmp_path, capsys, "--mesh", str(tmp_path / "fin.obj"))
     assert any("9817 faces in parts with non-manifold edges could not be decimated" in w
                for w in warnings), warnings
+
+
+def test_the_video_camera_convention():
+    """Every --video road assumes one camera when the video says nothing of it: level at the
+    origin looking along +y, the dataset camera's lens scaled to the frame width unless
+    --focal gives it, the principal point at the frame's centre."""
+    import argparse
+
+    from smf_lite.cli.animate import LIFT_FOCAL, _video_camera
+
+    frames = np.zeros((2, 480, 640, 3), dtype=np.uint8)
+    cam = _video_camera(argparse.Namespace(focal=None), frames)
+    assert (cam.width, cam.height) == (640, 480)
+    assert cam.focal == pytest.approx(LIFT_FOCAL * 640) and LIFT_FOCAL == 800.0 / 512.0
+    R = cam.rotation()  # world to camera: x right, y down, z forward
+    np.testing.assert_allclose(R @ [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], atol=1e-12)  # +y ahead
+    np.testing.assert_allclose(R @ [0.0, 0.0, 1.0], [0.0, -1.0, 0.0], atol=1e-12)  # z up
+    np.testing.assert_allclose(cam.position, 0.0)
+    assert _video_camera(argparse.Namespace(focal=900.0), frames).focal == 900.0
