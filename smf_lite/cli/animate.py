@@ -60,6 +60,8 @@ Make the sample files again: python -m data_tools.samples --out smf_lite/assets
 UNIT_CHOICES = ["auto", *UNITS]
 UP_CHOICES = ["auto", *UP_AXES]
 LIFT_FOCAL = 800.0 / 512.0  # focal length / frame width of the dataset's camera
+NOISY_KEYPOINTS = 0.012     # metres of estimated keypoint noise that earn a --smooth hint
+NOISE_CHECK_FRAMES = 600    # ... estimated on the clip's first frames
 
 
 def add_animate_arguments(p):
@@ -389,6 +391,25 @@ def _smoothed(kp, smooth: str, dim: int):
     return smooth_keypoints(kp, noise=noise)
 
 
+def _noise_warning(kp, path) -> str | None:
+    """One line when 3D keypoints (metres) shake by `NOISY_KEYPOINTS` or more from frame
+    to frame: the mesh follows its keypoints, noise included, and ``--smooth auto`` takes
+    most of it out. The noise is `smf_lite.models.smoothing.estimate_noise`'s, read on the
+    first `NOISE_CHECK_FRAMES` frames. Fast clean motion reads as noise too (on `small`'s 250
+    clean clips 0.1 to 1.1 cm, running the most), so the line needs more than that: 2 cm
+    of added noise reads as about 2.2 cm."""
+    from smf_lite.models.smoothing import MIN_FRAMES, estimate_noise
+
+    if len(kp) < MIN_FRAMES:
+        return None
+    noise = estimate_noise(np.asarray(kp[:NOISE_CHECK_FRAMES], np.float64))[0]
+    if noise < NOISY_KEYPOINTS:
+        return None
+    return (f"--keypoints {Path(path).name}: they shake by about {100 * noise:.1f} cm from "
+            "frame to frame, and the mesh follows them, noise included; --smooth auto takes "
+            "most of it out")
+
+
 def _component_warning(mesh, area_fraction: float, path) -> str | None:
     """One line when the mesh has several large parts (each at least ``area_fraction``
     of the largest one's area, the accessory rule): SMF moves every part from the one
@@ -442,6 +463,8 @@ def run_animate(args):
     kp, mesh, motion_name, rest_keypoints, placement = _read_motion(args, model, mesh)
     if args.smooth is not None:
         kp = _smoothed(kp, args.smooth, model.config.keypoint_dim)
+    elif args.keypoints is not None and model.config.keypoint_dim == 3:
+        warn([w for w in [_noise_warning(kp, args.keypoints)] if w])
     area = args.accessory_area if args.accessories == "bind" else 0.0
     binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
     if binding.parts:
