@@ -32,8 +32,11 @@ method carries its checkpoint's version into the cached results (a stale one is
 evaluated again), and the ranking refuses to mix versions.
 
 ``OUT/timings.json`` has the training time of every stage and the evaluation times.
-Two cores: train two seeds at once (``--seeds 0`` & ``--seeds 1``, ``--no-eval``), then
-``--skip-train`` with all seeds.
+Several cores: ``--jobs 2`` trains two trunks at once, each (with the methods that share
+it) in a process of its own, logging to ``OUT/logs/``; a bar says how many trunks are done
+and about how long is left, and the table is ranked when all are trained:
+
+    python benchmarks/ablation_table.py --preset small --seeds 0 1 2 --jobs 2 --out runs/ablations
 """
 from __future__ import annotations
 
@@ -44,6 +47,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,7 +99,12 @@ def main(argv=None) -> int:
                         "have them; the other cached methods are kept")
     p.add_argument("--no-eval", action="store_true", help="train and save checkpoints only")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--jobs", type=int, default=1,
+                   help="train this many trunks at once, each with its methods in a process of "
+                        "its own (one per core; the other seeds' and trunks' wait their turn)")
     args = p.parse_args(argv)
+    if args.jobs < 1:
+        p.error(f"--jobs: expected a number of processes >= 1, got {args.jobs}")
     torch.set_num_threads(args.threads)
 
     from data_tools.dataset import load_dataset
@@ -104,7 +113,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     preset = TRAINING_PRESETS[args.preset]
     timings_path = out / "timings.json"
-    timings = json.loads(timings_path.read_text()) if timings_path.is_file() else {}
+    timings = {}  # this run's entries, merged into the file (other processes write it too)
     dataset = load_dataset(args.data or args.preset)
     names = list(dataset.keypoint_names)
     from smf_lite.models import SMFConfig
@@ -115,7 +124,10 @@ def main(argv=None) -> int:
                              "training_preset": dataclasses.asdict(preset),
                              "preset": args.preset}) for m in args.methods}
     print(f"code version {version}", flush=True)
-    if not args.skip_train:
+    if not args.skip_train and args.jobs > 1:
+        if not train_in_parallel(args, out, base, version, recipes):
+            return 1
+    elif not args.skip_train:
         train = list(dataset.split("train"))
         for seed in args.seeds:
             folder = out / f"seed{seed}"
@@ -134,8 +146,9 @@ def main(argv=None) -> int:
                     "command": f"python benchmarks/ablation_table.py --preset {args.preset} "
                                f"--seeds {seed} --methods {' '.join(args.methods)}"})
                 timings[f"seed{seed}/{name}"] = info["seconds"]
-            timings[f"seed{seed}/train_wall_seconds"] = time.perf_counter() - t0
-            atomic_write_text(timings_path, json.dumps(timings, indent=1))
+            timings[f"seed{seed}/train_wall_seconds ({', '.join(todo)})"] = \
+                time.perf_counter() - t0
+            _update_timings(timings_path, timings)
             print(f"seed {seed}: trained {sorted(models)} in "
                   f"{(time.perf_counter() - t0) / 60:.1f} min", flush=True)
     if args.no_eval:
@@ -156,8 +169,86 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         long_sequence(out, args, [m for m in ("per_frame_codes", "smf_3d") if m in args.methods])
         timings["evaluate_long_seconds"] = time.perf_counter() - t0
-    atomic_write_text(timings_path, json.dumps(timings, indent=1))
+    _update_timings(timings_path, timings)
     return 0
+
+
+def _update_timings(path: Path, entries: dict) -> None:
+    """Merge ``entries`` into the timings file under a lock: several processes of one
+    table (``--jobs``) each add their own."""
+    import fcntl
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path.with_name(path.name + ".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        old = json.loads(path.read_text()) if path.is_file() else {}
+        atomic_write_text(path, json.dumps({**old, **entries}, indent=1))
+
+
+def trunk_tasks(methods, seeds, out: Path, base, version: str, recipes: dict) -> list:
+    """(seed, [methods]) per trunk still to train: the methods of a seed that read the same
+    motion input share stages 1-2 (`train_methods`), so they train in one process; the
+    methods whose checkpoint is current are left out."""
+    tasks = []
+    for seed in seeds:
+        folder = out / f"seed{seed}"
+        groups: dict = {}
+        for m in methods:
+            if not _current(folder / f"{m}.pt", version, recipes[m]):
+                cfg = ablation_config(m, base)
+                groups.setdefault((cfg.use_kinetic_codes, cfg.keypoint_dim), []).append(m)
+        tasks += [(seed, group) for group in groups.values()]
+    return tasks
+
+
+def train_in_parallel(args, out: Path, base, version: str, recipes: dict) -> bool:
+    """``--jobs N``: every trunk of every seed (`trunk_tasks`) trained by this script in a
+    process of its own (``--seeds S --methods ... --no-eval``), N at a time, each logging
+    to ``OUT/logs/``; a line says what starts and ends, a bar how many are done and about
+    how long is left (from the trunks finished so far). Returns whether all succeeded."""
+    import subprocess
+
+    from tqdm.auto import tqdm
+
+    tasks = trunk_tasks(args.methods, args.seeds, out, base, version, recipes)
+    if not tasks:
+        return True
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    waiting, running, durations, failed = list(tasks), {}, [], []
+    t_start = time.perf_counter()
+    bar = tqdm(total=len(tasks), unit="trunk", desc=f"training ({args.jobs} at once)")
+    while waiting or running:
+        while waiting and len(running) < args.jobs:
+            seed, group = waiting.pop(0)
+            log = logs / f"seed{seed}_{'+'.join(group)}.log"
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--preset", args.preset,
+                   "--out", str(out), "--seeds", str(seed), "--methods", *group,
+                   "--no-eval", "--threads", str(args.threads),
+                   *(["--data", args.data] if args.data else [])]
+            with open(log, "w") as fh:
+                proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT)
+            running[proc] = (seed, group, log, time.perf_counter())
+            bar.write(f"started seed {seed}: {', '.join(group)} (log {log})")
+        time.sleep(5.0)
+        for proc in [p for p in running if p.poll() is not None]:
+            seed, group, log, t0 = running.pop(proc)
+            durations.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                failed.append(log)
+            bar.update(1)
+            left = len(waiting) + len(running)
+            eta = np.mean(durations) * left / args.jobs / 60
+            bar.set_postfix_str(f"about {eta:.0f} min left")
+            bar.write(f"{'FAILED' if proc.returncode else 'finished'} seed {seed}: "
+                      f"{', '.join(group)} in {durations[-1] / 60:.1f} min")
+    bar.close()
+    _update_timings(out / "timings.json", {
+        f"train_wall_seconds (--jobs {args.jobs}, seeds {args.seeds})":
+            time.perf_counter() - t_start})
+    for log in failed:
+        print(f"ablation_table: a training process failed; its log: {log}", file=sys.stderr)
+    return not failed
 
 
 def _current(path: Path, version: str, recipe: str) -> bool:

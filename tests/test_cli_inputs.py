@@ -519,11 +519,11 @@ def test_shaking_keypoints_get_a_smooth_hint(tmp_path, capsys):
     """3D keypoints with 2 cm of frame-to-frame noise get one line naming the file and
     --smooth auto; the clean walk gets none, and neither does a run that smooths."""
     rng = np.random.default_rng(0)
-    noisy = (WALK + rng.normal(0.0, 0.02, WALK.shape)).astype(np.float32)
+    noisy = (WALK[:30] + rng.normal(0.0, 0.02, WALK[:30].shape)).astype(np.float32)
     _, warnings = _animate(tmp_path, capsys, keypoints=noisy)
     hints = [w for w in warnings if "--smooth auto" in w]
     assert len(hints) == 1 and "walk12.npy" in hints[0] and "cm from frame to frame" in hints[0]
-    _, warnings = _animate(tmp_path, capsys, keypoints=WALK)
+    _, warnings = _animate(tmp_path, capsys, keypoints=WALK[:30])
     assert not [w for w in warnings if "--smooth" in w], warnings
     _, warnings = _animate(tmp_path, capsys, "--smooth", "auto", keypoints=noisy)
     assert not [w for w in warnings if "--smooth auto takes" in w], warnings

@@ -68,3 +68,33 @@ def test_the_ranking_refuses_rows_of_two_versions(load_benchmark):
     results[0]["methods"]["smf_3d"]["code_version"] = "v0"
     with pytest.raises(ValueError, match="code versions"):
         table.rank(results, ["smf_3d"])
+
+
+def test_the_table_trains_one_process_per_trunk(tmp_path, load_benchmark):
+    """--jobs: the methods of a seed that share stages 1-2 go to one process; a method whose
+    checkpoint is current is left out."""
+    from smf_lite.evaluation.ablations import ablation_config
+    from smf_lite.models import SMFConfig
+
+    table = load_benchmark("ablation_table")
+    base = SMFConfig()
+    methods = ["njf_per_frame", "per_frame_codes", "smf_no_codes", "smf_3d", "per_frame_2d"]
+    recipes = {m: recipe_id({"config": ablation_config(m, base).to_dict()}) for m in methods}
+    (tmp_path / "seed1").mkdir()
+    torch.save({"extra": {"code_version": "v1", "recipe": recipes["smf_3d"]}},
+               tmp_path / "seed1" / "smf_3d.pt")
+    tasks = table.trunk_tasks(methods, [0, 1], tmp_path, base, "v1", recipes)
+    assert tasks == [(0, ["njf_per_frame", "smf_no_codes"]), (0, ["per_frame_codes", "smf_3d"]),
+                     (0, ["per_frame_2d"]), (1, ["njf_per_frame", "smf_no_codes"]),
+                     (1, ["per_frame_codes"]), (1, ["per_frame_2d"])]
+
+
+def test_the_timings_of_several_processes_are_merged(tmp_path, load_benchmark):
+    table = load_benchmark("ablation_table")
+    path = tmp_path / "timings.json"
+    table._update_timings(path, {"seed0/smf_3d": {"correction": 1.0}})
+    table._update_timings(path, {"seed1/smf_3d": {"correction": 2.0}})
+    import json
+
+    assert json.loads(path.read_text()) == {"seed0/smf_3d": {"correction": 1.0},
+                                            "seed1/smf_3d": {"correction": 2.0}}

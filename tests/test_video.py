@@ -157,6 +157,12 @@ def test_keypoints_from_a_rendered_video_are_within_a_few_pixels(tmp_path):
     distance = np.linalg.norm(np.subtract(seq.camera.target, seq.camera.position))
     assert np.all(placed_2d[:, 1] > 1.0), placed_2d[:, 1].min()
     assert abs(np.median(placed_2d[:, 1]) - distance) < 0.25 * distance, (placed_2d[:, 1], distance)
+    # a lens twice as long sees the same image from twice as far
+    main(["animate", "--mesh", str(Path(__file__).parents[1] / "smf_lite/assets/sample_body.obj"),
+          "--video", str(path), "--focal", "1600", "--out", str(out), "--no-preview"])
+    with np.load(out) as f:
+        ratio = np.median(f["vertices"].mean(1)[:, 1]) / np.median(placed_2d[:, 1])
+    assert 1.8 < ratio < 2.2, ratio
     # and lifted to 3D with the character's bone lengths, animated by the 3D checkpoint
     lifted = tmp_path / "kick_lifted.npz"
     main(["animate", "--mesh", str(Path(__file__).parents[1] / "smf_lite/assets/sample_body.obj"),

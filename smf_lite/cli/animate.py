@@ -103,8 +103,10 @@ def add_animate_arguments(p):
     p.add_argument("--annotation", default=None, metavar="KP.json|auto",
                    help="the character's rest keypoints (faces or points per name), or "
                         "'auto' to place them from the sample body's (humanoids in an "
-                        "A-pose, facing -y once loaded); the motion is scaled, turned about "
-                        "the vertical and moved to fit them")
+                        "A-pose, facing -y once loaded); a keypoint file's motion is scaled, "
+                        "turned about the vertical and moved to fit them; with --video they "
+                        "give the bone lengths that place the body (and, for --lift and "
+                        "--world, shape its skeleton)")
     p.add_argument("--out", default=None, metavar="OUT.npz|.glb|.mp4|.gif",
                    help="output file; its suffix picks the format")
     p.add_argument("--units", default="auto", choices=UNIT_CHOICES,
@@ -260,23 +262,31 @@ def _read_motion(args, model, mesh):
         if model.config.keypoint_dim != 2:
             raise InputError(f"--video gives 2D keypoints, but --checkpoint {args.checkpoint} "
                              "reads 3D; use a checkpoint trained with --keypoint-dim 2")
-        from smf_lite.io.video import MODEL_FPS, frame_size_warning, read_video, video_keypoints
+        from smf_lite.io.video import (
+            MODEL_FPS,
+            _require_mediapipe,
+            frame_size_warning,
+            read_video,
+            video_keypoints,
+        )
         from smf_lite.models.lifting import bone_order
 
         try:
             bone_order(names)  # placing by the camera needs the humanoid skeleton
         except ValueError as exc:
             raise InputError(f"--checkpoint {args.checkpoint}: {one_line(exc)}") from None
+        rest, source = _character_keypoints(args, mesh, names)
+        _require_mediapipe()  # before the video is decoded
         frames, video_fps = read_video(args.video)
         warn([w for w in [frame_size_warning(frames, model.config.kinetic.image_scale)] if w])
         camera = _video_camera(args, frames)
-        rest, source = _character_keypoints(args, mesh, names)
         kp = video_keypoints(frames, names, fps=video_fps)
         print(f"{Path(args.video).name}: {len(frames)} frames at {video_fps:g} frames/s -> "
               f"{len(kp)} frames of 2D keypoints at {MODEL_FPS:g} frames/s (MediaPipe), placed "
               f"by the camera with the character's bone lengths ({source}; focal "
               f"{camera.focal:.0f} px)")
-        return kp, mesh, Path(args.video).name, None, _CameraPlacement(camera, rest, names)
+        return (kp, mesh, Path(args.video).name, rest if model.needs_rest_keypoints else None,
+                _CameraPlacement(camera, rest, names))
     read = {}
     kp, warnings = load_keypoints(args.keypoints, names=names or None,
                                   dim=model.config.keypoint_dim, units=args.keypoint_units,
@@ -314,7 +324,13 @@ def _lifted_video_motion(args, model, mesh, names):
     or MediaPipe's 3D world landmarks placed by the camera. The keypoints come out where
     the camera saw the person: metres along +y from it, heights from the camera's (z = 0
     at the lens), so the floor is below z = 0."""
-    from smf_lite.io.video import MODEL_FPS, read_video, video_keypoints, video_world_keypoints
+    from smf_lite.io.video import (
+        MODEL_FPS,
+        _require_mediapipe,
+        read_video,
+        video_keypoints,
+        video_world_keypoints,
+    )
     from smf_lite.models.lifting import PoseBank, lift_keypoints, place_world_keypoints
 
     flag = "--world" if args.world else "--lift"
@@ -326,6 +342,7 @@ def _lifted_video_motion(args, model, mesh, names):
         raise InputError(f"--checkpoint {args.checkpoint}: its keypoints {names[:3]}... are not "
                          f"the pose bank's {bank.names[:3]}...")
     rest, source = _character_keypoints(args, mesh, names)
+    _require_mediapipe()  # before the video is decoded
     frames, video_fps = read_video(args.video)
     camera = _video_camera(args, frames)
     if args.world:
@@ -391,7 +408,7 @@ def _smoothed(kp, smooth: str, dim: int):
     return smooth_keypoints(kp, noise=noise)
 
 
-def _noise_warning(kp, path) -> str | None:
+def _noise_warning(kp, flag: str) -> str | None:
     """One line when 3D keypoints (metres) shake by `NOISY_KEYPOINTS` or more from frame
     to frame: the mesh follows its keypoints, noise included, and ``--smooth auto`` takes
     most of it out. The noise is `smf_lite.models.smoothing.estimate_noise`'s, read on the
@@ -405,7 +422,7 @@ def _noise_warning(kp, path) -> str | None:
     noise = estimate_noise(np.asarray(kp[:NOISE_CHECK_FRAMES], np.float64))[0]
     if noise < NOISY_KEYPOINTS:
         return None
-    return (f"--keypoints {Path(path).name}: they shake by about {100 * noise:.1f} cm from "
+    return (f"{flag}: the keypoints shake by about {100 * noise:.1f} cm from "
             "frame to frame, and the mesh follows them, noise included; --smooth auto takes "
             "most of it out")
 
@@ -464,7 +481,8 @@ def run_animate(args):
     if args.smooth is not None:
         kp = _smoothed(kp, args.smooth, model.config.keypoint_dim)
     elif args.keypoints is not None and model.config.keypoint_dim == 3:
-        warn([w for w in [_noise_warning(kp, args.keypoints)] if w])
+        flag = "--sample" if args.sample else f"--keypoints {Path(args.keypoints).name}"
+        warn([w for w in [_noise_warning(kp, flag)] if w])
     area = args.accessory_area if args.accessories == "bind" else 0.0
     binding = bind_accessories(mesh.vertices, mesh.faces, max_area_fraction=area)
     if binding.parts:
