@@ -53,7 +53,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from smf_lite.evaluation.ablations import SWITCHES, ablation_config, train_methods
+from smf_lite.evaluation.ablations import SWITCHES, _trunk_key, ablation_config, train_methods
 from smf_lite.evaluation.provenance import check_one_version, code_version, recipe_id
 from smf_lite.io import atomic_write_text
 from smf_lite.training.recipes import TRAINING_PRESETS
@@ -195,8 +195,7 @@ def trunk_tasks(methods, seeds, out: Path, base, version: str, recipes: dict) ->
         groups: dict = {}
         for m in methods:
             if not _current(folder / f"{m}.pt", version, recipes[m]):
-                cfg = ablation_config(m, base)
-                groups.setdefault((cfg.use_kinetic_codes, cfg.keypoint_dim), []).append(m)
+                groups.setdefault(_trunk_key(ablation_config(m, base)), []).append(m)
         tasks += [(seed, group) for group in groups.values()]
     return tasks
 
